@@ -1,0 +1,136 @@
+#include "cli/eval_command.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+
+#include "common/config.h"
+#include "rollout_worker/eval_report.h"
+#include "rollout_worker/evaluate.h"
+
+namespace marla {
+
+CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
+  CLI::App* cmd = app.add_subcommand(
+      "eval",
+      "Evaluate a policy on a scenario: per-agent error rate and average sample size (ASS), team Bayes "
+      "risk (c * total samples + J(wrong declarations)), each with a 95% confidence interval, and the "
+      "message bits used. Episodes use common random numbers: the same seed gives the same episodes to "
+      "every policy.");
+  cmd->add_option("--config", o.config_path, "Experiment config (protobuf text format), e.g. deploy/configs/independent.textproto")
+      ->required()
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--policy", o.policy,
+                  "threshold:P | random:P | fusion:P | pooled:P, P in (0,1)")
+      ->capture_default_str();
+  cmd->add_option("--sweep", o.sweep,
+                  "Comma-separated policies to compare, e.g. threshold:0.9,0.95,0.99 (a bare number keeps "
+                  "the previous kind); marks the lowest Bayes risk. Overrides --policy.");
+  cmd->add_option("--episodes", o.episodes, "Episodes per policy")->capture_default_str()->check(CLI::Range(int64_t{1}, int64_t{100'000'000}));
+  cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
+  cmd->add_option("--sampling-cost", o.sampling_cost, "Override env.sampling_cost (c)")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--envs", o.envs, "Episodes stepped together (speed only; results do not depend on it)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 65536));
+  cmd->add_option("--json", o.json_path, "Also write the results as JSON to this file");
+  return cmd;
+}
+
+std::vector<std::string> ExpandSweep(const std::string& sweep) {
+  std::vector<std::string> out;
+  std::string kind;
+  size_t start = 0;
+  while (start <= sweep.size()) {
+    size_t comma = sweep.find(',', start);
+    if (comma == std::string::npos) comma = sweep.size();
+    std::string item = sweep.substr(start, comma - start);
+    start = comma + 1;
+    if (item.empty()) continue;
+    const size_t colon = item.find(':');
+    if (colon == std::string::npos && !kind.empty()) {
+      item = kind + ":" + item;
+    } else if (colon != std::string::npos) {
+      kind = item.substr(0, colon);
+    }
+    out.push_back(item);
+  }
+  return out;
+}
+
+int RunEvalCommand(const EvalCommandOptions& o) {
+  EnvSpec spec;
+  uint64_t seed = 1;
+  std::vector<std::string> policies = o.sweep.empty() ? std::vector<std::string>{o.policy} : ExpandSweep(o.sweep);
+  try {
+    ExperimentConfig config = LoadExperimentConfig(o.config_path);
+    if (o.sampling_cost) config.mutable_env()->set_sampling_cost(*o.sampling_cost);
+    spec = MakeEnvSpec(config.env(), o.config_path);
+    seed = o.seed.value_or(config.seed());
+    if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");
+    for (const auto& p : policies) MakePolicy(p, spec, seed);  // reject bad specs before running
+  } catch (const ConfigError& e) {
+    std::cerr << "marla eval: " << e.what() << "\n";
+    return 2;
+  } catch (const PolicySpecError& e) {
+    std::cerr << "marla eval: " << e.what() << "\n";
+    return 2;
+  }
+
+  const bool tty = isatty(STDERR_FILENO);
+  std::vector<EvalSummary> rows;
+  for (const auto& name : policies) {
+    auto policy = MakePolicy(name, spec, seed);
+    EvalOptions options;
+    options.episodes = o.episodes;
+    options.seed = seed;
+    options.num_envs = o.envs;
+    const auto start = std::chrono::steady_clock::now();
+    if (tty) {
+      options.on_progress = [&](int64_t done) {
+        std::fprintf(stderr, "\r%s: %lld / %lld episodes", name.c_str(), static_cast<long long>(done),
+                     static_cast<long long>(o.episodes));
+      };
+    }
+    rows.push_back(Evaluate(spec, *policy, options));
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    if (tty) std::fprintf(stderr, "\r\033[K");
+    std::fprintf(stderr, "%s: %lld episodes, %.3g agent-steps in %.2f s\n", name.c_str(),
+                 static_cast<long long>(o.episodes), rows.back().agent_steps, secs);
+  }
+  const int best = rows.size() > 1 ? BestByBayesRisk(rows) : -1;
+  std::cout << FormatEvalTable(spec, rows, best);
+
+  if (!o.json_path.empty()) {
+    nlohmann::json j;
+    if (rows.size() == 1) {
+      j = EvalSummaryToJson(rows[0]);
+    } else {
+      j["episodes"] = o.episodes;
+      j["sweep"] = nlohmann::json::array();
+      for (const auto& r : rows) j["sweep"].push_back(EvalSummaryToJson(r));
+      j["best"] = best;
+      j["best_policy"] = rows[best].policy;
+    }
+    j["seed"] = seed;
+    j["scenario"] = spec.Describe();
+    const std::string tmp = o.json_path + ".tmp";
+    {
+      std::ofstream out(tmp);
+      out << j.dump(2) << "\n";
+      if (!out) {
+        std::cerr << "marla eval: cannot write --json " << o.json_path << "\n";
+        return 1;
+      }
+    }
+    if (std::rename(tmp.c_str(), o.json_path.c_str()) != 0) {
+      std::cerr << "marla eval: cannot write --json " << o.json_path << "\n";
+      return 1;
+    }
+  }
+  return 0;
+}
+
+}  // namespace marla

@@ -1,0 +1,34 @@
+// `marla eval`: evaluates one policy, or a sweep of policies, on a scenario.
+#ifndef MARLA_CLI_EVAL_COMMAND_H_
+#define MARLA_CLI_EVAL_COMMAND_H_
+
+#include <CLI/CLI.hpp>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace marla {
+
+struct EvalCommandOptions {
+  std::string config_path;
+  std::string policy = "threshold:0.99";
+  std::string sweep;  // "threshold:0.9,0.95,fusion:0.99": a bare number keeps the previous kind
+  int64_t episodes = 10000;
+  std::optional<uint64_t> seed;
+  std::optional<double> sampling_cost;
+  int envs = 256;
+  std::string json_path;
+};
+
+// Registers the subcommand and its flags; `options` must outlive parsing.
+CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& options);
+// Runs it. Returns the process exit code (0 ok, 2 bad input); messages go to stderr.
+int RunEvalCommand(const EvalCommandOptions& options);
+
+// Splits a sweep list; "threshold:0.9,0.99,fusion:0.99" -> threshold:0.9, threshold:0.99, fusion:0.99.
+std::vector<std::string> ExpandSweep(const std::string& sweep);
+
+}  // namespace marla
+
+#endif  // MARLA_CLI_EVAL_COMMAND_H_

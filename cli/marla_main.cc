@@ -1,0 +1,26 @@
+// marla: the command-line entry point. Subcommands live in cli/*_command.cc.
+#include <CLI/CLI.hpp>
+#include <iostream>
+
+#include "cli/eval_command.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "MARLA: decentralized active hypothesis testing. Teams of agents sample noisy processes, "
+      "exchange short messages and declare which process is anomalous."};
+  app.require_subcommand(1);
+  marla::EvalCommandOptions eval_options;
+  CLI::App* eval = marla::AddEvalCommand(app, eval_options);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    if (eval->parsed()) return marla::RunEvalCommand(eval_options);
+  } catch (const std::exception& e) {
+    std::cerr << "marla: error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,279 @@
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <vector>
+
+#include "common/policy.h"
+#include "common/rng.h"
+
+namespace marla {
+
+BeliefSummary SummarizeBelief(const EnvSpec& spec, int k, const double* w, double sum) {
+  const int m = spec.num_processes;
+  const uint8_t* access = &spec.access_mask[static_cast<size_t>(k) * m];
+  double top = -1.0, top_access = -1.0, outside = 0.0;
+  int arg_top = 0, arg_access = -1;
+  for (int i = 0; i < m; ++i) {
+    const double wi = w[i];
+    if (wi > top) top = wi, arg_top = i;
+    if (access[i]) {
+      if (wi > top_access) top_access = wi, arg_access = i;
+    } else {
+      outside += wi;
+    }
+  }
+  BeliefSummary out;
+  out.best_accessible = arg_access;
+  if (spec.declaration == NOT_MINE) {
+    if (outside > top_access) {
+      out.declaration = kNotMine;
+      out.top_probability = outside / sum;
+    } else {
+      out.declaration = arg_access;
+      out.top_probability = top_access / sum;
+    }
+  } else {
+    out.declaration = arg_top;
+    out.top_probability = top / sum;
+  }
+  return out;
+}
+
+namespace {
+
+// Writes the decision "threshold at P on this belief" for slot s.
+inline void Decide(const VecEnv& env, int s, const BeliefSummary& b, double p, std::span<int32_t> actions,
+                   std::span<int32_t> declarations, int sample_instead = -1) {
+  const EnvSpec& spec = env.spec();
+  const int m = spec.num_processes;
+  if (b.top_probability >= p || !env.can_sample_more(s) || b.best_accessible < 0) {
+    if (spec.declaration == LEARNED) {
+      actions[s] = m + (b.declaration < 0 ? 0 : b.declaration);
+      declarations[s] = kRuleDeclaration;
+    } else {
+      actions[s] = spec.stop_action();
+      declarations[s] = b.declaration;
+    }
+    return;
+  }
+  actions[s] = sample_instead >= 0 ? sample_instead : b.best_accessible;
+  declarations[s] = kRuleDeclaration;
+}
+
+class ThresholdPolicy : public TeamPolicy {
+ public:
+  ThresholdPolicy(std::string name, double p) : name_(std::move(name)), p_(p) {}
+  std::string name() const override { return name_; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    const int k_agents = env.num_agents();
+    for (int e = 0; e < env.num_envs(); ++e) {
+      if (!env.live(e)) continue;
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        if (!env.active(s)) continue;
+        const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
+        Decide(env, s, b, p_, actions, declarations);
+      }
+    }
+  }
+
+ private:
+  std::string name_;
+  double p_;
+};
+
+class RandomPolicy : public TeamPolicy {
+ public:
+  RandomPolicy(std::string name, double p, const EnvSpec& spec, uint64_t seed)
+      : name_(std::move(name)), p_(p), seed_(seed) {}
+  std::string name() const override { return name_; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    const int k_agents = env.num_agents();
+    const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
+    if (rng_.size() != slots) {
+      rng_.assign(slots, Rng());
+      episode_.assign(env.num_envs(), -1);
+    }
+    for (int e = 0; e < env.num_envs(); ++e) {
+      if (!env.live(e)) continue;
+      if (episode_[e] != env.episode_index(e)) {
+        episode_[e] = env.episode_index(e);
+        for (int k = 0; k < k_agents; ++k) {
+          rng_[e * k_agents + k].Seed(DeriveSeed(seed_, static_cast<uint64_t>(episode_[e]), k, 0x5A3D));
+        }
+      }
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        if (!env.active(s)) continue;
+        const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
+        const auto& access = env.spec().access[k];
+        const int pick = access[rng_[s].Below(static_cast<uint32_t>(access.size()))];
+        Decide(env, s, b, p_, actions, declarations, pick);
+      }
+    }
+  }
+
+ private:
+  std::string name_;
+  double p_;
+  uint64_t seed_;
+  std::vector<Rng> rng_;
+  std::vector<int64_t> episode_;
+};
+
+class FusionPolicy : public TeamPolicy {
+ public:
+  FusionPolicy(std::string name, double p, const EnvSpec& spec) : name_(std::move(name)), p_(p) {
+    const int m = spec.num_processes, k_agents = spec.num_agents;
+    // log P(peer j declares d | anomaly h), for d = process or kNotMine (index M).
+    log_confusion_.assign(static_cast<size_t>(k_agents) * (m + 1) * m, 0.0);
+    for (int j = 0; j < k_agents; ++j) {
+      const bool coarse = spec.declaration == NOT_MINE && static_cast<int>(spec.access[j].size()) < m;
+      const int declarable = coarse ? static_cast<int>(spec.access[j].size()) + 1 : m;
+      const double wrong = declarable > 1 ? (1.0 - p) / (declarable - 1) : 1e-300;
+      for (int d = 0; d <= m; ++d) {
+        for (int h = 0; h < m; ++h) {
+          const int truth = coarse && !spec.can_sample(j, h) ? m : h;
+          log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m + h] = std::log(d == truth ? p : wrong);
+        }
+      }
+    }
+  }
+  std::string name() const override { return name_; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    const int k_agents = env.num_agents(), m = env.num_processes();
+    const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
+    if (folded_.size() != slots * k_agents) {
+      folded_.assign(slots * k_agents, 0);
+      offset_.assign(slots * m, 0.0);
+      has_offset_.assign(slots, 0);
+      episode_.assign(env.num_envs(), -1);
+      scratch_.assign(m, 0.0);
+    }
+    for (int e = 0; e < env.num_envs(); ++e) {
+      if (!env.live(e)) continue;
+      if (episode_[e] != env.episode_index(e)) {
+        episode_[e] = env.episode_index(e);
+        for (int k = 0; k < k_agents; ++k) {
+          const int s = e * k_agents + k;
+          has_offset_[s] = 0;
+          std::fill_n(&folded_[static_cast<size_t>(s) * k_agents], k_agents, 0);
+          std::fill_n(&offset_[static_cast<size_t>(s) * m], m, 0.0);
+        }
+      }
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        if (!env.active(s)) continue;
+        FoldDeclarations(env, e, k);
+        if (!has_offset_[s]) {
+          Decide(env, s, SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s)), p_, actions,
+                 declarations);
+          continue;
+        }
+        const double* l = env.log_likelihood(s);
+        const double* off = &offset_[static_cast<size_t>(s) * m];
+        double top = -INFINITY;
+        for (int i = 0; i < m; ++i) top = std::max(top, l[i] + off[i]);
+        double sum = 0.0;
+        for (int i = 0; i < m; ++i) sum += scratch_[i] = std::exp(l[i] + off[i] - top);
+        Decide(env, s, SummarizeBelief(env.spec(), k, scratch_.data(), sum), p_, actions, declarations);
+      }
+    }
+  }
+
+ private:
+  void FoldDeclarations(const VecEnv& env, int e, int k) {
+    const int k_agents = env.num_agents(), m = env.num_processes();
+    const int s = e * k_agents + k;
+    if (env.spec().messages != LAST_ACTION) return;
+    for (int j = 0; j < k_agents; ++j) {
+      if (j == k || folded_[static_cast<size_t>(s) * k_agents + j]) continue;
+      const int32_t symbol = env.message_symbol(e * k_agents + j);
+      if (symbol < m) continue;  // nothing yet, or a sampling action
+      const int d = symbol - m;  // 0..M-1 a process, M "not mine"
+      const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m];
+      double* off = &offset_[static_cast<size_t>(s) * m];
+      for (int h = 0; h < m; ++h) off[h] += lc[h];
+      folded_[static_cast<size_t>(s) * k_agents + j] = 1;
+      has_offset_[s] = 1;
+    }
+  }
+
+  std::string name_;
+  double p_;
+  std::vector<double> log_confusion_;
+  std::vector<uint8_t> folded_, has_offset_;
+  std::vector<double> offset_, scratch_;
+  std::vector<int64_t> episode_;
+};
+
+class PooledPolicy : public TeamPolicy {
+ public:
+  PooledPolicy(std::string name, double p, const EnvSpec& spec) : name_(std::move(name)), p_(p) {
+    for (double q : spec.prior) log_prior_.push_back(std::log(q));
+    shared_.assign(spec.num_processes, 0.0);
+    weights_.assign(spec.num_processes, 0.0);
+  }
+  std::string name() const override { return name_; }
+  bool decentralized() const override { return false; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    const int k_agents = env.num_agents(), m = env.num_processes();
+    for (int e = 0; e < env.num_envs(); ++e) {
+      if (!env.live(e)) continue;
+      // Observations are independent given the anomaly, so the pooled log posterior is the sum
+      // of the agents' log-likelihoods with the prior counted once.
+      for (int i = 0; i < m; ++i) shared_[i] = -(k_agents - 1) * log_prior_[i];
+      for (int k = 0; k < k_agents; ++k) {
+        const double* l = env.log_likelihood(e * k_agents + k);
+        for (int i = 0; i < m; ++i) shared_[i] += l[i];
+      }
+      const double top = *std::max_element(shared_.begin(), shared_.end());
+      double sum = 0.0;
+      for (int i = 0; i < m; ++i) sum += weights_[i] = std::exp(shared_[i] - top);
+      const double shared_max = 1.0 / sum;  // the largest weight is exp(0) = 1
+      bool any_at_horizon = false;
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        any_at_horizon |= env.active(s) && !env.can_sample_more(s);
+      }
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        if (!env.active(s)) continue;
+        BeliefSummary b = SummarizeBelief(env.spec(), k, weights_.data(), sum);
+        // All stop together: on the shared maximum, whatever this agent may declare.
+        if (shared_max >= p_ || any_at_horizon) b.top_probability = 1.0;
+        else b.top_probability = 0.0;
+        Decide(env, s, b, p_, actions, declarations);
+      }
+    }
+  }
+
+ private:
+  std::string name_;
+  double p_;
+  std::vector<double> log_prior_, shared_, weights_;
+};
+
+}  // namespace
+
+std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const EnvSpec& spec, uint64_t seed) {
+  const auto colon = text.find(':');
+  const std::string kind = text.substr(0, colon);
+  if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "pooled") return nullptr;
+  if (colon == std::string::npos || colon + 1 >= text.size()) {
+    throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind +
+                          ":0.99");
+  }
+  const std::string p_text = text.substr(colon + 1);
+  char* end = nullptr;
+  const double p = std::strtod(p_text.c_str(), &end);
+  if (end == p_text.c_str() || *end != '\0' || !std::isfinite(p) || p <= 0.0 || p >= 1.0) {
+    throw PolicySpecError("policy '" + text + "': threshold P = '" + p_text + "' must be a number in (0, 1)");
+  }
+  if (kind == "threshold") return std::make_unique<ThresholdPolicy>(text, p);
+  if (kind == "random") return std::make_unique<RandomPolicy>(text, p, spec, seed);
+  if (kind == "fusion") return std::make_unique<FusionPolicy>(text, p, spec);
+  return std::make_unique<PooledPolicy>(text, p, spec);
+}
+
+}  // namespace marla

@@ -1,0 +1,202 @@
+#include "common/config.h"
+
+#include <google/protobuf/io/tokenizer.h>
+#include <google/protobuf/text_format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+namespace marla {
+namespace {
+
+class CollectingErrors : public google::protobuf::io::ErrorCollector {
+ public:
+  void AddError(int line, int column, const std::string& message) override {
+    if (!first_.empty()) return;
+    std::ostringstream out;
+    out << "line " << (line + 1) << ", column " << (column + 1) << ": " << message;
+    first_ = out.str();
+  }
+  void AddWarning(int, int, const std::string&) override {}
+  const std::string& first() const { return first_; }
+
+ private:
+  std::string first_;
+};
+
+template <typename T>
+std::string Show(T value) {
+  std::ostringstream out;
+  out << value;
+  return out.str();
+}
+
+[[noreturn]] void Fail(const std::string& source, const std::string& field,
+                       const std::string& value, const std::string& why) {
+  throw ConfigError(source + ": env." + field + " = " + value + ": " + why);
+}
+
+bool Finite(double x) { return std::isfinite(x); }
+
+}  // namespace
+
+ExperimentConfig ParseExperimentConfig(const std::string& text, const std::string& source) {
+  ExperimentConfig config;
+  google::protobuf::TextFormat::Parser parser;
+  CollectingErrors errors;
+  parser.RecordErrorsTo(&errors);
+  if (!parser.ParseFromString(text, &config)) {
+    throw ConfigError(source + ": cannot parse: " +
+                      (errors.first().empty() ? "malformed text format" : errors.first()));
+  }
+  return config;
+}
+
+ExperimentConfig LoadExperimentConfig(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw ConfigError(path + ": cannot open config file");
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw ConfigError(path + ": cannot read config file");
+  return ParseExperimentConfig(text.str(), path);
+}
+
+EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
+  EnvSpec spec;
+  const int m = env.num_processes();
+  if (m < 2 || m > kMaxProcesses) {
+    Fail(source, "num_processes", Show(m), "need 2 to " + Show(kMaxProcesses) + " processes");
+  }
+  spec.num_processes = m;
+
+  if (!Finite(env.anomaly_mean()) || env.anomaly_mean() == 0.0) {
+    Fail(source, "anomaly_mean", Show(env.anomaly_mean()),
+         "must be finite and non-zero (the anomaly must differ from the normal mean 0)");
+  }
+  spec.anomaly_mean = env.anomaly_mean();
+  if (!Finite(env.noise_std()) || env.noise_std() <= 0.0) {
+    Fail(source, "noise_std", Show(env.noise_std()), "must be finite and > 0");
+  }
+  spec.noise_std = env.noise_std();
+  if (!Finite(env.sampling_cost()) || env.sampling_cost() < 0.0) {
+    Fail(source, "sampling_cost", Show(env.sampling_cost()), "must be finite and >= 0");
+  }
+  spec.sampling_cost = env.sampling_cost();
+  if (env.horizon() < 1 || env.horizon() > kMaxHorizon) {
+    Fail(source, "horizon", Show(env.horizon()), "must be 1 to " + Show(kMaxHorizon));
+  }
+  spec.horizon = env.horizon();
+  if (!Finite(env.horizon_penalty()) || env.horizon_penalty() < 0.0) {
+    Fail(source, "horizon_penalty", Show(env.horizon_penalty()), "must be finite and >= 0");
+  }
+  spec.horizon_penalty = env.horizon_penalty();
+  spec.messages = env.messages();
+  if (spec.messages == MESSAGES_UNSPECIFIED) {
+    Fail(source, "messages", "MESSAGES_UNSPECIFIED", "choose NONE or LAST_ACTION");
+  }
+  spec.declaration = env.declaration();
+  if (spec.declaration == DECLARATION_UNSPECIFIED) {
+    Fail(source, "declaration", "DECLARATION_UNSPECIFIED",
+         "choose ARGMAX_POSTERIOR, NOT_MINE or LEARNED");
+  }
+
+  if (env.agent_size() > 0) {
+    if (env.agent_size() > kMaxAgents) {
+      Fail(source, "agent", Show(env.agent_size()) + " entries",
+           "at most " + Show(kMaxAgents) + " agents");
+    }
+    if (env.has_num_agents() && env.num_agents() != env.agent_size()) {
+      Fail(source, "num_agents", Show(env.num_agents()),
+           "disagrees with the " + Show(env.agent_size()) + " agent entries");
+    }
+    if (env.has_layout()) {
+      Fail(source, "layout", Layout_Name(env.layout()),
+           "give either `layout` or explicit `agent` entries, not both");
+    }
+    for (int k = 0; k < env.agent_size(); ++k) {
+      const auto& processes = env.agent(k).processes();
+      std::vector<int> set;
+      if (processes.empty()) {
+        for (int i = 0; i < m; ++i) set.push_back(i);
+      } else {
+        for (int p : processes) {
+          if (p < 0 || p >= m) {
+            Fail(source, "agent[" + Show(k) + "].processes", Show(p),
+                 "process id out of range 0.." + Show(m - 1));
+          }
+          if (std::find(set.begin(), set.end(), p) != set.end()) {
+            Fail(source, "agent[" + Show(k) + "].processes", Show(p), "listed twice");
+          }
+          set.push_back(p);
+        }
+        std::sort(set.begin(), set.end());
+      }
+      spec.access.push_back(std::move(set));
+    }
+  } else {
+    if (env.num_agents() < 1 || env.num_agents() > kMaxAgents) {
+      Fail(source, "num_agents", Show(env.num_agents()), "need 1 to " + Show(kMaxAgents) + " agents");
+    }
+    if (env.layout() == LAYOUT_UNSPECIFIED) {
+      Fail(source, "layout", "LAYOUT_UNSPECIFIED", "choose INDEPENDENT, OVERLAP or NO_OVERLAP");
+    }
+    if (env.layout() != INDEPENDENT && env.num_agents() > m) {
+      Fail(source, "num_agents", Show(env.num_agents()),
+           "a " + Layout_Name(env.layout()) + " layout needs at most M = " + Show(m) + " agents");
+    }
+    spec.access = LayoutAccessSets(env.layout(), m, env.num_agents());
+  }
+  spec.num_agents = static_cast<int>(spec.access.size());
+  spec.access_mask.assign(static_cast<size_t>(spec.num_agents) * m, 0);
+  for (int k = 0; k < spec.num_agents; ++k) {
+    for (int i : spec.access[k]) spec.access_mask[static_cast<size_t>(k) * m + i] = 1;
+  }
+
+  const int k_agents = spec.num_agents;
+  if (env.terminal_cost_size() == 0) {
+    for (int w = 0; w <= k_agents; ++w) spec.terminal_cost.push_back(w);
+  } else {
+    if (env.terminal_cost_size() != k_agents + 1) {
+      Fail(source, "terminal_cost", Show(env.terminal_cost_size()) + " values",
+           "need K + 1 = " + Show(k_agents + 1) + " values, J(0 wrong) .. J(" + Show(k_agents) +
+               " wrong)");
+    }
+    for (int w = 0; w <= k_agents; ++w) {
+      const double j = env.terminal_cost(w);
+      if (!Finite(j) || j < 0.0) {
+        Fail(source, "terminal_cost[" + Show(w) + "]", Show(j), "must be finite and >= 0");
+      }
+      spec.terminal_cost.push_back(j);
+    }
+  }
+
+  if (env.prior_size() == 0) {
+    spec.prior.assign(m, 1.0 / m);
+  } else {
+    if (env.prior_size() != m) {
+      Fail(source, "prior", Show(env.prior_size()) + " values",
+           "need one value per process (" + Show(m) + ")");
+    }
+    double sum = 0.0;
+    for (int i = 0; i < m; ++i) {
+      const double p = env.prior(i);
+      if (!Finite(p) || p <= 0.0) {
+        Fail(source, "prior[" + Show(i) + "]", Show(p), "must be finite and > 0");
+      }
+      sum += p;
+    }
+    if (std::abs(sum - 1.0) > 1e-6) Fail(source, "prior", "sum " + Show(sum), "must sum to 1");
+    for (int i = 0; i < m; ++i) spec.prior.push_back(env.prior(i) / sum);
+  }
+  return spec;
+}
+
+std::string ConfigToText(const ExperimentConfig& config) {
+  std::string text;
+  google::protobuf::TextFormat::PrintToString(config, &text);
+  return text;
+}
+
+}  // namespace marla

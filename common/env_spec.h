@@ -1,0 +1,67 @@
+// EnvSpec: the validated, immutable description of one decentralized active hypothesis
+// testing problem. It is built once from an EnvConfig (see config.h) and shared read-only by
+// environments, policies and the evaluator.
+//
+// Action encoding (per agent, int32):
+//   0 .. M-1            sample process i (legal only when i is in the agent's access set)
+//   M                   stop; the declaration follows `declaration` (ARGMAX_POSTERIOR, NOT_MINE)
+//   M + d, d in [0, M)  stop and declare process d (LEARNED only; replaces the single stop)
+// Declarations are process ids 0 .. M-1, or kNotMine ("not in my area", NOT_MINE only).
+#ifndef MARLA_COMMON_ENV_SPEC_H_
+#define MARLA_COMMON_ENV_SPEC_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "marla/config.pb.h"
+
+namespace marla {
+
+inline constexpr int32_t kNotMine = -1;
+
+struct EnvSpec {
+  int num_processes = 10;  // M
+  int num_agents = 2;      // K
+  double anomaly_mean = 1.0;
+  double noise_std = 1.5;
+  double sampling_cost = 0.01;
+  std::vector<double> terminal_cost;  // K + 1 values, J(number of wrong declarations)
+  int horizon = 300;
+  double horizon_penalty = 0.0;
+  MessageScheme messages = LAST_ACTION;
+  DeclarationRule declaration = ARGMAX_POSTERIOR;
+  std::vector<std::vector<int>> access;  // per agent, sorted, distinct process ids
+  std::vector<double> prior;             // M values, sum 1
+
+  // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
+  std::vector<uint8_t> access_mask;
+
+  int num_actions() const;  // M + 1, or 2M under LEARNED
+  int stop_action() const { return num_processes; }  // ARGMAX_POSTERIOR / NOT_MINE
+  bool can_sample(int agent, int process) const {
+    return access_mask[static_cast<size_t>(agent) * num_processes + process] != 0;
+  }
+  // Slots of one peer in a received-message vector: one-hot of the process it sampled or
+  // declared, plus a "has stopped" flag. Zero under NONE.
+  int message_width_per_peer() const;
+  // Observation of one agent: normalised posterior (M) + messages from its K-1 peers.
+  int observation_size() const;
+  // Centralised critic input: every agent's observation, zeros for stopped agents.
+  int global_state_size() const { return num_agents * observation_size(); }
+  // Distinct symbols one message can carry and the bits needed to send one (0 under NONE).
+  int message_symbols() const;
+  int message_bits() const;
+  // True when some agent cannot sample every process.
+  bool restricted() const;
+  // Is declaration d by agent k correct when the anomaly is h?
+  bool DeclarationCorrect(int agent, int32_t declaration, int anomaly) const;
+  std::string Describe() const;
+};
+
+// Access sets of a preset layout for M processes and K agents (see Layout in config.proto).
+std::vector<std::vector<int>> LayoutAccessSets(Layout layout, int num_processes, int num_agents);
+
+}  // namespace marla
+
+#endif  // MARLA_COMMON_ENV_SPEC_H_

@@ -1,0 +1,107 @@
+#include "common/eval_stats.h"
+
+#include <cmath>
+#include <stdexcept>
+
+namespace marla {
+
+MeanCi MeanWithCi(const std::vector<double>& values) {
+  MeanCi out;
+  const size_t n = values.size();
+  if (n == 0) return out;
+  double sum = 0.0;
+  for (double v : values) sum += v;
+  out.mean = sum / n;
+  if (n < 2) return out;
+  double ss = 0.0;
+  for (double v : values) ss += (v - out.mean) * (v - out.mean);
+  out.ci95 = 1.959964 * std::sqrt(ss / (n - 1) / n);
+  return out;
+}
+
+MeanCi ProportionWithCi(int64_t successes, int64_t n) {
+  MeanCi out;
+  if (n <= 0) return out;
+  const double z = 1.959964, p = static_cast<double>(successes) / n;
+  const double denom = 1.0 + z * z / n;
+  const double centre = (p + z * z / (2.0 * n)) / denom;
+  const double half = z * std::sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n)) / denom;
+  out.mean = p;
+  out.ci95 = std::max(centre + half - p, p - (centre - half));
+  return out;
+}
+
+EvalStats::EvalStats(const EnvSpec& spec, int64_t episodes) : spec_(spec), episodes_(episodes) {
+  const size_t n = episodes, k = spec.num_agents;
+  seen_.assign(n, 0);
+  bayes_risk_.assign(n, 0.0);
+  team_wrong_.assign(n, 0);
+  horizon_.assign(n, 0);
+  missed_.assign(n, 0);
+  samples_.assign(n * k, 0);
+  correct_.assign(n * k, 0);
+}
+
+void EvalStats::AddFinished(const VecEnv& env) {
+  const int k_agents = spec_.num_agents;
+  for (int f = 0; f < env.finished_count(); ++f) {
+    const VecEnv::Finished& fin = env.finished(f);
+    if (fin.episode < 0 || fin.episode >= episodes_ || seen_[fin.episode]) {
+      throw std::logic_error("EvalStats: unexpected episode " + std::to_string(fin.episode));
+    }
+    const size_t n = fin.episode;
+    seen_[n] = 1;
+    ++recorded_;
+    bayes_risk_[n] = fin.bayes_risk;
+    team_wrong_[n] = fin.wrong > 0;
+    horizon_[n] = fin.horizon_stopped > 0;
+    bool named = false;
+    for (int k = 0; k < k_agents; ++k) {
+      const int32_t d = env.finished_declaration(f, k);
+      samples_[n * k_agents + k] = env.finished_samples(f, k);
+      correct_[n * k_agents + k] = spec_.DeclarationCorrect(k, d, fin.anomaly);
+      named |= d == fin.anomaly;
+    }
+    missed_[n] = !named;
+  }
+}
+
+EvalSummary EvalStats::Summarize(const std::string& policy) const {
+  if (recorded_ != episodes_) {
+    throw std::logic_error("EvalStats: " + std::to_string(recorded_) + " of " + std::to_string(episodes_) +
+                           " episodes recorded");
+  }
+  EvalSummary out;
+  out.policy = policy;
+  out.episodes = episodes_;
+  out.bayes_risk = MeanWithCi(bayes_risk_);
+  const int k_agents = spec_.num_agents;
+  int64_t team_wrong = 0, horizon = 0, missed = 0;
+  double total_samples = 0.0;
+  for (int64_t n = 0; n < episodes_; ++n) {
+    team_wrong += team_wrong_[n];
+    horizon += horizon_[n];
+    missed += missed_[n];
+  }
+  std::vector<double> samples(episodes_);
+  for (int k = 0; k < k_agents; ++k) {
+    int64_t wrong = 0;
+    for (int64_t n = 0; n < episodes_; ++n) {
+      samples[n] = samples_[n * k_agents + k];
+      total_samples += samples[n];
+      wrong += !correct_[n * k_agents + k];
+    }
+    out.agents.push_back({ProportionWithCi(wrong, episodes_), MeanWithCi(samples)});
+  }
+  out.team_error_rate = ProportionWithCi(team_wrong, episodes_);
+  out.horizon_rate = ProportionWithCi(horizon, episodes_);
+  out.anomaly_missed_rate = ProportionWithCi(missed, episodes_);
+  out.message_bits = spec_.message_bits();
+  // Every sampling step sends one message, and the stop sends the declaration once.
+  const double messages = total_samples + static_cast<double>(k_agents) * episodes_;
+  out.message_bits_per_episode = episodes_ ? out.message_bits * messages / episodes_ : 0.0;
+  out.agent_steps = messages;
+  return out;
+}
+
+}  // namespace marla

@@ -1,0 +1,66 @@
+// EvalStats: per-episode records of an evaluation and their summary with 95% confidence
+// intervals. Records are kept by episode index and summarised in that order, so the numbers do
+// not depend on how many environments ran in parallel or in which order episodes finished.
+#ifndef MARLA_COMMON_EVAL_STATS_H_
+#define MARLA_COMMON_EVAL_STATS_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "common/env_spec.h"
+#include "common/vec_env.h"
+
+namespace marla {
+
+struct MeanCi {
+  double mean = 0.0;
+  double ci95 = 0.0;  // half-width of the 95% interval
+};
+
+// Mean and 95% normal-approximation half-width of a sample.
+MeanCi MeanWithCi(const std::vector<double>& values);
+// Proportion successes / n with the half-width of its 95% Wilson score interval (the larger
+// side), which stays honest near 0 and 1 where the normal approximation collapses to 0.
+MeanCi ProportionWithCi(int64_t successes, int64_t n);
+
+struct AgentSummary {
+  MeanCi error_rate;
+  MeanCi avg_samples;
+};
+
+struct EvalSummary {
+  std::string policy;
+  int64_t episodes = 0;
+  MeanCi bayes_risk;
+  std::vector<AgentSummary> agents;
+  MeanCi team_error_rate;      // episodes with at least one wrong declaration
+  MeanCi horizon_rate;         // episodes where the horizon stopped some agent
+  MeanCi anomaly_missed_rate;  // episodes where no agent named the anomaly itself
+  int message_bits = 0;        // bits per message
+  double message_bits_per_episode = 0.0;
+  double agent_steps = 0.0;    // total agent-steps (samples + stops) simulated
+};
+
+class EvalStats {
+ public:
+  EvalStats(const EnvSpec& spec, int64_t episodes);
+  // Records every episode finished in the env's last step.
+  void AddFinished(const VecEnv& env);
+  int64_t recorded() const { return recorded_; }
+  EvalSummary Summarize(const std::string& policy) const;
+
+ private:
+  EnvSpec spec_;
+  int64_t episodes_;
+  int64_t recorded_ = 0;
+  std::vector<uint8_t> seen_;
+  std::vector<double> bayes_risk_;
+  std::vector<uint8_t> team_wrong_, horizon_, missed_;
+  std::vector<int> samples_;      // [episode * K + k]
+  std::vector<uint8_t> correct_;  // [episode * K + k]
+};
+
+}  // namespace marla
+
+#endif  // MARLA_COMMON_EVAL_STATS_H_

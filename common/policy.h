@@ -1,0 +1,65 @@
+// TeamPolicy: chooses the actions of every active agent of every environment of a VecEnv.
+//
+// A decentralized policy computes agent k's action only from agent k's own posterior, its
+// sample count and the messages it received (VecEnv::message_symbol of its peers). The
+// `pooled` reference is the one centralized policy here, and says so.
+//
+// Classical policies (see MakeClassicalPolicy):
+//   threshold:P  sample the accessible process with the largest posterior; stop when the
+//                largest posterior of a declarable hypothesis reaches P; declare it.
+//   random:P     sample an accessible process uniformly; same stopping and declaration.
+//   fusion:P     threshold:P on a belief that also folds in each peer's declaration when it
+//                arrives, by Bayes' rule with the peer's confusion probabilities
+//                P(declares d | h) = P if d is h's declaration, (1 - P) / (|D| - 1) otherwise.
+//   pooled:P     all agents pool their raw observations in one shared posterior; each samples
+//                its accessible process with the largest shared posterior; all stop together
+//                when the shared maximum reaches P (the full-information reference).
+// "Declarable" hypotheses: the M processes, or under NOT_MINE the agent's own processes and
+// "not mine" (whose probability is the posterior mass outside its access set).
+#ifndef MARLA_COMMON_POLICY_H_
+#define MARLA_COMMON_POLICY_H_
+
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <stdexcept>
+#include <string>
+
+#include "common/env_spec.h"
+#include "common/vec_env.h"
+
+namespace marla {
+
+class TeamPolicy {
+ public:
+  virtual ~TeamPolicy() = default;
+  // The spec string it was made from, e.g. "threshold:0.99".
+  virtual std::string name() const = 0;
+  // Fills actions[s] and declarations[s] for every agent slot (entries of inactive agents and
+  // idle envs are ignored by the env). declarations[s] = kRuleDeclaration defers to the rule.
+  virtual void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) = 0;
+  virtual bool decentralized() const { return true; }
+};
+
+class PolicySpecError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Parses "threshold:P", "random:P", "fusion:P", "pooled:P" with P in (0, 1).
+// `seed` feeds the random policy's per-episode streams. Throws PolicySpecError naming the
+// offending part. Returns nullptr for a kind it does not know (so callers can try others).
+std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& spec_string, const EnvSpec& spec,
+                                                uint64_t seed);
+
+// What a belief (unnormalised weights w over the M processes, sum `sum`) says for agent k.
+struct BeliefSummary {
+  double top_probability;   // posterior of the best declarable hypothesis
+  int32_t declaration;      // that hypothesis (process id or kNotMine)
+  int best_accessible;      // accessible process with the largest weight
+};
+BeliefSummary SummarizeBelief(const EnvSpec& spec, int agent, const double* w, double sum);
+
+}  // namespace marla
+
+#endif  // MARLA_COMMON_POLICY_H_

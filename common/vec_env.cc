@@ -1,0 +1,328 @@
+#include "common/vec_env.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace marla {
+namespace {
+
+// Re-base a posterior when its weights leave [e^-kRebaseLog, e^kRebaseLog]: far from overflow
+// and underflow of double, and rare (it costs M exps).
+constexpr double kRebaseLog = 200.0;
+const double kRebaseHigh = std::exp(kRebaseLog);
+const double kRebaseLow = std::exp(-kRebaseLog);
+constexpr uint64_t kAnomalyStream = 0xA11A;
+
+}  // namespace
+
+VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_episodes)
+    : spec_(spec),
+      num_envs_(num_envs),
+      k_(spec.num_agents),
+      m_(spec.num_processes),
+      seed_(seed),
+      max_episodes_(max_episodes) {
+  if (num_envs < 1) throw std::invalid_argument("VecEnv: num_envs must be >= 1, got " + std::to_string(num_envs));
+  const double var = spec.noise_std * spec.noise_std;
+  llr_scale_ = spec.anomaly_mean / var;
+  llr_offset_ = spec.anomaly_mean * spec.anomaly_mean / (2.0 * var);
+  double cum = 0.0;
+  for (double p : spec.prior) {
+    log_prior_.push_back(std::log(p));
+    cum += p;
+    prior_cdf_.push_back(cum);
+  }
+  prior_cdf_.back() = 1.0;
+
+  const size_t e = num_envs, s = static_cast<size_t>(num_envs) * k_;
+  live_.assign(e, 0);
+  done_.assign(e, 0);
+  episode_.assign(e, -1);
+  steps_.assign(e, 0);
+  anomaly_.assign(e, 0);
+  active_count_.assign(e, 0);
+  reward_.assign(e, 0.0);
+  active_.assign(s, 0);
+  samples_.assign(s, 0);
+  last_sampled_.assign(s, -1);
+  declaration_.assign(s, kRuleDeclaration);
+  message_.assign(s, kNoMessage);
+  last_obs_.assign(s, 0.0);
+  confidence_.assign(s, 0.0);
+  ref_.assign(s, 0.0);
+  weight_sum_.assign(s, 1.0);
+  loglik_.assign(s * m_, 0.0);
+  weight_.assign(s * m_, 0.0);
+  noise_rng_.assign(s, Rng());
+  finished_.assign(e, Finished{});
+  fin_samples_.assign(s, 0);
+  fin_decl_.assign(s, 0);
+  fin_conf_.assign(s, 0.0);
+  Reset();
+}
+
+void VecEnv::Reset() {
+  next_episode_ = 0;
+  live_count_ = 0;
+  finished_count_ = 0;
+  std::fill(live_.begin(), live_.end(), 0);
+  for (int e = 0; e < num_envs_; ++e) StartEpisode(e);
+}
+
+void VecEnv::StartEpisode(int e) {
+  if (live_[e]) --live_count_;
+  live_[e] = 0;
+  steps_[e] = 0;
+  active_count_[e] = 0;
+  for (int k = 0; k < k_; ++k) active_[e * k_ + k] = 0;
+  if (max_episodes_ >= 0 && next_episode_ >= max_episodes_) {
+    episode_[e] = -1;
+    return;
+  }
+  const int64_t n = next_episode_++;
+  episode_[e] = n;
+  live_[e] = 1;
+  ++live_count_;
+  Rng anomaly_rng(DeriveSeed(seed_, static_cast<uint64_t>(n), kAnomalyStream));
+  const double u = anomaly_rng.Uniform();
+  anomaly_[e] = static_cast<int>(std::upper_bound(prior_cdf_.begin(), prior_cdf_.end(), u) - prior_cdf_.begin());
+  if (anomaly_[e] >= m_) anomaly_[e] = m_ - 1;
+  active_count_[e] = k_;
+  for (int k = 0; k < k_; ++k) {
+    const int s = e * k_ + k;
+    active_[s] = 1;
+    samples_[s] = 0;
+    last_sampled_[s] = -1;
+    last_obs_[s] = 0.0;
+    declaration_[s] = kRuleDeclaration;
+    message_[s] = kNoMessage;
+    confidence_[s] = 0.0;
+    noise_rng_[s].Seed(DeriveSeed(seed_, static_cast<uint64_t>(n), static_cast<uint64_t>(k)));
+    std::copy(log_prior_.begin(), log_prior_.end(), loglik_.begin() + static_cast<size_t>(s) * m_);
+    Rebase(s);
+  }
+}
+
+void VecEnv::Rebase(int s) {
+  const double* l = &loglik_[static_cast<size_t>(s) * m_];
+  double* w = &weight_[static_cast<size_t>(s) * m_];
+  const double ref = *std::max_element(l, l + m_);
+  double sum = 0.0;
+  for (int i = 0; i < m_; ++i) {
+    w[i] = std::exp(l[i] - ref);
+    sum += w[i];
+  }
+  ref_[s] = ref;
+  weight_sum_[s] = sum;
+}
+
+void VecEnv::Sample(int s, int process) {
+  const int e = s / k_;
+  const double mean = process == anomaly_[e] ? spec_.anomaly_mean : 0.0;
+  const double o = mean + spec_.noise_std * noise_rng_[s].Normal();
+  const size_t base = static_cast<size_t>(s) * m_;
+  loglik_[base + process] += llr_scale_ * o - llr_offset_;
+  const double w = std::exp(loglik_[base + process] - ref_[s]);
+  weight_[base + process] = w;
+  double sum = 0.0, top = 0.0;
+  const double* ws = &weight_[base];
+  for (int i = 0; i < m_; ++i) {
+    sum += ws[i];
+    top = std::max(top, ws[i]);
+  }
+  weight_sum_[s] = sum;
+  if (top > kRebaseHigh || top < kRebaseLow) Rebase(s);
+  ++samples_[s];
+  last_sampled_[s] = process;
+  last_obs_[s] = o;
+  message_[s] = process;
+}
+
+int32_t VecEnv::RuleDeclaration(int s) const {
+  const double* w = weights(s);
+  const int k = s % k_;
+  if (spec_.declaration == NOT_MINE) {
+    int best = -1;
+    double best_w = -1.0, outside = 0.0;
+    for (int i = 0; i < m_; ++i) {
+      if (spec_.can_sample(k, i)) {
+        if (w[i] > best_w) best_w = w[i], best = i;
+      } else {
+        outside += w[i];
+      }
+    }
+    return outside > best_w ? kNotMine : best;
+  }
+  return static_cast<int32_t>(std::max_element(w, w + m_) - w);
+}
+
+double VecEnv::DeclarationProbability(int s, int32_t d) const {
+  const double* w = weights(s);
+  if (d != kNotMine) return w[d] / weight_sum_[s];
+  const int k = s % k_;
+  double outside = 0.0;
+  for (int i = 0; i < m_; ++i) {
+    if (!spec_.can_sample(k, i)) outside += w[i];
+  }
+  return outside / weight_sum_[s];
+}
+
+void VecEnv::Stop(int s, int32_t declaration) {
+  const int e = s / k_;
+  active_[s] = 0;
+  --active_count_[e];
+  declaration_[s] = declaration;
+  confidence_[s] = DeclarationProbability(s, declaration);
+  last_sampled_[s] = -1;
+  message_[s] = declaration == kNotMine ? 2 * m_ : m_ + declaration;
+}
+
+void VecEnv::FinishEpisode(int e) {
+  Finished& f = finished_[finished_count_];
+  f.episode = episode_[e];
+  f.anomaly = anomaly_[e];
+  f.wrong = 0;
+  f.horizon_stopped = 0;
+  f.total_samples = 0;
+  for (int k = 0; k < k_; ++k) {
+    const int s = e * k_ + k;
+    const bool correct = spec_.DeclarationCorrect(k, declaration_[s], anomaly_[e]);
+    f.wrong += correct ? 0 : 1;
+    f.horizon_stopped += samples_[s] >= spec_.horizon ? 1 : 0;
+    f.total_samples += samples_[s];
+    fin_samples_[finished_count_ * k_ + k] = samples_[s];
+    fin_decl_[finished_count_ * k_ + k] = declaration_[s];
+    fin_conf_[finished_count_ * k_ + k] = confidence_[s];
+  }
+  f.terminal_cost = spec_.terminal_cost[f.wrong] + spec_.horizon_penalty * f.horizon_stopped;
+  f.bayes_risk = spec_.sampling_cost * f.total_samples + f.terminal_cost;
+  reward_[e] -= f.terminal_cost;
+  done_[e] = 1;
+  ++finished_count_;
+}
+
+void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> declarations) {
+  const size_t slots = static_cast<size_t>(num_envs_) * k_;
+  if (actions.size() != slots) {
+    throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) + " actions, got " +
+                                std::to_string(actions.size()));
+  }
+  if (!declarations.empty() && declarations.size() != slots) {
+    throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) +
+                                " declarations, got " + std::to_string(declarations.size()));
+  }
+  finished_count_ = 0;
+  const int num_actions = spec_.num_actions();
+  const bool learned = spec_.declaration == LEARNED;
+  for (int e = 0; e < num_envs_; ++e) {
+    done_[e] = 0;
+    reward_[e] = 0.0;
+    if (!live_[e]) continue;
+    ++steps_[e];
+    int sampled = 0;
+    for (int k = 0; k < k_; ++k) {
+      const int s = e * k_ + k;
+      if (!active_[s]) continue;
+      const int32_t a = actions[s];
+      if (a < 0 || a >= num_actions) {
+        throw std::invalid_argument("VecEnv::Step: action " + std::to_string(a) + " of agent " +
+                                    std::to_string(k) + " out of range 0.." + std::to_string(num_actions - 1));
+      }
+      if (a < m_) {
+        if (!spec_.can_sample(k, a)) {
+          throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " cannot sample process " +
+                                      std::to_string(a));
+        }
+        if (samples_[s] < spec_.horizon) {
+          Sample(s, a);
+          ++sampled;
+        } else {
+          Stop(s, RuleDeclaration(s));
+        }
+        continue;
+      }
+      int32_t d;
+      if (learned) {
+        d = a - m_;
+      } else {
+        d = declarations.empty() ? kRuleDeclaration : declarations[s];
+        if (d == kRuleDeclaration) {
+          d = RuleDeclaration(s);
+        } else if (d == kNotMine ? spec_.declaration != NOT_MINE : (d < 0 || d >= m_)) {
+          throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " declared " +
+                                      std::to_string(d) + ", not a valid declaration here");
+        } else if (d != kNotMine && spec_.declaration == NOT_MINE && !spec_.can_sample(k, d)) {
+          throw std::invalid_argument("VecEnv::Step: under NOT_MINE agent " + std::to_string(k) +
+                                      " may declare only its own processes or kNotMine, got " +
+                                      std::to_string(d));
+        }
+      }
+      Stop(s, d);
+    }
+    // A sample already taken this step is over; clear stale "last sampled" of inactive agents.
+    reward_[e] = -spec_.sampling_cost * sampled;
+    if (active_count_[e] == 0) {
+      FinishEpisode(e);
+      StartEpisode(e);
+    }
+  }
+}
+
+void VecEnv::WriteObservation(int s, float* out) const {
+  const int e = s / k_, k = s % k_;
+  const double* w = weights(s);
+  const double inv = 1.0 / weight_sum_[s];
+  for (int i = 0; i < m_; ++i) out[i] = static_cast<float>(w[i] * inv);
+  if (spec_.messages != LAST_ACTION) return;
+  float* msg = out + m_;
+  const int width = m_ + 1;
+  for (int j = 0; j < k_; ++j) {
+    if (j == k) continue;
+    std::fill(msg, msg + width, 0.0f);
+    const int32_t symbol = message_[e * k_ + j];
+    if (symbol >= 0 && symbol < m_) {
+      msg[symbol] = 1.0f;
+    } else if (symbol >= m_ && symbol < 2 * m_) {
+      msg[symbol - m_] = 1.0f;
+      msg[m_] = 1.0f;
+    } else if (symbol == 2 * m_) {
+      msg[m_] = 1.0f;
+    }
+    msg += width;
+  }
+}
+
+void VecEnv::WriteObservations(std::span<float> out) const {
+  const size_t obs = spec_.observation_size();
+  if (out.size() != obs * num_envs_ * k_) throw std::invalid_argument("WriteObservations: wrong buffer size");
+  for (int s = 0; s < num_envs_ * k_; ++s) WriteObservation(s, out.data() + s * obs);
+}
+
+void VecEnv::WriteGlobalStates(std::span<float> out) const {
+  const size_t obs = spec_.observation_size();
+  if (out.size() != obs * num_envs_ * k_) throw std::invalid_argument("WriteGlobalStates: wrong buffer size");
+  for (int s = 0; s < num_envs_ * k_; ++s) {
+    float* dst = out.data() + s * obs;  // env e's state is the K observations of its agents
+    if (active_[s]) {
+      WriteObservation(s, dst);
+    } else {
+      std::fill(dst, dst + obs, 0.0f);
+    }
+  }
+}
+
+void VecEnv::WriteLegalActions(std::span<uint8_t> out) const {
+  const size_t a = spec_.num_actions();
+  if (out.size() != a * num_envs_ * k_) throw std::invalid_argument("WriteLegalActions: wrong buffer size");
+  for (int s = 0; s < num_envs_ * k_; ++s) {
+    uint8_t* dst = out.data() + s * a;
+    const int k = s % k_;
+    const bool more = samples_[s] < spec_.horizon;
+    for (int i = 0; i < m_; ++i) dst[i] = more && spec_.can_sample(k, i) ? 1 : 0;
+    for (size_t i = m_; i < a; ++i) dst[i] = 1;
+  }
+}
+
+}  // namespace marla

@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Installs every Debian package MARLA needs, then configures and builds Release into build/.
+# Idempotent: packages already present are not reinstalled, and a second run with nothing
+# changed only re-runs an up-to-date incremental build (seconds).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES=(
+  cmake g++ make pkg-config
+  libtorch-dev libopenblas0-openmp
+  cppzmq-dev libzmq3-dev
+  libprotobuf-dev protobuf-compiler
+  libeigen3-dev libspdlog-dev libfmt-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  libcli11-dev nlohmann-json3-dev
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup.sh: installing ${missing[*]}"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -y
+  $SUDO apt-get install -y --no-install-recommends "${missing[@]}"
+fi
+
+JOBS="${MARLA_BUILD_JOBS:-$(nproc)}"
+if [ ! -f build/CMakeCache.txt ]; then
+  cmake -S . -B build -DCMAKE_BUILD_TYPE=Release
+fi
+cmake --build build -j "$JOBS"

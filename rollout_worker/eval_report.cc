@@ -1,0 +1,84 @@
+#include "rollout_worker/eval_report.h"
+
+#include <cstdio>
+#include <sstream>
+
+namespace marla {
+namespace {
+
+std::string Fmt(const char* format, double a, double b) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, format, a, b);
+  return buf;
+}
+
+std::string Pad(const std::string& s, size_t width) {
+  return s.size() >= width ? s + " " : s + std::string(width - s.size(), ' ');
+}
+
+}  // namespace
+
+int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
+  int best = -1;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    if (best < 0 || rows[i].bayes_risk.mean < rows[best].bayes_risk.mean) best = static_cast<int>(i);
+  }
+  return best;
+}
+
+std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best) {
+  std::ostringstream out;
+  const bool restricted = spec.restricted();
+  out << "scenario: " << spec.Describe() << "\n";
+  out << Pad("policy", 18) << Pad("Bayes risk", 20);
+  for (int k = 0; k < spec.num_agents; ++k) {
+    out << Pad("agent " + std::to_string(k) + " error", 20) << Pad("agent " + std::to_string(k) + " ASS", 17);
+  }
+  out << Pad("team error", 20) << Pad("horizon", 9);
+  if (restricted) out << Pad("none named", 11);
+  out << Pad("bits/msg", 9) << "bits/episode\n";
+  for (size_t i = 0; i < rows.size(); ++i) {
+    const EvalSummary& r = rows[i];
+    out << Pad((static_cast<int>(i) == best ? "*" : " ") + r.policy, 18)
+        << Pad(Fmt("%.4f ± %.4f", r.bayes_risk.mean, r.bayes_risk.ci95), 20);
+    for (const auto& a : r.agents) {
+      out << Pad(Fmt("%.4f ± %.4f", a.error_rate.mean, a.error_rate.ci95), 20)
+          << Pad(Fmt("%.2f ± %.2f", a.avg_samples.mean, a.avg_samples.ci95), 17);
+    }
+    out << Pad(Fmt("%.4f ± %.4f", r.team_error_rate.mean, r.team_error_rate.ci95), 20)
+        << Pad(Fmt("%.4f%.0s", r.horizon_rate.mean, 0), 9);
+    if (restricted) out << Pad(Fmt("%.4f%.0s", r.anomaly_missed_rate.mean, 0), 11);
+    out << Pad(std::to_string(r.message_bits), 9) << Fmt("%.1f%.0s", r.message_bits_per_episode, 0) << "\n";
+  }
+  out << rows.front().episodes << " episodes per policy, common random numbers; ± = 95% CI";
+  if (best >= 0) out << "; * = lowest Bayes risk";
+  out << "\n";
+  return out.str();
+}
+
+nlohmann::json EvalSummaryToJson(const EvalSummary& r) {
+  nlohmann::json j;
+  j["policy"] = r.policy;
+  j["episodes"] = r.episodes;
+  j["bayes_risk"] = r.bayes_risk.mean;
+  j["bayes_risk_ci95"] = r.bayes_risk.ci95;
+  nlohmann::json agents = nlohmann::json::array();
+  for (const auto& a : r.agents) {
+    agents.push_back({{"error_rate", a.error_rate.mean},
+                      {"error_rate_ci95", a.error_rate.ci95},
+                      {"avg_samples", a.avg_samples.mean},
+                      {"avg_samples_ci95", a.avg_samples.ci95}});
+  }
+  j["agents"] = agents;
+  j["team_error_rate"] = r.team_error_rate.mean;
+  j["team_error_rate_ci95"] = r.team_error_rate.ci95;
+  j["horizon_rate"] = r.horizon_rate.mean;
+  j["anomaly_missed_rate"] = r.anomaly_missed_rate.mean;
+  j["anomaly_missed_rate_ci95"] = r.anomaly_missed_rate.ci95;
+  j["message_bits"] = r.message_bits;
+  j["message_bits_per_episode"] = r.message_bits_per_episode;
+  j["agent_steps"] = r.agent_steps;
+  return j;
+}
+
+}  // namespace marla

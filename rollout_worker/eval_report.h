@@ -1,0 +1,27 @@
+// Rendering evaluation summaries: the human table printed by `marla eval` and its JSON form.
+#ifndef MARLA_ROLLOUT_WORKER_EVAL_REPORT_H_
+#define MARLA_ROLLOUT_WORKER_EVAL_REPORT_H_
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "common/env_spec.h"
+#include "common/eval_stats.h"
+
+namespace marla {
+
+// One row per summary; `best` (or -1) is marked with '*'. Restricted layouts get a column for
+// the rate of episodes in which no agent named the anomaly.
+std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best = -1);
+
+// {"episodes", "bayes_risk", "bayes_risk_ci95", "agents": [{"error_rate", "error_rate_ci95",
+//  "avg_samples", "avg_samples_ci95"}...], plus policy, team and message fields}.
+nlohmann::json EvalSummaryToJson(const EvalSummary& summary);
+
+// Index of the summary with the lowest Bayes risk (-1 if empty).
+int BestByBayesRisk(const std::vector<EvalSummary>& rows);
+
+}  // namespace marla
+
+#endif  // MARLA_ROLLOUT_WORKER_EVAL_REPORT_H_
