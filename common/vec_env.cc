@@ -213,8 +213,8 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
     throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) +
                                 " declarations, got " + std::to_string(declarations.size()));
   }
+  Validate(actions, declarations);
   finished_count_ = 0;
-  const int num_actions = spec_.num_actions();
   const bool learned = spec_.declaration == LEARNED;
   for (int e = 0; e < num_envs_; ++e) {
     done_[e] = 0;
@@ -226,15 +226,7 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       const int s = e * k_ + k;
       if (!active_[s]) continue;
       const int32_t a = actions[s];
-      if (a < 0 || a >= num_actions) {
-        throw std::invalid_argument("VecEnv::Step: action " + std::to_string(a) + " of agent " +
-                                    std::to_string(k) + " out of range 0.." + std::to_string(num_actions - 1));
-      }
       if (a < m_) {
-        if (!spec_.can_sample(k, a)) {
-          throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " cannot sample process " +
-                                      std::to_string(a));
-        }
         if (samples_[s] < spec_.horizon) {
           Sample(s, a);
           ++sampled;
@@ -243,29 +235,48 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
         }
         continue;
       }
-      int32_t d;
-      if (learned) {
-        d = a - m_;
-      } else {
-        d = declarations.empty() ? kRuleDeclaration : declarations[s];
-        if (d == kRuleDeclaration) {
-          d = RuleDeclaration(s);
-        } else if (d == kNotMine ? spec_.declaration != NOT_MINE : (d < 0 || d >= m_)) {
-          throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " declared " +
-                                      std::to_string(d) + ", not a valid declaration here");
-        } else if (d != kNotMine && spec_.declaration == NOT_MINE && !spec_.can_sample(k, d)) {
-          throw std::invalid_argument("VecEnv::Step: under NOT_MINE agent " + std::to_string(k) +
-                                      " may declare only its own processes or kNotMine, got " +
-                                      std::to_string(d));
-        }
-      }
+      int32_t d = learned ? a - m_ : (declarations.empty() ? kRuleDeclaration : declarations[s]);
+      if (d == kRuleDeclaration) d = RuleDeclaration(s);
       Stop(s, d);
     }
-    // A sample already taken this step is over; clear stale "last sampled" of inactive agents.
     reward_[e] = -spec_.sampling_cost * sampled;
     if (active_count_[e] == 0) {
       FinishEpisode(e);
       StartEpisode(e);
+    }
+  }
+}
+
+// All checks happen before anything changes, so a rejected step leaves the env as it was.
+void VecEnv::Validate(std::span<const int32_t> actions, std::span<const int32_t> declarations) const {
+  const int num_actions = spec_.num_actions();
+  const bool learned = spec_.declaration == LEARNED;
+  for (int e = 0; e < num_envs_; ++e) {
+    if (!live_[e]) continue;
+    for (int k = 0; k < k_; ++k) {
+      const int s = e * k_ + k;
+      if (!active_[s]) continue;
+      const int32_t a = actions[s];
+      if (a < 0 || a >= num_actions) {
+        throw std::invalid_argument("VecEnv::Step: action " + std::to_string(a) + " of agent " + std::to_string(k) +
+                                    " out of range 0.." + std::to_string(num_actions - 1));
+      }
+      if (a < m_) {
+        if (!spec_.can_sample(k, a)) {
+          throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " cannot sample process " +
+                                      std::to_string(a));
+        }
+        continue;
+      }
+      if (learned || declarations.empty()) continue;
+      const int32_t d = declarations[s];
+      if (d == kRuleDeclaration) continue;
+      const bool valid = d == kNotMine ? spec_.declaration == NOT_MINE
+                                       : d >= 0 && d < m_ && (spec_.declaration != NOT_MINE || spec_.can_sample(k, d));
+      if (!valid) {
+        throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " declared " + std::to_string(d) +
+                                    ", which " + DeclarationRule_Name(spec_.declaration) + " does not allow");
+      }
     }
   }
 }

@@ -52,7 +52,8 @@ class VecEnv {
   // NOT_MINE, the declaration the agent makes instead of the rule's (a process id, or kNotMine
   // under NOT_MINE), kRuleDeclaration for the rule. Policies that keep their own beliefs
   // (fusion, pooled) declare the argmax of those beliefs this way.
-  // An illegal action or declaration throws std::invalid_argument (a bug in the policy).
+  // An illegal action or declaration throws std::invalid_argument (a bug in the policy) and
+  // leaves the env unchanged.
   void Step(std::span<const int32_t> actions, std::span<const int32_t> declarations = {});
 
   const EnvSpec& spec() const { return spec_; }
@@ -121,6 +122,7 @@ class VecEnv {
   double DeclarationProbability(int s, int32_t d) const;
 
  private:
+  void Validate(std::span<const int32_t> actions, std::span<const int32_t> declarations) const;
   void StartEpisode(int e);
   void Sample(int s, int process);
   void Stop(int s, int32_t declaration);

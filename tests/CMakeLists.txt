@@ -1,1 +1,18 @@
+# One test binary per module, mirroring the tree; every test has a TIMEOUT and a label.
+include(GoogleTest)
 
+function(marla_test name)
+  cmake_parse_arguments(T "" "TIMEOUT;LABEL" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest_main marla_warnings)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE MARLA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT ${T_TIMEOUT} LABELS ${T_LABEL})
+endfunction()
+
+marla_test(common_test
+  SOURCES common/config_test.cc common/vec_env_test.cc common/policy_test.cc
+  LIBS marla_rollout TIMEOUT 120 LABEL unit)
+marla_test(rollout_worker_test
+  SOURCES rollout_worker/evaluate_test.cc
+  LIBS marla_cli TIMEOUT 120 LABEL unit)

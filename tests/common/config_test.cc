@@ -1,0 +1,147 @@
+#include "common/config.h"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <string>
+
+#include "tests/test_util.h"
+
+namespace marla {
+namespace {
+
+using marla::testing::SpecFromText;
+
+TEST(ConfigTest, AcceptsTheDocumentedEnvSection) {
+  const std::string text = R"(
+env {
+  num_processes: 10
+  anomaly_mean: 1.0
+  noise_std: 1.5
+  sampling_cost: 0.01
+  terminal_cost: [0, 1, 2]
+  horizon: 300
+  messages: LAST_ACTION
+  declaration: ARGMAX_POSTERIOR
+  agent { processes: [0, 1, 2, 3, 4, 5] }
+  agent { processes: [4, 5, 6, 7, 8, 9] }
+})";
+  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(text, "t").env());
+  EXPECT_EQ(spec.num_processes, 10);
+  EXPECT_EQ(spec.num_agents, 2);
+  EXPECT_EQ(spec.access[0], (std::vector<int>{0, 1, 2, 3, 4, 5}));
+  EXPECT_EQ(spec.access[1], (std::vector<int>{4, 5, 6, 7, 8, 9}));
+  EXPECT_TRUE(spec.can_sample(0, 5));
+  EXPECT_FALSE(spec.can_sample(0, 6));
+  EXPECT_EQ(spec.terminal_cost, (std::vector<double>{0, 1, 2}));
+  EXPECT_TRUE(spec.restricted());
+}
+
+TEST(ConfigTest, DefaultsAreTheAuthorsSettings) {
+  const EnvSpec spec = SpecFromText("");
+  EXPECT_EQ(spec.num_processes, 10);
+  EXPECT_EQ(spec.num_agents, 2);
+  EXPECT_DOUBLE_EQ(spec.anomaly_mean, 1.0);
+  EXPECT_DOUBLE_EQ(spec.noise_std, 1.5);
+  EXPECT_EQ(spec.horizon, 300);
+  EXPECT_EQ(spec.terminal_cost, (std::vector<double>{0, 1, 2}));
+  EXPECT_EQ(spec.messages, LAST_ACTION);
+  EXPECT_FALSE(spec.restricted());
+  EXPECT_DOUBLE_EQ(spec.prior[3], 0.1);
+}
+
+TEST(ConfigTest, AnAgentWithoutProcessesSamplesAll) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 agent {} agent { processes: [1] }");
+  EXPECT_EQ(spec.access[0], (std::vector<int>{0, 1, 2, 3}));
+  EXPECT_EQ(spec.access[1], (std::vector<int>{1}));
+}
+
+TEST(ConfigTest, LayoutPresetsMatchThePaper) {
+  EXPECT_EQ(LayoutAccessSets(OVERLAP, 10, 2),
+            (std::vector<std::vector<int>>{{0, 1, 2, 3, 4, 5}, {4, 5, 6, 7, 8, 9}}));
+  EXPECT_EQ(LayoutAccessSets(NO_OVERLAP, 10, 2), (std::vector<std::vector<int>>{{0, 1, 2, 3, 4}, {5, 6, 7, 8, 9}}));
+  EXPECT_EQ(LayoutAccessSets(INDEPENDENT, 3, 2), (std::vector<std::vector<int>>{{0, 1, 2}, {0, 1, 2}}));
+  EXPECT_EQ(SpecFromText("layout: NO_OVERLAP num_agents: 3 num_processes: 9").access[2],
+            (std::vector<int>{6, 7, 8}));
+}
+
+TEST(ConfigTest, DefaultTerminalCostCountsWrongAgents) {
+  EXPECT_EQ(SpecFromText("num_agents: 3").terminal_cost, (std::vector<double>{0, 1, 2, 3}));
+}
+
+struct BadConfig {
+  const char* body;
+  const char* field;  // must appear in the error
+  const char* value;  // must appear in the error
+};
+
+class BadConfigTest : public ::testing::TestWithParam<BadConfig> {};
+
+TEST_P(BadConfigTest, NamesTheFieldAndTheValue) {
+  const BadConfig& bad = GetParam();
+  try {
+    SpecFromText(bad.body);
+    FAIL() << "accepted: " << bad.body;
+  } catch (const ConfigError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(bad.field), std::string::npos) << what;
+    EXPECT_NE(what.find(bad.value), std::string::npos) << what;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Each, BadConfigTest,
+    ::testing::Values(BadConfig{"num_processes: 1", "num_processes", "1"},
+                      BadConfig{"num_processes: -3", "num_processes", "-3"},
+                      BadConfig{"noise_std: 0", "noise_std", "0"},
+                      BadConfig{"noise_std: -1.5", "noise_std", "-1.5"},
+                      BadConfig{"noise_std: nan", "noise_std", "nan"},
+                      BadConfig{"anomaly_mean: 0", "anomaly_mean", "0"},
+                      BadConfig{"sampling_cost: -0.01", "sampling_cost", "-0.01"},
+                      BadConfig{"sampling_cost: inf", "sampling_cost", "inf"},
+                      BadConfig{"terminal_cost: [0, 1]", "terminal_cost", "2 values"},
+                      BadConfig{"terminal_cost: [0, -1, 2]", "terminal_cost[1]", "-1"},
+                      BadConfig{"horizon: 0", "horizon", "0"},
+                      BadConfig{"horizon_penalty: -5", "horizon_penalty", "-5"},
+                      BadConfig{"num_processes: 4 agent { processes: [] } agent { processes: [4] }",
+                                "agent[1].processes", "4"},
+                      BadConfig{"agent { processes: [-1] }", "agent[0].processes", "-1"},
+                      BadConfig{"agent { processes: [2, 2] }", "agent[0].processes", "2"},
+                      BadConfig{"num_agents: 0", "num_agents", "0"},
+                      BadConfig{"num_agents: 3 agent {} agent {}", "num_agents", "3"},
+                      BadConfig{"layout: OVERLAP agent {}", "layout", "OVERLAP"},
+                      BadConfig{"messages: MESSAGES_UNSPECIFIED", "messages", "MESSAGES_UNSPECIFIED"},
+                      BadConfig{"num_processes: 3 prior: [0.5, 0.5]", "prior", "2 values"},
+                      BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
+                      BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"}));
+
+TEST(ConfigTest, SyntaxErrorsNameTheLine) {
+  try {
+    ParseExperimentConfig("env {\n  num_processes: 10\n  noise_sd: 1\n}\n", "my.textproto");
+    FAIL();
+  } catch (const ConfigError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("my.textproto"), std::string::npos) << what;
+    EXPECT_NE(what.find("line 3"), std::string::npos) << what;
+    EXPECT_NE(what.find("noise_sd"), std::string::npos) << what;
+  }
+  EXPECT_THROW(ParseExperimentConfig("env { messages: SOMETIMES }", "t"), ConfigError);
+  EXPECT_THROW(ParseExperimentConfig("env { num_processes: 99999999999 }", "t"), ConfigError);
+  EXPECT_THROW(ParseExperimentConfig(std::string("\0\xff\x01garbage", 10), "t"), ConfigError);
+}
+
+TEST(ConfigTest, MissingFileIsAConfigError) {
+  EXPECT_THROW(LoadExperimentConfig("/nonexistent/marla.textproto"), ConfigError);
+}
+
+TEST(ConfigTest, ShippedConfigsAreValid) {
+  for (const char* name : {"independent", "independent-m5", "independent-m7", "overlap", "no-overlap",
+                           "no-overlap-learned", "single-agent"}) {
+    const std::string path = std::string(MARLA_SOURCE_DIR) + "/deploy/configs/" + name + ".textproto";
+    SCOPED_TRACE(path);
+    EXPECT_NO_THROW(MakeEnvSpec(LoadExperimentConfig(path).env(), path));
+  }
+}
+
+}  // namespace
+}  // namespace marla

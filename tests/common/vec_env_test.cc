@@ -1,0 +1,210 @@
+#include "common/vec_env.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numeric>
+#include <vector>
+
+#include "tests/test_util.h"
+
+namespace marla {
+namespace {
+
+using marla::testing::SpecFromText;
+
+double NormalPdf(double x, double mean, double sd) {
+  const double z = (x - mean) / sd;
+  return std::exp(-0.5 * z * z) / (sd * std::sqrt(2.0 * M_PI));
+}
+
+TEST(VecEnvTest, PosteriorMatchesBayesRuleInClosedForm) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 1 messages: NONE anomaly_mean: 0.8 noise_std: 1.3 "
+                                    "prior: [0.1, 0.2, 0.3, 0.4]");
+  VecEnv env(spec, 1, 42);
+  // The closed form, independently: P_j ∝ prior_j * Π_t density of o_t if j were the anomaly.
+  std::vector<double> unnorm = spec.prior;
+  const int script[] = {0, 1, 1, 2, 3, 3, 3, 0, 2, 1, 0, 0, 3, 2, 1};
+  for (int process : script) {
+    std::vector<int32_t> action{process};
+    env.Step(action);
+    const double o = env.last_observation(0);
+    ASSERT_EQ(env.last_sampled(0), process);
+    for (int j = 0; j < 4; ++j) unnorm[j] *= NormalPdf(o, j == process ? 0.8 : 0.0, 1.3);
+    const double z = std::accumulate(unnorm.begin(), unnorm.end(), 0.0);
+    for (int j = 0; j < 4; ++j) EXPECT_NEAR(env.posterior(0, j), unnorm[j] / z, 1e-12) << "process " << j;
+  }
+}
+
+TEST(VecEnvTest, ObservationsFollowTheModel) {
+  // Mean of samples of the anomaly ~ mu, of a normal process ~ 0, both with sd sigma.
+  const EnvSpec spec = SpecFromText("num_processes: 3 num_agents: 1 messages: NONE horizon: 1000000");
+  VecEnv env(spec, 1, 7);
+  const int h = env.anomaly(0);
+  const int other = (h + 1) % 3;
+  double sum_a = 0, sum_n = 0, sq_n = 0;
+  const int n = 20000;
+  for (int t = 0; t < n; ++t) {
+    std::vector<int32_t> a{h};
+    env.Step(a);
+    sum_a += env.last_observation(0);
+    a[0] = other;
+    env.Step(a);
+    sum_n += env.last_observation(0);
+    sq_n += env.last_observation(0) * env.last_observation(0);
+  }
+  const double se = 1.5 / std::sqrt(n);
+  EXPECT_NEAR(sum_a / n, 1.0, 4 * se);
+  EXPECT_NEAR(sum_n / n, 0.0, 4 * se);
+  EXPECT_NEAR(std::sqrt(sq_n / n), 1.5, 0.03);
+}
+
+TEST(VecEnvTest, PosteriorStaysFiniteAndNormalisedOverManySteps) {
+  const EnvSpec spec = SpecFromText("num_processes: 10 num_agents: 2 horizon: 30000");
+  VecEnv env(spec, 2, 3);
+  // Agent 0 always samples process 0, agent 1 always the anomaly: one drives weights towards
+  // underflow, the other towards overflow.
+  for (int t = 0; t < 25000; ++t) {
+    std::vector<int32_t> a{0, env.anomaly(0), 0, env.anomaly(1)};
+    env.Step(a);
+    if (t % 997 != 0 && t != 24999) continue;
+    for (int s = 0; s < 4; ++s) {
+      double sum = 0;
+      for (int i = 0; i < 10; ++i) {
+        const double p = env.posterior(s, i);
+        ASSERT_TRUE(std::isfinite(p)) << "step " << t << " slot " << s;
+        ASSERT_GE(p, 0.0);
+        sum += p;
+      }
+      ASSERT_NEAR(sum, 1.0, 1e-12) << "step " << t;
+    }
+  }
+  EXPECT_EQ(env.samples(1), 25000);
+  for (int e = 0; e < 2; ++e) EXPECT_NEAR(env.posterior(e * 2 + 1, env.anomaly(e)), 1.0, 1e-12);
+}
+
+TEST(VecEnvTest, LastActionMessagesArriveOneStepLater) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 2 messages: LAST_ACTION");
+  VecEnv env(spec, 1, 5);
+  ASSERT_EQ(spec.observation_size(), 4 + 5);
+  std::vector<float> obs(2 * spec.observation_size());
+  env.WriteObservations(obs);
+  for (int i = 4; i < 9; ++i) EXPECT_EQ(obs[i], 0.0f) << "nothing received before the first step";
+  env.Step(std::vector<int32_t>{3, 1});
+  env.WriteObservations(obs);
+  EXPECT_EQ(std::vector<float>(obs.begin() + 4, obs.begin() + 9), (std::vector<float>{0, 1, 0, 0, 0}));
+  EXPECT_EQ(std::vector<float>(obs.begin() + 13, obs.end()), (std::vector<float>{0, 0, 0, 1, 0}));
+  // Agent 1 stops and declares 2; agent 0 keeps receiving that declaration.
+  env.Step(std::vector<int32_t>{0, 4}, std::vector<int32_t>{kRuleDeclaration, 2});
+  for (int t = 0; t < 2; ++t) {
+    env.WriteObservations(obs);
+    EXPECT_EQ(std::vector<float>(obs.begin() + 4, obs.begin() + 9), (std::vector<float>{0, 0, 1, 0, 1}));
+    env.Step(std::vector<int32_t>{0, 0});
+  }
+  // The global state has zeros for the stopped agent.
+  std::vector<float> global(spec.global_state_size());
+  env.WriteGlobalStates(global);
+  for (int i = spec.observation_size(); i < spec.global_state_size(); ++i) EXPECT_EQ(global[i], 0.0f);
+  EXPECT_NEAR(std::accumulate(global.begin(), global.begin() + 4, 0.0f), 1.0f, 1e-6);
+}
+
+TEST(VecEnvTest, NoMessagesMeansPosteriorOnly) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 2 messages: NONE");
+  EXPECT_EQ(spec.observation_size(), 4);
+  EXPECT_EQ(spec.message_bits(), 0);
+  EXPECT_EQ(SpecFromText("num_processes: 10").message_bits(), 5);  // 20 symbols
+}
+
+TEST(VecEnvTest, RewardsAddUpToMinusTheBayesRisk) {
+  const EnvSpec spec = SpecFromText("num_processes: 3 num_agents: 2 sampling_cost: 0.05 terminal_cost: [0, 1, 3]");
+  VecEnv env(spec, 1, 11, /*max_episodes=*/1);
+  double total = 0;
+  // Agent 0 samples 3 times, agent 1 five times, both declare process 0 by explicit choice.
+  for (int t = 0; t < 6; ++t) {
+    std::vector<int32_t> a{t < 3 ? 0 : 3, t < 5 ? 1 : 3};
+    env.Step(a, std::vector<int32_t>{0, 0});
+    total += env.reward(0);
+    if (t < 5) {
+      EXPECT_FALSE(env.done(0));
+    }
+  }
+  ASSERT_TRUE(env.done(0));
+  ASSERT_EQ(env.finished_count(), 1);
+  const auto& f = env.finished(0);
+  EXPECT_EQ(f.total_samples, 8);
+  EXPECT_EQ(f.wrong, f.anomaly == 0 ? 0 : 2);
+  EXPECT_DOUBLE_EQ(f.bayes_risk, 0.05 * 8 + (f.anomaly == 0 ? 0.0 : 3.0));
+  EXPECT_NEAR(total, -f.bayes_risk, 1e-12);
+  EXPECT_FALSE(env.any_live()) << "max_episodes = 1 leaves the slot idle";
+}
+
+TEST(VecEnvTest, HorizonStopsAgentsAndAddsThePenalty) {
+  const EnvSpec spec = SpecFromText("num_processes: 3 num_agents: 2 horizon: 4 horizon_penalty: 10 sampling_cost: 0");
+  VecEnv env(spec, 1, 1, 1);
+  std::vector<uint8_t> legal(2 * spec.num_actions());
+  int steps = 0;
+  while (env.any_live()) {
+    env.WriteLegalActions(legal);
+    if (env.samples(0) == 4) {
+      EXPECT_EQ(legal[0] + legal[1] + legal[2], 0) << "only stop is legal";
+    }
+    env.Step(std::vector<int32_t>{0, 1});
+    ++steps;
+    ASSERT_LE(steps, 5);
+  }
+  ASSERT_EQ(env.finished_count(), 1);
+  EXPECT_EQ(env.finished_samples(0, 0), 4);
+  EXPECT_EQ(env.finished(0).horizon_stopped, 2);
+  EXPECT_DOUBLE_EQ(env.finished(0).terminal_cost, spec.terminal_cost[env.finished(0).wrong] + 20.0);
+}
+
+TEST(VecEnvTest, RejectsIllegalActionsAndDeclarations) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
+                                    "declaration: NOT_MINE");
+  VecEnv env(spec, 1, 1);
+  EXPECT_THROW(env.Step(std::vector<int32_t>{2, 2}), std::invalid_argument);   // agent 0 cannot sample 2
+  EXPECT_THROW(env.Step(std::vector<int32_t>{0, 7}), std::invalid_argument);   // out of range
+  EXPECT_THROW(env.Step(std::vector<int32_t>{0}), std::invalid_argument);      // wrong count
+  EXPECT_THROW(env.Step(std::vector<int32_t>{4, 2}, std::vector<int32_t>{3, 0}), std::invalid_argument);
+  EXPECT_NO_THROW(env.Step(std::vector<int32_t>{4, 4}, std::vector<int32_t>{kNotMine, 3}));
+}
+
+TEST(VecEnvTest, NotMineIsCorrectExactlyWhenTheAnomalyIsElsewhere) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
+                                    "declaration: NOT_MINE");
+  for (int h = 0; h < 4; ++h) {
+    EXPECT_EQ(spec.DeclarationCorrect(0, kNotMine, h), h >= 2);
+    EXPECT_EQ(spec.DeclarationCorrect(1, kNotMine, h), h < 2);
+  }
+}
+
+TEST(VecEnvTest, LearnedDeclarationsMayNameAnyProcess) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
+                                    "declaration: LEARNED");
+  ASSERT_EQ(spec.num_actions(), 8);
+  VecEnv env(spec, 1, 9, 1);
+  env.Step(std::vector<int32_t>{4 + 3, 4 + 0});  // agent 0 names 3 (not its own), agent 1 names 0
+  ASSERT_EQ(env.finished_count(), 1);
+  EXPECT_EQ(env.finished_declaration(0, 0), 3);
+  EXPECT_EQ(env.finished_declaration(0, 1), 0);
+}
+
+TEST(VecEnvTest, EpisodesDependOnlyOnSeedAndIndex) {
+  const EnvSpec spec = SpecFromText("num_processes: 5");
+  VecEnv one(spec, 1, 77), many(spec, 3, 77);
+  // Episode 0 runs in slot 0 of both; the same actions give the same observations.
+  for (int t = 0; t < 50; ++t) {
+    one.Step(std::vector<int32_t>{t % 5, (t + 2) % 5});
+    many.Step(std::vector<int32_t>{t % 5, (t + 2) % 5, 0, 0, 1, 1});
+    ASSERT_EQ(one.last_observation(0), many.last_observation(0));
+    ASSERT_EQ(one.last_observation(1), many.last_observation(1));
+  }
+  VecEnv other_seed(spec, 1, 78);
+  other_seed.Step(std::vector<int32_t>{0, 0});
+  VecEnv again(spec, 1, 77);
+  again.Step(std::vector<int32_t>{0, 0});
+  EXPECT_NE(other_seed.last_observation(0), again.last_observation(0));
+}
+
+}  // namespace
+}  // namespace marla

@@ -1,0 +1,78 @@
+#include "rollout_worker/evaluate.h"
+
+#include <gtest/gtest.h>
+
+#include "cli/eval_command.h"
+#include "rollout_worker/eval_report.h"
+#include "tests/test_util.h"
+
+namespace marla {
+namespace {
+
+using marla::testing::SpecFromText;
+
+EvalSummary EvalRun(const EnvSpec& spec, const std::string& policy, int envs, uint64_t seed) {
+  auto p = MakePolicy(policy, spec, seed);
+  EvalOptions options;
+  options.episodes = 3000;
+  options.seed = seed;
+  options.num_envs = envs;
+  return Evaluate(spec, *p, options);
+}
+
+void ExpectSame(const EvalSummary& a, const EvalSummary& b) {
+  EXPECT_EQ(a.bayes_risk.mean, b.bayes_risk.mean);
+  EXPECT_EQ(a.bayes_risk.ci95, b.bayes_risk.ci95);
+  for (size_t k = 0; k < a.agents.size(); ++k) {
+    EXPECT_EQ(a.agents[k].error_rate.mean, b.agents[k].error_rate.mean);
+    EXPECT_EQ(a.agents[k].avg_samples.mean, b.agents[k].avg_samples.mean);
+  }
+}
+
+TEST(EvaluateTest, SameSeedSameNumbersWhateverTheBatchSize) {
+  const EnvSpec spec = SpecFromText("num_processes: 7");
+  for (const char* policy : {"threshold:0.95", "random:0.9", "fusion:0.95", "pooled:0.95"}) {
+    SCOPED_TRACE(policy);
+    const EvalSummary base = EvalRun(spec, policy, 1, 21);
+    ExpectSame(base, EvalRun(spec, policy, 1, 21));
+    ExpectSame(base, EvalRun(spec, policy, 13, 21));
+    ExpectSame(base, EvalRun(spec, policy, 512, 21));
+    EXPECT_NE(base.bayes_risk.mean, EvalRun(spec, policy, 64, 22).bayes_risk.mean);
+  }
+}
+
+TEST(EvaluateTest, JsonHasTheDocumentedFields) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 layout: OVERLAP declaration: NOT_MINE");
+  const EvalSummary s = EvalRun(spec, "threshold:0.9", 64, 1);
+  const nlohmann::json j = EvalSummaryToJson(s);
+  EXPECT_EQ(j["episodes"], 3000);
+  EXPECT_DOUBLE_EQ(j["bayes_risk"].get<double>(), s.bayes_risk.mean);
+  EXPECT_GT(j["bayes_risk_ci95"].get<double>(), 0);
+  ASSERT_EQ(j["agents"].size(), 2u);
+  for (const char* key : {"error_rate", "error_rate_ci95", "avg_samples", "avg_samples_ci95"}) {
+    EXPECT_TRUE(j["agents"][1].contains(key)) << key;
+  }
+  const std::string table = FormatEvalTable(spec, {s});
+  EXPECT_NE(table.find("none named"), std::string::npos) << "restricted layouts report missed anomalies";
+}
+
+TEST(EvaluateTest, BestOfASweepHasTheLowestRisk) {
+  const EnvSpec spec = SpecFromText("num_processes: 5");
+  std::vector<EvalSummary> rows;
+  for (const auto& p : ExpandSweep("threshold:0.6,0.9,0.999")) rows.push_back(EvalRun(spec, p, 64, 3));
+  const int best = BestByBayesRisk(rows);
+  for (const auto& r : rows) EXPECT_LE(rows[best].bayes_risk.mean, r.bayes_risk.mean);
+  EXPECT_EQ(ExpandSweep("threshold:0.9,0.99,fusion:0.9,0.95"),
+            (std::vector<std::string>{"threshold:0.9", "threshold:0.99", "fusion:0.9", "fusion:0.95"}));
+}
+
+TEST(EvaluateTest, ConfidenceIntervalsCoverTheTruth) {
+  // A proportion: Wilson's half-width is positive even with no successes.
+  EXPECT_GT(ProportionWithCi(0, 1000).ci95, 0.0);
+  EXPECT_NEAR(ProportionWithCi(500, 1000).ci95, 1.96 * std::sqrt(0.25 / 1000), 1e-3);
+  EXPECT_NEAR(MeanWithCi({1, 2, 3, 4}).mean, 2.5, 1e-12);
+  EXPECT_NEAR(MeanWithCi({1, 2, 3, 4}).ci95, 1.959964 * std::sqrt(1.6666666667 / 4), 1e-6);
+}
+
+}  // namespace
+}  // namespace marla
