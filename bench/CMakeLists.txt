@@ -1,1 +1,3 @@
-
+# Benchmarks (Google Benchmark). Speed is measured here, never in unit tests.
+add_executable(env_bench env_bench.cc)
+target_link_libraries(env_bench PRIVATE marla_common benchmark::benchmark marla_warnings)

@@ -37,7 +37,8 @@ struct EvalSummary {
   MeanCi team_error_rate;      // episodes with at least one wrong declaration
   MeanCi horizon_rate;         // episodes where the horizon stopped some agent
   MeanCi anomaly_missed_rate;  // episodes where no agent named the anomaly itself
-  int message_bits = 0;        // bits per message
+  bool centralized = false;    // the policy pooled raw observations (no rate-limited channel)
+  int message_bits = 0;        // bits per message of the env's scheme
   double message_bits_per_episode = 0.0;
   double agent_steps = 0.0;    // total agent-steps (samples + stops) simulated
 };

@@ -48,7 +48,11 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
     out << Pad(Fmt("%.4f ± %.4f", r.team_error_rate.mean, r.team_error_rate.ci95), 20)
         << Pad(Fmt("%.4f%.0s", r.horizon_rate.mean, 0), 9);
     if (restricted) out << Pad(Fmt("%.4f%.0s", r.anomaly_missed_rate.mean, 0), 11);
-    out << Pad(std::to_string(r.message_bits), 9) << Fmt("%.1f%.0s", r.message_bits_per_episode, 0) << "\n";
+    if (r.centralized) {
+      out << Pad("raw", 9) << "(pools raw observations)\n";
+    } else {
+      out << Pad(std::to_string(r.message_bits), 9) << Fmt("%.1f%.0s", r.message_bits_per_episode, 0) << "\n";
+    }
   }
   out << rows.front().episodes << " episodes per policy, common random numbers; ± = 95% CI";
   if (best >= 0) out << "; * = lowest Bayes risk";
@@ -75,6 +79,7 @@ nlohmann::json EvalSummaryToJson(const EvalSummary& r) {
   j["horizon_rate"] = r.horizon_rate.mean;
   j["anomaly_missed_rate"] = r.anomaly_missed_rate.mean;
   j["anomaly_missed_rate_ci95"] = r.anomaly_missed_rate.ci95;
+  j["centralized"] = r.centralized;
   j["message_bits"] = r.message_bits;
   j["message_bits_per_episode"] = r.message_bits_per_episode;
   j["agent_steps"] = r.agent_steps;

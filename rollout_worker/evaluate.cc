@@ -23,7 +23,9 @@ EvalSummary Evaluate(const EnvSpec& spec, TeamPolicy& policy, const EvalOptions&
     }
   }
   if (options.on_progress) options.on_progress(stats.recorded());
-  return stats.Summarize(policy.name());
+  EvalSummary summary = stats.Summarize(policy.name());
+  summary.centralized = !policy.decentralized();
+  return summary;
 }
 
 std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& spec, uint64_t seed) {
