@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cctype>
 #include <fstream>
 #include <string>
 
@@ -113,7 +114,14 @@ INSTANTIATE_TEST_SUITE_P(
                       BadConfig{"messages: MESSAGES_UNSPECIFIED", "messages", "MESSAGES_UNSPECIFIED"},
                       BadConfig{"num_processes: 3 prior: [0.5, 0.5]", "prior", "2 values"},
                       BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
-                      BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"}));
+                      BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"}),
+    [](const ::testing::TestParamInfo<BadConfig>& info) {
+      std::string name = std::to_string(info.index) + "_" + info.param.field;
+      for (char& c : name) {
+        if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
+      }
+      return name;
+    });
 
 TEST(ConfigTest, SyntaxErrorsNameTheLine) {
   try {

@@ -164,6 +164,8 @@ TEST(VecEnvTest, RejectsIllegalActionsAndDeclarations) {
   VecEnv env(spec, 1, 1);
   EXPECT_THROW(env.Step(std::vector<int32_t>{2, 2}), std::invalid_argument);   // agent 0 cannot sample 2
   EXPECT_THROW(env.Step(std::vector<int32_t>{0, 7}), std::invalid_argument);   // out of range
+  EXPECT_EQ(env.samples(0), 0) << "a rejected step changes nothing";
+  EXPECT_EQ(env.steps(0), 0);
   EXPECT_THROW(env.Step(std::vector<int32_t>{0}), std::invalid_argument);      // wrong count
   EXPECT_THROW(env.Step(std::vector<int32_t>{4, 2}, std::vector<int32_t>{3, 0}), std::invalid_argument);
   EXPECT_NO_THROW(env.Step(std::vector<int32_t>{4, 4}, std::vector<int32_t>{kNotMine, 3}));
