@@ -76,6 +76,8 @@ struct BadConfig {
   const char* value;  // must appear in the error
 };
 
+void PrintTo(const BadConfig& bad, std::ostream* out) { *out << "env { " << bad.body << " }"; }
+
 class BadConfigTest : public ::testing::TestWithParam<BadConfig> {};
 
 TEST_P(BadConfigTest, NamesTheFieldAndTheValue) {
@@ -115,8 +117,8 @@ INSTANTIATE_TEST_SUITE_P(
                       BadConfig{"num_processes: 3 prior: [0.5, 0.5]", "prior", "2 values"},
                       BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
                       BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"}),
-    [](const ::testing::TestParamInfo<BadConfig>& info) {
-      std::string name = std::to_string(info.index) + "_" + info.param.field;
+    [](const ::testing::TestParamInfo<BadConfig>& param_info) {
+      std::string name = std::to_string(param_info.index) + "_" + param_info.param.field;
       for (char& c : name) {
         if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
       }
