@@ -24,6 +24,7 @@ target_compile_features(marla_warnings INTERFACE cxx_std_20)
 add_subdirectory(proto)
 add_subdirectory(common)
 add_subdirectory(rollout_worker)
+add_subdirectory(learner)
 add_subdirectory(cli)
 add_subdirectory(bench)
 

@@ -24,7 +24,8 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->required()
       ->check(CLI::ExistingFile);
   cmd->add_option("--policy", o.policy,
-                  "threshold:P | random:P | fusion:P | pooled:P, P in (0,1)")
+                  "threshold:P | random:P | fusion:P | pooled:P, P in (0,1) | checkpoint:PATH (a checkpoint "
+                  "file, or a run directory: its final checkpoint)")
       ->capture_default_str();
   cmd->add_option("--sweep", o.sweep,
                   "Comma-separated policies to compare, e.g. threshold:0.9,0.95,0.99 (a bare number keeps "
@@ -36,6 +37,7 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
   cmd->add_option("--json", o.json_path, "Also write the results as JSON to this file");
+  cmd->add_flag("--greedy", o.greedy, "Learned policies: take the most likely action instead of sampling");
   return cmd;
 }
 
@@ -70,7 +72,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
     spec = MakeEnvSpec(config.env(), o.config_path);
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");
-    for (const auto& p : policies) MakePolicy(p, spec, seed);  // reject bad specs before running
+    for (const auto& p : policies) MakePolicy(p, spec, seed, o.greedy);  // reject bad specs before running
   } catch (const ConfigError& e) {
     std::cerr << "marla eval: " << e.what() << "\n";
     return 2;
@@ -82,7 +84,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
   const bool tty = isatty(STDERR_FILENO);
   std::vector<EvalSummary> rows;
   for (const auto& name : policies) {
-    auto policy = MakePolicy(name, spec, seed);
+    auto policy = MakePolicy(name, spec, seed, o.greedy);
     EvalOptions options;
     options.episodes = o.episodes;
     options.seed = seed;

@@ -19,6 +19,7 @@ struct EvalCommandOptions {
   std::optional<double> sampling_cost;
   int envs = 256;
   std::string json_path;
+  bool greedy = false;
 };
 
 // Registers the subcommand and its flags; `options` must outlive parsing.

@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "cli/eval_command.h"
+#include "cli/train_command.h"
 
 int main(int argc, char** argv) {
   CLI::App app{
@@ -11,6 +12,8 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   marla::EvalCommandOptions eval_options;
   CLI::App* eval = marla::AddEvalCommand(app, eval_options);
+  marla::TrainCommandOptions train_options;
+  CLI::App* train = marla::AddTrainCommand(app, train_options);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -18,6 +21,7 @@ int main(int argc, char** argv) {
   }
   try {
     if (eval->parsed()) return marla::RunEvalCommand(eval_options);
+    if (train->parsed()) return marla::RunTrainCommand(train_options);
   } catch (const std::exception& e) {
     std::cerr << "marla: error: " << e.what() << "\n";
     return 1;

@@ -1,11 +1,14 @@
 # marla_common: the environment, configs, classical policies and evaluation statistics.
 # No LibTorch and no sockets here: everything above builds on it and it builds in seconds.
 add_library(marla_common STATIC
+  actor.cc
+  actor_policy.cc
+  checkpoint_file.cc
   classical_policies.cc
   config.cc
   env_spec.cc
   eval_stats.cc
   vec_env.cc)
 target_include_directories(marla_common PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(marla_common PUBLIC marla_proto PRIVATE marla_warnings)
+target_link_libraries(marla_common PUBLIC marla_proto Eigen3::Eigen PRIVATE marla_warnings)
 target_compile_options(marla_common PRIVATE -O3)

@@ -193,6 +193,70 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   return spec;
 }
 
+namespace {
+
+[[noreturn]] void FailPpo(const std::string& source, const std::string& field, const std::string& value,
+                          const std::string& why) {
+  throw ConfigError(source + ": ppo." + field + " = " + value + ": " + why);
+}
+
+void CheckRange(const std::string& source, const std::string& field, double value, double lo, double hi,
+                bool lo_open = false) {
+  if (!std::isfinite(value) || value < lo || value > hi || (lo_open && value == lo)) {
+    FailPpo(source, field, Show(value),
+            std::string("must be in ") + (lo_open ? "(" : "[") + Show(lo) + ", " + Show(hi) + "]");
+  }
+}
+
+}  // namespace
+
+PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
+  PpoConfig ppo = in;
+  for (auto* hidden : {ppo.mutable_actor_hidden(), ppo.mutable_critic_hidden()}) {
+    if (hidden->empty()) {
+      hidden->Add(64);
+      hidden->Add(64);
+    }
+  }
+  for (int i = 0; i < ppo.actor_hidden_size(); ++i) {
+    if (ppo.actor_hidden(i) < 1 || ppo.actor_hidden(i) > 4096 || ppo.actor_hidden_size() > 8) {
+      FailPpo(source, "actor_hidden[" + Show(i) + "]", Show(ppo.actor_hidden(i)), "need 1..8 layers of 1..4096 units");
+    }
+  }
+  for (int i = 0; i < ppo.critic_hidden_size(); ++i) {
+    if (ppo.critic_hidden(i) < 1 || ppo.critic_hidden(i) > 4096 || ppo.critic_hidden_size() > 8) {
+      FailPpo(source, "critic_hidden[" + Show(i) + "]", Show(ppo.critic_hidden(i)), "need 1..8 layers of 1..4096 units");
+    }
+  }
+  CheckRange(source, "gamma", ppo.gamma(), 0, 1);
+  CheckRange(source, "gae_lambda", ppo.gae_lambda(), 0, 1);
+  CheckRange(source, "clip", ppo.clip(), 0, 10, true);
+  CheckRange(source, "kl_coeff", ppo.kl_coeff(), 0, 1e6);
+  CheckRange(source, "kl_target", ppo.kl_target(), 0, 100, true);
+  CheckRange(source, "kl_band", ppo.kl_band(), 1, 100);
+  CheckRange(source, "kl_increase", ppo.kl_increase(), 1, 100);
+  CheckRange(source, "kl_decrease", ppo.kl_decrease(), 0, 1, true);
+  CheckRange(source, "lr", ppo.lr(), 0, 1, true);
+  for (int i = 0; i < ppo.lr_schedule_size(); ++i) {
+    CheckRange(source, "lr_schedule[" + Show(i) + "].lr", ppo.lr_schedule(i).lr(), 0, 1, true);
+    if (i > 0 && ppo.lr_schedule(i).agent_steps() <= ppo.lr_schedule(i - 1).agent_steps()) {
+      FailPpo(source, "lr_schedule[" + Show(i) + "].agent_steps", Show(ppo.lr_schedule(i).agent_steps()),
+              "must increase along the schedule");
+    }
+  }
+  CheckRange(source, "batch_steps", ppo.batch_steps(), 1, 10'000'000);
+  CheckRange(source, "minibatch", ppo.minibatch(), 1, 10'000'000);
+  CheckRange(source, "epochs", ppo.epochs(), 1, 1000);
+  CheckRange(source, "max_grad_norm", ppo.max_grad_norm(), -1e9, 1e9);
+  CheckRange(source, "value_clip", ppo.value_clip(), -1e9, 1e9);
+  CheckRange(source, "vf_coeff", ppo.vf_coeff(), 0, 1e6);
+  CheckRange(source, "entropy_coeff", ppo.entropy_coeff(), 0, 1e3);
+  CheckRange(source, "num_threads", ppo.num_threads(), 1, 256);
+  CheckRange(source, "rollout_envs", ppo.rollout_envs(), 1, 65536);
+  if (ppo.total_agent_steps() < 1) FailPpo(source, "total_agent_steps", "0", "must be >= 1");
+  return ppo;
+}
+
 std::string ConfigToText(const ExperimentConfig& config) {
   std::string text;
   google::protobuf::TextFormat::PrintToString(config, &text);

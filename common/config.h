@@ -31,6 +31,9 @@ ExperimentConfig ParseExperimentConfig(const std::string& text, const std::strin
 ExperimentConfig LoadExperimentConfig(const std::string& path);
 // Validates an env section and fills in defaults (layout, J, prior). Throws ConfigError.
 EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source = "config");
+// Validates a ppo section and fills in defaults (hidden sizes). Throws ConfigError naming
+// "ppo.<field>" and the value.
+PpoConfig ValidatedPpoConfig(const PpoConfig& ppo, const std::string& source = "config");
 // Text format of a config, for writing the effective config into a run directory.
 std::string ConfigToText(const ExperimentConfig& config);
 

@@ -71,6 +71,12 @@ void VecEnv::Reset() {
   for (int e = 0; e < num_envs_; ++e) StartEpisode(e);
 }
 
+void VecEnv::FillIdleSlots() {
+  for (int e = 0; e < num_envs_; ++e) {
+    if (!live_[e]) StartEpisode(e);
+  }
+}
+
 void VecEnv::StartEpisode(int e) {
   if (live_[e]) --live_count_;
   live_[e] = 0;

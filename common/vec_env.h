@@ -46,6 +46,13 @@ class VecEnv {
 
   // Starts episodes 0 .. E-1 afresh (as at construction).
   void Reset();
+  // Trajectory collection: stop starting new episodes (slots go idle as their episodes end),
+  // or let idle slots start episodes again, numbered on from where the env left off.
+  void set_max_episodes(int64_t max_episodes) { max_episodes_ = max_episodes; }
+  void FillIdleSlots();
+  int64_t next_episode() const { return next_episode_; }
+  // Continue numbering from `episode` (a resumed run); call before FillIdleSlots.
+  void set_next_episode(int64_t episode) { next_episode_ = episode; }
 
   // actions[s] for every agent slot (ignored for inactive agents and idle envs).
   // declarations (optional, may be empty): for a stop action under ARGMAX_POSTERIOR or

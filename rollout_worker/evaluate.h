@@ -24,9 +24,12 @@ struct EvalOptions {
 
 EvalSummary Evaluate(const EnvSpec& spec, TeamPolicy& policy, const EvalOptions& options);
 
-// A policy from its spec string: the classical kinds of MakeClassicalPolicy. Throws
-// PolicySpecError for anything it does not know, listing what it knows.
-std::unique_ptr<TeamPolicy> MakePolicy(const std::string& spec_string, const EnvSpec& spec, uint64_t seed);
+// A policy from its spec string: the classical kinds of MakeClassicalPolicy, or
+// "checkpoint:PATH" (a checkpoint file or a run directory) for a learned actor in decentralized
+// execution, sampling its actions unless `greedy`. Throws PolicySpecError for anything it
+// cannot make, saying why.
+std::unique_ptr<TeamPolicy> MakePolicy(const std::string& spec_string, const EnvSpec& spec, uint64_t seed,
+                                       bool greedy = false);
 
 }  // namespace marla
 

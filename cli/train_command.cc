@@ -1,0 +1,128 @@
+#include "cli/train_command.h"
+
+#include <unistd.h>
+
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <ctime>
+#include <iostream>
+
+#include "cli/eval_command.h"
+#include "cli/trainer.h"
+#include "common/checkpoint_file.h"
+#include "common/config.h"
+#include "rollout_worker/eval_report.h"
+#include "rollout_worker/evaluate.h"
+
+namespace marla {
+namespace {
+
+std::atomic<bool> g_stop{false};
+extern "C" void OnSignal(int) { g_stop.store(true); }
+
+std::string Duration(double secs) {
+  char buf[32];
+  const long s = static_cast<long>(secs);
+  if (s >= 3600) std::snprintf(buf, sizeof buf, "%ldh%02ldm", s / 3600, (s / 60) % 60);
+  else std::snprintf(buf, sizeof buf, "%ldm%02lds", s / 60, s % 60);
+  return buf;
+}
+
+}  // namespace
+
+CLI::App* AddTrainCommand(CLI::App& app, TrainCommandOptions& o) {
+  CLI::App* cmd = app.add_subcommand(
+      "train",
+      "Train MARLA (PPO, shared actor, centralized critic) on a scenario, then evaluate the learned team "
+      "against the classical baselines on the same episodes. Ctrl-C stops cleanly with a final checkpoint.");
+  auto* config = cmd->add_option("--config", o.config_path, "Experiment config (env and optional ppo sections)")
+                     ->check(CLI::ExistingFile);
+  cmd->add_option("--run-dir", o.run_dir, "Run directory (default runs/<config name>-<time>)");
+  auto* resume = cmd->add_option("--resume", o.resume_dir, "Continue the run in this directory from its last checkpoint")
+                     ->check(CLI::ExistingDirectory);
+  config->excludes(resume);
+  cmd->add_option("--steps", o.steps, "Agent-steps to train in total (default: ppo.total_agent_steps)");
+  cmd->add_option("--eval-episodes", o.eval_episodes, "Episodes of the final comparison (0: skip)")
+      ->capture_default_str()
+      ->check(CLI::Range(int64_t{0}, int64_t{10'000'000}));
+  return cmd;
+}
+
+int RunTrainCommand(const TrainCommandOptions& o) {
+  ExperimentConfig config;
+  TrainOptions options;
+  try {
+    if (!o.resume_dir.empty()) {
+      config = ReadCheckpoint(ResolveCheckpointPath(o.resume_dir)).config();
+      options.run_dir = o.resume_dir;
+      options.resume = true;
+    } else if (!o.config_path.empty()) {
+      config = LoadExperimentConfig(o.config_path);
+      MakeEnvSpec(config.env(), o.config_path);
+      ValidatedPpoConfig(config.ppo(), o.config_path);
+      options.run_dir = o.run_dir;
+      if (options.run_dir.empty()) {
+        char stamp[32];
+        const std::time_t now = std::time(nullptr);
+        std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", std::localtime(&now));
+        options.run_dir = "runs/" + (config.name().empty() ? std::string("run") : config.name()) + "-" + stamp;
+      }
+    } else {
+      std::cerr << "marla train: give --config FILE or --resume DIR\n";
+      return 2;
+    }
+  } catch (const ConfigError& e) {
+    std::cerr << "marla train: " << e.what() << "\n";
+    return 2;
+  } catch (const CheckpointError& e) {
+    std::cerr << "marla train: " << e.what() << "\n";
+    return 2;
+  }
+  options.total_steps = o.steps;
+  options.stop = &g_stop;
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  const bool tty = isatty(STDERR_FILENO);
+  double last_print = -1e9;
+  options.on_update = [&](const TrainProgress& p) {
+    if (!tty && p.wall_seconds - last_print < 5.0 && p.agent_steps < p.total_steps) return;
+    last_print = p.wall_seconds;
+    const double eta = p.steps_per_second > 0 ? (p.total_steps - std::min(p.agent_steps, p.total_steps)) / p.steps_per_second : 0;
+    std::fprintf(stderr, "%ssteps %llu/%llu (%.0f%%) | %.0f steps/s | episodes %llu | policy v%llu | workers 1 | "
+                 "Bayes risk %.4f | error %.4f | ETA %s%s",
+                 tty ? "\r\033[K" : "", static_cast<unsigned long long>(p.agent_steps),
+                 static_cast<unsigned long long>(p.total_steps), 100.0 * p.agent_steps / p.total_steps,
+                 p.steps_per_second, static_cast<unsigned long long>(p.episodes),
+                 static_cast<unsigned long long>(p.policy_version), p.bayes_risk_avg, p.error_rate_avg,
+                 Duration(eta).c_str(), tty ? "" : "\n");
+  };
+  std::fprintf(stderr, "marla train: run directory %s\n", options.run_dir.c_str());
+  const TrainReport report = TrainInProcess(config, options);
+  if (tty) std::fprintf(stderr, "\n");
+  std::fprintf(stderr, "marla train: %llu agent-steps, %llu updates in %s%s; final checkpoint %s\n",
+               static_cast<unsigned long long>(report.agent_steps), static_cast<unsigned long long>(report.updates),
+               Duration(report.wall_seconds).c_str(), report.stopped_early ? " (stopped)" : "",
+               report.final_checkpoint.c_str());
+  if (o.eval_episodes > 0 && !report.stopped_early) {
+    const EnvSpec spec = MakeEnvSpec(config.env());
+    std::vector<EvalSummary> rows;
+    std::vector<std::string> policies = {"checkpoint:" + report.final_checkpoint};
+    for (const auto& p : ExpandSweep("threshold:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
+    if (spec.messages == LAST_ACTION) {
+      for (const auto& p : ExpandSweep("fusion:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
+    }
+    for (const auto& p : ExpandSweep("pooled:0.8,0.9,0.95,0.99")) policies.push_back(p);
+    for (const auto& name : policies) {
+      auto policy = MakePolicy(name, spec, config.seed() + 1000);
+      EvalOptions eval;
+      eval.episodes = o.eval_episodes;
+      eval.seed = config.seed() + 1000;  // held-out episodes, not the training streams
+      rows.push_back(Evaluate(spec, *policy, eval));
+    }
+    std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows));
+  }
+  return 0;
+}
+
+}  // namespace marla

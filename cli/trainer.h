@@ -1,0 +1,51 @@
+// TrainInProcess: the MARLA training loop in one process (rollout library + learner library
+// called directly): collect complete episodes with the current actor → one PPO update → a
+// metrics row → a checkpoint now and then. The distributed runtime runs the same loop with the
+// rollouts on worker processes.
+//
+// Run directory: config.textproto (the effective config), metrics.csv (one row per update),
+// checkpoints/ckpt-NNNNNNNN.ckpt (the last few), final.ckpt (at the end or on stop).
+// Resuming continues the counters, the weights, the optimizer and the episode streams exactly.
+#ifndef MARLA_CLI_TRAINER_H_
+#define MARLA_CLI_TRAINER_H_
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+
+#include "marla/config.pb.h"
+
+namespace marla {
+
+struct TrainProgress {
+  uint64_t agent_steps, total_steps, episodes, updates, policy_version;
+  double wall_seconds, steps_per_second;
+  double bayes_risk_avg, error_rate_avg;  // moving averages over recent batches
+};
+
+struct TrainOptions {
+  std::string run_dir;
+  std::optional<uint64_t> total_steps;  // overrides ppo.total_agent_steps
+  bool resume = false;                  // continue from the run directory's last checkpoint
+  int checkpoint_every = 10;            // updates
+  int keep_checkpoints = 3;
+  const std::atomic<bool>* stop = nullptr;  // set by a signal handler: finish cleanly
+  std::function<void(const TrainProgress&)> on_update;
+};
+
+struct TrainReport {
+  uint64_t agent_steps = 0, episodes = 0, updates = 0;
+  double wall_seconds = 0;
+  double final_bayes_risk_avg = 0;
+  std::string final_checkpoint;
+  bool stopped_early = false;
+};
+
+// Throws ConfigError for a bad config, CheckpointError for I/O problems with the run directory.
+TrainReport TrainInProcess(const ExperimentConfig& config, const TrainOptions& options);
+
+}  // namespace marla
+
+#endif  // MARLA_CLI_TRAINER_H_

@@ -1,0 +1,97 @@
+#include "common/actor_policy.h"
+
+#include <cmath>
+
+namespace marla {
+
+void CheckActorFitsSpec(const ActorNetwork& network, const EnvSpec& spec) {
+  if (network.observation_size() != spec.observation_size() || network.num_actions() != spec.num_actions()) {
+    throw WeightsError("actor expects observations of " + std::to_string(network.observation_size()) + " and " +
+                       std::to_string(network.num_actions()) + " actions, but the scenario has " +
+                       std::to_string(spec.observation_size()) + " and " + std::to_string(spec.num_actions()) +
+                       " (" + spec.Describe() + ")");
+  }
+}
+
+ActorPolicy::ActorPolicy(std::shared_ptr<const ActorNetwork> network, const EnvSpec& spec, bool greedy,
+                         uint64_t seed, std::string name)
+    : network_(std::move(network)),
+      spec_(spec),
+      greedy_(greedy),
+      seed_(seed),
+      name_(std::move(name)),
+      obs_size_(spec.observation_size()),
+      num_actions_(spec.num_actions()) {
+  CheckActorFitsSpec(*network_, spec_);
+}
+
+void ActorPolicy::set_network(std::shared_ptr<const ActorNetwork> network) {
+  CheckActorFitsSpec(*network, spec_);
+  network_ = std::move(network);
+}
+
+void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) {
+  const int k_agents = env.num_agents(), m = env.num_processes();
+  const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
+  if (rng_.size() != slots) {
+    rng_.assign(slots, Rng());
+    episode_.assign(env.num_envs(), -1);
+    obs_.resize(slots * obs_size_);
+    legal_.resize(slots * num_actions_);
+    logp_.resize(slots);
+    taken_.resize(slots);
+  }
+  slots_.clear();
+  for (int e = 0; e < env.num_envs(); ++e) {
+    if (!env.live(e)) continue;
+    if (episode_[e] != env.episode_index(e)) {
+      episode_[e] = env.episode_index(e);
+      for (int k = 0; k < k_agents; ++k) {
+        rng_[e * k_agents + k].Seed(DeriveSeed(seed_, static_cast<uint64_t>(episode_[e]), k, 0xAC7));
+      }
+    }
+    for (int k = 0; k < k_agents; ++k) {
+      const int s = e * k_agents + k;
+      if (!env.active(s)) continue;
+      const size_t i = slots_.size();
+      slots_.push_back(s);
+      env.WriteObservation(s, &obs_[i * obs_size_]);
+      uint8_t* legal = &legal_[i * num_actions_];
+      const bool more = env.can_sample_more(s);
+      for (int a = 0; a < m; ++a) legal[a] = more && spec_.can_sample(k, a);
+      for (int a = m; a < num_actions_; ++a) legal[a] = 1;
+    }
+  }
+  const int n = static_cast<int>(slots_.size());
+  if (n == 0) return;
+  network_->Logits(obs_.data(), n, logits_);
+  for (int i = 0; i < n; ++i) {
+    const uint8_t* legal = &legal_[static_cast<size_t>(i) * num_actions_];
+    const float* z = logits_.data() + static_cast<size_t>(i) * num_actions_;
+    double top = -INFINITY;
+    int best = -1;
+    for (int a = 0; a < num_actions_; ++a) {
+      if (legal[a] && z[a] > top) top = z[a], best = a;
+    }
+    double sum = 0.0;
+    for (int a = 0; a < num_actions_; ++a) {
+      if (legal[a]) sum += std::exp(z[a] - top);
+    }
+    int pick = best;
+    if (!greedy_) {
+      double u = rng_[slots_[i]].Uniform() * sum;
+      for (int a = 0; a < num_actions_; ++a) {
+        if (!legal[a]) continue;
+        pick = a;
+        u -= std::exp(z[a] - top);
+        if (u < 0.0) break;
+      }
+    }
+    taken_[i] = pick;
+    logp_[i] = static_cast<float>(z[pick] - top - std::log(sum));
+    actions[slots_[i]] = pick;
+    declarations[slots_[i]] = kRuleDeclaration;
+  }
+}
+
+}  // namespace marla

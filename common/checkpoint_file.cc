@@ -1,0 +1,108 @@
+#include "common/checkpoint_file.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace marla {
+namespace {
+
+[[noreturn]] void FailErrno(const std::string& what, const std::string& path) {
+  throw CheckpointError(what + " " + path + ": " + std::strerror(errno));
+}
+
+}  // namespace
+
+void WriteFileAtomically(const std::string& path, const std::string& bytes) {
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) FailErrno("cannot create", tmp);
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const int saved = errno;
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      errno = saved;
+      FailErrno("cannot write", tmp);
+    }
+    done += static_cast<size_t>(n);
+  }
+  if (::fsync(fd) != 0) {
+    const int saved = errno;
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    errno = saved;
+    FailErrno("cannot fsync", tmp);
+  }
+  ::close(fd);
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int saved = errno;
+    ::unlink(tmp.c_str());
+    errno = saved;
+    FailErrno("cannot rename onto", path);
+  }
+  const std::string dir = std::filesystem::path(path).parent_path().string();
+  const int dfd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::fsync(dfd);
+    ::close(dfd);
+  }
+}
+
+void WriteCheckpoint(const std::string& path, const Checkpoint& checkpoint) {
+  std::string bytes;
+  if (!checkpoint.SerializeToString(&bytes)) throw CheckpointError("cannot serialise checkpoint for " + path);
+  WriteFileAtomically(path, bytes);
+}
+
+Checkpoint ReadCheckpoint(const std::string& path) {
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) throw CheckpointError("cannot read checkpoint " + path + ": " + ec.message());
+  if (size > kMaxCheckpointBytes) throw CheckpointError("checkpoint " + path + " is too large");
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  Checkpoint checkpoint;
+  if (!in || !checkpoint.ParseFromString(bytes.str()) || !checkpoint.has_actor() || !checkpoint.has_config()) {
+    throw CheckpointError("checkpoint " + path + " is corrupt or not a MARLA checkpoint");
+  }
+  if (checkpoint.format_version() != 1) {
+    throw CheckpointError("checkpoint " + path + " has format version " + std::to_string(checkpoint.format_version()) +
+                          ", this build reads 1");
+  }
+  return checkpoint;
+}
+
+std::string ResolveCheckpointPath(const std::string& path) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::is_directory(path, ec)) {
+    if (!fs::exists(path, ec)) throw CheckpointError("no checkpoint at " + path);
+    return path;
+  }
+  const fs::path final_path = fs::path(path) / "final.ckpt";
+  if (fs::exists(final_path, ec)) return final_path.string();
+  std::string newest;
+  const fs::path dir = fs::path(path) / "checkpoints";
+  if (fs::is_directory(dir, ec)) {
+    for (const auto& entry : fs::directory_iterator(dir, ec)) {
+      const std::string name = entry.path().filename().string();
+      if (name.rfind("ckpt-", 0) == 0 && entry.path().extension() == ".ckpt" && entry.path().string() > newest) {
+        newest = entry.path().string();
+      }
+    }
+  }
+  if (newest.empty()) throw CheckpointError("run directory " + path + " has no checkpoint (final.ckpt or checkpoints/)");
+  return newest;
+}
+
+}  // namespace marla

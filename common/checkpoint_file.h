@@ -1,0 +1,31 @@
+// Checkpoint files: written atomically (temp file, fsync, rename, fsync of the directory), so a
+// crash leaves the old file or the new one, never half of one; read with size limits, so a
+// truncated or foreign file is an error, not a crash.
+#ifndef MARLA_COMMON_CHECKPOINT_FILE_H_
+#define MARLA_COMMON_CHECKPOINT_FILE_H_
+
+#include <stdexcept>
+#include <string>
+
+#include "marla/policy.pb.h"
+
+namespace marla {
+
+class CheckpointError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+inline constexpr size_t kMaxCheckpointBytes = size_t{1} << 30;
+
+// Writes `bytes` to `path` atomically; throws CheckpointError naming the path and errno text.
+void WriteFileAtomically(const std::string& path, const std::string& bytes);
+void WriteCheckpoint(const std::string& path, const Checkpoint& checkpoint);
+Checkpoint ReadCheckpoint(const std::string& path);
+// A checkpoint file itself, or in a run directory its final checkpoint (final.ckpt), else its
+// newest periodic one (checkpoints/ckpt-*.ckpt). Throws CheckpointError if there is none.
+std::string ResolveCheckpointPath(const std::string& path);
+
+}  // namespace marla
+
+#endif  // MARLA_COMMON_CHECKPOINT_FILE_H_

@@ -1,0 +1,257 @@
+#include "learner/ppo_learner.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <random>
+#include <sstream>
+
+#include "common/actor.h"
+#include "common/rng.h"
+#include "learner/ppo_loss.h"
+#include "learner/ppo_math.h"
+
+namespace marla {
+namespace {
+
+torch::nn::Sequential MakeMlp(int inputs, const google::protobuf::RepeatedField<int32_t>& hidden, int outputs,
+                              bool orthogonal, double output_gain) {
+  torch::nn::Sequential net;
+  int width = inputs;
+  auto add_linear = [&](int out, double gain) {
+    torch::nn::Linear linear(width, out);
+    if (orthogonal) {
+      torch::NoGradGuard no_grad;
+      torch::nn::init::orthogonal_(linear->weight, gain);
+      linear->bias.zero_();
+    }
+    net->push_back(linear);
+    width = out;
+  };
+  for (int h : hidden) {
+    add_linear(h, std::sqrt(2.0));
+    net->push_back(torch::nn::Tanh());
+  }
+  add_linear(outputs, output_gain);
+  return net;
+}
+
+std::vector<torch::nn::Linear> Linears(const torch::nn::Sequential& net) {
+  std::vector<torch::nn::Linear> out;
+  for (const auto& child : net->children()) {
+    if (auto linear = std::dynamic_pointer_cast<torch::nn::LinearImpl>(child)) out.emplace_back(linear);
+  }
+  return out;
+}
+
+std::string SaveToBytes(const std::function<void(std::ostream&)>& save) {
+  std::ostringstream out;
+  save(out);
+  return out.str();
+}
+
+}  // namespace
+
+struct PpoLearner::Impl {
+  EnvSpec spec;
+  PpoConfig ppo;
+  uint64_t seed;
+  torch::nn::Sequential actor{nullptr}, critic{nullptr};
+  std::unique_ptr<torch::optim::Adam> optimizer;
+  double kl_coeff;
+  uint64_t version = 0;
+
+  std::vector<torch::Tensor> Parameters() const {
+    auto params = actor->parameters();
+    auto critic_params = critic->parameters();
+    params.insert(params.end(), critic_params.begin(), critic_params.end());
+    return params;
+  }
+};
+
+PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) : impl_(std::make_unique<Impl>()) {
+  torch::set_num_threads(ppo.num_threads());
+  impl_->spec = spec;
+  impl_->ppo = ppo;
+  impl_->seed = seed;
+  impl_->kl_coeff = ppo.kl_coeff();
+  torch::manual_seed(DeriveSeed(seed, 0x1EA7) & 0x7FFFFFFFFFFFFFFFull);
+  impl_->actor = MakeMlp(spec.observation_size(), ppo.actor_hidden(), spec.num_actions(), ppo.orthogonal_init(), 0.01);
+  impl_->critic = MakeMlp(spec.global_state_size() + spec.num_agents, ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
+  impl_->optimizer = std::make_unique<torch::optim::Adam>(impl_->Parameters(), torch::optim::AdamOptions(ppo.lr()));
+}
+
+PpoLearner::~PpoLearner() = default;
+
+uint64_t PpoLearner::policy_version() const { return impl_->version; }
+double PpoLearner::kl_coeff() const { return impl_->kl_coeff; }
+
+ActorWeights PpoLearner::ExportActor() const {
+  ActorWeights w;
+  w.set_policy_version(impl_->version);
+  w.set_observation_size(impl_->spec.observation_size());
+  w.set_num_actions(impl_->spec.num_actions());
+  const auto linears = Linears(impl_->actor);
+  for (size_t l = 0; l < linears.size(); ++l) {
+    const auto weight = linears[l]->weight.detach().contiguous();
+    const auto bias = linears[l]->bias.detach().contiguous();
+    *w.add_layer() = MakeDenseLayer(static_cast<int>(weight.size(1)), static_cast<int>(weight.size(0)),
+                                    weight.data_ptr<float>(), bias.data_ptr<float>(),
+                                    l + 1 == linears.size() ? DenseLayer::LINEAR : DenseLayer::TANH);
+  }
+  return w;
+}
+
+std::vector<float> PpoLearner::ActorLogits(const std::vector<float>& observations, int batch) const {
+  torch::NoGradGuard no_grad;
+  auto x = torch::from_blob(const_cast<float*>(observations.data()), {batch, impl_->spec.observation_size()},
+                            torch::kFloat32);
+  auto y = impl_->actor->forward(x).contiguous();
+  return std::vector<float>(y.data_ptr<float>(), y.data_ptr<float>() + y.numel());
+}
+
+UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_steps) {
+  Impl& m = *impl_;
+  const EnvSpec& spec = m.spec;
+  const int64_t n = batch.steps();
+  const int obs_size = spec.observation_size(), state_size = spec.global_state_size(), a_size = spec.num_actions();
+  const int k_agents = spec.num_agents;
+  if (n < 1) throw std::invalid_argument("PpoLearner::Update: empty batch");
+  if (batch.observation_size != obs_size || batch.state_size != state_size || batch.num_actions != a_size ||
+      static_cast<int64_t>(batch.observation.size()) != n * obs_size ||
+      static_cast<int64_t>(batch.state.size()) != n * state_size ||
+      static_cast<int64_t>(batch.legal.size()) != n * a_size || static_cast<int64_t>(batch.agent.size()) != n ||
+      static_cast<int64_t>(batch.log_prob.size()) != n || static_cast<int64_t>(batch.reward.size()) != n ||
+      static_cast<int64_t>(batch.last.size()) != n) {
+    throw std::invalid_argument("PpoLearner::Update: batch shapes do not fit the scenario");
+  }
+  for (int64_t i = 0; i < n; ++i) {
+    if (batch.action[i] < 0 || batch.action[i] >= a_size || !batch.legal[i * a_size + batch.action[i]] ||
+        batch.agent[i] < 0 || batch.agent[i] >= k_agents) {
+      throw std::invalid_argument("PpoLearner::Update: step " + std::to_string(i) + " has an illegal action or agent");
+    }
+  }
+
+  UpdateStats stats;
+  stats.samples = n;
+  stats.lr = ScheduledLr(m.ppo, agent_steps);
+  for (auto& group : m.optimizer->param_groups()) {
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(stats.lr);
+  }
+
+  // Critic input: global state followed by the agent's one-hot index.
+  std::vector<float> critic_in(static_cast<size_t>(n) * (state_size + k_agents), 0.0f);
+  for (int64_t i = 0; i < n; ++i) {
+    float* row = &critic_in[i * (state_size + k_agents)];
+    std::copy_n(&batch.state[i * state_size], state_size, row);
+    row[state_size + batch.agent[i]] = 1.0f;
+  }
+  const auto obs = torch::from_blob(const_cast<float*>(batch.observation.data()), {n, obs_size}, torch::kFloat32);
+  const auto state = torch::from_blob(critic_in.data(), {n, state_size + k_agents}, torch::kFloat32);
+  const auto legal =
+      torch::from_blob(const_cast<uint8_t*>(batch.legal.data()), {n, a_size}, torch::kUInt8).to(torch::kBool);
+  const auto actions =
+      torch::from_blob(const_cast<int32_t*>(batch.action.data()), {n}, torch::kInt32).to(torch::kInt64);
+  const auto behaviour_log_prob = torch::from_blob(const_cast<float*>(batch.log_prob.data()), {n}, torch::kFloat32);
+
+  torch::Tensor old_values, old_logits;
+  {
+    torch::NoGradGuard no_grad;
+    old_values = m.critic->forward(state).squeeze(1).contiguous();
+    old_logits = MaskLogits(m.actor->forward(obs), legal);
+  }
+  std::vector<float> advantages, returns;
+  ComputeGae(batch.reward, std::span<const float>(old_values.data_ptr<float>(), n), batch.last, m.ppo.gamma(),
+             m.ppo.gae_lambda(), advantages, returns);
+  auto adv = torch::from_blob(advantages.data(), {n}, torch::kFloat32).clone();
+  const auto ret = torch::from_blob(returns.data(), {n}, torch::kFloat32).clone();
+  if (m.ppo.normalize_advantages() && n > 1) adv = (adv - adv.mean()) / (adv.std() + 1e-8);
+  {
+    const double var_ret = ret.var().item<double>();
+    stats.explained_variance = var_ret > 0 ? 1.0 - (ret - old_values).var().item<double>() / var_ret : 0.0;
+  }
+
+  std::vector<int64_t> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  std::mt19937_64 shuffle_rng(DeriveSeed(m.seed, 0x5F1E, m.version));
+  const int64_t mb = std::min<int64_t>(m.ppo.minibatch(), n);
+  const auto params = m.Parameters();
+  double kl_sum = 0, policy_sum = 0, value_sum = 0, entropy_sum = 0, clip_sum = 0;
+  int64_t minibatches = 0;
+  for (int epoch = 0; epoch < m.ppo.epochs(); ++epoch) {
+    std::shuffle(order.begin(), order.end(), shuffle_rng);
+    for (int64_t start = 0; start + mb <= n || (start == 0 && n < mb); start += mb) {
+      const int64_t len = std::min(mb, n - start);
+      const auto idx = torch::from_blob(order.data() + start, {len}, torch::kInt64);
+      const auto logits = MaskLogits(m.actor->forward(obs.index_select(0, idx)), legal.index_select(0, idx));
+      const auto adv_mb = adv.index_select(0, idx);
+      const PpoLossTerms terms = ComputePpoLoss(logits, old_logits.index_select(0, idx), actions.index_select(0, idx),
+                                                behaviour_log_prob.index_select(0, idx), adv_mb, m.ppo.clip());
+      const auto values = m.critic->forward(state.index_select(0, idx)).squeeze(1);
+      const auto ret_mb = ret.index_select(0, idx);
+      auto value_loss = (values - ret_mb).pow(2);
+      if (m.ppo.value_clip() > 0) {
+        const auto old_v = old_values.index_select(0, idx);
+        const auto clipped = old_v + torch::clamp(values - old_v, -m.ppo.value_clip(), m.ppo.value_clip());
+        value_loss = torch::max(value_loss, (clipped - ret_mb).pow(2));
+      }
+      const auto value_term = 0.5 * value_loss.mean();
+      const auto loss = terms.surrogate + m.kl_coeff * terms.kl + m.ppo.vf_coeff() * value_term -
+                        m.ppo.entropy_coeff() * terms.entropy;
+      m.optimizer->zero_grad();
+      loss.backward();
+      if (m.ppo.max_grad_norm() > 0) torch::nn::utils::clip_grad_norm_(params, m.ppo.max_grad_norm());
+      m.optimizer->step();
+      {
+        torch::NoGradGuard no_grad;
+        const auto ratio = torch::exp(terms.log_prob - behaviour_log_prob.index_select(0, idx));
+        clip_sum += ((ratio - 1.0).abs() > m.ppo.clip()).to(torch::kFloat32).mean().item<double>();
+      }
+      kl_sum += terms.kl.item<double>();
+      policy_sum += terms.surrogate.item<double>();
+      value_sum += value_term.item<double>();
+      entropy_sum += terms.entropy.item<double>();
+      ++minibatches;
+      if (n < mb) break;
+    }
+  }
+  stats.kl = kl_sum / minibatches;
+  stats.policy_loss = policy_sum / minibatches;
+  stats.value_loss = value_sum / minibatches;
+  stats.entropy = entropy_sum / minibatches;
+  stats.clip_fraction = clip_sum / minibatches;
+  if (!std::isfinite(stats.kl) || !std::isfinite(stats.policy_loss) || !std::isfinite(stats.value_loss)) {
+    throw std::runtime_error("PpoLearner::Update: the loss became non-finite (kl " + std::to_string(stats.kl) +
+                             ", value loss " + std::to_string(stats.value_loss) + ")");
+  }
+  m.kl_coeff = AdaptKlCoeff(m.kl_coeff, stats.kl, m.ppo);
+  stats.kl_coeff = m.kl_coeff;
+  ++m.version;
+  return stats;
+}
+
+void PpoLearner::SaveState(Checkpoint& c) const {
+  c.set_actor_module(SaveToBytes([&](std::ostream& out) { torch::save(impl_->actor, out); }));
+  c.set_critic_module(SaveToBytes([&](std::ostream& out) { torch::save(impl_->critic, out); }));
+  c.set_optimizer(SaveToBytes([&](std::ostream& out) { torch::save(*impl_->optimizer, out); }));
+  c.set_kl_coeff(impl_->kl_coeff);
+  c.set_policy_version(impl_->version);
+  *c.mutable_actor() = ExportActor();
+}
+
+void PpoLearner::LoadState(const Checkpoint& c) {
+  try {
+    std::istringstream actor(c.actor_module()), critic(c.critic_module()), optimizer(c.optimizer());
+    torch::load(impl_->actor, actor);
+    torch::load(impl_->critic, critic);
+    torch::load(*impl_->optimizer, optimizer);
+  } catch (const c10::Error& e) {
+    throw std::runtime_error(std::string("checkpoint does not fit this learner: ") + e.what_without_backtrace());
+  }
+  impl_->kl_coeff = c.kl_coeff();
+  impl_->version = c.policy_version();
+}
+
+}  // namespace marla

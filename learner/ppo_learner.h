@@ -1,0 +1,59 @@
+// PpoLearner: the MARLA learner. One actor shared by all agents (input: the agent's own
+// observation; output: logits over its actions, illegal ones masked) and a separate centralized
+// critic (input: the global state plus the agent's one-hot index), trained with PPO (clipped
+// surrogate + adaptive KL penalty) on GAE advantages. Values are computed here at update time;
+// rollouts carry only behaviour log-probabilities and the policy version.
+//
+// LibTorch stays behind this header (pimpl): including it costs nothing.
+// Not thread-safe. torch::set_num_threads(ppo.num_threads) is called at construction.
+#ifndef MARLA_LEARNER_PPO_LEARNER_H_
+#define MARLA_LEARNER_PPO_LEARNER_H_
+
+#include <memory>
+#include <string>
+
+#include "common/env_spec.h"
+#include "common/trajectory.h"
+#include "marla/config.pb.h"
+#include "marla/policy.pb.h"
+
+namespace marla {
+
+struct UpdateStats {
+  double policy_loss = 0, value_loss = 0, kl = 0, entropy = 0, kl_coeff = 0, lr = 0;
+  double explained_variance = 0, clip_fraction = 0;
+  int64_t samples = 0;
+};
+
+class PpoLearner {
+ public:
+  // `ppo` must come from ValidatedPpoConfig. Weights are initialised from `seed`.
+  PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed);
+  ~PpoLearner();
+  PpoLearner(const PpoLearner&) = delete;
+  PpoLearner& operator=(const PpoLearner&) = delete;
+
+  // One PPO update on a batch of complete trajectories; advances the policy version.
+  // `agent_steps` (the run's counter) selects the learning rate of the schedule.
+  // Throws std::invalid_argument if the batch does not fit the spec.
+  UpdateStats Update(const TrajectoryBatch& batch, uint64_t agent_steps);
+
+  ActorWeights ExportActor() const;
+  uint64_t policy_version() const;
+  double kl_coeff() const;
+
+  // Checkpoint state: modules, optimizer, KL coefficient and policy version.
+  void SaveState(Checkpoint& checkpoint) const;
+  void LoadState(const Checkpoint& checkpoint);
+
+  // For tests: masked actor logits and critic values, computed by LibTorch.
+  std::vector<float> ActorLogits(const std::vector<float>& observations, int batch) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace marla
+
+#endif  // MARLA_LEARNER_PPO_LEARNER_H_

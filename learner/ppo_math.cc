@@ -1,0 +1,39 @@
+#include "learner/ppo_math.h"
+
+#include <stdexcept>
+
+namespace marla {
+
+void ComputeGae(std::span<const float> reward, std::span<const float> value, std::span<const uint8_t> last,
+                double gamma, double lambda, std::vector<float>& advantages, std::vector<float>& returns) {
+  const size_t n = reward.size();
+  if (value.size() != n || last.size() != n) throw std::invalid_argument("ComputeGae: length mismatch");
+  if (n > 0 && !last[n - 1]) throw std::invalid_argument("ComputeGae: the last step must end a trajectory");
+  advantages.assign(n, 0.0f);
+  returns.assign(n, 0.0f);
+  double next_adv = 0.0, next_value = 0.0;
+  for (size_t i = n; i-- > 0;) {
+    if (last[i]) next_adv = 0.0, next_value = 0.0;
+    const double delta = reward[i] + gamma * next_value - value[i];
+    next_adv = delta + gamma * lambda * next_adv;
+    next_value = value[i];
+    advantages[i] = static_cast<float>(next_adv);
+    returns[i] = static_cast<float>(next_adv + value[i]);
+  }
+}
+
+double AdaptKlCoeff(double beta, double kl, const PpoConfig& ppo) {
+  if (kl > ppo.kl_band() * ppo.kl_target()) return beta * ppo.kl_increase();
+  if (kl < ppo.kl_target() / ppo.kl_band()) return beta * ppo.kl_decrease();
+  return beta;
+}
+
+double ScheduledLr(const PpoConfig& ppo, uint64_t agent_steps) {
+  double lr = ppo.lr();
+  for (const auto& point : ppo.lr_schedule()) {
+    if (agent_steps >= point.agent_steps()) lr = point.lr();
+  }
+  return lr;
+}
+
+}  // namespace marla
