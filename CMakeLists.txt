@@ -15,6 +15,8 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(GTest REQUIRED)
 find_package(benchmark REQUIRED)
+# LibTorch: its imported targets are directory-scoped, so found here for learner/ and tests/.
+find_package(Torch REQUIRED)
 
 # Warnings and the standard live on an interface target, not in global flags.
 add_library(marla_warnings INTERFACE)

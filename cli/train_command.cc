@@ -42,7 +42,8 @@ CLI::App* AddTrainCommand(CLI::App& app, TrainCommandOptions& o) {
   auto* resume = cmd->add_option("--resume", o.resume_dir, "Continue the run in this directory from its last checkpoint")
                      ->check(CLI::ExistingDirectory);
   config->excludes(resume);
-  cmd->add_option("--steps", o.steps, "Agent-steps to train in total (default: ppo.total_agent_steps)");
+  cmd->add_option("--steps", o.steps, "Agent-steps to train in total (default: ppo.total_agent_steps)")
+      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 50));
   cmd->add_option("--eval-episodes", o.eval_episodes, "Episodes of the final comparison (0: skip)")
       ->capture_default_str()
       ->check(CLI::Range(int64_t{0}, int64_t{10'000'000}));

@@ -16,3 +16,10 @@ marla_test(common_test
 marla_test(rollout_worker_test
   SOURCES rollout_worker/evaluate_test.cc
   LIBS marla_cli TIMEOUT 120 LABEL unit)
+marla_test(learner_test
+  SOURCES learner/ppo_test.cc
+  LIBS marla_learner marla_rollout marla_torch TIMEOUT 120 LABEL unit)
+marla_test(trainer_test
+  SOURCES learner/trainer_test.cc
+  LIBS marla_cli TIMEOUT 900 LABEL learning)
+target_compile_definitions(trainer_test PRIVATE MARLA_LEARNING_TEST_STEPS=3000000)

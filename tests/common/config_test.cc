@@ -146,7 +146,7 @@ TEST(ConfigTest, MissingFileIsAConfigError) {
 
 TEST(ConfigTest, ShippedConfigsAreValid) {
   for (const char* name : {"independent", "independent-m5", "independent-m7", "overlap", "no-overlap",
-                           "no-overlap-learned", "single-agent", "single-agent-m5", "single-agent-m7"}) {
+                           "no-overlap-learned", "single-agent", "single-agent-m5", "single-agent-m7", "independent-none", "independent-m5-learning"}) {
     const std::string path = std::string(MARLA_SOURCE_DIR) + "/deploy/configs/" + name + ".textproto";
     SCOPED_TRACE(path);
     EXPECT_NO_THROW(MakeEnvSpec(LoadExperimentConfig(path).env(), path));

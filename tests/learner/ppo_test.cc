@@ -1,0 +1,189 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <cstring>
+#include <random>
+
+#include "common/actor.h"
+#include "common/actor_policy.h"
+#include "common/checkpoint_file.h"
+#include "common/config.h"
+#include "learner/ppo_learner.h"
+#include "learner/ppo_loss.h"
+#include "learner/ppo_math.h"
+#include "rollout_worker/collector.h"
+#include "tests/test_util.h"
+
+namespace marla {
+namespace {
+
+using marla::testing::SpecFromText;
+
+TEST(GaeTest, MatchesAHandComputedExample) {
+  // Two trajectories, gamma 0.9, lambda 0.8 (gamma * lambda = 0.72):
+  //   t2: delta = 3 - 0.3 = 2.7;                 A = 2.7
+  //   t1: delta = 2 + 0.9*0.3 - 0.4 = 1.87;      A = 1.87 + 0.72*2.7 = 3.814
+  //   t0: delta = 1 + 0.9*0.4 - 0.5 = 0.86;      A = 0.86 + 0.72*3.814 = 3.60608
+  //   t4: delta = 5 - 0.1 = 4.9;                 A = 4.9
+  //   t3: delta = 4 + 0.9*0.1 - 0.2 = 3.89;      A = 3.89 + 0.72*4.9 = 7.418
+  const std::vector<float> reward{1, 2, 3, 4, 5}, value{0.5f, 0.4f, 0.3f, 0.2f, 0.1f};
+  const std::vector<uint8_t> last{0, 0, 1, 0, 1};
+  std::vector<float> adv, ret;
+  ComputeGae(reward, value, last, 0.9, 0.8, adv, ret);
+  const std::vector<float> expected_adv{3.60608f, 3.814f, 2.7f, 7.418f, 4.9f};
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_NEAR(adv[i], expected_adv[i], 1e-5) << i;
+    EXPECT_NEAR(ret[i], expected_adv[i] + value[i], 1e-5) << i;
+  }
+  EXPECT_THROW(ComputeGae(reward, value, std::vector<uint8_t>{0, 0, 1, 0, 0}, 0.9, 0.8, adv, ret),
+               std::invalid_argument);
+}
+
+TEST(PpoLossTest, MatchesHandComputedNumbers) {
+  // Step 1: new p = [0.5, 0.5], behaviour p(a=0) = 0.25 -> ratio 2, A = +1 -> clipped 1.2.
+  //         old p = [0.25, 0.75]: KL = 0.25 ln(0.5) + 0.75 ln(1.5) = 0.130812.
+  // Step 2: new = old p = [0.75, 0.25], a = 0, ratio 1, A = -2 -> -2; KL 0.
+  // Surrogate = -mean(1.2, -2) = 0.4; KL = 0.065406; entropy = mean(ln 2, 0.562335) = 0.627741.
+  const auto logits = torch::tensor({{0.0f, 0.0f}, {std::log(3.0f), 0.0f}});
+  const auto old_logits = torch::tensor({{std::log(0.25f), std::log(0.75f)}, {std::log(3.0f), 0.0f}});
+  const auto actions = torch::tensor({0, 0}, torch::kInt64);
+  const auto behaviour = torch::tensor({std::log(0.25f), std::log(0.75f)});
+  const auto adv = torch::tensor({1.0f, -2.0f});
+  const PpoLossTerms t = ComputePpoLoss(logits, old_logits, actions, behaviour, adv, 0.2);
+  EXPECT_NEAR(t.surrogate.item<float>(), 0.4f, 1e-5);
+  EXPECT_NEAR(t.kl.item<float>(), 0.065406f, 1e-5);
+  EXPECT_NEAR(t.entropy.item<float>(), 0.627741f, 1e-5);
+  // Negative advantage with a large ratio is not clipped (the pessimistic bound).
+  const PpoLossTerms neg = ComputePpoLoss(logits.slice(0, 0, 1), old_logits.slice(0, 0, 1), actions.slice(0, 0, 1),
+                                          behaviour.slice(0, 0, 1), torch::tensor({-1.0f}), 0.2);
+  EXPECT_NEAR(neg.surrogate.item<float>(), 2.0f, 1e-5);
+}
+
+TEST(PpoLossTest, MaskingGivesIllegalActionsNoProbability) {
+  const auto logits = torch::tensor({{5.0f, 1.0f, 9.0f}});
+  const auto legal = torch::tensor({{1, 1, 0}}, torch::kUInt8).to(torch::kBool);
+  const auto p = torch::softmax(MaskLogits(logits, legal), -1);
+  EXPECT_EQ(p[0][2].item<float>(), 0.0f);
+  EXPECT_NEAR(p[0][0].item<float>() + p[0][1].item<float>(), 1.0f, 1e-6);
+}
+
+TEST(KlCoeffTest, AdaptsInTheRightDirection) {
+  PpoConfig ppo = ValidatedPpoConfig(PpoConfig());  // PPO paper rule: band 1.5, x2, x0.5
+  EXPECT_DOUBLE_EQ(AdaptKlCoeff(0.2, 0.05, ppo), 0.4);
+  EXPECT_DOUBLE_EQ(AdaptKlCoeff(0.2, 0.001, ppo), 0.1);
+  EXPECT_DOUBLE_EQ(AdaptKlCoeff(0.2, 0.01, ppo), 0.2);
+  ppo.set_kl_band(2.0);  // RLlib's rule
+  ppo.set_kl_increase(1.5);
+  EXPECT_DOUBLE_EQ(AdaptKlCoeff(0.2, 0.019, ppo), 0.2);
+  EXPECT_NEAR(AdaptKlCoeff(0.2, 0.021, ppo), 0.3, 1e-12);
+}
+
+TEST(LrScheduleTest, IsPiecewiseConstant) {
+  PpoConfig ppo;
+  auto* a = ppo.add_lr_schedule();
+  a->set_agent_steps(100);
+  a->set_lr(1e-4);
+  auto* b = ppo.add_lr_schedule();
+  b->set_agent_steps(200);
+  b->set_lr(1e-5);
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 0), 1e-3);
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 150), 1e-4);
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 5000), 1e-5);
+  b->set_agent_steps(50);
+  EXPECT_THROW(ValidatedPpoConfig(ppo), ConfigError);
+}
+
+TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
+  for (const char* env : {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED"}) {
+    const EnvSpec spec = SpecFromText(env);
+    PpoConfig config;
+    config.add_actor_hidden(64);
+    config.add_actor_hidden(32);
+    config.set_orthogonal_init(false);  // LibTorch's default init: larger weights, a harder test
+    PpoLearner learner(spec, ValidatedPpoConfig(config), 5);
+    const ActorNetwork eigen = ActorNetwork::FromProto(learner.ExportActor());
+    std::mt19937 rng(3);
+    std::normal_distribution<float> normal(0.0f, 2.0f);
+    const int batch = 257;
+    std::vector<float> obs(static_cast<size_t>(batch) * spec.observation_size());
+    for (float& x : obs) x = normal(rng);
+    const std::vector<float> torch_logits = learner.ActorLogits(obs, batch);
+    ActorNetwork::RowMatrix logits;
+    eigen.Logits(obs.data(), batch, logits);
+    ASSERT_EQ(static_cast<size_t>(logits.size()), torch_logits.size());
+    for (size_t i = 0; i < torch_logits.size(); ++i) ASSERT_NEAR(logits.data()[i], torch_logits[i], 1e-5) << i;
+  }
+}
+
+TEST(ActorTest, UntrainedActorStopsWithTheConfiguredProbability) {
+  for (const char* env : {"num_processes: 10", "num_processes: 6 declaration: LEARNED"}) {
+    const EnvSpec spec = SpecFromText(env);
+    PpoConfig ppo;
+    ppo.set_initial_stop_probability(0.02);
+    PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
+    const int batch = 64;
+    std::vector<float> obs(static_cast<size_t>(batch) * spec.observation_size(), 1.0f / spec.num_processes);
+    const std::vector<float> logits = learner.ActorLogits(obs, batch);
+    const int a = spec.num_actions(), m = spec.num_processes;
+    double sum = 0, stop = 0;
+    for (int i = 0; i < a; ++i) {
+      sum += std::exp(logits[i]);
+      if (i >= m) stop += std::exp(logits[i]);
+    }
+    EXPECT_NEAR(stop / sum, 0.02, 0.005) << env;
+  }
+}
+
+TEST(ActorTest, BadWeightsAreRefused) {
+  const EnvSpec spec = SpecFromText("num_processes: 4");
+  PpoLearner learner(spec, ValidatedPpoConfig(PpoConfig()), 1);
+  const ActorWeights good = learner.ExportActor();
+  EXPECT_NO_THROW(ActorNetwork::FromProto(good));
+  ActorWeights bad = good;
+  bad.mutable_layer(0)->mutable_weight()->pop_back();
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  float nan = std::nanf("");
+  std::memcpy(bad.mutable_layer(1)->mutable_bias()->data(), &nan, sizeof nan);
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.mutable_layer(1)->set_inputs(63);
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.set_num_actions(9);
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.clear_layer();
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  // A network for another scenario does not fit.
+  const ActorNetwork net = ActorNetwork::FromProto(good);
+  EXPECT_THROW(CheckActorFitsSpec(net, SpecFromText("num_processes: 5")), WeightsError);
+}
+
+TEST(CollectorTest, TrajectoriesAreCompleteAndRewardsSumToMinusTheRisk) {
+  const EnvSpec spec = SpecFromText("num_processes: 4 layout: OVERLAP declaration: NOT_MINE sampling_cost: 0.05");
+  PpoLearner learner(spec, ValidatedPpoConfig(PpoConfig()), 2);
+  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
+  RolloutCollector collector(spec, 16, 9);
+  const TrajectoryBatch batch = collector.Collect(actor, 3000);
+  ASSERT_GE(batch.steps(), 3000);
+  ASSERT_EQ(batch.last.back(), 1);
+  double reward_sum = 0;
+  int64_t trajectories = 0;
+  for (int64_t i = 0; i < batch.steps(); ++i) {
+    reward_sum += batch.reward[i];
+    trajectories += batch.last[i];
+    // Masking: every action taken was legal; processes outside the access set never sampled.
+    ASSERT_TRUE(batch.legal[i * batch.num_actions + batch.action[i]]);
+    if (batch.action[i] < 4) {
+      ASSERT_TRUE(spec.can_sample(batch.agent[i], batch.action[i]));
+    }
+  }
+  EXPECT_EQ(trajectories, batch.episodes * spec.num_agents);
+  // Each agent's rewards add up to minus its episode's team risk.
+  EXPECT_NEAR(reward_sum, -spec.num_agents * batch.bayes_risk_sum, 1e-3 * batch.episodes);
+}
+
+}  // namespace
+}  // namespace marla

@@ -1,0 +1,119 @@
+// The training loop: exact resume from a checkpoint, and learning that beats the classical
+// rule without messages (the in-process learning test of the PPO issue).
+#include "cli/trainer.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "common/checkpoint_file.h"
+#include "common/config.h"
+#include "rollout_worker/evaluate.h"
+
+namespace marla {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path TempDir(const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / ("marla-" + name + "-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  return dir;
+}
+
+ExperimentConfig TinyConfig() {
+  return ParseExperimentConfig(R"(
+    seed: 4
+    env { num_processes: 3 sampling_cost: 0.05 }
+    ppo { batch_steps: 300 minibatch: 64 epochs: 2 rollout_envs: 8 }
+  )", "tiny");
+}
+
+TEST(TrainerTest, ResumeContinuesExactly) {
+  const fs::path straight = TempDir("straight"), split = TempDir("split");
+  TrainOptions options;
+  options.checkpoint_every = 1;
+  options.run_dir = straight.string();
+  options.total_steps = 1500;
+  const TrainReport whole = TrainInProcess(TinyConfig(), options);
+
+  options.run_dir = split.string();
+  options.total_steps = 700;
+  TrainInProcess(TinyConfig(), options);
+  options.resume = true;
+  options.total_steps = 1500;
+  const TrainReport resumed = TrainInProcess(TinyConfig(), options);
+
+  EXPECT_EQ(whole.agent_steps, resumed.agent_steps);
+  EXPECT_EQ(whole.updates, resumed.updates);
+  const Checkpoint a = ReadCheckpoint(whole.final_checkpoint), b = ReadCheckpoint(resumed.final_checkpoint);
+  EXPECT_EQ(a.next_episode(), b.next_episode());
+  ASSERT_EQ(a.actor().layer_size(), b.actor().layer_size());
+  for (int l = 0; l < a.actor().layer_size(); ++l) {
+    EXPECT_EQ(a.actor().layer(l).weight(), b.actor().layer(l).weight()) << "layer " << l;
+  }
+  EXPECT_EQ(a.kl_coeff(), b.kl_coeff());
+  // The metrics of the resumed run continue the first part's rows.
+  EXPECT_TRUE(fs::exists(split / "metrics.csv"));
+  EXPECT_TRUE(fs::exists(split / "config.textproto"));
+  fs::remove_all(straight);
+  fs::remove_all(split);
+}
+
+TEST(TrainerTest, CheckpointsAreReadableByEval) {
+  const fs::path dir = TempDir("eval");
+  TrainOptions options;
+  options.run_dir = dir.string();
+  options.total_steps = 300;
+  TrainInProcess(TinyConfig(), options);
+  const EnvSpec spec = MakeEnvSpec(TinyConfig().env());
+  auto policy = MakePolicy("checkpoint:" + dir.string(), spec, 1);
+  EvalOptions eval;
+  eval.episodes = 200;
+  EXPECT_EQ(Evaluate(spec, *policy, eval).episodes, 200);
+  // A checkpoint for another scenario is refused with a reason, not a crash.
+  EXPECT_THROW(MakePolicy("checkpoint:" + dir.string(), MakeEnvSpec(ParseExperimentConfig("env { num_processes: 4 }", "t").env()), 1),
+               PolicySpecError);
+  EXPECT_THROW(MakePolicy("checkpoint:/nonexistent", spec, 1), PolicySpecError);
+  const std::string garbage = (dir / "garbage.ckpt").string();
+  WriteFileAtomically(garbage, "definitely not a checkpoint");
+  EXPECT_THROW(MakePolicy("checkpoint:" + garbage, spec, 1), PolicySpecError);
+  fs::remove_all(dir);
+}
+
+TEST(LearningTest, LearnedTeamBeatsTheBestThresholdTeamWithoutMessages) {
+  // M = 5, K = 2 independent, LAST_ACTION, c = 0.01. Seeded; evaluated on held-out episodes
+  // (seed 77) shared by every policy.
+  const ExperimentConfig config = ParseExperimentConfig(R"(
+    seed: 1
+    env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
+  )", "learning");
+  const fs::path dir = TempDir("learning");
+  TrainOptions options;
+  options.run_dir = dir.string();
+  options.total_steps = MARLA_LEARNING_TEST_STEPS;
+  const TrainReport report = TrainInProcess(config, options);
+
+  const EnvSpec spec = MakeEnvSpec(config.env());
+  EnvSpec no_messages = spec;
+  no_messages.messages = NONE;
+  EvalOptions eval;
+  eval.episodes = 20000;
+  eval.seed = 77;
+  auto learned = MakePolicy("checkpoint:" + report.final_checkpoint, spec, 77);
+  const EvalSummary marla = Evaluate(spec, *learned, eval);
+  double best_threshold = 1e9, best_ci = 0;
+  for (double p : {0.8, 0.85, 0.9, 0.93, 0.95}) {
+    auto threshold = MakePolicy("threshold:" + std::to_string(p), no_messages, 77);
+    const EvalSummary s = Evaluate(no_messages, *threshold, eval);
+    if (s.bayes_risk.mean < best_threshold) best_threshold = s.bayes_risk.mean, best_ci = s.bayes_risk.ci95;
+  }
+  std::printf("MARLA %.4f ± %.4f after %llu agent-steps in %.0f s; best threshold %.4f ± %.4f\n", marla.bayes_risk.mean,
+              marla.bayes_risk.ci95, static_cast<unsigned long long>(report.agent_steps), report.wall_seconds,
+              best_threshold, best_ci);
+  EXPECT_LT(marla.bayes_risk.mean + marla.bayes_risk.ci95, best_threshold);
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace marla
