@@ -1,5 +1,6 @@
 #include "rollout_worker/eval_report.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <sstream>
 
@@ -29,8 +30,10 @@ int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
 std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best) {
   std::ostringstream out;
   const bool restricted = spec.restricted();
+  size_t name_width = 18;  // long names (checkpoint paths) widen the column instead of shifting rows
+  for (const auto& r : rows) name_width = std::max(name_width, r.policy.size() + 2);
   out << "scenario: " << spec.Describe() << "\n";
-  out << Pad("policy", 18) << Pad("Bayes risk", 20);
+  out << Pad("policy", name_width) << Pad("Bayes risk", 20);
   for (int k = 0; k < spec.num_agents; ++k) {
     out << Pad("agent " + std::to_string(k) + " error", 20) << Pad("agent " + std::to_string(k) + " ASS", 17);
   }
@@ -39,7 +42,7 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
   out << Pad("bits/msg", 9) << "bits/episode\n";
   for (size_t i = 0; i < rows.size(); ++i) {
     const EvalSummary& r = rows[i];
-    out << Pad((static_cast<int>(i) == best ? "*" : " ") + r.policy, 18)
+    out << Pad((static_cast<int>(i) == best ? "*" : " ") + r.policy, name_width)
         << Pad(Fmt("%.4f ± %.4f", r.bayes_risk.mean, r.bayes_risk.ci95), 20);
     for (const auto& a : r.agents) {
       out << Pad(Fmt("%.4f ± %.4f", a.error_rate.mean, a.error_rate.ci95), 20)
