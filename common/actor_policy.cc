@@ -18,10 +18,11 @@ ActorPolicy::ActorPolicy(std::shared_ptr<const ActorNetwork> network, const EnvS
     : network_(std::move(network)),
       spec_(spec),
       greedy_(greedy),
-      seed_(seed),
       name_(std::move(name)),
       obs_size_(spec.observation_size()),
-      num_actions_(spec.num_actions()) {
+      num_actions_(spec.num_actions()),
+      streams_(seed, 0xAC7),
+      weights_(spec.num_actions()) {
   CheckActorFitsSpec(*network_, spec_);
 }
 
@@ -31,35 +32,25 @@ void ActorPolicy::set_network(std::shared_ptr<const ActorNetwork> network) {
 }
 
 void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) {
-  const int k_agents = env.num_agents(), m = env.num_processes();
+  const int k_agents = env.num_agents();
   const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
-  if (rng_.size() != slots) {
-    rng_.assign(slots, Rng());
-    episode_.assign(env.num_envs(), -1);
+  if (taken_.size() != slots) {
     obs_.resize(slots * obs_size_);
     legal_.resize(slots * num_actions_);
     logp_.resize(slots);
     taken_.resize(slots);
   }
   slots_.clear();
+  streams_.Sync(env);
   for (int e = 0; e < env.num_envs(); ++e) {
     if (!env.live(e)) continue;
-    if (episode_[e] != env.episode_index(e)) {
-      episode_[e] = env.episode_index(e);
-      for (int k = 0; k < k_agents; ++k) {
-        rng_[e * k_agents + k].Seed(DeriveSeed(seed_, static_cast<uint64_t>(episode_[e]), k, 0xAC7));
-      }
-    }
     for (int k = 0; k < k_agents; ++k) {
       const int s = e * k_agents + k;
       if (!env.active(s)) continue;
       const size_t i = slots_.size();
       slots_.push_back(s);
       env.WriteObservation(s, &obs_[i * obs_size_]);
-      uint8_t* legal = &legal_[i * num_actions_];
-      const bool more = env.can_sample_more(s);
-      for (int a = 0; a < m; ++a) legal[a] = more && spec_.can_sample(k, a);
-      for (int a = m; a < num_actions_; ++a) legal[a] = 1;
+      env.WriteLegalActions(s, &legal_[i * num_actions_]);
     }
   }
   const int n = static_cast<int>(slots_.size());
@@ -74,16 +65,14 @@ void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<i
       if (legal[a] && z[a] > top) top = z[a], best = a;
     }
     double sum = 0.0;
-    for (int a = 0; a < num_actions_; ++a) {
-      if (legal[a]) sum += std::exp(z[a] - top);
-    }
+    for (int a = 0; a < num_actions_; ++a) sum += weights_[a] = legal[a] ? std::exp(z[a] - top) : 0.0;
     int pick = best;
     if (!greedy_) {
-      double u = rng_[slots_[i]].Uniform() * sum;
+      double u = streams_.at(slots_[i]).Uniform() * sum;
       for (int a = 0; a < num_actions_; ++a) {
         if (!legal[a]) continue;
         pick = a;
-        u -= std::exp(z[a] - top);
+        u -= weights_[a];
         if (u < 0.0) break;
       }
     }

@@ -42,15 +42,14 @@ class ActorPolicy : public TeamPolicy {
   std::shared_ptr<const ActorNetwork> network_;
   EnvSpec spec_;
   bool greedy_;
-  uint64_t seed_;
   std::string name_;
   int obs_size_, num_actions_;
   std::vector<int> slots_;
   std::vector<float> obs_, logp_;
   std::vector<uint8_t> legal_;
   std::vector<int32_t> taken_;
-  std::vector<Rng> rng_;
-  std::vector<int64_t> episode_;
+  EpisodeStreams streams_;
+  std::vector<double> weights_;  // unnormalised probabilities of one agent's actions
   ActorNetwork::RowMatrix logits_;
 };
 

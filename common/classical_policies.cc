@@ -8,35 +8,20 @@
 
 namespace marla {
 
-BeliefSummary SummarizeBelief(const EnvSpec& spec, int k, const double* w, double sum) {
-  const int m = spec.num_processes;
-  const uint8_t* access = &spec.access_mask[static_cast<size_t>(k) * m];
-  double top = -1.0, top_access = -1.0, outside = 0.0;
-  int arg_top = 0, arg_access = -1;
-  for (int i = 0; i < m; ++i) {
-    const double wi = w[i];
-    if (wi > top) top = wi, arg_top = i;
-    if (access[i]) {
-      if (wi > top_access) top_access = wi, arg_access = i;
-    } else {
-      outside += wi;
+void EpisodeStreams::Sync(const VecEnv& env) {
+  const int k_agents = env.num_agents();
+  const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
+  if (rng_.size() != slots) {
+    rng_.assign(slots, Rng());
+    episode_.assign(env.num_envs(), -1);
+  }
+  for (int e = 0; e < env.num_envs(); ++e) {
+    if (!env.live(e) || episode_[e] == env.episode_index(e)) continue;
+    episode_[e] = env.episode_index(e);
+    for (int k = 0; k < k_agents; ++k) {
+      rng_[e * k_agents + k].Seed(DeriveSeed(seed_, static_cast<uint64_t>(episode_[e]), k, stream_));
     }
   }
-  BeliefSummary out;
-  out.best_accessible = arg_access;
-  if (spec.declaration == NOT_MINE) {
-    if (outside > top_access) {
-      out.declaration = kNotMine;
-      out.top_probability = outside / sum;
-    } else {
-      out.declaration = arg_access;
-      out.top_probability = top_access / sum;
-    }
-  } else {
-    out.declaration = arg_top;
-    out.top_probability = top / sum;
-  }
-  return out;
 }
 
 namespace {
@@ -84,30 +69,19 @@ class ThresholdPolicy : public TeamPolicy {
 
 class RandomPolicy : public TeamPolicy {
  public:
-  RandomPolicy(std::string name, double p, const EnvSpec& spec, uint64_t seed)
-      : name_(std::move(name)), p_(p), seed_(seed) {}
+  RandomPolicy(std::string name, double p, uint64_t seed) : name_(std::move(name)), p_(p), streams_(seed, 0x5A3D) {}
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
     const int k_agents = env.num_agents();
-    const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
-    if (rng_.size() != slots) {
-      rng_.assign(slots, Rng());
-      episode_.assign(env.num_envs(), -1);
-    }
+    streams_.Sync(env);
     for (int e = 0; e < env.num_envs(); ++e) {
       if (!env.live(e)) continue;
-      if (episode_[e] != env.episode_index(e)) {
-        episode_[e] = env.episode_index(e);
-        for (int k = 0; k < k_agents; ++k) {
-          rng_[e * k_agents + k].Seed(DeriveSeed(seed_, static_cast<uint64_t>(episode_[e]), k, 0x5A3D));
-        }
-      }
       for (int k = 0; k < k_agents; ++k) {
         const int s = e * k_agents + k;
         if (!env.active(s)) continue;
         const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
         const auto& access = env.spec().access[k];
-        const int pick = access[rng_[s].Below(static_cast<uint32_t>(access.size()))];
+        const int pick = access[streams_.at(s).Below(static_cast<uint32_t>(access.size()))];
         Decide(env, s, b, p_, actions, declarations, pick);
       }
     }
@@ -116,9 +90,7 @@ class RandomPolicy : public TeamPolicy {
  private:
   std::string name_;
   double p_;
-  uint64_t seed_;
-  std::vector<Rng> rng_;
-  std::vector<int64_t> episode_;
+  EpisodeStreams streams_;
 };
 
 class FusionPolicy : public TeamPolicy {
@@ -271,7 +243,7 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
     throw PolicySpecError("policy '" + text + "': threshold P = '" + p_text + "' must be a number in (0, 1)");
   }
   if (kind == "threshold") return std::make_unique<ThresholdPolicy>(text, p);
-  if (kind == "random") return std::make_unique<RandomPolicy>(text, p, spec, seed);
+  if (kind == "random") return std::make_unique<RandomPolicy>(text, p, seed);
   if (kind == "fusion") return std::make_unique<FusionPolicy>(text, p, spec);
   return std::make_unique<PooledPolicy>(text, p, spec);
 }

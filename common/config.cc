@@ -218,16 +218,16 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
       hidden->Add(64);
     }
   }
-  for (int i = 0; i < ppo.actor_hidden_size(); ++i) {
-    if (ppo.actor_hidden(i) < 1 || ppo.actor_hidden(i) > 4096 || ppo.actor_hidden_size() > 8) {
-      FailPpo(source, "actor_hidden[" + Show(i) + "]", Show(ppo.actor_hidden(i)), "need 1..8 layers of 1..4096 units");
+  auto check_hidden = [&](const std::string& field, const google::protobuf::RepeatedField<int32_t>& hidden) {
+    if (hidden.size() > 8) FailPpo(source, field, Show(hidden.size()) + " layers", "at most 8 hidden layers");
+    for (int i = 0; i < hidden.size(); ++i) {
+      if (hidden[i] < 1 || hidden[i] > 4096) {
+        FailPpo(source, field + "[" + Show(i) + "]", Show(hidden[i]), "a layer has 1 to 4096 units");
+      }
     }
-  }
-  for (int i = 0; i < ppo.critic_hidden_size(); ++i) {
-    if (ppo.critic_hidden(i) < 1 || ppo.critic_hidden(i) > 4096 || ppo.critic_hidden_size() > 8) {
-      FailPpo(source, "critic_hidden[" + Show(i) + "]", Show(ppo.critic_hidden(i)), "need 1..8 layers of 1..4096 units");
-    }
-  }
+  };
+  check_hidden("actor_hidden", ppo.actor_hidden());
+  check_hidden("critic_hidden", ppo.critic_hidden());
   CheckRange(source, "gamma", ppo.gamma(), 0, 1);
   CheckRange(source, "gae_lambda", ppo.gae_lambda(), 0, 1);
   CheckRange(source, "clip", ppo.clip(), 0, 10, true);

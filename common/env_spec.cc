@@ -63,6 +63,37 @@ std::string EnvSpec::Describe() const {
   return out.str();
 }
 
+BeliefSummary SummarizeBelief(const EnvSpec& spec, int k, const double* w, double sum) {
+  const int m = spec.num_processes;
+  const uint8_t* access = &spec.access_mask[static_cast<size_t>(k) * m];
+  double top = -1.0, top_access = -1.0, outside = 0.0;
+  int arg_top = 0, arg_access = -1;
+  for (int i = 0; i < m; ++i) {
+    const double wi = w[i];
+    if (wi > top) top = wi, arg_top = i;
+    if (access[i]) {
+      if (wi > top_access) top_access = wi, arg_access = i;
+    } else {
+      outside += wi;
+    }
+  }
+  BeliefSummary out;
+  out.best_accessible = arg_access;
+  if (spec.declaration == NOT_MINE) {
+    if (outside > top_access) {
+      out.declaration = kNotMine;
+      out.top_probability = outside / sum;
+    } else {
+      out.declaration = arg_access;
+      out.top_probability = top_access / sum;
+    }
+  } else {
+    out.declaration = arg_top;
+    out.top_probability = top / sum;
+  }
+  return out;
+}
+
 std::vector<std::vector<int>> LayoutAccessSets(Layout layout, int m, int k) {
   std::vector<std::vector<int>> sets(k);
   for (int a = 0; a < k; ++a) {

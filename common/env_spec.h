@@ -59,6 +59,16 @@ struct EnvSpec {
   std::string Describe() const;
 };
 
+// What a belief (unnormalised weights w over the M processes, sum `sum`) says for agent k under
+// the spec's declaration rule. The one place the rule is written: the env's own declarations
+// and the classical policies both use it, so they break ties the same way (lowest id first).
+struct BeliefSummary {
+  double top_probability;  // posterior of the best declarable hypothesis
+  int32_t declaration;     // that hypothesis: a process id, or kNotMine under NOT_MINE
+  int best_accessible;     // accessible process with the largest weight
+};
+BeliefSummary SummarizeBelief(const EnvSpec& spec, int agent, const double* w, double sum);
+
 // Access sets of a preset layout for M processes and K agents (see Layout in config.proto).
 std::vector<std::vector<int>> LayoutAccessSets(Layout layout, int num_processes, int num_agents);
 

@@ -25,7 +25,10 @@
 #include <stdexcept>
 #include <string>
 
+#include <vector>
+
 #include "common/env_spec.h"
+#include "common/rng.h"
 #include "common/vec_env.h"
 
 namespace marla {
@@ -41,6 +44,21 @@ class TeamPolicy {
   virtual bool decentralized() const { return true; }
 };
 
+// Per-agent random streams that restart with every episode, derived from (seed, episode index,
+// agent, stream), so a stochastic policy gives episode n the same draws in any slot and any
+// batch size (common random numbers). Call Sync before using at() in an Act.
+class EpisodeStreams {
+ public:
+  EpisodeStreams(uint64_t seed, uint64_t stream) : seed_(seed), stream_(stream) {}
+  void Sync(const VecEnv& env);
+  Rng& at(int slot) { return rng_[slot]; }
+
+ private:
+  uint64_t seed_, stream_;
+  std::vector<Rng> rng_;
+  std::vector<int64_t> episode_;
+};
+
 class PolicySpecError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
@@ -51,14 +69,6 @@ class PolicySpecError : public std::runtime_error {
 // offending part. Returns nullptr for a kind it does not know (so callers can try others).
 std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& spec_string, const EnvSpec& spec,
                                                 uint64_t seed);
-
-// What a belief (unnormalised weights w over the M processes, sum `sum`) says for agent k.
-struct BeliefSummary {
-  double top_probability;   // posterior of the best declarable hypothesis
-  int32_t declaration;      // that hypothesis (process id or kNotMine)
-  int best_accessible;      // accessible process with the largest weight
-};
-BeliefSummary SummarizeBelief(const EnvSpec& spec, int agent, const double* w, double sum);
 
 }  // namespace marla
 

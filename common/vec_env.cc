@@ -147,21 +147,7 @@ void VecEnv::Sample(int s, int process) {
 }
 
 int32_t VecEnv::RuleDeclaration(int s) const {
-  const double* w = weights(s);
-  const int k = s % k_;
-  if (spec_.declaration == NOT_MINE) {
-    int best = -1;
-    double best_w = -1.0, outside = 0.0;
-    for (int i = 0; i < m_; ++i) {
-      if (spec_.can_sample(k, i)) {
-        if (w[i] > best_w) best_w = w[i], best = i;
-      } else {
-        outside += w[i];
-      }
-    }
-    return outside > best_w ? kNotMine : best;
-  }
-  return static_cast<int32_t>(std::max_element(w, w + m_) - w);
+  return SummarizeBelief(spec_, s % k_, weights(s), weight_sum_[s]).declaration;
 }
 
 double VecEnv::DeclarationProbability(int s, int32_t d) const {
@@ -333,13 +319,14 @@ void VecEnv::WriteGlobalStates(std::span<float> out) const {
 void VecEnv::WriteLegalActions(std::span<uint8_t> out) const {
   const size_t a = spec_.num_actions();
   if (out.size() != a * num_envs_ * k_) throw std::invalid_argument("WriteLegalActions: wrong buffer size");
-  for (int s = 0; s < num_envs_ * k_; ++s) {
-    uint8_t* dst = out.data() + s * a;
-    const int k = s % k_;
-    const bool more = samples_[s] < spec_.horizon;
-    for (int i = 0; i < m_; ++i) dst[i] = more && spec_.can_sample(k, i) ? 1 : 0;
-    for (size_t i = m_; i < a; ++i) dst[i] = 1;
-  }
+  for (int s = 0; s < num_envs_ * k_; ++s) WriteLegalActions(s, out.data() + s * a);
+}
+
+void VecEnv::WriteLegalActions(int s, uint8_t* out) const {
+  const int k = s % k_, a = spec_.num_actions();
+  const bool more = samples_[s] < spec_.horizon;
+  for (int i = 0; i < m_; ++i) out[i] = more && spec_.can_sample(k, i) ? 1 : 0;
+  for (int i = m_; i < a; ++i) out[i] = 1;
 }
 
 }  // namespace marla

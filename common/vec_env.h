@@ -102,8 +102,9 @@ class VecEnv {
   // Writes E global states of global_state_size() floats: each agent's observation, zeros for
   // agents that are no longer active.
   void WriteGlobalStates(std::span<float> out) const;
-  // Legal action mask, num_actions() bytes per agent slot.
+  // Legal action mask, num_actions() bytes per agent slot (all slots, or one).
   void WriteLegalActions(std::span<uint8_t> out) const;
+  void WriteLegalActions(int s, uint8_t* out) const;
 
   // Episodes finished during the last Step().
   struct Finished {

@@ -215,8 +215,7 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
       m.optimizer->step();
       {
         torch::NoGradGuard no_grad;
-        const auto ratio = torch::exp(terms.log_prob - behaviour_log_prob.index_select(0, idx));
-        clip_sum += ((ratio - 1.0).abs() > m.ppo.clip()).to(torch::kFloat32).mean().item<double>();
+        clip_sum += ((terms.ratio - 1.0).abs() > m.ppo.clip()).to(torch::kFloat32).mean().item<double>();
       }
       kl_sum += terms.kl.item<double>();
       policy_sum += terms.surrogate.item<double>();

@@ -13,9 +13,9 @@ PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& ol
   const auto log_p = torch::log_softmax(logits, -1);
   const auto old_log_p = torch::log_softmax(old_logits, -1);
   out.log_prob = log_p.gather(1, actions.unsqueeze(1)).squeeze(1);
-  const auto ratio = torch::exp(out.log_prob - behaviour_log_prob);
-  const auto unclipped = ratio * advantages;
-  const auto clipped = torch::clamp(ratio, 1.0 - clip, 1.0 + clip) * advantages;
+  out.ratio = torch::exp(out.log_prob - behaviour_log_prob);
+  const auto unclipped = out.ratio * advantages;
+  const auto clipped = torch::clamp(out.ratio, 1.0 - clip, 1.0 + clip) * advantages;
   out.surrogate = -torch::min(unclipped, clipped).mean();
   const auto p_old = torch::exp(old_log_p);
   out.kl = (p_old * (old_log_p - log_p)).sum(-1).mean();

@@ -14,6 +14,7 @@ struct PpoLossTerms {
   torch::Tensor kl;         // mean KL(old || new) over the legal actions
   torch::Tensor entropy;    // mean entropy of the new policy
   torch::Tensor log_prob;   // new log-probability of the taken actions
+  torch::Tensor ratio;      // new / behaviour probability of the taken actions
 };
 
 // logits / old_logits: masked [n, A]; actions [n] int64; behaviour_log_prob, advantages [n].

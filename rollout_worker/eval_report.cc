@@ -29,6 +29,7 @@ int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
 
 std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best) {
   std::ostringstream out;
+  if (rows.empty()) return "no policies evaluated\n";
   const bool restricted = spec.restricted();
   size_t name_width = 18;  // long names (checkpoint paths) widen the column instead of shifting rows
   for (const auto& r : rows) name_width = std::max(name_width, r.policy.size() + 2);

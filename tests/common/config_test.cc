@@ -140,6 +140,30 @@ TEST(ConfigTest, SyntaxErrorsNameTheLine) {
   EXPECT_THROW(ParseExperimentConfig(std::string("\0\xff\x01garbage", 10), "t"), ConfigError);
 }
 
+TEST(ConfigTest, BadPpoSectionsNameTheFieldAndTheValue) {
+  const std::pair<const char*, const char*> cases[] = {
+      {"gamma: 1.5", "ppo.gamma = 1.5"},
+      {"clip: 0", "ppo.clip = 0"},
+      {"minibatch: 0", "ppo.minibatch = 0"},
+      {"actor_hidden: [64, 0]", "ppo.actor_hidden[1] = 0"},
+      {"critic_hidden: [8, 8, 8, 8, 8, 8, 8, 8, 8]", "ppo.critic_hidden = 9 layers"},
+      {"kl_decrease: 2", "ppo.kl_decrease = 2"},
+      {"lr_schedule { agent_steps: 10 lr: 1e-4 } lr_schedule { agent_steps: 5 lr: 1e-5 }",
+       "ppo.lr_schedule[1].agent_steps = 5"},
+  };
+  for (const auto& [body, expected] : cases) {
+    try {
+      ValidatedPpoConfig(ParseExperimentConfig(std::string("ppo { ") + body + " }", "t").ppo(), "t");
+      ADD_FAILURE() << "accepted: " << body;
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(expected), std::string::npos) << e.what();
+    }
+  }
+  const PpoConfig defaults = ValidatedPpoConfig(PpoConfig());
+  EXPECT_EQ(defaults.actor_hidden_size(), 2);
+  EXPECT_EQ(defaults.critic_hidden(1), 64);
+}
+
 TEST(ConfigTest, MissingFileIsAConfigError) {
   EXPECT_THROW(LoadExperimentConfig("/nonexistent/marla.textproto"), ConfigError);
 }

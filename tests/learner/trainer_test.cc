@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
@@ -53,8 +55,25 @@ TEST(TrainerTest, ResumeContinuesExactly) {
     EXPECT_EQ(a.actor().layer(l).weight(), b.actor().layer(l).weight()) << "layer " << l;
   }
   EXPECT_EQ(a.kl_coeff(), b.kl_coeff());
-  // The metrics of the resumed run continue the first part's rows.
-  EXPECT_TRUE(fs::exists(split / "metrics.csv"));
+  // The resumed run's metrics continue the first part's rows: the same rows as the straight
+  // run, but for the wall-clock column.
+  auto rows = [](const fs::path& dir) {
+    std::ifstream in(dir / "metrics.csv");
+    std::vector<std::string> out;
+    for (std::string line; std::getline(in, line);) {
+      std::vector<std::string> cells;
+      std::stringstream ss(line);
+      for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
+      if (cells.size() > 3) cells.erase(cells.begin() + 3);  // wall_seconds
+      std::string joined;
+      for (const auto& c : cells) joined += c + ",";
+      out.push_back(joined);
+    }
+    return out;
+  };
+  const auto whole_rows = rows(straight), split_rows = rows(split);
+  EXPECT_EQ(whole_rows.size(), whole.updates + 1);
+  EXPECT_EQ(whole_rows, split_rows);
   EXPECT_TRUE(fs::exists(split / "config.textproto"));
   fs::remove_all(straight);
   fs::remove_all(split);

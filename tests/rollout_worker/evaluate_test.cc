@@ -66,7 +66,7 @@ TEST(EvaluateTest, BestOfASweepHasTheLowestRisk) {
             (std::vector<std::string>{"threshold:0.9", "threshold:0.99", "fusion:0.9", "fusion:0.95"}));
 }
 
-TEST(EvaluateTest, ConfidenceIntervalsCoverTheTruth) {
+TEST(EvaluateTest, ConfidenceIntervalFormulas) {
   // A proportion: Wilson's half-width is positive even with no successes.
   EXPECT_GT(ProportionWithCi(0, 1000).ci95, 0.0);
   EXPECT_NEAR(ProportionWithCi(500, 1000).ci95, 1.96 * std::sqrt(0.25 / 1000), 1e-3);
