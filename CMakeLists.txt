@@ -1,5 +1,8 @@
 cmake_minimum_required(VERSION 3.25)
 project(marla LANGUAGES CXX VERSION 0.1.0)
+# Every executable (marla, marla-learner, marla-worker, benchmarks, tests) lands in build/bin,
+# so `marla train --workers N` finds its siblings next to itself.
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -15,6 +18,9 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(GTest REQUIRED)
 find_package(benchmark REQUIRED)
+find_package(PkgConfig REQUIRED)
+# libzmq ships only a pkg-config file on Debian; cppzmq (zmq.hpp) is header-only on top of it.
+pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 # LibTorch: its imported targets are directory-scoped, so found here for learner/ and tests/.
 find_package(Torch REQUIRED)
 

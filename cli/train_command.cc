@@ -5,13 +5,13 @@
 #include <atomic>
 #include <csignal>
 #include <cstdio>
-#include <ctime>
 #include <iostream>
 
 #include "cli/eval_command.h"
 #include "cli/trainer.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "learner/run_directory.h"
 #include "rollout_worker/eval_report.h"
 #include "rollout_worker/evaluate.h"
 
@@ -20,14 +20,6 @@ namespace {
 
 std::atomic<bool> g_stop{false};
 extern "C" void OnSignal(int) { g_stop.store(true); }
-
-std::string Duration(double secs) {
-  char buf[32];
-  const long s = static_cast<long>(secs);
-  if (s >= 3600) std::snprintf(buf, sizeof buf, "%ldh%02ldm", s / 3600, (s / 60) % 60);
-  else std::snprintf(buf, sizeof buf, "%ldm%02lds", s / 60, s % 60);
-  return buf;
-}
 
 }  // namespace
 
@@ -63,12 +55,7 @@ int RunTrainCommand(const TrainCommandOptions& o) {
       MakeEnvSpec(config.env(), o.config_path);
       ValidatedPpoConfig(config.ppo(), o.config_path);
       options.run_dir = o.run_dir;
-      if (options.run_dir.empty()) {
-        char stamp[32];
-        const std::time_t now = std::time(nullptr);
-        std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", std::localtime(&now));
-        options.run_dir = "runs/" + (config.name().empty() ? std::string("run") : config.name()) + "-" + stamp;
-      }
+      if (options.run_dir.empty()) options.run_dir = DefaultRunDir(config);
     } else {
       std::cerr << "marla train: give --config FILE or --resume DIR\n";
       return 2;
@@ -84,26 +71,14 @@ int RunTrainCommand(const TrainCommandOptions& o) {
   options.stop = &g_stop;
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
-  const bool tty = isatty(STDERR_FILENO);
-  double last_print = -1e9;
-  options.on_update = [&](const TrainProgress& p) {
-    if (!tty && p.wall_seconds - last_print < 5.0 && p.agent_steps < p.total_steps) return;
-    last_print = p.wall_seconds;
-    const double eta = p.steps_per_second > 0 ? (p.total_steps - std::min(p.agent_steps, p.total_steps)) / p.steps_per_second : 0;
-    std::fprintf(stderr, "%ssteps %llu/%llu (%.0f%%) | %.0f steps/s | episodes %llu | policy v%llu | workers 1 | "
-                 "Bayes risk %.4f | error %.4f | ETA %s%s",
-                 tty ? "\r\033[K" : "", static_cast<unsigned long long>(p.agent_steps),
-                 static_cast<unsigned long long>(p.total_steps), 100.0 * p.agent_steps / p.total_steps,
-                 p.steps_per_second, static_cast<unsigned long long>(p.episodes),
-                 static_cast<unsigned long long>(p.policy_version), p.bayes_risk_avg, p.error_rate_avg,
-                 Duration(eta).c_str(), tty ? "" : "\n");
-  };
+  ProgressLine progress(stderr, isatty(STDERR_FILENO));
+  options.on_update = [&](const TrainProgress& p) { progress.Update(p); };
   std::fprintf(stderr, "marla train: run directory %s\n", options.run_dir.c_str());
   const TrainReport report = TrainInProcess(config, options);
-  if (tty) std::fprintf(stderr, "\n");
+  progress.Finish();
   std::fprintf(stderr, "marla train: %llu agent-steps, %llu updates in %s%s; final checkpoint %s\n",
                static_cast<unsigned long long>(report.agent_steps), static_cast<unsigned long long>(report.updates),
-               Duration(report.wall_seconds).c_str(), report.stopped_early ? " (stopped)" : "",
+               FormatDuration(report.wall_seconds).c_str(), report.stopped_early ? " (stopped)" : "",
                report.final_checkpoint.c_str());
   if (o.eval_episodes > 0 && !report.stopped_early) {
     const EnvSpec spec = MakeEnvSpec(config.env());

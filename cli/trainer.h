@@ -15,15 +15,10 @@
 #include <optional>
 #include <string>
 
+#include "common/progress.h"
 #include "marla/config.pb.h"
 
 namespace marla {
-
-struct TrainProgress {
-  uint64_t agent_steps, total_steps, episodes, updates, policy_version;
-  double wall_seconds, steps_per_second;
-  double bayes_risk_avg, error_rate_avg;  // moving averages over recent batches
-};
 
 struct TrainOptions {
   std::string run_dir;

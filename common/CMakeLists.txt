@@ -1,5 +1,6 @@
 # marla_common: the environment, configs, classical policies and evaluation statistics.
-# No LibTorch and no sockets here: everything above builds on it and it builds in seconds.
+# Also the wire format and socket settings both ends share (wire.h). No LibTorch here:
+# everything above builds on it and it builds in seconds.
 add_library(marla_common STATIC
   actor.cc
   actor_policy.cc
@@ -8,7 +9,9 @@ add_library(marla_common STATIC
   config.cc
   env_spec.cc
   eval_stats.cc
-  vec_env.cc)
+  progress.cc
+  vec_env.cc
+  wire.cc)
 target_include_directories(marla_common PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(marla_common PUBLIC marla_proto Eigen3::Eigen PRIVATE marla_warnings)
+target_link_libraries(marla_common PUBLIC marla_proto Eigen3::Eigen PkgConfig::ZMQ PRIVATE marla_warnings)
 target_compile_options(marla_common PRIVATE -O3)

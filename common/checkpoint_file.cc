@@ -7,6 +7,8 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <optional>
+#include <vector>
 #include <sstream>
 
 namespace marla {
@@ -103,6 +105,32 @@ std::string ResolveCheckpointPath(const std::string& path) {
   }
   if (newest.empty()) throw CheckpointError("run directory " + path + " has no checkpoint (final.ckpt or checkpoints/)");
   return newest;
+}
+
+Checkpoint ReadLatestCheckpoint(const std::string& run_dir, std::string* path_out, std::string* skipped) {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> candidates{fs::path(run_dir) / "final.ckpt"};
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(fs::path(run_dir) / "checkpoints", ec)) {
+    if (entry.path().filename().string().rfind("ckpt-", 0) == 0 && entry.path().extension() == ".ckpt") {
+      candidates.push_back(entry.path());
+    }
+  }
+  std::optional<Checkpoint> best;
+  for (const auto& candidate : candidates) {
+    if (!fs::exists(candidate, ec)) continue;
+    try {
+      Checkpoint checkpoint = ReadCheckpoint(candidate.string());
+      if (!best || checkpoint.updates() > best->updates()) {
+        best = std::move(checkpoint);
+        if (path_out) *path_out = candidate.string();
+      }
+    } catch (const CheckpointError& e) {
+      if (skipped) *skipped += std::string(skipped->empty() ? "" : "; ") + e.what();
+    }
+  }
+  if (!best) throw CheckpointError("run directory " + run_dir + " has no readable checkpoint (final.ckpt or checkpoints/)");
+  return *std::move(best);
 }
 
 }  // namespace marla

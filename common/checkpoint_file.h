@@ -25,6 +25,11 @@ Checkpoint ReadCheckpoint(const std::string& path);
 // A checkpoint file itself, or in a run directory its final checkpoint (final.ckpt), else its
 // newest periodic one (checkpoints/ckpt-*.ckpt). Throws CheckpointError if there is none.
 std::string ResolveCheckpointPath(const std::string& path);
+// For resuming: of final.ckpt and checkpoints/ckpt-*.ckpt, the readable one with the most
+// updates (a crash may leave a final.ckpt older than the periodic ones). Unreadable files are
+// skipped and described in `skipped`. Throws CheckpointError if none is readable.
+Checkpoint ReadLatestCheckpoint(const std::string& run_dir, std::string* path = nullptr,
+                                std::string* skipped = nullptr);
 
 }  // namespace marla
 

@@ -258,6 +258,28 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   return ppo;
 }
 
+RuntimeConfig ValidatedRuntimeConfig(const RuntimeConfig& runtime, const std::string& source) {
+  auto check = [&](const char* field, int64_t value, int64_t lo, int64_t hi) {
+    if (value < lo || value > hi) {
+      throw ConfigError(source + ": runtime." + field + " = " + std::to_string(value) + ": must be in [" +
+                        std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    }
+  };
+  check("max_policy_lag", runtime.max_policy_lag(), 0, 1000);
+  check("grant_steps", runtime.grant_steps(), 0, 10'000'000);
+  check("worker_timeout_ms", runtime.worker_timeout_ms(), 100, 3'600'000);
+  check("straggler_ms", runtime.straggler_ms(), 1, 3'600'000);
+  check("heartbeat_ms", runtime.heartbeat_ms(), 10, 60'000);
+  if (runtime.heartbeat_ms() * 2 > runtime.worker_timeout_ms()) {
+    throw ConfigError(source + ": runtime.heartbeat_ms = " + std::to_string(runtime.heartbeat_ms()) +
+                      ": must be at most half of runtime.worker_timeout_ms (" +
+                      std::to_string(runtime.worker_timeout_ms()) + ")");
+  }
+  check("checkpoint_every", runtime.checkpoint_every(), 1, 1'000'000);
+  check("keep_checkpoints", runtime.keep_checkpoints(), 1, 1000);
+  return runtime;
+}
+
 std::string ConfigToText(const ExperimentConfig& config) {
   std::string text;
   google::protobuf::TextFormat::PrintToString(config, &text);

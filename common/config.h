@@ -34,6 +34,9 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source = "config");
 // Validates a ppo section and fills in defaults (hidden sizes). Throws ConfigError naming
 // "ppo.<field>" and the value.
 PpoConfig ValidatedPpoConfig(const PpoConfig& ppo, const std::string& source = "config");
+// Validates a runtime section (the distributed learner's settings). Throws ConfigError naming
+// "runtime.<field>" and the value.
+RuntimeConfig ValidatedRuntimeConfig(const RuntimeConfig& runtime, const std::string& source = "config");
 // Text format of a config, for writing the effective config into a run directory.
 std::string ConfigToText(const ExperimentConfig& config);
 

@@ -35,6 +35,28 @@ struct TrajectoryBatch {
   double samples_sum = 0.0;   // samples, summed over agents and episodes
 
   int64_t steps() const { return static_cast<int64_t>(action.size()); }
+
+  // Appends `other` (same shapes); policy_version becomes the older of the two.
+  void Append(const TrajectoryBatch& other) {
+    if (action.empty()) {
+      *this = other;
+      return;
+    }
+    auto cat = [](auto& into, const auto& from) { into.insert(into.end(), from.begin(), from.end()); };
+    cat(observation, other.observation);
+    cat(state, other.state);
+    cat(legal, other.legal);
+    cat(action, other.action);
+    cat(agent, other.agent);
+    cat(log_prob, other.log_prob);
+    cat(reward, other.reward);
+    cat(last, other.last);
+    if (other.policy_version < policy_version) policy_version = other.policy_version;
+    episodes += other.episodes;
+    bayes_risk_sum += other.bayes_risk_sum;
+    wrong_sum += other.wrong_sum;
+    samples_sum += other.samples_sum;
+  }
 };
 
 }  // namespace marla

@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODES="${1:-100000}"
-MARLA=build/cli/marla
+MARLA=build/bin/marla
 [ -x "$MARLA" ] || { echo "build first: deploy/setup.sh" >&2; exit 2; }
 out=docs/baselines.md
 tmp="$out.tmp"

@@ -1,10 +1,15 @@
-# marla_learner: PPO in LibTorch. LibTorch is a PRIVATE dependency and never appears in a
-# public header, so only the .cc files here pay its ~20 s compile time.
+# marla_learner: PPO in LibTorch and the learner process of the distributed runtime. LibTorch
+# is a PRIVATE dependency and never appears in a public header, so only the .cc files here
+# pay its ~20 s compile time.
 
-add_library(marla_learner STATIC ppo_learner.cc ppo_loss.cc ppo_math.cc)
-target_link_libraries(marla_learner PUBLIC marla_common PRIVATE ${TORCH_LIBRARIES} marla_warnings)
+add_library(marla_learner STATIC ppo_learner.cc ppo_loss.cc ppo_math.cc run_directory.cc learner_server.cc)
+target_link_libraries(marla_learner PUBLIC marla_common PRIVATE ${TORCH_LIBRARIES} spdlog::spdlog
+                      nlohmann_json::nlohmann_json marla_warnings)
 target_include_directories(marla_learner SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
 # Tests of the loss terms include ppo_loss.h and need torch too.
 add_library(marla_torch INTERFACE)
 target_link_libraries(marla_torch INTERFACE ${TORCH_LIBRARIES})
 target_include_directories(marla_torch SYSTEM INTERFACE ${TORCH_INCLUDE_DIRS})
+
+add_executable(marla-learner learner_main.cc)
+target_link_libraries(marla-learner PRIVATE marla_learner CLI11::CLI11 spdlog::spdlog marla_warnings)

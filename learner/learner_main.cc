@@ -1,0 +1,90 @@
+// marla-learner: the learner process of the distributed runtime. Thin main over RunLearner.
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <atomic>
+#include <csignal>
+#include <filesystem>
+#include <iostream>
+#include <spdlog/spdlog.h>
+#include <zmq.hpp>
+
+#include "common/checkpoint_file.h"
+#include "common/config.h"
+#include "learner/learner_server.h"
+#include "learner/run_directory.h"
+
+namespace {
+std::atomic<bool> g_stop{false};
+extern "C" void OnSignal(int) { g_stop.store(true); }
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "marla-learner: the MARLA learner. Workers (marla-worker --learner ENDPOINT) join at any time, get the "
+      "config and the current weights, and stream episodes; the learner trains with PPO and sends new weights "
+      "back. Writes the run directory (config, metrics.csv, checkpoints, ingest.json with the message counters). "
+      "SIGINT/SIGTERM: final checkpoint, workers told to stop, exit 0."};
+  std::string config_path, resume_dir, run_dir, bind = "tcp://*:5555";
+  std::optional<uint64_t> steps;
+  auto* config_opt = app.add_option("--config", config_path, "Experiment config (env, ppo, runtime sections)")
+                         ->check(CLI::ExistingFile);
+  auto* resume_opt = app.add_option("--resume", resume_dir, "Continue the run in this directory from its latest checkpoint")
+                         ->check(CLI::ExistingDirectory);
+  config_opt->excludes(resume_opt);
+  app.add_option("--bind", bind, "Endpoint to listen on (tcp://*:PORT; port 0 picks a free one)")->capture_default_str();
+  app.add_option("--run-dir", run_dir, "Run directory (default runs/<config name>-<time>)");
+  app.add_option("--steps", steps, "Agent-steps to train in total (default: ppo.total_agent_steps)")
+      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 50));
+  CLI11_PARSE(app, argc, argv);
+
+  marla::ExperimentConfig config;
+  marla::LearnerOptions options;
+  try {
+    if (!resume_dir.empty()) {
+      config = marla::ReadLatestCheckpoint(resume_dir).config();
+      options.run_dir = resume_dir;
+      options.resume = true;
+    } else if (!config_path.empty()) {
+      config = marla::LoadExperimentConfig(config_path);
+      marla::MakeEnvSpec(config.env(), config_path);
+      marla::ValidatedPpoConfig(config.ppo(), config_path);
+      marla::ValidatedRuntimeConfig(config.runtime(), config_path);
+      options.run_dir = run_dir.empty() ? marla::DefaultRunDir(config) : run_dir;
+    } else {
+      std::cerr << "marla-learner: give --config FILE or --resume DIR (see --help)\n";
+      return 2;
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "marla-learner: " << e.what() << "\n";
+    return 2;
+  }
+  options.bind = bind;
+  options.total_steps = steps;
+  options.stop = &g_stop;
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  std::signal(SIGPIPE, SIG_IGN);
+  marla::ProgressLine progress(stderr, isatty(STDERR_FILENO));
+  options.on_update = [&](const marla::TrainProgress& p) { progress.Update(p); };
+  options.on_bound = [&](const std::string& endpoint) {
+    // For scripts and `marla train`: the resolved endpoint, written atomically.
+    marla::WriteFileAtomically((std::filesystem::path(options.run_dir) / "endpoint").string(), endpoint + "\n");
+  };
+  try {
+    const marla::LearnerReport report = marla::RunLearner(config, options);
+    progress.Finish();
+    spdlog::info("{} agent-steps, {} updates in {}{}; final checkpoint {}", report.agent_steps, report.updates,
+                 marla::FormatDuration(report.wall_seconds), report.stopped_early ? " (stopped)" : "",
+                 report.final_checkpoint);
+  } catch (const zmq::error_t& e) {
+    progress.Finish();
+    std::cerr << "marla-learner: cannot listen on " << bind << ": " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    progress.Finish();
+    std::cerr << "marla-learner: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,573 @@
+#include "learner/learner_server.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cctype>
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <filesystem>
+#include <limits>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <unordered_map>
+#include <vector>
+#include <zmq.hpp>
+
+#include "common/checkpoint_file.h"
+#include "common/config.h"
+#include "common/rng.h"
+#include "common/wire.h"
+#include "learner/ppo_learner.h"
+#include "learner/run_directory.h"
+
+namespace marla {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Millis(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
+
+std::string Hex(const std::string& bytes) {
+  static const char* digits = "0123456789abcdef";
+  std::string out;
+  for (unsigned char c : bytes) {
+    out += digits[c >> 4];
+    out += digits[c & 15];
+  }
+  return out;
+}
+
+// Worker names come off the network: keep them printable and short before they reach a log.
+std::string SafeName(const std::string& name) {
+  std::string out;
+  for (char c : name) {
+    if (out.size() >= 64) break;
+    out += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.' || c == ':' || c == ' ') ? c : '?';
+  }
+  return out.empty() ? "unnamed" : out;
+}
+
+// At most one warning per (reason, sender) every few seconds, with the count of the rest.
+class WarningLimiter {
+ public:
+  void Warn(const std::string& reason, const std::string& sender, const std::string& detail) {
+    auto& entry = entries_[reason + "|" + sender];
+    const auto now = Clock::now();
+    if (entry.printed && now - entry.last < std::chrono::seconds(5)) {
+      ++entry.suppressed;
+      return;
+    }
+    if (entries_.size() > 10000) entries_.clear();  // bounded even under a flood of senders
+    spdlog::warn("rejected message from {} ({}): {}{}", sender, reason, detail,
+                 entry.suppressed ? " (+" + std::to_string(entry.suppressed) + " similar suppressed)" : "");
+    entry = {now, 0, true};
+  }
+
+ private:
+  struct Entry {
+    Clock::time_point last;
+    uint64_t suppressed = 0;
+    bool printed = false;
+  };
+  std::unordered_map<std::string, Entry> entries_;
+};
+
+struct Session {
+  uint64_t id = 0;
+  std::string routing_id, name, peer;
+  uint64_t incarnation = 0;
+  Clock::time_point joined, last_seen, grant_time;
+  uint64_t last_sequence = 0;
+  int64_t granted = 0;  // outstanding agent-steps of the current grant (0: none)
+  uint64_t grant_version = 0;
+  uint64_t weights_version = 0;  // the newest weights this worker was sent
+  bool wants_grant = true;
+  uint64_t accepted_batches = 0, accepted_steps = 0, joined_version = 0;
+
+  nlohmann::json ToJson(bool alive) const {
+    char id_hex[20];
+    std::snprintf(id_hex, sizeof id_hex, "%016llx", static_cast<unsigned long long>(id));
+    return {{"session", id_hex},          {"name", name},
+            {"incarnation", incarnation}, {"peer", peer},
+            {"alive", alive},             {"accepted_batches", accepted_batches},
+            {"accepted_steps", accepted_steps}, {"joined_version", joined_version}};
+  }
+};
+
+class Learner {
+ public:
+  Learner(const ExperimentConfig& config_in, const LearnerOptions& options)
+      : config_(config_in),
+        options_(options),
+        spec_(MakeEnvSpec(config_.env(), "config")),
+        ppo_((*config_.mutable_ppo() = ValidatedPpoConfig(config_.ppo(), "config"))),
+        runtime_((*config_.mutable_runtime() = ValidatedRuntimeConfig(config_.runtime(), "config"))),
+        learner_(spec_, ppo_, config_.seed()),
+        socket_(context_, zmq::socket_type::router) {
+    std::random_device device;
+    incarnation_ = (static_cast<uint64_t>(device()) << 32) ^ device();
+    if (options_.resume) {
+      std::string path, skipped;
+      const Checkpoint checkpoint = ReadLatestCheckpoint(options_.run_dir, &path, &skipped);
+      if (!skipped.empty()) spdlog::warn("skipped unreadable checkpoints: {}", skipped);
+      learner_.LoadState(checkpoint);
+      agent_steps_ = checkpoint.agent_steps();
+      episodes_ = checkpoint.episodes();
+      updates_ = checkpoint.updates();
+      wall_offset_ = checkpoint.wall_seconds();
+      if (checkpoint.has_best_bayes_risk()) best_risk_ = checkpoint.best_bayes_risk();
+      spdlog::info("resumed from {}: {} agent-steps, {} updates, policy v{}", path, agent_steps_, updates_,
+                   learner_.policy_version());
+    }
+    run_dir_.emplace(options_.run_dir, options_.resume, config_);
+    total_ = options_.total_steps.value_or(ppo_.total_agent_steps());
+    weights_ = learner_.ExportActor();
+  }
+
+  LearnerReport Run() {
+    ConfigureSocket(socket_, 10000, 10000);
+    socket_.set(zmq::sockopt::router_mandatory, 1);
+    socket_.bind(options_.bind);
+    const std::string endpoint = socket_.get(zmq::sockopt::last_endpoint);
+    spdlog::info("learner listening on {} ({} mode, batch {} agent-steps, budget {})", endpoint,
+                 runtime_.mode() == RuntimeConfig::SYNC ? "sync" : "async", ppo_.batch_steps(), total_);
+    if (options_.on_bound) options_.on_bound(endpoint);
+    start_ = Clock::now();
+    steps_at_start_ = agent_steps_;
+    LearnerReport report;
+    while (agent_steps_ < total_) {
+      if (options_.stop && options_.stop->load()) {
+        report.stopped_early = true;
+        break;
+      }
+      zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+      Poll(item, 50);
+      for (int i = 0; i < 10000 && ReceiveOne(); ++i) {
+      }
+      DropSilentSessions();
+      MaybeUpdate();
+      GrantWork();
+    }
+    const auto final_checkpoint = run_dir_->SaveFinal(Snapshot());
+    ShutDownWorkers(report.stopped_early ? "learner stopped" : "training finished");
+    WriteIngest();
+    report.agent_steps = agent_steps_;
+    report.episodes = episodes_;
+    report.updates = updates_;
+    report.wall_seconds = Wall();
+    report.final_checkpoint = final_checkpoint;
+    report.ingest = counters_;
+    socket_.close();  // linger is bounded (ConfigureSocket), so this never hangs on a dead worker
+    return report;
+  }
+
+ private:
+  double Wall() const { return wall_offset_ + std::chrono::duration<double>(Clock::now() - start_).count(); }
+
+  // Tells every worker to stop and waits (bounded) for their Goodbyes: a worker reads its
+  // inbound queue only between collections, and with ZMQ_IMMEDIATE a closed connection drops
+  // what it has not read yet, so the learner must stay until the message was seen.
+  void ShutDownWorkers(const std::string& reason) {
+    shutting_down_ = reason;
+    for (auto& [id, session] : sessions_) SendShutdown(session.routing_id);
+    const auto deadline = Clock::now() + std::chrono::seconds(3);
+    while (!sessions_.empty() && Clock::now() < deadline) {
+      zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+      Poll(item, 20);
+      for (int i = 0; i < 10000 && ReceiveOne(); ++i) {
+      }
+    }
+    if (!sessions_.empty()) spdlog::warn("{} workers did not confirm the shutdown", sessions_.size());
+  }
+
+  void SendShutdown(const std::string& routing_id) {
+    LearnerEnvelope envelope;
+    envelope.mutable_shutdown()->set_reason(shutting_down_);
+    Send(routing_id, envelope);
+  }
+
+  static void Poll(zmq::pollitem_t& item, int ms) {
+    try {
+      zmq::poll(&item, 1, std::chrono::milliseconds(ms));
+    } catch (const zmq::error_t& e) {
+      if (e.num() != EINTR) throw;  // a signal: the loop looks at the stop flag
+    }
+  }
+
+  // Receives and handles one message; false when none is waiting.
+  bool ReceiveOne() {
+    zmq::message_t routing;
+    if (!socket_.recv(routing, zmq::recv_flags::dontwait)) return false;
+    std::vector<zmq::message_t> frames;
+    while (socket_.get(zmq::sockopt::rcvmore)) {
+      frames.emplace_back();
+      if (!socket_.recv(frames.back(), zmq::recv_flags::dontwait)) break;
+    }
+    const std::string routing_id = routing.to_string();
+    if (frames.size() != 1) {
+      Reject("framing", routing_id, std::to_string(frames.size()) + " body frames, want 1");
+      return true;
+    }
+    Handle(routing_id, frames[0]);
+    return true;
+  }
+
+  std::string Describe(const std::string& routing_id) const {
+    auto it = routing_to_session_.find(routing_id);
+    if (it != routing_to_session_.end()) {
+      auto s = sessions_.find(it->second);
+      if (s != sessions_.end()) return "worker " + s->second.name + " (" + s->second.peer + ")";
+    }
+    return "peer " + Hex(routing_id);
+  }
+
+  void Reject(const std::string& reason, const std::string& routing_id, const std::string& detail) {
+    ++counters_.rejected[reason];
+    warnings_.Warn(reason, Describe(routing_id), detail);
+  }
+
+  void Refuse(const std::string& routing_id, const std::string& reason, bool rejoin) {
+    LearnerEnvelope envelope;
+    envelope.mutable_refusal()->set_reason(reason);
+    envelope.mutable_refusal()->set_rejoin(rejoin);
+    Send(routing_id, envelope);
+  }
+
+  bool Send(const std::string& routing_id, const LearnerEnvelope& envelope) {
+    const std::string bytes = Serialize(envelope);
+    try {
+      if (!socket_.send(zmq::buffer(routing_id), zmq::send_flags::sndmore | zmq::send_flags::dontwait)) {
+        ++counters_.send_failures;
+        return false;
+      }
+      socket_.send(zmq::buffer(bytes), zmq::send_flags::dontwait);
+      return true;
+    } catch (const zmq::error_t&) {  // EHOSTUNREACH: the peer is gone (ROUTER_MANDATORY)
+      ++counters_.send_failures;
+      return false;
+    }
+  }
+
+  void Handle(const std::string& routing_id, zmq::message_t& frame) {
+    WorkerEnvelope envelope;
+    if (frame.size() == 0 || !envelope.ParseFromArray(frame.data(), static_cast<int>(frame.size()))) {
+      Reject("parse", routing_id, std::to_string(frame.size()) + " bytes that are not a WorkerEnvelope");
+      return;
+    }
+    if (envelope.protocol_version() != kProtocolVersion) {
+      Reject("protocol_version", routing_id,
+             "protocol_version " + std::to_string(envelope.protocol_version()) + ", this learner speaks " +
+                 std::to_string(kProtocolVersion));
+      Refuse(routing_id, "protocol version " + std::to_string(kProtocolVersion) + " required", false);
+      return;
+    }
+    if (envelope.has_hello()) {
+      if (!shutting_down_.empty()) {
+        SendShutdown(routing_id);
+        return;
+      }
+      Join(routing_id, envelope.hello(), frame);
+      return;
+    }
+    if (envelope.body_case() == WorkerEnvelope::BODY_NOT_SET) {
+      Reject("parse", routing_id, "envelope without a body");
+      return;
+    }
+    auto it = sessions_.find(envelope.session());
+    if (envelope.session() == 0 || it == sessions_.end()) {
+      Reject("unknown_session", routing_id, "session " + std::to_string(envelope.session()) + " is not known");
+      Refuse(routing_id, "unknown session: join again", true);
+      return;
+    }
+    Session& session = it->second;
+    // A worker that reconnected has a new routing id; the session token is what identifies it.
+    if (session.routing_id != routing_id) {
+      routing_to_session_.erase(session.routing_id);
+      session.routing_id = routing_id;
+      routing_to_session_[routing_id] = session.id;
+    }
+    session.last_seen = Clock::now();
+    if (envelope.has_goodbye()) {
+      spdlog::info("worker {} left ({})", session.name, SafeName(envelope.goodbye().reason()));
+      Depart(session.id);
+      return;
+    }
+    if (!shutting_down_.empty()) {
+      SendShutdown(routing_id);
+      return;
+    }
+    if (envelope.has_heartbeat()) {
+      // The worker says which weights it holds: if it missed some, the next grant carries them.
+      session.weights_version = envelope.heartbeat().policy_version();
+      // An idle worker that we think holds a grant lost it (a dropped send): grant again.
+      if (session.granted == 0 || Millis(Clock::now() - session.grant_time) > 2.0 * runtime_.heartbeat_ms()) {
+        session.granted = 0;
+        session.wants_grant = true;
+      }
+      return;
+    }
+    Ingest(session, envelope.trajectories());
+  }
+
+  void Join(const std::string& routing_id, const Hello& hello, zmq::message_t& frame) {
+    if (sessions_.size() >= 4096) {
+      Reject("too_many_workers", routing_id, "4096 sessions are open");
+      return;
+    }
+    if (hello.num_envs() < 0 || hello.num_envs() > 65536) {
+      Reject("invalid_hello", routing_id, "num_envs " + std::to_string(hello.num_envs()) + " outside [0, 65536]");
+      Refuse(routing_id, "num_envs must be in [0, 65536]", false);
+      return;
+    }
+    // A second Hello from the same connection replaces its old session.
+    if (auto old = routing_to_session_.find(routing_id); old != routing_to_session_.end()) {
+      Depart(old->second);
+    }
+    Session session;
+    do {
+      session.id = session_rng_();
+    } while (session.id == 0 || sessions_.count(session.id));
+    session.routing_id = routing_id;
+    session.name = SafeName(hello.worker_name());
+    try {
+      session.peer = frame.gets("Peer-Address");
+    } catch (const zmq::error_t&) {
+      session.peer = "?";
+    }
+    session.incarnation = hello.incarnation();
+    session.joined = session.last_seen = Clock::now();
+    session.joined_version = learner_.policy_version();
+    session.weights_version = learner_.policy_version();
+    LearnerEnvelope envelope;
+    Assignment* assignment = envelope.mutable_assignment();
+    assignment->set_session(session.id);
+    *assignment->mutable_config() = config_;
+    assignment->set_stream_seed(DeriveSeed(config_.seed() ^ incarnation_, 0x3000 + counters_.sessions_joined));
+    *assignment->mutable_weights() = weights_;
+    assignment->set_heartbeat_ms(runtime_.heartbeat_ms());
+    if (!Send(routing_id, envelope)) return;
+    ++counters_.sessions_joined;
+    spdlog::info("worker {} joined from {} (session {:016x}, policy v{}, {} workers)", session.name, session.peer,
+                 session.id, session.joined_version, sessions_.size() + 1);
+    routing_to_session_[routing_id] = session.id;
+    sessions_.emplace(session.id, std::move(session));
+  }
+
+  void Depart(uint64_t id) {
+    auto it = sessions_.find(id);
+    if (it == sessions_.end()) return;
+    departed_.push_back(it->second.ToJson(false));
+    if (departed_.size() > 256) departed_.pop_front();
+    routing_to_session_.erase(it->second.routing_id);
+    sessions_.erase(it);
+  }
+
+  void Ingest(Session& session, const TrajectoryData& data) {
+    if (data.sequence() <= session.last_sequence) {
+      Reject("duplicate", session.routing_id,
+             "sequence " + std::to_string(data.sequence()) + " after " + std::to_string(session.last_sequence));
+      return;
+    }
+    session.last_sequence = data.sequence();
+    session.granted = 0;
+    session.wants_grant = true;
+    if (auto error = CheckTrajectoryData(data, spec_, learner_.policy_version())) {
+      Reject("invalid_batch", session.routing_id, *error);
+      return;
+    }
+    const uint64_t lag = learner_.policy_version() - data.policy_version();
+    const uint64_t max_lag = runtime_.mode() == RuntimeConfig::SYNC ? 0 : runtime_.max_policy_lag();
+    if (lag > max_lag) {
+      ++counters_.stale_batches;
+      counters_.stale_steps += data.action_size();
+      return;
+    }
+    ++counters_.accepted_batches;
+    counters_.accepted_steps += data.action_size();
+    ++session.accepted_batches;
+    session.accepted_steps += data.action_size();
+    pending_steps_ += data.action_size();
+    pending_.push_back(FromWire(data));
+  }
+
+  void DropSilentSessions() {
+    const auto now = Clock::now();
+    std::vector<uint64_t> silent;
+    for (const auto& [id, session] : sessions_) {
+      if (Millis(now - session.last_seen) > runtime_.worker_timeout_ms()) silent.push_back(id);
+    }
+    for (uint64_t id : silent) {
+      spdlog::warn("worker {} ({}) silent for over {} ms: dropped", sessions_[id].name, sessions_[id].peer,
+                   runtime_.worker_timeout_ms());
+      ++counters_.sessions_timed_out;
+      Depart(id);
+    }
+  }
+
+  void GrantWork() {
+    const uint64_t version = learner_.policy_version();
+    const auto now = Clock::now();
+    const bool sync = runtime_.mode() == RuntimeConfig::SYNC;
+    int64_t outstanding = 0;
+    double oldest_ms = 0;
+    for (const auto& [id, s] : sessions_) {
+      if (s.granted > 0 && s.grant_version == version) {
+        outstanding += s.granted;
+        oldest_ms = std::max(oldest_ms, Millis(now - s.grant_time));
+      }
+    }
+    for (auto& [id, s] : sessions_) {
+      if (!s.wants_grant) continue;
+      int64_t steps = runtime_.grant_steps() > 0
+                          ? runtime_.grant_steps()
+                          : std::max<int64_t>(1, (ppo_.batch_steps() + sessions_.size() - 1) / sessions_.size());
+      if (sync) {
+        const int64_t need = ppo_.batch_steps() - pending_steps_ - outstanding;
+        if (need > 0) {
+          steps = std::min(steps, need);
+        } else if (oldest_ms <= runtime_.straggler_ms()) {
+          continue;  // the batch is fully granted: wait for it rather than make stale data
+        }
+      }
+      LearnerEnvelope envelope;
+      Grant* grant = envelope.mutable_grant();
+      grant->set_policy_version(version);
+      grant->set_min_steps(steps);
+      if (s.weights_version != version) *grant->mutable_weights() = weights_;
+      s.wants_grant = false;  // a heartbeat asks again if this send is lost
+      if (!Send(s.routing_id, envelope)) continue;
+      s.weights_version = version;
+      s.granted = steps;
+      s.grant_version = version;
+      s.grant_time = now;
+      outstanding += steps;
+    }
+  }
+
+  void MaybeUpdate() {
+    if (pending_steps_ < ppo_.batch_steps()) return;
+    const uint64_t version = learner_.policy_version();
+    TrajectoryBatch batch;
+    double lag_sum = 0;
+    uint64_t lag_max = 0;
+    for (const auto& part : pending_) {
+      const uint64_t lag = version - part.policy_version;
+      lag_sum += static_cast<double>(lag) * part.steps();
+      lag_max = std::max(lag_max, lag);
+      batch.Append(part);
+    }
+    pending_.clear();
+    pending_steps_ = 0;
+    const UpdateStats stats = learner_.Update(batch, agent_steps_);
+    weights_ = learner_.ExportActor();
+    agent_steps_ += batch.steps();
+    counters_.trained_steps += batch.steps();
+    episodes_ += batch.episodes;
+    ++updates_;
+    const double episodes = static_cast<double>(batch.episodes);
+    const double risk = batch.bayes_risk_sum / episodes;
+    const double error = batch.wrong_sum / (episodes * spec_.num_agents);
+    risk_avg_ = have_avg_ ? 0.8 * risk_avg_ + 0.2 * risk : risk;
+    error_avg_ = have_avg_ ? 0.8 * error_avg_ + 0.2 * error : error;
+    have_avg_ = true;
+    MetricsRow row{updates_, agent_steps_, episodes_, Wall(), risk, error,
+                   batch.samples_sum / (episodes * spec_.num_agents), stats};
+    row.policy_lag_mean = lag_sum / static_cast<double>(batch.steps());
+    row.policy_lag_max = lag_max;
+    row.workers = static_cast<int>(sessions_.size());
+    run_dir_->AppendMetrics(row);
+    if (updates_ % static_cast<uint64_t>(runtime_.checkpoint_every()) == 0) {
+      const bool best = risk_avg_ < best_risk_;
+      if (best) best_risk_ = risk_avg_;
+      const Checkpoint checkpoint = Snapshot();
+      try {
+        run_dir_->SavePeriodic(checkpoint, runtime_.keep_checkpoints());
+        if (best) run_dir_->SaveBest(checkpoint);
+      } catch (const CheckpointError& e) {  // e.g. a full disk: keep training, keep the old files
+        ++counters_.rejected["checkpoint_write_failed"];
+        spdlog::error("{}", e.what());
+      }
+    }
+    WriteIngest();
+    if (options_.on_update) {
+      const double secs = std::chrono::duration<double>(Clock::now() - start_).count();
+      options_.on_update({agent_steps_, total_, episodes_, updates_, learner_.policy_version(), Wall(),
+                          secs > 0 ? (agent_steps_ - steps_at_start_) / secs : 0.0, risk_avg_, error_avg_,
+                          static_cast<int>(sessions_.size())});
+    }
+  }
+
+  Checkpoint Snapshot() {
+    Checkpoint checkpoint;
+    *checkpoint.mutable_config() = config_;
+    learner_.SaveState(checkpoint);
+    checkpoint.set_agent_steps(agent_steps_);
+    checkpoint.set_episodes(episodes_);
+    checkpoint.set_updates(updates_);
+    checkpoint.set_wall_seconds(Wall());
+    checkpoint.set_best_bayes_risk(best_risk_);
+    return checkpoint;
+  }
+
+  void WriteIngest() {
+    nlohmann::json j;
+    j["policy_version"] = learner_.policy_version();
+    j["agent_steps"] = agent_steps_;
+    j["updates"] = updates_;
+    j["accepted_batches"] = counters_.accepted_batches;
+    j["accepted_steps"] = counters_.accepted_steps;
+    j["trained_steps"] = counters_.trained_steps;
+    j["pending_steps"] = pending_steps_;
+    j["stale_batches"] = counters_.stale_batches;
+    j["stale_steps"] = counters_.stale_steps;
+    j["send_failures"] = counters_.send_failures;
+    j["sessions_joined"] = counters_.sessions_joined;
+    j["sessions_timed_out"] = counters_.sessions_timed_out;
+    j["rejected"] = counters_.rejected;
+    j["workers"] = nlohmann::json::array();
+    for (const auto& [id, s] : sessions_) j["workers"].push_back(s.ToJson(true));
+    for (const auto& s : departed_) j["workers"].push_back(s);
+    try {
+      WriteFileAtomically((std::filesystem::path(options_.run_dir) / "ingest.json").string(), j.dump(1) + "\n");
+    } catch (const CheckpointError& e) {
+      spdlog::error("{}", e.what());
+    }
+  }
+
+  ExperimentConfig config_;
+  LearnerOptions options_;
+  EnvSpec spec_;
+  PpoConfig ppo_;
+  RuntimeConfig runtime_;
+  PpoLearner learner_;
+  std::optional<RunDirectory> run_dir_;
+  zmq::context_t context_{1};
+  zmq::socket_t socket_;
+  uint64_t incarnation_ = 0, total_ = 0;
+  std::mt19937_64 session_rng_{std::random_device{}()};
+  ActorWeights weights_;
+  std::unordered_map<uint64_t, Session> sessions_;
+  std::unordered_map<std::string, uint64_t> routing_to_session_;
+  std::deque<nlohmann::json> departed_;
+  std::vector<TrajectoryBatch> pending_;
+  int64_t pending_steps_ = 0;
+  uint64_t agent_steps_ = 0, episodes_ = 0, updates_ = 0, steps_at_start_ = 0;
+  double wall_offset_ = 0, best_risk_ = std::numeric_limits<double>::infinity();
+  double risk_avg_ = 0, error_avg_ = 0;
+  bool have_avg_ = false;
+  std::string shutting_down_;  // non-empty once the run is over: every message gets a Shutdown
+  Clock::time_point start_ = Clock::now();
+  IngestCounters counters_;
+  WarningLimiter warnings_;
+};
+
+}  // namespace
+
+LearnerReport RunLearner(const ExperimentConfig& config, const LearnerOptions& options) {
+  Learner learner(config, options);
+  return learner.Run();
+}
+
+}  // namespace marla

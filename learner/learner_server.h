@@ -1,0 +1,68 @@
+// RunLearner: the learner process of the distributed runtime (marla-learner). It binds one
+// ROUTER socket; any number of workers (DEALER) join with Hello, receive the experiment config,
+// a fresh episode stream and the current weights (Assignment), and then collect episodes when
+// granted (Grant) and send them back (TrajectoryData). The learner trains with PPO whenever a
+// batch is full and sends the new weights with the next grants. See ARCHITECTURE.md.
+//
+// Guarantees:
+//  - the learner never blocks on a worker: sends are non-blocking, a worker silent for
+//    runtime.worker_timeout_ms is dropped and its grant goes to others;
+//  - memory is bounded: at most one grant per worker is outstanding, socket queues have
+//    high-water marks, frames above kMaxFrameBytes are refused by ZeroMQ;
+//  - every received message is checked (common/wire.h); bad ones are counted by reason, warned
+//    about at most every few seconds per sender, and never reach training;
+//  - each batch is accepted at most once: (session, sequence) must increase, sessions are
+//    learner-issued and die with the learner process, so pre-crash data is refused after a
+//    restart.
+// Counters and per-session figures are written to <run_dir>/ingest.json after every update.
+#ifndef MARLA_LEARNER_LEARNER_SERVER_H_
+#define MARLA_LEARNER_LEARNER_SERVER_H_
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <optional>
+#include <string>
+
+#include "common/progress.h"
+#include "marla/config.pb.h"
+
+namespace marla {
+
+struct LearnerOptions {
+  std::string bind = "tcp://*:5555";
+  std::string run_dir;
+  bool resume = false;                  // continue from run_dir's latest checkpoint
+  std::optional<uint64_t> total_steps;  // overrides ppo.total_agent_steps
+  const std::atomic<bool>* stop = nullptr;
+  // Called once the socket is bound, with the resolved endpoint (port 0 → the real port).
+  std::function<void(const std::string& endpoint)> on_bound;
+  std::function<void(const TrainProgress&)> on_update;
+};
+
+struct IngestCounters {
+  uint64_t accepted_batches = 0, accepted_steps = 0;
+  uint64_t trained_steps = 0;                   // steps that went into updates
+  uint64_t stale_batches = 0, stale_steps = 0;  // too old for the mode, dropped
+  uint64_t send_failures = 0;                   // grants/replies ZeroMQ could not queue
+  uint64_t sessions_joined = 0, sessions_timed_out = 0;
+  std::map<std::string, uint64_t> rejected;     // reason -> messages
+};
+
+struct LearnerReport {
+  uint64_t agent_steps = 0, episodes = 0, updates = 0;
+  double wall_seconds = 0;
+  std::string final_checkpoint;
+  bool stopped_early = false;
+  IngestCounters ingest;
+};
+
+// Throws ConfigError / CheckpointError for a bad config or run directory, zmq::error_t when
+// the endpoint cannot be bound. Returns when the step budget is reached or *stop is set,
+// after a final checkpoint and a Shutdown to every worker.
+LearnerReport RunLearner(const ExperimentConfig& config, const LearnerOptions& options);
+
+}  // namespace marla
+
+#endif  // MARLA_LEARNER_LEARNER_SERVER_H_

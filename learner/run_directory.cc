@@ -1,0 +1,76 @@
+#include "learner/run_directory.h"
+
+#include <algorithm>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <vector>
+
+#include "common/checkpoint_file.h"
+#include "common/config.h"
+
+namespace marla {
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr char kMetricsHeader[] =
+    "update,agent_steps,episodes,wall_seconds,bayes_risk,error_rate,avg_samples,policy_loss,value_loss,kl,kl_coeff,"
+    "entropy,lr,explained_variance,clip_fraction,policy_lag,policy_lag_max,workers\n";
+
+}  // namespace
+
+std::string DefaultRunDir(const ExperimentConfig& config) {
+  char stamp[32];
+  const std::time_t now = std::time(nullptr);
+  std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", std::localtime(&now));
+  return "runs/" + (config.name().empty() ? std::string("run") : config.name()) + "-" + stamp;
+}
+
+RunDirectory::RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config) : dir_(dir) {
+  std::error_code ec;
+  fs::create_directories(fs::path(dir) / "checkpoints", ec);
+  if (ec) throw CheckpointError("cannot create run directory " + dir + ": " + ec.message());
+  if (!resume) WriteFileAtomically((fs::path(dir) / "config.textproto").string(), ConfigToText(config));
+  const fs::path metrics_path = fs::path(dir) / "metrics.csv";
+  const bool fresh = !resume || !fs::exists(metrics_path, ec);
+  metrics_.open(metrics_path, fresh ? std::ios::trunc : std::ios::app);
+  if (!metrics_) throw CheckpointError("cannot write " + metrics_path.string());
+  if (fresh) metrics_ << kMetricsHeader << std::flush;
+}
+
+void RunDirectory::AppendMetrics(const MetricsRow& r) {
+  const UpdateStats& s = r.stats;
+  metrics_ << r.update << ',' << r.agent_steps << ',' << r.episodes << ',' << r.wall_seconds << ',' << r.bayes_risk
+           << ',' << r.error_rate << ',' << r.avg_samples << ',' << s.policy_loss << ',' << s.value_loss << ',' << s.kl
+           << ',' << s.kl_coeff << ',' << s.entropy << ',' << s.lr << ',' << s.explained_variance << ','
+           << s.clip_fraction << ',' << r.policy_lag_mean << ',' << r.policy_lag_max << ',' << r.workers << '\n';
+  metrics_.flush();
+}
+
+void RunDirectory::SavePeriodic(const Checkpoint& checkpoint, int keep) {
+  char name[64];
+  std::snprintf(name, sizeof name, "ckpt-%08llu.ckpt", static_cast<unsigned long long>(checkpoint.updates()));
+  const fs::path dir = fs::path(dir_) / "checkpoints";
+  WriteCheckpoint((dir / name).string(), checkpoint);
+  std::vector<fs::path> files;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const auto file = entry.path().filename().string();
+    if (file.rfind("ckpt-", 0) == 0 && entry.path().extension() == ".ckpt") files.push_back(entry.path());
+  }
+  std::sort(files.begin(), files.end());
+  for (size_t i = 0; i + keep < files.size(); ++i) fs::remove(files[i], ec);
+}
+
+void RunDirectory::SaveBest(const Checkpoint& checkpoint) {
+  WriteCheckpoint((fs::path(dir_) / "best.ckpt").string(), checkpoint);
+}
+
+std::string RunDirectory::SaveFinal(const Checkpoint& checkpoint) {
+  const std::string path = (fs::path(dir_) / "final.ckpt").string();
+  WriteCheckpoint(path, checkpoint);
+  return path;
+}
+
+}  // namespace marla

@@ -1,0 +1,54 @@
+// RunDirectory: what a training run leaves on disk, shared by the in-process trainer
+// (`marla train` without workers) and marla-learner:
+//   config.textproto          the effective config (written once, at the start of a new run)
+//   metrics.csv               one row per PPO update (appended to on resume)
+//   checkpoints/ckpt-N.ckpt   every few updates, the last few kept
+//   best.ckpt                 the checkpoint with the lowest moving-average Bayes risk so far
+//   final.ckpt                at the end of the run or on a clean stop
+// Every file is replaced atomically, so a crash never leaves a torn checkpoint.
+#ifndef MARLA_LEARNER_RUN_DIRECTORY_H_
+#define MARLA_LEARNER_RUN_DIRECTORY_H_
+
+#include <cstdint>
+#include <fstream>
+#include <string>
+
+#include "learner/ppo_learner.h"
+#include "marla/config.pb.h"
+#include "marla/policy.pb.h"
+
+namespace marla {
+
+struct MetricsRow {
+  uint64_t update = 0, agent_steps = 0, episodes = 0;
+  double wall_seconds = 0, bayes_risk = 0, error_rate = 0, avg_samples = 0;
+  UpdateStats stats;
+  double policy_lag_mean = 0;  // versions between the acting policy and the trained one
+  uint64_t policy_lag_max = 0;
+  int workers = 1;
+};
+
+// runs/<config name>-<local time>, the default when the user names no run directory.
+std::string DefaultRunDir(const ExperimentConfig& config);
+
+class RunDirectory {
+ public:
+  // Creates the directory; a new run writes config.textproto and a fresh metrics.csv, a resumed
+  // one appends. Throws CheckpointError when the directory or files cannot be written.
+  RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config);
+
+  void AppendMetrics(const MetricsRow& row);
+  // checkpoints/ckpt-<updates>.ckpt, pruning all but the newest `keep`.
+  void SavePeriodic(const Checkpoint& checkpoint, int keep);
+  void SaveBest(const Checkpoint& checkpoint);
+  std::string SaveFinal(const Checkpoint& checkpoint);  // returns its path
+  const std::string& path() const { return dir_; }
+
+ private:
+  std::string dir_;
+  std::ofstream metrics_;
+};
+
+}  // namespace marla
+
+#endif  // MARLA_LEARNER_RUN_DIRECTORY_H_

@@ -1,0 +1,50 @@
+// marla-worker: a rollout worker of the distributed runtime. Thin main over RunWorker.
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <atomic>
+#include <csignal>
+#include <iostream>
+#include <spdlog/spdlog.h>
+#include <zmq.hpp>
+
+#include "rollout_worker/worker_client.h"
+
+namespace {
+std::atomic<bool> g_stop{false};
+extern "C" void OnSignal(int) { g_stop.store(true); }
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "marla-worker: a MARLA rollout worker. Joins a learner (marla-learner), receives the experiment config, "
+      "its episode stream and the current weights, and streams complete episodes back. Needs nothing else; "
+      "survives learner restarts (rejoins by itself). Exits 0 when the learner ends the run or on "
+      "SIGINT/SIGTERM, 2 when the learner refuses it for good."};
+  marla::WorkerOptions options;
+  app.add_option("--learner", options.learner, "The learner's endpoint, e.g. tcp://HOST:5555")->required();
+  app.add_option("--envs", options.num_envs, "Environments stepped together (default: the config's ppo.rollout_envs)")
+      ->check(CLI::Range(1, 65536));
+  app.add_option("--id", options.name, "A name for this worker in the learner's logs (default: host:pid)");
+  CLI11_PARSE(app, argc, argv);
+  if (options.name.empty()) {
+    char host[256] = {0};
+    gethostname(host, sizeof host - 1);
+    options.name = std::string(host) + ":" + std::to_string(getpid());
+  }
+  options.stop = &g_stop;
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  try {
+    const marla::WorkerReport report = marla::RunWorker(options);
+    spdlog::info("worker {}: {} batches, {} agent-steps sent ({} send failures, {} joins): {}", options.name,
+                 report.batches_sent, report.steps_sent, report.send_failures, report.joins, report.reason);
+    return report.exit_code;
+  } catch (const zmq::error_t& e) {
+    std::cerr << "marla-worker: cannot connect to " << options.learner << ": " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "marla-worker: " << e.what() << "\n";
+    return 1;
+  }
+}
