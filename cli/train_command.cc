@@ -5,9 +5,11 @@
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 
 #include "cli/eval_command.h"
+#include "cli/local_cluster.h"
 #include "cli/trainer.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
@@ -20,6 +22,26 @@ namespace {
 
 std::atomic<bool> g_stop{false};
 extern "C" void OnSignal(int) { g_stop.store(true); }
+
+// The final policy against the classical baselines, on held-out episodes (seed + 1000).
+void PrintComparison(const ExperimentConfig& config, const std::string& final_checkpoint, int64_t episodes) {
+  const EnvSpec spec = MakeEnvSpec(config.env());
+  std::vector<EvalSummary> rows;
+  std::vector<std::string> policies = {"checkpoint:" + final_checkpoint};
+  for (const auto& p : ExpandSweep("threshold:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
+  if (spec.messages == LAST_ACTION) {
+    for (const auto& p : ExpandSweep("fusion:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
+  }
+  for (const auto& p : ExpandSweep("pooled:0.8,0.9,0.95,0.99")) policies.push_back(p);
+  for (const auto& name : policies) {
+    auto policy = MakePolicy(name, spec, config.seed() + 1000);
+    EvalOptions eval;
+    eval.episodes = episodes;
+    eval.seed = config.seed() + 1000;  // held-out episodes, not the training streams
+    rows.push_back(Evaluate(spec, *policy, eval));
+  }
+  std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows));
+}
 
 }  // namespace
 
@@ -36,6 +58,13 @@ CLI::App* AddTrainCommand(CLI::App& app, TrainCommandOptions& o) {
   config->excludes(resume);
   cmd->add_option("--steps", o.steps, "Agent-steps to train in total (default: ppo.total_agent_steps)")
       ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 50));
+  cmd->add_option("--workers", o.workers,
+                  "Rollout worker processes (marla-learner + N marla-worker on this machine); 0 runs the whole "
+                  "loop in this process")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 256));
+  cmd->add_option("--envs", o.envs_per_worker, "Environments per worker (default: the config's ppo.rollout_envs)")
+      ->check(CLI::Range(1, 65536));
   cmd->add_option("--eval-episodes", o.eval_episodes, "Episodes of the final comparison (0: skip)")
       ->capture_default_str()
       ->check(CLI::Range(int64_t{0}, int64_t{10'000'000}));
@@ -47,13 +76,14 @@ int RunTrainCommand(const TrainCommandOptions& o) {
   TrainOptions options;
   try {
     if (!o.resume_dir.empty()) {
-      config = ReadCheckpoint(ResolveCheckpointPath(o.resume_dir)).config();
+      config = ReadLatestCheckpoint(o.resume_dir).config();
       options.run_dir = o.resume_dir;
       options.resume = true;
     } else if (!o.config_path.empty()) {
       config = LoadExperimentConfig(o.config_path);
       MakeEnvSpec(config.env(), o.config_path);
       ValidatedPpoConfig(config.ppo(), o.config_path);
+      ValidatedRuntimeConfig(config.runtime(), o.config_path);
       options.run_dir = o.run_dir;
       if (options.run_dir.empty()) options.run_dir = DefaultRunDir(config);
     } else {
@@ -71,33 +101,40 @@ int RunTrainCommand(const TrainCommandOptions& o) {
   options.stop = &g_stop;
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
-  ProgressLine progress(stderr, isatty(STDERR_FILENO));
-  options.on_update = [&](const TrainProgress& p) { progress.Update(p); };
   std::fprintf(stderr, "marla train: run directory %s\n", options.run_dir.c_str());
-  const TrainReport report = TrainInProcess(config, options);
-  progress.Finish();
-  std::fprintf(stderr, "marla train: %llu agent-steps, %llu updates in %s%s; final checkpoint %s\n",
-               static_cast<unsigned long long>(report.agent_steps), static_cast<unsigned long long>(report.updates),
-               FormatDuration(report.wall_seconds).c_str(), report.stopped_early ? " (stopped)" : "",
-               report.final_checkpoint.c_str());
-  if (o.eval_episodes > 0 && !report.stopped_early) {
-    const EnvSpec spec = MakeEnvSpec(config.env());
-    std::vector<EvalSummary> rows;
-    std::vector<std::string> policies = {"checkpoint:" + report.final_checkpoint};
-    for (const auto& p : ExpandSweep("threshold:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
-    if (spec.messages == LAST_ACTION) {
-      for (const auto& p : ExpandSweep("fusion:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
+  std::string final_checkpoint;
+  bool stopped_early = false;
+  if (o.workers > 0) {
+    ClusterOptions cluster;
+    cluster.workers = o.workers;
+    cluster.config_path = o.config_path;
+    cluster.run_dir = options.run_dir;
+    cluster.resume = options.resume;
+    cluster.steps = o.steps;
+    cluster.envs_per_worker = o.envs_per_worker;
+    cluster.stop = &g_stop;
+    std::fprintf(stderr, "marla train: learner + %d workers (worker logs in %s/logs)\n", o.workers,
+                 options.run_dir.c_str());
+    const ClusterReport report = RunLocalCluster(cluster);
+    if (report.exit_code != 0) {
+      std::fprintf(stderr, "marla train: %s\n", report.message.c_str());
+      return report.exit_code;
     }
-    for (const auto& p : ExpandSweep("pooled:0.8,0.9,0.95,0.99")) policies.push_back(p);
-    for (const auto& name : policies) {
-      auto policy = MakePolicy(name, spec, config.seed() + 1000);
-      EvalOptions eval;
-      eval.episodes = o.eval_episodes;
-      eval.seed = config.seed() + 1000;  // held-out episodes, not the training streams
-      rows.push_back(Evaluate(spec, *policy, eval));
-    }
-    std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows));
+    stopped_early = report.stopped_early;
+    final_checkpoint = (std::filesystem::path(options.run_dir) / "final.ckpt").string();
+  } else {
+    ProgressLine progress(stderr, isatty(STDERR_FILENO));
+    options.on_update = [&](const TrainProgress& p) { progress.Update(p); };
+    const TrainReport report = TrainInProcess(config, options);
+    progress.Finish();
+    std::fprintf(stderr, "marla train: %llu agent-steps, %llu updates in %s%s; final checkpoint %s\n",
+                 static_cast<unsigned long long>(report.agent_steps), static_cast<unsigned long long>(report.updates),
+                 FormatDuration(report.wall_seconds).c_str(), report.stopped_early ? " (stopped)" : "",
+                 report.final_checkpoint.c_str());
+    stopped_early = report.stopped_early;
+    final_checkpoint = report.final_checkpoint;
   }
+  if (o.eval_episodes > 0 && !stopped_early) PrintComparison(config, final_checkpoint, o.eval_episodes);
   return 0;
 }
 

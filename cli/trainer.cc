@@ -43,7 +43,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     wall_offset = checkpoint.wall_seconds();
     if (checkpoint.has_best_bayes_risk()) best_risk = checkpoint.best_bayes_risk();
   }
-  RunDirectory run_dir(options.run_dir, options.resume, config);
+  RunDirectory run_dir(options.run_dir, options.resume, config, report.updates);
 
   RolloutCollector collector(spec, ppo.rollout_envs(), DeriveSeed(config.seed(), kRolloutStream),
                              static_cast<int64_t>(next_episode));

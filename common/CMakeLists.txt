@@ -10,6 +10,7 @@ add_library(marla_common STATIC
   env_spec.cc
   eval_stats.cc
   progress.cc
+  subprocess.cc
   vec_env.cc
   wire.cc)
 target_include_directories(marla_common PUBLIC ${PROJECT_SOURCE_DIR})

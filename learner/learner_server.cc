@@ -121,7 +121,7 @@ class Learner {
       spdlog::info("resumed from {}: {} agent-steps, {} updates, policy v{}", path, agent_steps_, updates_,
                    learner_.policy_version());
     }
-    run_dir_.emplace(options_.run_dir, options_.resume, config_);
+    run_dir_.emplace(options_.run_dir, options_.resume, config_, updates_);
     total_ = options_.total_steps.value_or(ppo_.total_agent_steps());
     weights_ = learner_.ExportActor();
   }

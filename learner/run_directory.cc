@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <ctime>
 #include <filesystem>
 #include <vector>
@@ -27,13 +28,25 @@ std::string DefaultRunDir(const ExperimentConfig& config) {
   return "runs/" + (config.name().empty() ? std::string("run") : config.name()) + "-" + stamp;
 }
 
-RunDirectory::RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config) : dir_(dir) {
+RunDirectory::RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config,
+                           uint64_t resumed_updates)
+    : dir_(dir) {
   std::error_code ec;
   fs::create_directories(fs::path(dir) / "checkpoints", ec);
   if (ec) throw CheckpointError("cannot create run directory " + dir + ": " + ec.message());
   if (!resume) WriteFileAtomically((fs::path(dir) / "config.textproto").string(), ConfigToText(config));
   const fs::path metrics_path = fs::path(dir) / "metrics.csv";
   const bool fresh = !resume || !fs::exists(metrics_path, ec);
+  if (!fresh) {
+    std::ifstream in(metrics_path);
+    std::string line, kept;
+    bool header = true;
+    while (std::getline(in, line)) {
+      if (header || std::strtoull(line.c_str(), nullptr, 10) <= resumed_updates) kept += line + "\n";
+      header = false;
+    }
+    WriteFileAtomically(metrics_path.string(), kept);
+  }
   metrics_.open(metrics_path, fresh ? std::ios::trunc : std::ios::app);
   if (!metrics_) throw CheckpointError("cannot write " + metrics_path.string());
   if (fresh) metrics_ << kMetricsHeader << std::flush;

@@ -33,9 +33,11 @@ std::string DefaultRunDir(const ExperimentConfig& config);
 
 class RunDirectory {
  public:
-  // Creates the directory; a new run writes config.textproto and a fresh metrics.csv, a resumed
-  // one appends. Throws CheckpointError when the directory or files cannot be written.
-  RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config);
+  // Creates the directory; a new run writes config.textproto and a fresh metrics.csv. A run
+  // resumed from a checkpoint taken after `resumed_updates` updates drops the metrics rows of
+  // later updates (written before a crash; they are trained again) and appends from there.
+  // Throws CheckpointError when the directory or files cannot be written.
+  RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config, uint64_t resumed_updates = 0);
 
   void AppendMetrics(const MetricsRow& row);
   // checkpoints/ckpt-<updates>.ckpt, pruning all but the newest `keep`.

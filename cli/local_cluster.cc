@@ -1,0 +1,153 @@
+#include "cli/local_cluster.h"
+
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+#include <vector>
+
+#include "common/subprocess.h"
+
+namespace marla {
+namespace fs = std::filesystem;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+constexpr int kMaxRestartsPerWorker = 20;
+
+std::string ReadEndpoint(const fs::path& file) {
+  std::ifstream in(file);
+  std::string endpoint;
+  std::getline(in, endpoint);
+  return endpoint;
+}
+
+}  // namespace
+
+std::string ExecutableDirectory() {
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string(".") : self.parent_path().string();
+}
+
+ClusterReport RunLocalCluster(const ClusterOptions& o) {
+  ClusterReport report;
+  const fs::path bin = ExecutableDirectory();
+  const fs::path run_dir(o.run_dir);
+  std::error_code ec;
+  fs::create_directories(run_dir / "logs", ec);
+  if (ec) {
+    report.exit_code = 2;
+    report.message = "cannot create " + (run_dir / "logs").string() + ": " + ec.message();
+    return report;
+  }
+  const fs::path endpoint_file = run_dir / "endpoint";
+  fs::remove(endpoint_file, ec);  // a stale one from an earlier learner must not be used
+
+  std::vector<std::string> learner_argv = {(bin / "marla-learner").string(), "--bind", "tcp://127.0.0.1:0",
+                                           "--run-dir", o.run_dir};
+  if (o.resume) {
+    learner_argv.insert(learner_argv.end(), {"--resume", o.run_dir});
+  } else {
+    learner_argv.insert(learner_argv.end(), {"--config", o.config_path});
+  }
+  if (o.steps) learner_argv.insert(learner_argv.end(), {"--steps", std::to_string(*o.steps)});
+
+  ChildProcess learner;
+  try {
+    learner = ChildProcess::Spawn(learner_argv);
+  } catch (const std::exception& e) {
+    report.exit_code = 2;
+    report.message = e.what();
+    return report;
+  }
+  // The learner binds a free port and writes it to <run_dir>/endpoint.
+  std::string endpoint;
+  const auto deadline = Clock::now() + std::chrono::seconds(60);
+  while (endpoint.empty()) {
+    if (!learner.running()) {
+      report.exit_code = 1;
+      report.message = "marla-learner exited before listening (" + DescribeWaitStatus(*learner.status()) + ")";
+      return report;
+    }
+    if (Clock::now() > deadline) {
+      learner.Stop(std::chrono::seconds(5));
+      report.exit_code = 1;
+      report.message = "marla-learner did not start listening within 60 s";
+      return report;
+    }
+    if (fs::exists(endpoint_file, ec)) endpoint = ReadEndpoint(endpoint_file);
+    if (endpoint.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+
+  struct Worker {
+    ChildProcess process;
+    std::string name, log;
+    int restarts = 0;
+    bool done = false;
+  };
+  std::vector<Worker> workers(static_cast<size_t>(o.workers));
+  auto start_worker = [&](Worker& w) {
+    std::vector<std::string> argv = {(bin / "marla-worker").string(), "--learner", endpoint, "--id", w.name};
+    if (o.envs_per_worker > 0) argv.insert(argv.end(), {"--envs", std::to_string(o.envs_per_worker)});
+    w.process = ChildProcess::Spawn(argv, w.log);
+  };
+  for (int i = 0; i < o.workers; ++i) {
+    Worker& w = workers[static_cast<size_t>(i)];
+    w.name = "worker-" + std::to_string(i);
+    w.log = (run_dir / "logs" / (w.name + ".log")).string();
+    start_worker(w);
+  }
+
+  bool forwarded_stop = false;
+  Clock::time_point stop_time;
+  while (learner.running()) {
+    if (o.stop && o.stop->load() && !forwarded_stop) {
+      learner.Signal(SIGTERM);
+      forwarded_stop = true;
+      stop_time = Clock::now();
+      report.stopped_early = true;
+    }
+    if (forwarded_stop && Clock::now() - stop_time > std::chrono::seconds(60)) {
+      std::fprintf(stderr, "marla train: the learner did not stop within 60 s; killing it\n");
+      learner.Stop(std::chrono::milliseconds(0));
+      break;
+    }
+    for (auto& w : workers) {
+      if (w.process.running() || forwarded_stop || w.done) continue;
+      const int status = *w.process.status();
+      if (ExitedCleanly(status)) {  // told to stop by the learner: the run is ending
+        w.done = true;
+        continue;
+      }
+      std::fprintf(stderr, "\nmarla train: %s (pid %d) ended with %s; log %s\n", w.name.c_str(), w.process.pid(),
+                   DescribeWaitStatus(status).c_str(), w.log.c_str());
+      if (w.restarts >= kMaxRestartsPerWorker) continue;
+      ++w.restarts;
+      ++report.worker_restarts;
+      try {
+        start_worker(w);
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "marla train: cannot restart %s: %s\n", w.name.c_str(), e.what());
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  // The learner told the workers to stop; give them a moment, then make sure.
+  for (auto& w : workers) {
+    if (!w.process.WaitFor(std::chrono::seconds(5))) w.process.Stop(std::chrono::seconds(2));
+  }
+  const int status = learner.status().value_or(-1);
+  if (!learner.status() || !ExitedCleanly(status)) {
+    report.exit_code = 1;
+    report.message = "marla-learner ended with " + (learner.status() ? DescribeWaitStatus(status) : "no status");
+  }
+  return report;
+}
+
+}  // namespace marla
