@@ -1,0 +1,394 @@
+// The distributed runtime with real processes on loopback: marla-learner and marla-worker
+// started as children, killed with SIGKILL, restarted; a hostile client in the test itself.
+// Every wait is a condition polled against a deadline.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <random>
+#include <sstream>
+#include <thread>
+#include <zmq.hpp>
+
+#include "common/checkpoint_file.h"
+#include "common/subprocess.h"
+#include "common/wire.h"
+
+namespace marla {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using std::chrono::milliseconds;
+using std::chrono::seconds;
+
+// Small and fast: M = 5, short batches, quick timeouts, a checkpoint every 2 updates.
+constexpr char kConfig[] = R"(
+name: "runtime-test"
+seed: 5
+env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
+ppo { batch_steps: 2000 rollout_envs: 16 }
+runtime { worker_timeout_ms: 2000 heartbeat_ms: 200 straggler_ms: 500 checkpoint_every: 2 keep_checkpoints: 3 }
+)";
+
+bool WaitUntil(const std::function<bool()>& condition, std::chrono::milliseconds timeout) {
+  const auto deadline = Clock::now() + timeout;
+  while (!condition()) {
+    if (Clock::now() > deadline) return false;
+    std::this_thread::sleep_for(milliseconds(50));
+  }
+  return true;
+}
+
+// CPU seconds (user + system) a process has used, from /proc/PID/stat.
+double CpuSeconds(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+  std::string stat((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::istringstream fields(stat.substr(stat.rfind(')') + 2));
+  std::string field;
+  double ticks = 0;
+  for (int i = 3; i <= 15 && fields >> field; ++i) {
+    if (i == 14 || i == 15) ticks += std::stod(field);
+  }
+  return ticks / static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
+class RuntimeTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("marla-runtime-" + std::to_string(getpid()) + "-" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    run_dir_ = (dir_ / "run").string();
+    config_path_ = (dir_ / "config.textproto").string();
+    std::ofstream(config_path_) << kConfig;
+  }
+  void TearDown() override {
+    if (HasFailure()) {
+      for (const auto& entry : fs::directory_iterator(dir_)) {
+        if (entry.path().extension() != ".log") continue;
+        std::ifstream in(entry.path());
+        std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+        std::cerr << "==== " << entry.path() << " (last 3000 bytes)\n" << text.substr(text.size() > 3000 ? text.size() - 3000 : 0);
+      }
+    }
+    workers_.clear();
+    learner_ = ChildProcess();
+    fs::remove_all(dir_);
+  }
+
+  // Starts a learner (new run or --resume) and waits for its endpoint.
+  void StartLearner(uint64_t steps, const std::string& bind = "tcp://127.0.0.1:0", bool resume = false) {
+    fs::remove(fs::path(run_dir_) / "endpoint");
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-learner", "--bind", bind, "--run-dir",
+                                     run_dir_, "--steps", std::to_string(steps)};
+    if (resume) {
+      argv.insert(argv.end(), {"--resume", run_dir_});
+    } else {
+      argv.insert(argv.end(), {"--config", config_path_});
+    }
+    learner_ = ChildProcess::Spawn(argv, (dir_ / "learner.log").string());
+    ASSERT_TRUE(WaitUntil([&] { return fs::exists(fs::path(run_dir_) / "endpoint") || !learner_.running(); }, seconds(30)));
+    ASSERT_TRUE(learner_.running()) << "learner exited: " << DescribeWaitStatus(*learner_.status());
+    std::ifstream in(fs::path(run_dir_) / "endpoint");
+    std::getline(in, endpoint_);
+    ASSERT_FALSE(endpoint_.empty());
+  }
+
+  ChildProcess& StartWorker(const std::string& name) {
+    workers_[name] = ChildProcess::Spawn(
+        {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner", endpoint_, "--id", name, "--envs", "16"},
+        (dir_ / (name + ".log")).string());
+    return workers_[name];
+  }
+
+  nlohmann::json Ingest() const {
+    std::ifstream in(fs::path(run_dir_) / "ingest.json");
+    if (!in) return nlohmann::json::object();
+    try {
+      return nlohmann::json::parse(in);
+    } catch (const nlohmann::json::exception&) {
+      return nlohmann::json::object();  // replaced atomically, so this is only "not yet written"
+    }
+  }
+  uint64_t IngestValue(const char* key) const { return Ingest().value(key, uint64_t{0}); }
+  // The ingest entry of the worker session named `name` (alive or departed, as asked).
+  nlohmann::json WorkerEntry(const std::string& name, std::optional<bool> alive) const {
+    for (const auto& w : Ingest().value("workers", nlohmann::json::array())) {
+      if (w.value("name", "") == name && (!alive || w.value("alive", false) == *alive)) return w;
+    }
+    return nullptr;
+  }
+
+  // metrics.csv rows as (update, agent_steps, bayes_risk, workers).
+  struct Row {
+    uint64_t update, agent_steps;
+    double bayes_risk;
+    int workers;
+  };
+  std::vector<Row> Metrics() const {
+    std::ifstream in(fs::path(run_dir_) / "metrics.csv");
+    std::string line;
+    std::getline(in, line);
+    std::vector<Row> rows;
+    while (std::getline(in, line)) {
+      std::vector<std::string> f;
+      std::stringstream ss(line);
+      for (std::string cell; std::getline(ss, cell, ',');) f.push_back(cell);
+      if (f.size() < 18) continue;
+      rows.push_back({std::stoull(f[0]), std::stoull(f[1]), std::stod(f[4]), std::stoi(f[17])});
+    }
+    return rows;
+  }
+
+  fs::path dir_;
+  std::string run_dir_, config_path_, endpoint_;
+  ChildProcess learner_;
+  std::map<std::string, ChildProcess> workers_;
+};
+
+TEST_F(RuntimeTest, TwoWorkersTrainTogether) {
+  StartLearner(400000);
+  StartWorker("alpha");
+  StartWorker("beta");
+  ASSERT_TRUE(learner_.WaitFor(seconds(150))) << "training did not finish in time";
+  EXPECT_TRUE(ExitedCleanly(*learner_.status())) << DescribeWaitStatus(*learner_.status());
+  for (auto& [name, w] : workers_) {
+    ASSERT_TRUE(w.WaitFor(seconds(10))) << name << " did not stop after the learner's shutdown";
+    EXPECT_TRUE(ExitedCleanly(*w.status())) << name << ": " << DescribeWaitStatus(*w.status());
+  }
+  const nlohmann::json ingest = Ingest();
+  EXPECT_GE(ingest.value("agent_steps", 0u), 400000u);
+  EXPECT_EQ(ingest.value("agent_steps", 0u), ingest.value("trained_steps", 0u));
+  EXPECT_TRUE(ingest["rejected"].empty()) << ingest.dump();
+  for (const char* name : {"alpha", "beta"}) {
+    const nlohmann::json w = WorkerEntry(name, false);  // departed with a Goodbye
+    ASSERT_FALSE(w.is_null()) << name << " missing from " << ingest.dump();
+    EXPECT_GT(w.value("accepted_steps", 0u), 20000u) << name;
+  }
+  const std::vector<Row> rows = Metrics();
+  ASSERT_GE(rows.size(), 30u);
+  EXPECT_EQ(ingest.value("policy_version", 0u), rows.back().update);
+  EXPECT_EQ(rows.back().workers, 2);
+  // Learning: the last ten batches beat the first ten. A batch (~90 episodes, per-episode sd
+  // of the team cost ≈ 0.8) has a standard error of ≈ 0.085, a mean of ten ≈ 0.027, the
+  // difference of two such means ≈ 0.038: the 0.1 margin is over 2.5 of those, and the gap
+  // measured in runs of this test was 0.3–0.4.
+  double first = 0, last = 0;
+  for (int i = 0; i < 10; ++i) {
+    first += rows[i].bayes_risk / 10;
+    last += rows[rows.size() - 1 - i].bayes_risk / 10;
+  }
+  EXPECT_LT(last, first - 0.1) << "first ten " << first << ", last ten " << last;
+}
+
+TEST_F(RuntimeTest, KilledWorkerIsDroppedAndARestartedOneRejoinsWithCurrentWeights) {
+  StartLearner(50'000'000);
+  ChildProcess& alpha = StartWorker("alpha");
+  StartWorker("beta");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 3; }, seconds(60)));
+  alpha.Signal(SIGKILL);
+  ASSERT_TRUE(alpha.WaitFor(seconds(5)));
+  const uint64_t updates_at_kill = IngestValue("updates");
+  // The learner notices within the worker timeout (2 s) and trains on with beta alone.
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_timed_out") >= 1; }, seconds(10)));
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= updates_at_kill + 5; }, seconds(60)));
+  const uint64_t version_at_restart = IngestValue("policy_version");
+  StartWorker("alpha");
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        const auto w = WorkerEntry("alpha", true);
+        return !w.is_null() && w.value("accepted_steps", 0u) > 0;
+      },
+      seconds(30)));
+  // SYNC mode accepts only data made with the current weights, so accepted steps prove that the
+  // new worker received them; it joined at the version current then.
+  EXPECT_GE(WorkerEntry("alpha", true).value("joined_version", 0u), version_at_restart);
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status())) << DescribeWaitStatus(*learner_.status());
+  EXPECT_TRUE(fs::exists(fs::path(run_dir_) / "final.ckpt"));
+  for (auto& [name, w] : workers_) {
+    ASSERT_TRUE(w.WaitFor(seconds(10))) << name;
+    EXPECT_TRUE(ExitedCleanly(*w.status())) << name << ": " << DescribeWaitStatus(*w.status());
+  }
+}
+
+TEST_F(RuntimeTest, KilledLearnerResumesAndWorkersCarryOnWithoutCountingTwice) {
+  StartLearner(50'000'000);
+  const std::string endpoint = endpoint_;
+  StartWorker("alpha");
+  StartWorker("beta");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 5; }, seconds(60)));
+  learner_.Signal(SIGKILL);
+  ASSERT_TRUE(learner_.WaitFor(seconds(5)));
+  std::string checkpoint_path;
+  const Checkpoint checkpoint = ReadLatestCheckpoint(run_dir_, &checkpoint_path);
+  ASSERT_GE(checkpoint.updates(), 4u);
+
+  // Without a learner the workers wait without spinning: well under half a core each.
+  std::map<std::string, double> cpu;
+  for (auto& [name, w] : workers_) cpu[name] = CpuSeconds(w.pid());
+  std::this_thread::sleep_for(seconds(2));
+  for (auto& [name, w] : workers_) {
+    ASSERT_TRUE(w.running()) << name << " gave up";
+    EXPECT_LT(CpuSeconds(w.pid()) - cpu[name], 0.5) << name << " spins while the learner is down";
+  }
+
+  StartLearner(50'000'000, endpoint, /*resume=*/true);
+  // Both workers rejoin the new learner by themselves, and training continues from the checkpoint.
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_joined") >= 2 && IngestValue("updates") >= checkpoint.updates() + 4; },
+                        seconds(60)))
+      << Ingest().dump();
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+  const nlohmann::json ingest = Ingest();
+  // The ledger: every agent-step counted is one the checkpoint had or one this learner trained
+  // on; nothing sent to the dead learner was counted again.
+  EXPECT_EQ(ingest.value("agent_steps", 0u), checkpoint.agent_steps() + ingest.value("trained_steps", 0u));
+  // What the workers still held for the dead learner's sessions was refused, not counted.
+  EXPECT_GE(ingest["rejected"].value("unknown_session", 0u), 1u) << ingest.dump();
+  const std::vector<Row> rows = Metrics();
+  for (size_t i = 1; i < rows.size(); ++i) {
+    EXPECT_EQ(rows[i].update, rows[i - 1].update + 1) << "metrics row " << i;
+    EXPECT_GT(rows[i].agent_steps, rows[i - 1].agent_steps) << "metrics row " << i;
+  }
+  EXPECT_EQ(rows.back().agent_steps, ingest.value("agent_steps", 0u));
+}
+
+TEST_F(RuntimeTest, GarbageFromTheNetworkIsCountedAndNeverTrainedOn) {
+  StartLearner(50'000'000);
+  StartWorker("honest");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 2; }, seconds(60)));
+
+  zmq::context_t context(1);
+  zmq::socket_t client(context, zmq::socket_type::dealer);
+  client.set(zmq::sockopt::linger, 0);
+  client.connect(endpoint_);
+  std::mt19937 rng(17);
+  int sent = 0;
+  auto send = [&](const std::string& bytes) {
+    client.send(zmq::buffer(bytes), zmq::send_flags::none);
+    ++sent;
+  };
+  for (int i = 0; i < 30; ++i) {  // random bytes of random lengths
+    std::string bytes(1 + rng() % 2000, '\0');
+    for (auto& c : bytes) c = static_cast<char>(rng());
+    send(bytes);
+  }
+  send("");  // an empty frame
+  WorkerEnvelope wrong_version;
+  wrong_version.set_protocol_version(99);
+  wrong_version.mutable_heartbeat();
+  send(wrong_version.SerializeAsString());
+  WorkerEnvelope stranger;
+  stranger.set_session(12345);
+  stranger.mutable_heartbeat();
+  send(Serialize(stranger));
+  // Two body frames in one message.
+  client.send(zmq::buffer(std::string("a")), zmq::send_flags::sndmore);
+  client.send(zmq::buffer(std::string("b")), zmq::send_flags::none);
+  ++sent;
+
+  // Join properly, then send poisoned batches on a valid session.
+  WorkerEnvelope hello;
+  hello.mutable_hello()->set_worker_name("poisoner");
+  send(Serialize(hello));
+  --sent;  // the Hello is accepted
+  zmq::message_t reply;
+  LearnerEnvelope answer;
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        zmq::pollitem_t item{client.handle(), 0, ZMQ_POLLIN, 0};
+        zmq::poll(&item, 1, milliseconds(50));
+        if (!client.recv(reply, zmq::recv_flags::dontwait)) return false;
+        return answer.ParseFromArray(reply.data(), static_cast<int>(reply.size())) && answer.has_assignment();
+      },
+      seconds(10)));
+  const uint64_t session = answer.assignment().session();
+  const int obs = 5 + 6;  // posterior (M) + one peer's message slots (M + stopped flag)
+  auto batch = [&](uint64_t sequence) {
+    WorkerEnvelope e;
+    e.set_session(session);
+    TrajectoryData* d = e.mutable_trajectories();
+    d->set_sequence(sequence);
+    d->set_policy_version(0);
+    d->set_observation_width(obs);
+    d->set_num_actions(6);
+    d->set_num_agents(2);
+    for (int i = 0; i < obs; ++i) d->add_observation(0.1f);
+    for (int i = 0; i < 2 * obs; ++i) d->add_state(0.1f);
+    d->set_legal(std::string(6, '\1'));
+    d->add_action(5);
+    d->add_agent(0);
+    d->add_log_prob(-1.0f);
+    d->add_reward(-1.0f);
+    d->set_last(std::string(1, '\1'));
+    d->set_episodes(1);
+    return e;
+  };
+  WorkerEnvelope nan_batch = batch(1);
+  nan_batch.mutable_trajectories()->set_observation(0, std::numeric_limits<float>::quiet_NaN());
+  send(Serialize(nan_batch));
+  WorkerEnvelope wrong_dims = batch(2);
+  wrong_dims.mutable_trajectories()->set_observation_width(obs + 3);
+  send(Serialize(wrong_dims));
+  WorkerEnvelope huge = batch(3);  // 4 MB of observations that do not match one step
+  for (int i = 0; i < 1'000'000; ++i) huge.mutable_trajectories()->add_observation(0.0f);
+  send(Serialize(huge));
+  WorkerEnvelope future = batch(4);
+  future.mutable_trajectories()->set_policy_version(1'000'000);
+  send(Serialize(future));
+  WorkerEnvelope replay = batch(4);  // sequence 4 again
+  send(Serialize(replay));
+  std::string truncated = Serialize(batch(5));
+  send(truncated.substr(0, truncated.size() / 2));
+  // A frame over the learner's 64 MiB limit: ZeroMQ drops the connection before the learner
+  // sees it, so it is not counted; the learner must simply carry on.
+  {
+    zmq::socket_t big(context, zmq::socket_type::dealer);
+    big.set(zmq::sockopt::linger, 0);
+    big.connect(endpoint_);
+    big.send(zmq::buffer(std::string((size_t{65} << 20), 'x')), zmq::send_flags::none);
+    std::this_thread::sleep_for(milliseconds(300));
+  }
+
+  auto rejected_total = [&] {
+    uint64_t total = 0;
+    const nlohmann::json rejected = Ingest().value("rejected", nlohmann::json::object());
+    for (const auto& [reason, count] : rejected.items()) total += count.get<uint64_t>();
+    return total;
+  };
+  ASSERT_TRUE(WaitUntil([&] { return rejected_total() >= static_cast<uint64_t>(sent); }, seconds(30)))
+      << "sent " << sent << ", counters " << Ingest().dump();
+  const nlohmann::json ingest = Ingest();
+  EXPECT_EQ(rejected_total(), static_cast<uint64_t>(sent)) << ingest.dump();
+  const auto& rejected = ingest["rejected"];
+  EXPECT_EQ(rejected.value("invalid_batch", 0u), 4u) << ingest.dump();  // NaN, dims, huge, future
+  EXPECT_EQ(rejected.value("duplicate", 0u), 1u) << ingest.dump();
+  EXPECT_EQ(rejected.value("framing", 0u), 1u) << ingest.dump();
+  EXPECT_EQ(rejected.value("unknown_session", 0u), 1u) << ingest.dump();
+  EXPECT_GE(rejected.value("parse", 0u), 2u) << ingest.dump();  // at least the empty and the truncated frame
+  const nlohmann::json poisoner = WorkerEntry("poisoner", std::nullopt);
+  ASSERT_FALSE(poisoner.is_null());
+  EXPECT_EQ(poisoner.value("accepted_steps", 1u), 0u);
+  // Training is unaffected: it goes on, on the honest worker's data.
+  const uint64_t updates = IngestValue("updates");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= updates + 3; }, seconds(60)));
+  ASSERT_TRUE(learner_.running());
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
+}  // namespace
+}  // namespace marla
