@@ -3,3 +3,6 @@ add_executable(env_bench env_bench.cc)
 target_link_libraries(env_bench PRIVATE marla_common benchmark::benchmark marla_warnings)
 add_executable(ppo_bench ppo_bench.cc)
 target_link_libraries(ppo_bench PRIVATE marla_learner marla_rollout benchmark::benchmark marla_warnings)
+# A bench executable (a system throughput over sockets and threads, not a microbenchmark).
+add_executable(ingest_bench ingest_bench.cc)
+target_link_libraries(ingest_bench PRIVATE marla_learner marla_rollout nlohmann_json::nlohmann_json marla_warnings)

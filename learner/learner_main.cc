@@ -36,6 +36,9 @@ int main(int argc, char** argv) {
   app.add_option("--run-dir", run_dir, "Run directory (default runs/<config name>-<time>)");
   app.add_option("--steps", steps, "Agent-steps to train in total (default: ppo.total_agent_steps)")
       ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 50));
+  bool ingest_only = false;
+  app.add_flag("--ingest-only", ingest_only,
+               "Capacity test: accept, check and decode trajectories, never train (stop with Ctrl-C)");
   CLI11_PARSE(app, argc, argv);
 
   marla::ExperimentConfig config;
@@ -60,6 +63,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   options.bind = bind;
+  options.ingest_only = ingest_only;
   options.total_steps = steps;
   options.stop = &g_stop;
   std::signal(SIGINT, OnSignal);

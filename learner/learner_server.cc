@@ -144,9 +144,14 @@ class Learner {
       }
       zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
       Poll(item, 50);
-      for (int i = 0; i < 10000 && ReceiveOne(); ++i) {
+      // Drain what is queued, but for at most 50 ms, so timeouts, counters and updates keep
+      // their pace under any load.
+      const auto until = Clock::now() + std::chrono::milliseconds(50);
+      while (Clock::now() < until && ReceiveOne()) {
       }
       DropSilentSessions();
+      if (Clock::now() - last_ingest_write_ > std::chrono::seconds(1)) WriteIngest();  // counters stay fresh
+      if (options_.ingest_only) continue;
       MaybeUpdate();
       GrantWork();
     }
@@ -388,6 +393,10 @@ class Learner {
     counters_.accepted_steps += data.action_size();
     ++session.accepted_batches;
     session.accepted_steps += data.action_size();
+    if (options_.ingest_only) {
+      counters_.decoded_steps += static_cast<uint64_t>(FromWire(data).steps());  // decoded, then dropped
+      return;
+    }
     pending_steps_ += data.action_size();
     pending_.push_back(FromWire(data));
   }
@@ -512,7 +521,10 @@ class Learner {
   }
 
   void WriteIngest() {
+    last_ingest_write_ = Clock::now();
     nlohmann::json j;
+    j["wall_seconds"] = Wall();
+    j["decoded_steps"] = counters_.decoded_steps;
     j["policy_version"] = learner_.policy_version();
     j["agent_steps"] = agent_steps_;
     j["updates"] = updates_;
@@ -558,7 +570,7 @@ class Learner {
   double risk_avg_ = 0, error_avg_ = 0;
   bool have_avg_ = false;
   std::string shutting_down_;  // non-empty once the run is over: every message gets a Shutdown
-  Clock::time_point start_ = Clock::now();
+  Clock::time_point start_ = Clock::now(), last_ingest_write_ = Clock::now();
   IngestCounters counters_;
   WarningLimiter warnings_;
 };

@@ -39,11 +39,15 @@ struct LearnerOptions {
   // Called once the socket is bound, with the resolved endpoint (port 0 → the real port).
   std::function<void(const std::string& endpoint)> on_bound;
   std::function<void(const TrainProgress&)> on_update;
+  // Capacity measurement: accept, check and decode batches as usual, then drop them; never
+  // train. (marla-learner --ingest-only; bench/ingest_bench.)
+  bool ingest_only = false;
 };
 
 struct IngestCounters {
   uint64_t accepted_batches = 0, accepted_steps = 0;
   uint64_t trained_steps = 0;                   // steps that went into updates
+  uint64_t decoded_steps = 0;                   // ingest_only: steps decoded and dropped
   uint64_t stale_batches = 0, stale_steps = 0;  // too old for the mode, dropped
   uint64_t send_failures = 0;                   // grants/replies ZeroMQ could not queue
   uint64_t sessions_joined = 0, sessions_timed_out = 0;

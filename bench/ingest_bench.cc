@@ -1,0 +1,140 @@
+// ingest_bench: how many agent-steps per second one learner can accept, check and decode
+// (marla-learner in --ingest-only mode: everything but training), fed over loopback TCP by
+// synthetic senders that replay a real M = 10 batch. This says how many worker hosts one
+// learner can serve. Usage: ingest_bench [seconds per run, default 5]
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <future>
+#include <nlohmann/json.hpp>
+#include <thread>
+#include <vector>
+#include <zmq.hpp>
+
+#include "common/actor.h"
+#include "common/config.h"
+#include "common/wire.h"
+#include "learner/learner_server.h"
+#include "rollout_worker/collector.h"
+
+namespace {
+
+using namespace marla;
+using Clock = std::chrono::steady_clock;
+
+std::string Varint(uint64_t v) {
+  std::string out;
+  while (v >= 0x80) {
+    out += static_cast<char>((v & 0x7f) | 0x80);
+    v >>= 7;
+  }
+  out += static_cast<char>(v);
+  return out;
+}
+
+// A real batch (uniform-random actor on the default scenario), serialised without its
+// sequence number: senders append "sequence = n" (protobuf: the last value of a field wins),
+// so each message is a memcpy and the senders cost little of the shared CPU.
+std::string BatchWithoutSequence(const EnvSpec& spec, int64_t steps, int64_t* steps_out) {
+  ActorWeights weights;
+  weights.set_observation_size(spec.observation_size());
+  weights.set_num_actions(spec.num_actions());
+  std::vector<float> w(static_cast<size_t>(spec.observation_size()) * spec.num_actions(), 0.0f), b(spec.num_actions(), 0.0f);
+  *weights.add_layer() = MakeDenseLayer(spec.observation_size(), spec.num_actions(), w.data(), b.data(), DenseLayer::LINEAR);
+  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights));
+  RolloutCollector collector(spec, 64, 1);
+  TrajectoryData data = ToWire(collector.Collect(actor, steps), 0);
+  data.clear_sequence();
+  *steps_out = data.action_size();
+  return data.SerializeAsString();
+}
+
+uint64_t Accepted(const std::filesystem::path& run_dir) {
+  std::ifstream in(run_dir / "ingest.json");
+  try {
+    return nlohmann::json::parse(in).value("decoded_steps", uint64_t{0});
+  } catch (const std::exception&) {
+    return 0;
+  }
+}
+
+void Sender(const std::string& endpoint, const std::string& body, std::atomic<bool>& stop) {
+  zmq::context_t context(1);
+  zmq::socket_t socket(context, zmq::socket_type::dealer);
+  ConfigureSocket(socket, 16, 16);
+  socket.connect(endpoint);
+  WorkerEnvelope hello;
+  hello.mutable_hello()->set_worker_name("synthetic");
+  socket.send(zmq::buffer(Serialize(hello)), zmq::send_flags::none);
+  zmq::message_t reply;
+  LearnerEnvelope answer;
+  if (!socket.recv(reply) || !answer.ParseFromArray(reply.data(), static_cast<int>(reply.size())) ||
+      !answer.has_assignment()) {
+    std::fprintf(stderr, "ingest_bench: no assignment\n");
+    return;
+  }
+  WorkerEnvelope header;
+  header.set_protocol_version(kProtocolVersion);
+  header.set_session(answer.assignment().session());
+  const std::string prefix = header.SerializeAsString();
+  for (uint64_t sequence = 1; !stop.load(); ++sequence) {
+    const std::string suffix = std::string(1, '\x08') + Varint(sequence);  // field 1, varint
+    const std::string length = Varint(body.size() + suffix.size());
+    zmq::message_t message(prefix.size() + 1 + length.size() + body.size() + suffix.size());
+    char* p = static_cast<char*>(message.data());
+    auto put = [&](const std::string& s) { p = std::copy(s.begin(), s.end(), p); };
+    put(prefix);
+    *p++ = static_cast<char>((11 << 3) | 2);  // WorkerEnvelope.trajectories, length-delimited
+    put(length);
+    put(body);
+    put(suffix);
+    socket.send(message, zmq::send_flags::none);
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const double seconds = argc > 1 ? std::atof(argv[1]) : 5.0;
+  ExperimentConfig config = ParseExperimentConfig("name: \"ingest-bench\" env { }", "<bench>");
+  const EnvSpec spec = MakeEnvSpec(config.env());
+  int64_t steps = 0;
+  const std::string body = BatchWithoutSequence(spec, 4000, &steps);
+  std::printf("ingest_bench: M = %d, K = %d, %lld agent-steps per batch, %.1f bytes per agent-step, %u cores\n",
+              spec.num_processes, spec.num_agents, static_cast<long long>(steps),
+              static_cast<double>(body.size()) / steps, std::thread::hardware_concurrency());
+  for (int senders : {1, 2}) {
+    const auto run_dir = std::filesystem::temp_directory_path() / ("marla-ingest-bench-" + std::to_string(getpid()));
+    std::filesystem::remove_all(run_dir);
+    std::atomic<bool> stop_learner{false}, stop_senders{false};
+    std::promise<std::string> bound;
+    LearnerOptions options;
+    options.bind = "tcp://127.0.0.1:0";
+    options.run_dir = run_dir.string();
+    options.ingest_only = true;
+    options.stop = &stop_learner;
+    options.on_bound = [&](const std::string& endpoint) { bound.set_value(endpoint); };
+    std::thread learner([&] { RunLearner(config, options); });
+    const std::string endpoint = bound.get_future().get();
+    std::vector<std::thread> threads;
+    for (int i = 0; i < senders; ++i) threads.emplace_back(Sender, endpoint, std::cref(body), std::ref(stop_senders));
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // warm up; counters are written every second
+    const uint64_t a = Accepted(run_dir);
+    const auto t0 = Clock::now();
+    std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
+    const uint64_t b = Accepted(run_dir);
+    const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
+    stop_senders = true;
+    for (auto& t : threads) t.join();
+    stop_learner = true;
+    learner.join();
+    std::printf("senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s)\n", senders,
+                (b - a) / dt / 1e6, (b - a) * static_cast<double>(body.size()) / steps / dt / 1e6);
+    std::filesystem::remove_all(run_dir);
+  }
+  return 0;
+}
