@@ -46,7 +46,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   RunDirectory run_dir(options.run_dir, options.resume, config, report.updates);
 
   RolloutCollector collector(spec, ppo.rollout_envs(), DeriveSeed(config.seed(), kRolloutStream),
-                             static_cast<int64_t>(next_episode));
+                             static_cast<int64_t>(next_episode), ppo.reward_shaping());
   const auto start = std::chrono::steady_clock::now();
   auto wall = [&] { return wall_offset + std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
 

@@ -254,6 +254,7 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   CheckRange(source, "num_threads", ppo.num_threads(), 1, 256);
   CheckRange(source, "rollout_envs", ppo.rollout_envs(), 1, 65536);
   CheckRange(source, "initial_stop_probability", ppo.initial_stop_probability(), -1, 0.999);
+  CheckRange(source, "reward_shaping", ppo.reward_shaping(), 0, 1000);
   if (ppo.total_agent_steps() < 1) FailPpo(source, "total_agent_steps", "0", "must be >= 1");
   return ppo;
 }

@@ -495,7 +495,7 @@ class Learner {
         run_dir_->SavePeriodic(checkpoint, runtime_.keep_checkpoints());
         if (best) run_dir_->SaveBest(checkpoint);
       } catch (const CheckpointError& e) {  // e.g. a full disk: keep training, keep the old files
-        ++counters_.rejected["checkpoint_write_failed"];
+        ++counters_.checkpoint_failures;
         spdlog::error("{}", e.what());
       }
     }
@@ -535,6 +535,7 @@ class Learner {
     j["stale_batches"] = counters_.stale_batches;
     j["stale_steps"] = counters_.stale_steps;
     j["send_failures"] = counters_.send_failures;
+    j["checkpoint_failures"] = counters_.checkpoint_failures;
     j["sessions_joined"] = counters_.sessions_joined;
     j["sessions_timed_out"] = counters_.sessions_timed_out;
     j["rejected"] = counters_.rejected;

@@ -50,6 +50,7 @@ struct IngestCounters {
   uint64_t decoded_steps = 0;                   // ingest_only: steps decoded and dropped
   uint64_t stale_batches = 0, stale_steps = 0;  // too old for the mode, dropped
   uint64_t send_failures = 0;                   // grants/replies ZeroMQ could not queue
+  uint64_t checkpoint_failures = 0;             // periodic checkpoints that could not be written
   uint64_t sessions_joined = 0, sessions_timed_out = 0;
   std::map<std::string, uint64_t> rejected;     // reason -> messages
 };

@@ -4,8 +4,9 @@
 
 namespace marla {
 
-RolloutCollector::RolloutCollector(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t first_episode)
-    : spec_(spec), env_(spec, num_envs, seed, /*max_episodes=*/0), seed_(seed) {
+RolloutCollector::RolloutCollector(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t first_episode,
+                                   double reward_shaping)
+    : spec_(spec), env_(spec, num_envs, seed, /*max_episodes=*/0), seed_(seed), reward_shaping_(reward_shaping) {
   env_.set_next_episode(first_episode);
   const size_t slots = static_cast<size_t>(num_envs) * spec.num_agents;
   steps_.resize(slots);
@@ -73,6 +74,7 @@ TrajectoryBatch RolloutCollector::Collect(std::shared_ptr<const ActorNetwork> ac
       if (!env_.done(e)) continue;
       for (int k = 0; k < k_agents; ++k) {
         const int s = e * k_agents + k;
+        if (reward_shaping_ > 0) Shape(s);
         for (size_t t = 0; t < steps_[s].size(); ++t) {
           batch.action.push_back(steps_[s][t].action);
           batch.log_prob.push_back(steps_[s][t].log_prob);
@@ -102,6 +104,21 @@ TrajectoryBatch RolloutCollector::Collect(std::shared_ptr<const ActorNetwork> ac
     }
   }
   return batch;
+}
+
+void RolloutCollector::Shape(int slot) {
+  // Φ_t = −scale · (1 − max_i posterior_i) from the observation row of step t; Φ after the
+  // last step (the agent has stopped) is 0.
+  const int obs_size = spec_.observation_size(), m = spec_.num_processes;
+  auto& steps = steps_[slot];
+  auto phi = [&](size_t t) {
+    const float* p = obs_[slot].data() + t * obs_size;
+    return -reward_shaping_ * (1.0 - *std::max_element(p, p + m));
+  };
+  for (size_t t = 0; t < steps.size(); ++t) {
+    const double next = t + 1 < steps.size() ? phi(t + 1) : 0.0;
+    steps[t].reward += static_cast<float>(next - phi(t));
+  }
 }
 
 }  // namespace marla

@@ -17,7 +17,10 @@ namespace marla {
 class RolloutCollector {
  public:
   // Episodes are numbered from `first_episode` on; streams derive from `seed`.
-  RolloutCollector(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t first_episode = 0);
+  // `reward_shaping`: ppo.reward_shaping (see config.proto); 0 leaves the team rewards as they
+  // are, so an agent's rewards sum to minus its episode's Bayes risk.
+  RolloutCollector(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t first_episode = 0,
+                   double reward_shaping = 0.0);
 
   TrajectoryBatch Collect(std::shared_ptr<const ActorNetwork> actor, int64_t min_steps);
   int64_t next_episode() const { return env_.next_episode(); }
@@ -28,10 +31,13 @@ class RolloutCollector {
     float log_prob;
     float reward;
   };
+  void Shape(int slot);  // adds the shaping terms to one finished agent trajectory
+
   EnvSpec spec_;
   VecEnv env_;
   std::unique_ptr<ActorPolicy> policy_;
   uint64_t seed_;
+  double reward_shaping_;
   // Per agent slot: the current episode's steps and their observation / state / legal rows.
   std::vector<std::vector<Step>> steps_;
   std::vector<std::vector<float>> obs_, state_;

@@ -182,6 +182,7 @@ class Worker {
       actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(assignment->weights()));
       CheckActorFitsSpec(*actor, *spec);
       num_envs_ = options_.num_envs > 0 ? options_.num_envs : ppo.rollout_envs();
+      reward_shaping_ = ppo.reward_shaping();
     } catch (const std::exception& e) {
       ++report_.bad_messages;
       spdlog::error("the learner's assignment is unusable ({}); joining again later", e.what());
@@ -194,7 +195,7 @@ class Worker {
     ++report_.joins;
     spdlog::info("joined {} as session {:016x}: {} envs, policy v{}", options_.learner, session, num_envs_,
                  actor->policy_version());
-    RolloutCollector collector(*spec, num_envs_, assignment->stream_seed());
+    RolloutCollector collector(*spec, num_envs_, assignment->stream_seed(), 0, reward_shaping_);
     uint64_t sequence = 0;
     while (!Stopped(options_)) {
       auto envelope = Receive(heartbeat_ms);
@@ -244,6 +245,7 @@ class Worker {
   std::unique_ptr<zmq::socket_t> socket_;
   uint64_t incarnation_ = 0;
   int num_envs_ = 64;
+  double reward_shaping_ = 0;
   Clock::time_point last_heard_ = Clock::now();
   WorkerReport report_;
 };
