@@ -43,6 +43,13 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     wall_offset = checkpoint.wall_seconds();
     if (checkpoint.has_best_bayes_risk()) best_risk = checkpoint.best_bayes_risk();
   }
+  if (!options.resume) {
+    if (auto imitation = WarmStart(learner, spec, ppo, config.seed())) {
+      std::fprintf(stderr, "warm start: imitated %s (cross-entropy %.3f -> %.3f, %.1f%% of actions matched)\n",
+                   ppo.warm_start().c_str(), imitation->first_epoch_loss, imitation->last_epoch_loss,
+                   100 * imitation->accuracy);
+    }
+  }
   RunDirectory run_dir(options.run_dir, options.resume, config, report.updates);
 
   RolloutCollector collector(spec, ppo.rollout_envs(), DeriveSeed(config.seed(), kRolloutStream),

@@ -255,6 +255,10 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   CheckRange(source, "rollout_envs", ppo.rollout_envs(), 1, 65536);
   CheckRange(source, "initial_stop_probability", ppo.initial_stop_probability(), -1, 0.999);
   CheckRange(source, "reward_shaping", ppo.reward_shaping(), 0, 1000);
+  CheckRange(source, "warm_start_steps", static_cast<double>(ppo.warm_start_steps()), 1, 100'000'000);
+  CheckRange(source, "warm_start_epochs", ppo.warm_start_epochs(), 1, 1000);
+  CheckRange(source, "warm_start_lr", ppo.warm_start_lr(), 0, 1, true);
+  CheckRange(source, "critic_warmup_updates", ppo.critic_warmup_updates(), 0, 100000);
   if (ppo.total_agent_steps() < 1) FailPpo(source, "total_agent_steps", "0", "must be >= 1");
   return ppo;
 }

@@ -120,6 +120,10 @@ class Learner {
       if (checkpoint.has_best_bayes_risk()) best_risk_ = checkpoint.best_bayes_risk();
       spdlog::info("resumed from {}: {} agent-steps, {} updates, policy v{}", path, agent_steps_, updates_,
                    learner_.policy_version());
+    } else if (auto imitation = WarmStart(learner_, spec_, ppo_, config_.seed())) {
+      spdlog::info("warm start: imitated {} (cross-entropy {:.3f} -> {:.3f}, {:.1f}% of actions matched)",
+                   ppo_.warm_start(), imitation->first_epoch_loss, imitation->last_epoch_loss,
+                   100 * imitation->accuracy);
     }
     run_dir_.emplace(options_.run_dir, options_.resume, config_, updates_);
     total_ = options_.total_steps.value_or(ppo_.total_agent_steps());

@@ -9,6 +9,8 @@
 #include <sstream>
 
 #include "common/actor.h"
+#include "common/config.h"
+#include "common/policy.h"
 #include "common/rng.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
@@ -62,6 +64,7 @@ struct PpoLearner::Impl {
   std::unique_ptr<torch::optim::Adam> optimizer;
   double kl_coeff;
   uint64_t version = 0;
+  int critic_only_updates = 0;  // left after a warm start: the actor is frozen meanwhile
 
   std::vector<torch::Tensor> Parameters() const {
     auto params = actor->parameters();
@@ -111,6 +114,59 @@ ActorWeights PpoLearner::ExportActor() const {
                                     l + 1 == linears.size() ? DenseLayer::LINEAR : DenseLayer::TANH);
   }
   return w;
+}
+
+ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int minibatch, double lr) {
+  Impl& m = *impl_;
+  const int64_t n = demo.rows();
+  const int obs_size = m.spec.observation_size(), a_size = m.spec.num_actions();
+  if (n < 1 || demo.observation_size != obs_size || demo.num_actions != a_size ||
+      static_cast<int64_t>(demo.observation.size()) != n * obs_size ||
+      static_cast<int64_t>(demo.legal.size()) != n * a_size) {
+    throw std::invalid_argument("PpoLearner::Imitate: demonstrations do not fit the scenario");
+  }
+  for (int64_t i = 0; i < n; ++i) {
+    if (demo.action[i] < 0 || demo.action[i] >= a_size || !demo.legal[i * a_size + demo.action[i]]) {
+      throw std::invalid_argument("PpoLearner::Imitate: row " + std::to_string(i) + " has an illegal action");
+    }
+  }
+  const auto obs = torch::from_blob(const_cast<float*>(demo.observation.data()), {n, obs_size}, torch::kFloat32);
+  const auto legal =
+      torch::from_blob(const_cast<uint8_t*>(demo.legal.data()), {n, a_size}, torch::kUInt8).to(torch::kBool);
+  const auto actions = torch::from_blob(const_cast<int32_t*>(demo.action.data()), {n}, torch::kInt32).to(torch::kInt64);
+  torch::optim::Adam optimizer(m.actor->parameters(), torch::optim::AdamOptions(lr));
+  std::vector<int64_t> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  std::mt19937_64 shuffle_rng(DeriveSeed(m.seed, 0xC10E));
+  const int64_t mb = std::clamp<int64_t>(minibatch, 1, n);
+  ImitationStats stats;
+  for (int epoch = 0; epoch < epochs; ++epoch) {
+    std::shuffle(order.begin(), order.end(), shuffle_rng);
+    double loss_sum = 0;
+    int64_t count = 0;
+    for (int64_t start = 0; start < n; start += mb) {
+      const int64_t len = std::min(mb, n - start);
+      const auto idx = torch::from_blob(order.data() + start, {len}, torch::kInt64);
+      const auto logits = MaskLogits(m.actor->forward(obs.index_select(0, idx)), legal.index_select(0, idx));
+      const auto loss = torch::nn::functional::cross_entropy(logits, actions.index_select(0, idx));
+      optimizer.zero_grad();
+      loss.backward();
+      if (m.ppo.max_grad_norm() > 0) torch::nn::utils::clip_grad_norm_(m.actor->parameters(), m.ppo.max_grad_norm());
+      optimizer.step();
+      loss_sum += loss.item<double>() * len;
+      count += len;
+    }
+    (epoch == 0 ? stats.first_epoch_loss : stats.last_epoch_loss) = loss_sum / count;
+    if (epochs == 1) stats.last_epoch_loss = stats.first_epoch_loss;
+  }
+  {
+    torch::NoGradGuard no_grad;
+    const auto predicted = MaskLogits(m.actor->forward(obs), legal).argmax(1);
+    stats.accuracy = predicted.eq(actions).to(torch::kFloat32).mean().item<double>();
+  }
+  ++m.version;
+  m.critic_only_updates = m.ppo.critic_warmup_updates();
+  return stats;
 }
 
 std::vector<float> PpoLearner::ActorLogits(const std::vector<float>& observations, int batch) const {
@@ -182,6 +238,8 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
     stats.explained_variance = var_ret > 0 ? 1.0 - (ret - old_values).var().item<double>() / var_ret : 0.0;
   }
 
+  const bool critic_only = m.critic_only_updates > 0;
+  if (critic_only) --m.critic_only_updates;
   std::vector<int64_t> order(n);
   std::iota(order.begin(), order.end(), 0);
   std::mt19937_64 shuffle_rng(DeriveSeed(m.seed, 0x5F1E, m.version));
@@ -207,8 +265,9 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
         value_loss = torch::max(value_loss, (clipped - ret_mb).pow(2));
       }
       const auto value_term = 0.5 * value_loss.mean();
-      const auto loss = terms.surrogate + m.kl_coeff * terms.kl + m.ppo.vf_coeff() * value_term -
-                        m.ppo.entropy_coeff() * terms.entropy;
+      const auto loss = critic_only ? m.ppo.vf_coeff() * value_term
+                                    : terms.surrogate + m.kl_coeff * terms.kl + m.ppo.vf_coeff() * value_term -
+                                          m.ppo.entropy_coeff() * terms.entropy;
       m.optimizer->zero_grad();
       loss.backward();
       if (m.ppo.max_grad_norm() > 0) torch::nn::utils::clip_grad_norm_(params, m.ppo.max_grad_norm());
@@ -234,7 +293,7 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
     throw std::runtime_error("PpoLearner::Update: the loss became non-finite (kl " + std::to_string(stats.kl) +
                              ", value loss " + std::to_string(stats.value_loss) + ")");
   }
-  m.kl_coeff = AdaptKlCoeff(m.kl_coeff, stats.kl, m.ppo);
+  if (!critic_only) m.kl_coeff = AdaptKlCoeff(m.kl_coeff, stats.kl, m.ppo);
   stats.kl_coeff = m.kl_coeff;
   ++m.version;
   return stats;
@@ -260,6 +319,21 @@ void PpoLearner::LoadState(const Checkpoint& c) {
   }
   impl_->kl_coeff = c.kl_coeff();
   impl_->version = c.policy_version();
+}
+
+std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) {
+  if (ppo.warm_start().empty()) return std::nullopt;
+  std::unique_ptr<TeamPolicy> teacher;
+  try {
+    teacher = MakeClassicalPolicy(ppo.warm_start(), spec, DeriveSeed(seed, 0xDE30));
+  } catch (const PolicySpecError& e) {
+    throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() + "\": " + e.what());
+  }
+  const Demonstrations demo =
+      CollectDemonstrations(spec, *teacher, ppo.rollout_envs(), DeriveSeed(seed, 0xDE31), ppo.warm_start_steps());
+  // Imitation has its own step size and small minibatches: it is plain supervised learning and
+  // should not inherit PPO's (fine-tuning) settings.
+  return learner.Imitate(demo, ppo.warm_start_epochs(), /*minibatch=*/256, ppo.warm_start_lr());
 }
 
 }  // namespace marla

@@ -10,8 +10,10 @@
 #define MARLA_LEARNER_PPO_LEARNER_H_
 
 #include <memory>
+#include <optional>
 #include <string>
 
+#include "common/demonstrations.h"
 #include "common/env_spec.h"
 #include "common/trajectory.h"
 #include "marla/config.pb.h"
@@ -23,6 +25,11 @@ struct UpdateStats {
   double policy_loss = 0, value_loss = 0, kl = 0, entropy = 0, kl_coeff = 0, lr = 0;
   double explained_variance = 0, clip_fraction = 0;
   int64_t samples = 0;
+};
+
+struct ImitationStats {
+  double first_epoch_loss = 0, last_epoch_loss = 0;  // mean cross-entropy (nats)
+  double accuracy = 0;                               // greedy actor == teacher, after training
 };
 
 class PpoLearner {
@@ -37,6 +44,12 @@ class PpoLearner {
   // `agent_steps` (the run's counter) selects the learning rate of the schedule.
   // Throws std::invalid_argument if the batch does not fit the spec.
   UpdateStats Update(const TrajectoryBatch& batch, uint64_t agent_steps);
+
+  // Behaviour cloning: trains the actor to take the demonstrated actions (cross-entropy over
+  // the legal ones) for `epochs` passes, with an Adam of its own; the critic and the PPO
+  // optimizer are untouched. Advances the policy version. Throws std::invalid_argument if the
+  // demonstrations do not fit the spec.
+  ImitationStats Imitate(const Demonstrations& demo, int epochs, int minibatch, double lr);
 
   ActorWeights ExportActor() const;
   uint64_t policy_version() const;
@@ -53,6 +66,11 @@ class PpoLearner {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+// Applies ppo.warm_start to a fresh learner (nothing when it is empty): demonstrations of the
+// named classical policy, then Imitate. Throws ConfigError naming ppo.warm_start when the
+// policy string is not a classical policy for this scenario.
+std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed);
 
 }  // namespace marla
 

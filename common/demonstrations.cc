@@ -1,0 +1,41 @@
+#include "common/demonstrations.h"
+
+#include "common/vec_env.h"
+
+namespace marla {
+
+Demonstrations CollectDemonstrations(const EnvSpec& spec, TeamPolicy& teacher, int num_envs, uint64_t seed,
+                                     int64_t min_rows) {
+  VecEnv env(spec, num_envs, seed, /*max_episodes=*/-1);
+  Demonstrations demo;
+  demo.observation_size = spec.observation_size();
+  demo.num_actions = spec.num_actions();
+  const size_t slots = static_cast<size_t>(num_envs) * spec.num_agents;
+  std::vector<int32_t> actions(slots, 0), declarations(slots, kRuleDeclaration);
+  std::vector<float> obs(demo.observation_size);
+  std::vector<uint8_t> legal(demo.num_actions);
+  bool draining = false;
+  while (env.any_live()) {
+    teacher.Act(env, actions, declarations);
+    for (int e = 0; e < num_envs; ++e) {
+      if (!env.live(e)) continue;
+      for (int k = 0; k < spec.num_agents; ++k) {
+        const int s = e * spec.num_agents + k;
+        if (!env.active(s)) continue;
+        env.WriteObservation(s, obs.data());
+        env.WriteLegalActions(s, legal.data());
+        demo.observation.insert(demo.observation.end(), obs.begin(), obs.end());
+        demo.legal.insert(demo.legal.end(), legal.begin(), legal.end());
+        demo.action.push_back(actions[s]);
+      }
+    }
+    env.Step(actions, declarations);
+    if (!draining && demo.rows() >= min_rows) {
+      draining = true;
+      env.set_max_episodes(env.next_episode());
+    }
+  }
+  return demo;
+}
+
+}  // namespace marla
