@@ -329,6 +329,14 @@ std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec
   } catch (const PolicySpecError& e) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() + "\": " + e.what());
   }
+  if (!teacher) {
+    throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
+                      "\": not a classical policy (threshold:P, random:P or fusion:P)");
+  }
+  if (!teacher->decentralized()) {
+    throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
+                      "\": a centralized policy cannot be imitated from each agent's own observations");
+  }
   const Demonstrations demo =
       CollectDemonstrations(spec, *teacher, ppo.rollout_envs(), DeriveSeed(seed, 0xDE31), ppo.warm_start_steps());
   // Imitation has its own step size and small minibatches: it is plain supervised learning and

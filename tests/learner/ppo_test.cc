@@ -13,6 +13,8 @@
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 #include "rollout_worker/collector.h"
+#include "rollout_worker/evaluate.h"
+#include "common/demonstrations.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -183,6 +185,71 @@ TEST(CollectorTest, TrajectoriesAreCompleteAndRewardsSumToMinusTheRisk) {
   EXPECT_EQ(trajectories, batch.episodes * spec.num_agents);
   // Each agent's rewards add up to minus its episode's team risk.
   EXPECT_NEAR(reward_sum, -spec.num_agents * batch.bayes_risk_sum, 1e-3 * batch.episodes);
+}
+
+TEST(CollectorTest, ShapingShiftsEachTrajectoryByItsStartingPotentialOnly) {
+  // Φ = −(1 − max posterior): every agent starts from the uniform prior, so potential-based
+  // shaping adds exactly 1 − 1/M to each agent trajectory's reward sum, whatever it did.
+  const EnvSpec spec = SpecFromText("num_processes: 5");
+  PpoLearner learner(spec, ValidatedPpoConfig(PpoConfig()), 2);
+  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
+  RolloutCollector plain(spec, 16, 9), shaped(spec, 16, 9, 0, /*reward_shaping=*/1.0);
+  const TrajectoryBatch a = plain.Collect(actor, 3000), b = shaped.Collect(actor, 3000);
+  ASSERT_EQ(a.action, b.action);  // same streams, same actions: only the rewards differ
+  double sum_a = 0, sum_b = 0;
+  bool some_step_changed = false;
+  for (int64_t i = 0; i < a.steps(); ++i) {
+    sum_a += a.reward[i];
+    sum_b += b.reward[i];
+    some_step_changed |= std::abs(a.reward[i] - b.reward[i]) > 1e-4;
+  }
+  EXPECT_TRUE(some_step_changed);
+  const double trajectories = static_cast<double>(a.episodes * spec.num_agents);
+  EXPECT_NEAR(sum_b - sum_a, trajectories * (1.0 - 1.0 / 5), 1e-3 * trajectories);
+}
+
+TEST(ImitationTest, TheActorLearnsToActLikeTheTeacher) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 declaration: LEARNED");
+  auto teacher = MakeClassicalPolicy("threshold:0.9", spec, 1);
+  const Demonstrations demo = CollectDemonstrations(spec, *teacher, 64, 3, 60000);
+  ASSERT_GE(demo.rows(), 60000);
+  PpoLearner learner(spec, ValidatedPpoConfig(PpoConfig()), 4);
+  const uint64_t version = learner.policy_version();
+  const ImitationStats stats = learner.Imitate(demo, 5, 256, 1e-3);
+  EXPECT_LT(stats.last_epoch_loss, 0.5 * stats.first_epoch_loss);
+  EXPECT_GT(stats.accuracy, 0.9);  // threshold:0.9 is a function of the agent's own posterior
+  EXPECT_EQ(learner.policy_version(), version + 1);
+  // The clone plays like the teacher: greedy clone vs teacher on the same 4000 episodes.
+  ActorPolicy clone(std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor())), spec,
+                    /*greedy=*/true, 5, "clone");
+  EvalOptions options;
+  options.episodes = 4000;
+  options.seed = 77;
+  const EvalSummary mine = Evaluate(spec, clone, options);
+  auto fresh_teacher = MakeClassicalPolicy("threshold:0.9", spec, 1);
+  const EvalSummary theirs = Evaluate(spec, *fresh_teacher, options);
+  // Both CIs are about ±0.03 here; a clone that stopped at random would be ~1.0 worse.
+  EXPECT_NEAR(mine.bayes_risk.mean, theirs.bayes_risk.mean, 0.1)
+      << "clone " << mine.bayes_risk.mean << ", teacher " << theirs.bayes_risk.mean;
+}
+
+TEST(ImitationTest, AnUnknownTeacherIsAConfigErrorNamingTheField) {
+  const EnvSpec spec = SpecFromText("num_processes: 5");
+  PpoConfig ppo = ValidatedPpoConfig(PpoConfig());
+  ppo.set_warm_start("oracle:0.9");
+  PpoLearner learner(spec, ppo, 1);
+  try {
+    WarmStart(learner, spec, ppo, 1);
+    FAIL() << "no error";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("ppo.warm_start"), std::string::npos) << e.what();
+  }
+  for (const char* bad : {"fusion:2", "pooled:0.9"}) {  // a bad P; a centralized teacher
+    ppo.set_warm_start(bad);
+    EXPECT_THROW(WarmStart(learner, spec, ppo, 1), ConfigError) << bad;
+  }
+  ppo.clear_warm_start();
+  EXPECT_FALSE(WarmStart(learner, spec, ppo, 1).has_value());
 }
 
 }  // namespace
