@@ -13,15 +13,13 @@
 #include "cli/trainer.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/stop_signal.h"
 #include "learner/run_directory.h"
 #include "rollout_worker/eval_report.h"
 #include "rollout_worker/evaluate.h"
 
 namespace marla {
 namespace {
-
-std::atomic<bool> g_stop{false};
-extern "C" void OnSignal(int) { g_stop.store(true); }
 
 // The final policy against the classical baselines, on held-out episodes (seed + 1000).
 void PrintComparison(const ExperimentConfig& config, const std::string& final_checkpoint, int64_t episodes) {
@@ -98,9 +96,7 @@ int RunTrainCommand(const TrainCommandOptions& o) {
     return 2;
   }
   options.total_steps = o.steps;
-  options.stop = &g_stop;
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
+  options.stop = &InstallStopOnSignals();
   std::fprintf(stderr, "marla train: run directory %s\n", options.run_dir.c_str());
   std::string final_checkpoint;
   bool stopped_early = false;
@@ -112,7 +108,7 @@ int RunTrainCommand(const TrainCommandOptions& o) {
     cluster.resume = options.resume;
     cluster.steps = o.steps;
     cluster.envs_per_worker = o.envs_per_worker;
-    cluster.stop = &g_stop;
+    cluster.stop = options.stop;
     std::fprintf(stderr, "marla train: learner + %d workers (worker logs in %s/logs)\n", o.workers,
                  options.run_dir.c_str());
     const ClusterReport report = RunLocalCluster(cluster);

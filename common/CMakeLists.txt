@@ -11,6 +11,7 @@ add_library(marla_common STATIC
   env_spec.cc
   eval_stats.cc
   progress.cc
+  stop_signal.cc
   subprocess.cc
   vec_env.cc
   wire.cc)

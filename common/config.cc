@@ -270,6 +270,9 @@ RuntimeConfig ValidatedRuntimeConfig(const RuntimeConfig& runtime, const std::st
                         std::to_string(lo) + ", " + std::to_string(hi) + "]");
     }
   };
+  if (runtime.mode() != RuntimeConfig::SYNC && runtime.mode() != RuntimeConfig::ASYNC) {
+    throw ConfigError(source + ": runtime.mode = " + std::to_string(runtime.mode()) + ": choose SYNC or ASYNC");
+  }
   check("max_policy_lag", runtime.max_policy_lag(), 0, 1000);
   check("grant_steps", runtime.grant_steps(), 0, 10'000'000);
   check("worker_timeout_ms", runtime.worker_timeout_ms(), 100, 3'600'000);

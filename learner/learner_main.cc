@@ -3,21 +3,17 @@
 
 #include <CLI/CLI.hpp>
 #include <atomic>
-#include <csignal>
 #include <filesystem>
 #include <iostream>
+#include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
+#include "common/stop_signal.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
 #include "learner/learner_server.h"
 #include "learner/run_directory.h"
-
-namespace {
-std::atomic<bool> g_stop{false};
-extern "C" void OnSignal(int) { g_stop.store(true); }
-}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{
@@ -25,14 +21,18 @@ int main(int argc, char** argv) {
       "config and the current weights, and stream episodes; the learner trains with PPO and sends new weights "
       "back. Writes the run directory (config, metrics.csv, checkpoints, ingest.json with the message counters). "
       "SIGINT/SIGTERM: final checkpoint, workers told to stop, exit 0."};
-  std::string config_path, resume_dir, run_dir, bind = "tcp://*:5555";
+  std::string config_path, resume_dir, run_dir, bind = "tcp://127.0.0.1:5555";
   std::optional<uint64_t> steps;
   auto* config_opt = app.add_option("--config", config_path, "Experiment config (env, ppo, runtime sections)")
                          ->check(CLI::ExistingFile);
   auto* resume_opt = app.add_option("--resume", resume_dir, "Continue the run in this directory from its latest checkpoint")
                          ->check(CLI::ExistingDirectory);
   config_opt->excludes(resume_opt);
-  app.add_option("--bind", bind, "Endpoint to listen on (tcp://*:PORT; port 0 picks a free one)")->capture_default_str();
+  app.add_option("--bind", bind,
+                 "Endpoint to listen on; port 0 picks a free one. Loopback by default: tcp://*:PORT listens on "
+                 "every interface, without authentication (anyone who reaches the port can read the weights and "
+                 "send trajectories)")
+      ->capture_default_str();
   app.add_option("--run-dir", run_dir, "Run directory (default runs/<config name>-<time>)");
   app.add_option("--steps", steps, "Agent-steps to train in total (default: ppo.total_agent_steps)")
       ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 50));
@@ -62,13 +62,21 @@ int main(int argc, char** argv) {
     std::cerr << "marla-learner: " << e.what() << "\n";
     return 2;
   }
+  // The log goes to stderr and to <run_dir>/logs/learner.log (appended across restarts).
+  try {
+    std::filesystem::create_directories(std::filesystem::path(options.run_dir) / "logs");
+    auto file = std::make_shared<spdlog::sinks::basic_file_sink_mt>(
+        (std::filesystem::path(options.run_dir) / "logs" / "learner.log").string());
+    spdlog::default_logger()->sinks().push_back(file);
+  } catch (const std::exception& e) {
+    std::cerr << "marla-learner: cannot write the log into " << options.run_dir << ": " << e.what() << "\n";
+    return 2;
+  }
+  spdlog::flush_every(std::chrono::seconds(1));
   options.bind = bind;
   options.ingest_only = ingest_only;
   options.total_steps = steps;
-  options.stop = &g_stop;
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
-  std::signal(SIGPIPE, SIG_IGN);
+  options.stop = &marla::InstallStopOnSignals();
   marla::ProgressLine progress(stderr, isatty(STDERR_FILENO));
   options.on_update = [&](const marla::TrainProgress& p) { progress.Update(p); };
   options.on_bound = [&](const std::string& endpoint) {

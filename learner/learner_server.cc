@@ -120,10 +120,13 @@ class Learner {
       if (checkpoint.has_best_bayes_risk()) best_risk_ = checkpoint.best_bayes_risk();
       spdlog::info("resumed from {}: {} agent-steps, {} updates, policy v{}", path, agent_steps_, updates_,
                    learner_.policy_version());
-    } else if (auto imitation = WarmStart(learner_, spec_, ppo_, config_.seed())) {
-      spdlog::info("warm start: imitated {} (cross-entropy {:.3f} -> {:.3f}, {:.1f}% of actions matched)",
-                   ppo_.warm_start(), imitation->first_epoch_loss, imitation->last_epoch_loss,
-                   100 * imitation->accuracy);
+    } else {
+      const auto warm_start = Clock::now();
+      if (auto imitation = WarmStart(learner_, spec_, ppo_, config_.seed())) {
+        spdlog::info("warm start: imitated {} in {:.1f} s (cross-entropy {:.3f} -> {:.3f}, {:.1f}% of actions matched)",
+                     ppo_.warm_start(), std::chrono::duration<double>(Clock::now() - warm_start).count(),
+                     imitation->first_epoch_loss, imitation->last_epoch_loss, 100 * imitation->accuracy);
+      }
     }
     run_dir_.emplace(options_.run_dir, options_.resume, config_, updates_);
     total_ = options_.total_steps.value_or(ppo_.total_agent_steps());
@@ -137,6 +140,11 @@ class Learner {
     const std::string endpoint = socket_.get(zmq::sockopt::last_endpoint);
     spdlog::info("learner listening on {} ({} mode, batch {} agent-steps, budget {})", endpoint,
                  runtime_.mode() == RuntimeConfig::SYNC ? "sync" : "async", ppo_.batch_steps(), total_);
+    if (endpoint.rfind("tcp://127.", 0) != 0 && endpoint.rfind("ipc://", 0) != 0 &&
+        endpoint.rfind("inproc://", 0) != 0) {
+      spdlog::warn("listening on {} WITHOUT AUTHENTICATION: anyone who can reach this port can read the weights "
+                   "and inject trajectories. Use it only on a trusted network.", endpoint);
+    }
     if (options_.on_bound) options_.on_bound(endpoint);
     start_ = Clock::now();
     steps_at_start_ = agent_steps_;

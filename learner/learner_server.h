@@ -31,7 +31,7 @@
 namespace marla {
 
 struct LearnerOptions {
-  std::string bind = "tcp://*:5555";
+  std::string bind = "tcp://127.0.0.1:5555";
   std::string run_dir;
   bool resume = false;                  // continue from run_dir's latest checkpoint
   std::optional<uint64_t> total_steps;  // overrides ppo.total_agent_steps

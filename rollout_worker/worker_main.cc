@@ -3,17 +3,12 @@
 
 #include <CLI/CLI.hpp>
 #include <atomic>
-#include <csignal>
 #include <iostream>
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
+#include "common/stop_signal.h"
 #include "rollout_worker/worker_client.h"
-
-namespace {
-std::atomic<bool> g_stop{false};
-extern "C" void OnSignal(int) { g_stop.store(true); }
-}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{
@@ -32,9 +27,7 @@ int main(int argc, char** argv) {
     gethostname(host, sizeof host - 1);
     options.name = std::string(host) + ":" + std::to_string(getpid());
   }
-  options.stop = &g_stop;
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
+  options.stop = &marla::InstallStopOnSignals();
   try {
     const marla::WorkerReport report = marla::RunWorker(options);
     spdlog::info("worker {}: {} batches, {} agent-steps sent ({} send failures, {} joins): {}", options.name,

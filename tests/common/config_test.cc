@@ -164,16 +164,39 @@ TEST(ConfigTest, BadPpoSectionsNameTheFieldAndTheValue) {
   EXPECT_EQ(defaults.critic_hidden(1), 64);
 }
 
+TEST(ConfigTest, BadRuntimeSectionsNameTheFieldAndTheValue) {
+  const std::pair<const char*, const char*> cases[] = {
+      {"mode: MODE_UNSPECIFIED", "runtime.mode = 0"},
+      {"max_policy_lag: -1", "runtime.max_policy_lag = -1"},
+      {"grant_steps: -5", "runtime.grant_steps = -5"},
+      {"worker_timeout_ms: 10", "runtime.worker_timeout_ms = 10"},
+      {"heartbeat_ms: 3000 worker_timeout_ms: 5000", "runtime.heartbeat_ms = 3000"},
+      {"checkpoint_every: 0", "runtime.checkpoint_every = 0"},
+  };
+  for (const auto& [body, expected] : cases) {
+    try {
+      ValidatedRuntimeConfig(ParseExperimentConfig(std::string("runtime { ") + body + " }", "t").runtime(), "t");
+      ADD_FAILURE() << "accepted: " << body;
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(expected), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_EQ(ValidatedRuntimeConfig(RuntimeConfig()).mode(), RuntimeConfig::SYNC);
+}
+
 TEST(ConfigTest, MissingFileIsAConfigError) {
   EXPECT_THROW(LoadExperimentConfig("/nonexistent/marla.textproto"), ConfigError);
 }
 
 TEST(ConfigTest, ShippedConfigsAreValid) {
   for (const char* name : {"independent", "independent-m5", "independent-m7", "overlap", "no-overlap",
-                           "no-overlap-learned", "single-agent", "single-agent-m5", "single-agent-m7", "independent-none", "independent-m5-learning"}) {
+                           "no-overlap-learned", "single-agent", "single-agent-m5", "single-agent-m7", "independent-none", "independent-m5-learning",
+                           "m10-warm-last-action", "m10-warm-none", "m10-warm-single"}) {
     const std::string path = std::string(MARLA_SOURCE_DIR) + "/deploy/configs/" + name + ".textproto";
     SCOPED_TRACE(path);
     EXPECT_NO_THROW(MakeEnvSpec(LoadExperimentConfig(path).env(), path));
+    EXPECT_NO_THROW(ValidatedPpoConfig(LoadExperimentConfig(path).ppo(), path));
+    EXPECT_NO_THROW(ValidatedRuntimeConfig(LoadExperimentConfig(path).runtime(), path));
   }
 }
 
