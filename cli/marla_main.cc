@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "cli/eval_command.h"
+#include "cli/keygen_command.h"
 #include "cli/train_command.h"
 
 int main(int argc, char** argv) {
@@ -14,6 +15,8 @@ int main(int argc, char** argv) {
   CLI::App* eval = marla::AddEvalCommand(app, eval_options);
   marla::TrainCommandOptions train_options;
   CLI::App* train = marla::AddTrainCommand(app, train_options);
+  std::string key_path;
+  CLI::App* keygen = marla::AddKeygenCommand(app, key_path);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -22,6 +25,7 @@ int main(int argc, char** argv) {
   try {
     if (eval->parsed()) return marla::RunEvalCommand(eval_options);
     if (train->parsed()) return marla::RunTrainCommand(train_options);
+    if (keygen->parsed()) return marla::RunKeygenCommand(key_path);
   } catch (const std::exception& e) {
     std::cerr << "marla: error: " << e.what() << "\n";
     return 1;

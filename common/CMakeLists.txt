@@ -7,6 +7,7 @@ add_library(marla_common STATIC
   checkpoint_file.cc
   classical_policies.cc
   config.cc
+  curve.cc
   demonstrations.cc
   env_spec.cc
   eval_stats.cc

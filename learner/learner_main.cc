@@ -12,6 +12,7 @@
 #include "common/stop_signal.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/curve.h"
 #include "learner/learner_server.h"
 #include "learner/run_directory.h"
 
@@ -36,6 +37,18 @@ int main(int argc, char** argv) {
   app.add_option("--run-dir", run_dir, "Run directory (default runs/<config name>-<time>)");
   app.add_option("--steps", steps, "Agent-steps to train in total (default: ppo.total_agent_steps)")
       ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 50));
+  std::string secret_path, allow_dir;
+  bool insecure_bind_all = false;
+  auto* secret_opt = app.add_option("--curve-secret", secret_path,
+                                    "The learner's CURVE secret key file (marla keygen): encrypt and authenticate")
+                         ->check(CLI::ExistingFile);
+  auto* allow_opt = app.add_option("--allow", allow_dir, "Directory of the *.public keys of the workers to admit")
+                        ->check(CLI::ExistingDirectory);
+  secret_opt->needs(allow_opt);
+  allow_opt->needs(secret_opt);
+  app.add_flag("--insecure-bind-all", insecure_bind_all,
+               "Allow a non-loopback --bind without CURVE (anyone who reaches the port can read the weights and "
+               "inject trajectories)");
   bool ingest_only = false;
   app.add_flag("--ingest-only", ingest_only,
                "Capacity test: accept, check and decode trajectories, never train (stop with Ctrl-C)");
@@ -73,6 +86,17 @@ int main(int argc, char** argv) {
     return 2;
   }
   spdlog::flush_every(std::chrono::seconds(1));
+  try {
+    if (!secret_path.empty()) {
+      options.curve_secret = marla::ReadSecretKey(secret_path);
+      options.allowed_keys = marla::ReadAllowList(allow_dir);
+      spdlog::info("CURVE on: {} worker keys allowed from {}", options.allowed_keys.size(), allow_dir);
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "marla-learner: " << e.what() << "\n";
+    return 2;
+  }
+  options.insecure_bind_all = insecure_bind_all;
   options.bind = bind;
   options.ingest_only = ingest_only;
   options.total_steps = steps;
@@ -92,6 +116,10 @@ int main(int argc, char** argv) {
   } catch (const zmq::error_t& e) {
     progress.Finish();
     std::cerr << "marla-learner: cannot listen on " << bind << ": " << e.what() << "\n";
+    return 2;
+  } catch (const marla::ConfigError& e) {
+    progress.Finish();
+    std::cerr << "marla-learner: " << e.what() << "\n";
     return 2;
   } catch (const std::exception& e) {
     progress.Finish();

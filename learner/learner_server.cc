@@ -6,6 +6,7 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <deque>
 #include <filesystem>
 #include <limits>
@@ -17,6 +18,7 @@
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/curve.h"
 #include "common/rng.h"
 #include "common/wire.h"
 #include "learner/ppo_learner.h"
@@ -136,12 +138,28 @@ class Learner {
   LearnerReport Run() {
     ConfigureSocket(socket_, 10000, 10000);
     socket_.set(zmq::sockopt::router_mandatory, 1);
+    const bool curve = !options_.curve_secret.empty();
+    if (curve) {
+      // The ZAP handler lives in this socket's context and domain enforcement is on, so the
+      // learner fails closed; both must be in place before bind.
+      zap_ = std::make_unique<ZapHandler>(context_, options_.allowed_keys);
+      MakeCurveServer(socket_, options_.curve_secret);
+    } else if (!IsLocalEndpoint(options_.bind) && !options_.insecure_bind_all) {
+      throw ConfigError("refusing to listen on " + options_.bind +
+                        " without CURVE keys: give --curve-secret and --allow (see marla keygen), bind "
+                        "tcp://127.0.0.1:PORT, or pass --insecure-bind-all on a trusted network");
+    }
+    // Handshake failures (a plaintext client, a wrong server key, a refused key) are counted.
+    zmq_socket_monitor(socket_.handle(), "inproc://marla-learner-monitor",
+                       ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
+                           ZMQ_EVENT_HANDSHAKE_FAILED_AUTH);
+    monitor_.set(zmq::sockopt::linger, 0);
+    monitor_.connect("inproc://marla-learner-monitor");
     socket_.bind(options_.bind);
     const std::string endpoint = socket_.get(zmq::sockopt::last_endpoint);
     spdlog::info("learner listening on {} ({} mode, batch {} agent-steps, budget {})", endpoint,
                  runtime_.mode() == RuntimeConfig::SYNC ? "sync" : "async", ppo_.batch_steps(), total_);
-    if (endpoint.rfind("tcp://127.", 0) != 0 && endpoint.rfind("ipc://", 0) != 0 &&
-        endpoint.rfind("inproc://", 0) != 0) {
+    if (!curve && !IsLocalEndpoint(endpoint)) {
       spdlog::warn("listening on {} WITHOUT AUTHENTICATION: anyone who can reach this port can read the weights "
                    "and inject trajectories. Use it only on a trusted network.", endpoint);
     }
@@ -161,6 +179,7 @@ class Learner {
       const auto until = Clock::now() + std::chrono::milliseconds(50);
       while (Clock::now() < until && ReceiveOne()) {
       }
+      DrainMonitor();
       DropSilentSessions();
       if (Clock::now() - last_ingest_write_ > std::chrono::seconds(1)) WriteIngest();  // counters stay fresh
       if (options_.ingest_only) continue;
@@ -176,12 +195,37 @@ class Learner {
     report.wall_seconds = Wall();
     report.final_checkpoint = final_checkpoint;
     report.ingest = counters_;
+    zmq_socket_monitor(socket_.handle(), nullptr, 0);
+    monitor_.close();
     socket_.close();  // linger is bounded (ConfigureSocket), so this never hangs on a dead worker
     return report;
   }
 
  private:
   double Wall() const { return wall_offset_ + std::chrono::duration<double>(Clock::now() - start_).count(); }
+
+  static bool IsLocalEndpoint(const std::string& endpoint) {
+    return endpoint.rfind("tcp://127.", 0) == 0 || endpoint.rfind("tcp://localhost:", 0) == 0 ||
+           endpoint.rfind("ipc://", 0) == 0 || endpoint.rfind("inproc://", 0) == 0;
+  }
+
+  void DrainMonitor() {
+    for (int i = 0; i < 1000; ++i) {
+      zmq::message_t event, address;
+      if (!monitor_.recv(event, zmq::recv_flags::dontwait)) break;
+      if (monitor_.get(zmq::sockopt::rcvmore)) (void)monitor_.recv(address, zmq::recv_flags::dontwait);
+      uint16_t id = 0;
+      if (event.size() >= sizeof id) std::memcpy(&id, event.data(), sizeof id);
+      ++counters_.rejected[id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH ? "handshake_refused_key" : "handshake_failed"];
+      warnings_.Warn("handshake", "peer " + address.to_string(),
+                     id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH ? "its key is not on the allow-list"
+                                                           : "the CURVE/ZMTP handshake failed (plaintext client or wrong server key?)");
+    }
+    if (zap_) {
+      counters_.zap_admitted = zap_->admitted();
+      counters_.zap_refused = zap_->refused();
+    }
+  }
 
   // Tells every worker to stop and waits (bounded) for their Goodbyes: a worker reads its
   // inbound queue only between collections, and with ZMQ_IMMEDIATE a closed connection drops
@@ -550,6 +594,9 @@ class Learner {
     j["checkpoint_failures"] = counters_.checkpoint_failures;
     j["sessions_joined"] = counters_.sessions_joined;
     j["sessions_timed_out"] = counters_.sessions_timed_out;
+    j["curve"] = !options_.curve_secret.empty();
+    j["zap_admitted"] = counters_.zap_admitted;
+    j["zap_refused"] = counters_.zap_refused;
     j["rejected"] = counters_.rejected;
     j["workers"] = nlohmann::json::array();
     for (const auto& [id, s] : sessions_) j["workers"].push_back(s.ToJson(true));
@@ -570,6 +617,8 @@ class Learner {
   std::optional<RunDirectory> run_dir_;
   zmq::context_t context_{1};
   zmq::socket_t socket_;
+  zmq::socket_t monitor_{context_, zmq::socket_type::pair};
+  std::unique_ptr<ZapHandler> zap_;  // declared after the sockets' context: stopped before it
   uint64_t incarnation_ = 0, total_ = 0;
   std::mt19937_64 session_rng_{std::random_device{}()};
   ActorWeights weights_;

@@ -23,6 +23,7 @@
 #include <functional>
 #include <map>
 #include <optional>
+#include <set>
 #include <string>
 
 #include "common/progress.h"
@@ -42,6 +43,12 @@ struct LearnerOptions {
   // Capacity measurement: accept, check and decode batches as usual, then drop them; never
   // train. (marla-learner --ingest-only; bench/ingest_bench.)
   bool ingest_only = false;
+  // CURVE (common/curve.h): the learner's secret key (Z85) and the workers' public keys it
+  // admits. Empty: plaintext, and then only a loopback endpoint is accepted unless
+  // insecure_bind_all is set.
+  std::string curve_secret;
+  std::set<std::string> allowed_keys;
+  bool insecure_bind_all = false;
 };
 
 struct IngestCounters {
@@ -52,6 +59,7 @@ struct IngestCounters {
   uint64_t send_failures = 0;                   // grants/replies ZeroMQ could not queue
   uint64_t checkpoint_failures = 0;             // periodic checkpoints that could not be written
   uint64_t sessions_joined = 0, sessions_timed_out = 0;
+  uint64_t zap_admitted = 0, zap_refused = 0;   // CURVE handshakes by the allow-list
   std::map<std::string, uint64_t> rejected;     // reason -> messages
 };
 
@@ -63,8 +71,8 @@ struct LearnerReport {
   IngestCounters ingest;
 };
 
-// Throws ConfigError / CheckpointError for a bad config or run directory, zmq::error_t when
-// the endpoint cannot be bound. Returns when the step budget is reached or *stop is set,
+// Throws ConfigError / CheckpointError for a bad config or run directory (ConfigError also for
+// a non-loopback endpoint without CURVE), zmq::error_t when the endpoint cannot be bound. Returns when the step budget is reached or *stop is set,
 // after a final checkpoint and a Shutdown to every worker.
 LearnerReport RunLearner(const ExperimentConfig& config, const LearnerOptions& options);
 

@@ -13,6 +13,7 @@
 #include "common/actor.h"
 #include "common/actor_policy.h"
 #include "common/config.h"
+#include "common/curve.h"
 #include "common/wire.h"
 #include "rollout_worker/collector.h"
 
@@ -56,6 +57,7 @@ class Worker {
     socket_.reset();
     socket_ = std::make_unique<zmq::socket_t>(context_, zmq::socket_type::dealer);
     ConfigureSocket(*socket_, 8, 100);
+    if (!options_.curve_secret.empty()) MakeCurveClient(*socket_, options_.curve_secret, options_.server_public);
     // Sends fail visibly while no learner is connected instead of queueing stale data for the
     // next one (ZEROMQ-NOTES: DEALER queues silently otherwise).
     socket_->set(zmq::sockopt::immediate, 1);

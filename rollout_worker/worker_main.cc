@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
+#include "common/curve.h"
 #include "common/stop_signal.h"
 #include "rollout_worker/worker_client.h"
 
@@ -21,7 +22,23 @@ int main(int argc, char** argv) {
   app.add_option("--envs", options.num_envs, "Environments stepped together (default: the config's ppo.rollout_envs)")
       ->check(CLI::Range(1, 65536));
   app.add_option("--id", options.name, "A name for this worker in the learner's logs (default: host:pid)");
+  std::string secret_path, server_public_path;
+  auto* secret_opt = app.add_option("--curve-secret", secret_path, "This worker's CURVE secret key file (marla keygen)")
+                         ->check(CLI::ExistingFile);
+  auto* server_opt = app.add_option("--server-public", server_public_path, "The learner's CURVE public key file")
+                         ->check(CLI::ExistingFile);
+  secret_opt->needs(server_opt);
+  server_opt->needs(secret_opt);
   CLI11_PARSE(app, argc, argv);
+  try {
+    if (!secret_path.empty()) {
+      options.curve_secret = marla::ReadSecretKey(secret_path);
+      options.server_public = marla::ReadPublicKey(server_public_path);
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "marla-worker: " << e.what() << "\n";
+    return 2;
+  }
   if (options.name.empty()) {
     char host[256] = {0};
     gethostname(host, sizeof host - 1);

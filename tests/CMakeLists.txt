@@ -28,4 +28,4 @@ marla_test(runtime_test
   SOURCES integration/runtime_test.cc
   LIBS marla_common nlohmann_json::nlohmann_json TIMEOUT 300 LABEL integration)
 target_compile_definitions(runtime_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
-add_dependencies(runtime_test marla-learner marla-worker)
+add_dependencies(runtime_test marla marla-learner marla-worker)

@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <random>
+#include <sys/wait.h>
 #include <sstream>
 #include <thread>
 #include <zmq.hpp>
@@ -86,10 +87,12 @@ class RuntimeTest : public ::testing::Test {
   }
 
   // Starts a learner (new run or --resume) and waits for its endpoint.
-  void StartLearner(uint64_t steps, const std::string& bind = "tcp://127.0.0.1:0", bool resume = false) {
+  void StartLearner(uint64_t steps, const std::string& bind = "tcp://127.0.0.1:0", bool resume = false,
+                    const std::vector<std::string>& extra = {}) {
     fs::remove(fs::path(run_dir_) / "endpoint");
     std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-learner", "--bind", bind, "--run-dir",
                                      run_dir_, "--steps", std::to_string(steps)};
+    argv.insert(argv.end(), extra.begin(), extra.end());
     if (resume) {
       argv.insert(argv.end(), {"--resume", run_dir_});
     } else {
@@ -103,11 +106,27 @@ class RuntimeTest : public ::testing::Test {
     ASSERT_FALSE(endpoint_.empty());
   }
 
-  ChildProcess& StartWorker(const std::string& name) {
-    workers_[name] = ChildProcess::Spawn(
-        {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner", endpoint_, "--id", name, "--envs", "16"},
-        (dir_ / (name + ".log")).string());
+  ChildProcess& StartWorker(const std::string& name, const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner", endpoint_, "--id",
+                                     name, "--envs", "16"};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    workers_[name] = ChildProcess::Spawn(argv, (dir_ / (name + ".log")).string());
     return workers_[name];
+  }
+
+  // Runs `marla ARGS...` to completion; returns its wait status, its output in *output.
+  int RunMarla(const std::vector<std::string>& args, std::string* output = nullptr) {
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    const std::string log = (dir_ / "marla-cli.out").string();
+    fs::remove(log);
+    ChildProcess child = ChildProcess::Spawn(argv, log);
+    EXPECT_TRUE(child.WaitFor(seconds(30)));
+    if (output) {
+      std::ifstream in(log);
+      output->assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    }
+    return child.status().value_or(-1);
   }
 
   nlohmann::json Ingest() const {
@@ -388,6 +407,76 @@ TEST_F(RuntimeTest, GarbageFromTheNetworkIsCountedAndNeverTrainedOn) {
   learner_.Signal(SIGTERM);
   ASSERT_TRUE(learner_.WaitFor(seconds(15)));
   EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
+TEST_F(RuntimeTest, CurveAdmitsOnlyAllowListedWorkers) {
+  const std::string keys = (dir_ / "keys").string(), allow = (dir_ / "allow").string();
+  fs::create_directories(keys);
+  fs::create_directories(allow);
+  for (const char* name : {"learner", "good", "stranger"}) {
+    ASSERT_TRUE(ExitedCleanly(RunMarla({"keygen", keys + "/" + name})));
+  }
+  EXPECT_EQ(fs::status(keys + "/good.secret").permissions() & fs::perms::group_read, fs::perms::none);
+  EXPECT_FALSE(ExitedCleanly(RunMarla({"keygen", keys + "/good"})));  // never overwrites a key
+  fs::copy_file(keys + "/good.public", allow + "/good.public");
+
+  StartLearner(50'000'000, "tcp://127.0.0.1:0", false,
+               {"--curve-secret", keys + "/learner.secret", "--allow", allow});
+  StartWorker("good", {"--curve-secret", keys + "/good.secret", "--server-public", keys + "/learner.public"});
+  StartWorker("stranger", {"--curve-secret", keys + "/stranger.secret", "--server-public", keys + "/learner.public"});
+  StartWorker("plaintext");
+  // A plain socket: its Hello never gets an answer, so it never sees weights or a config.
+  zmq::context_t context(1);
+  zmq::socket_t sniffer(context, zmq::socket_type::dealer);
+  sniffer.set(zmq::sockopt::linger, 0);
+  sniffer.connect(endpoint_);
+  WorkerEnvelope hello;
+  hello.mutable_hello()->set_worker_name("sniffer");
+  sniffer.send(zmq::buffer(Serialize(hello)), zmq::send_flags::dontwait);
+
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 3; }, seconds(60))) << Ingest().dump();
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("zap_refused") >= 1; }, seconds(20))) << Ingest().dump();
+  ASSERT_TRUE(WaitUntil([&] { return Ingest()["rejected"].value("handshake_failed", 0u) >= 1; }, seconds(20)))
+      << Ingest().dump();
+  const nlohmann::json ingest = Ingest();
+  EXPECT_TRUE(ingest.value("curve", false));
+  EXPECT_GT(WorkerEntry("good", true).value("accepted_steps", 0u), 0u) << ingest.dump();
+  for (const char* name : {"stranger", "plaintext", "sniffer"}) {
+    EXPECT_TRUE(WorkerEntry(name, std::nullopt).is_null()) << name << " joined: " << ingest.dump();
+  }
+  zmq::pollitem_t item{sniffer.handle(), 0, ZMQ_POLLIN, 0};
+  zmq::poll(&item, 1, milliseconds(200));
+  EXPECT_FALSE(item.revents & ZMQ_POLLIN) << "a plaintext socket received something";
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
+TEST_F(RuntimeTest, KeysAndBindsThatWouldBeUnsafeAreRefusedAtStart) {
+  const std::string keys = (dir_ / "keys").string();
+  fs::create_directories(keys);
+  ASSERT_TRUE(ExitedCleanly(RunMarla({"keygen", keys + "/learner"})));
+  fs::permissions(keys + "/learner.secret", fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read |
+                                                fs::perms::others_read);
+  auto learner_status = [&](const std::vector<std::string>& args, std::string* log_text) {
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-learner", "--config", config_path_,
+                                     "--run-dir", run_dir_, "--steps", "1000"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    const std::string log = (dir_ / "refused.out").string();
+    fs::remove(log);
+    ChildProcess child = ChildProcess::Spawn(argv, log);
+    EXPECT_TRUE(child.WaitFor(seconds(30)));
+    std::ifstream in(log);
+    log_text->assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    return child.status().value_or(-1);
+  };
+  std::string text;
+  int status = learner_status({"--bind", "tcp://127.0.0.1:0", "--curve-secret", keys + "/learner.secret", "--allow", keys}, &text);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << DescribeWaitStatus(status);
+  EXPECT_NE(text.find("readable by others"), std::string::npos) << text;
+  status = learner_status({"--bind", "tcp://0.0.0.0:0"}, &text);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << DescribeWaitStatus(status);
+  EXPECT_NE(text.find("without CURVE keys"), std::string::npos) << text;
 }
 
 }  // namespace
