@@ -29,3 +29,6 @@ marla_test(runtime_test
   LIBS marla_common nlohmann_json::nlohmann_json TIMEOUT 300 LABEL integration)
 target_compile_definitions(runtime_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 add_dependencies(runtime_test marla marla-learner marla-worker)
+add_executable(checkpoint_writer integration/checkpoint_writer.cc)
+target_link_libraries(checkpoint_writer PRIVATE marla_learner marla_warnings)
+add_dependencies(runtime_test checkpoint_writer)

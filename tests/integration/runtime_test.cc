@@ -479,5 +479,77 @@ TEST_F(RuntimeTest, KeysAndBindsThatWouldBeUnsafeAreRefusedAtStart) {
   EXPECT_NE(text.find("without CURVE keys"), std::string::npos) << text;
 }
 
+TEST_F(RuntimeTest, FrozenWorkerIsDroppedWithoutStallingAndRejoinsWhenThawed) {
+  StartLearner(50'000'000);
+  ChildProcess& frozen = StartWorker("frozen");
+  StartWorker("busy");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 3; }, seconds(60)));
+  frozen.Signal(SIGSTOP);
+  const auto stopped_at = Clock::now();
+  // Dropped within the worker timeout (2 s) plus a poll or two; training goes on meanwhile.
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_timed_out") >= 1; }, seconds(10)));
+  const double detected_s = std::chrono::duration<double>(Clock::now() - stopped_at).count();
+  EXPECT_LT(detected_s, 4.0);
+  const uint64_t updates = IngestValue("updates");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= updates + 5; }, seconds(30)));
+  frozen.Signal(SIGCONT);
+  // Thawed, its old session is refused and it joins again; nothing it made for the old session
+  // was accepted after the drop (its old entry is frozen at what it had).
+  const uint64_t old_accepted = WorkerEntry("frozen", false).value("accepted_steps", 0u);
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        const auto w = WorkerEntry("frozen", true);
+        return !w.is_null() && w.value("accepted_steps", 0u) > 0;
+      },
+      seconds(30)))
+      << Ingest().dump();
+  EXPECT_EQ(WorkerEntry("frozen", false).value("accepted_steps", 0u), old_accepted);
+  std::cerr << "frozen worker detected after " << detected_s << " s\n";
+  learner_.Signal(SIGTERM);
+  const auto term_at = Clock::now();
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  const double shutdown_s = std::chrono::duration<double>(Clock::now() - term_at).count();
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+  EXPECT_LT(shutdown_s, 5.0) << "SIGTERM to exit";
+  std::cerr << "learner exit after SIGTERM: " << shutdown_s << " s\n";
+}
+
+// SIGKILL at 50 seeded moments while checkpoints are being written: the newest readable
+// checkpoint always loads and is whole (0 torn loads).
+TEST(CheckpointKillTest, KillDuringWritesNeverLeavesATornCheckpoint) {
+  const fs::path dir = fs::temp_directory_path() / ("marla-ckpt-kill-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  std::mt19937 rng(2026);
+  int loaded = 0, torn = 0;
+  uint64_t last_updates = 0;
+  for (int trial = 0; trial < 50; ++trial) {
+    ChildProcess writer = ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/checkpoint_writer", dir.string()});
+    // Wait until it has written at least one checkpoint, then kill it at a seeded moment.
+    ASSERT_TRUE(WaitUntil([&] { return fs::exists(dir / "checkpoints") && !fs::is_empty(dir / "checkpoints"); },
+                          seconds(20)));
+    std::this_thread::sleep_for(milliseconds(1 + rng() % 40));
+    writer.Signal(SIGKILL);
+    ASSERT_TRUE(writer.WaitFor(seconds(5)));
+    try {
+      const Checkpoint c = ReadLatestCheckpoint(dir.string());
+      const std::string& payload = c.optimizer();
+      bool whole = payload.size() == (size_t{512} << 10) && c.agent_steps() == c.updates() * 1000;
+      for (size_t i = 0; whole && i < payload.size(); i += 4099) {
+        whole = payload[i] == static_cast<char>((c.updates() * 131 + i) & 0xff);
+      }
+      torn += whole ? 0 : 1;
+      ++loaded;
+      last_updates = c.updates();
+    } catch (const CheckpointError& e) {
+      ADD_FAILURE() << "trial " << trial << ": no checkpoint loads: " << e.what();
+    }
+    fs::remove_all(dir);
+  }
+  EXPECT_EQ(loaded, 50);
+  EXPECT_EQ(torn, 0);
+  EXPECT_GT(last_updates, 0u);
+  std::cerr << "checkpoint kills: " << loaded << "/50 loaded, " << torn << " torn\n";
+}
+
 }  // namespace
 }  // namespace marla
