@@ -11,6 +11,23 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
+# MARLA_FUZZ_ONLY: the clang sub-build of the libFuzzer targets (configured by the main build
+# below into build/fuzz): only proto/, common/ and tests/fuzz/, instrumented.
+option(MARLA_FUZZ_ONLY "Build only the libFuzzer targets (needs clang)" OFF)
+if(MARLA_FUZZ_ONLY)
+  find_package(Protobuf REQUIRED)
+  find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
+  add_library(marla_warnings INTERFACE)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -g)
+  add_link_options(-fsanitize=address,undefined)
+  add_subdirectory(proto)
+  add_subdirectory(common)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
+
 find_package(Protobuf REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
@@ -35,6 +52,19 @@ add_subdirectory(rollout_worker)
 add_subdirectory(learner)
 add_subdirectory(cli)
 add_subdirectory(bench)
+
+# The fuzz targets, when clang is there (deploy/setup.sh installs it): an instrumented
+# sub-build in build/fuzz, rebuilt incrementally with the main build.
+find_program(MARLA_CLANGXX NAMES clang++ clang++-14)
+if(MARLA_CLANGXX)
+  include(ExternalProject)
+  ExternalProject_Add(marla_fuzz
+    SOURCE_DIR ${PROJECT_SOURCE_DIR}
+    BINARY_DIR ${CMAKE_BINARY_DIR}/fuzz
+    CMAKE_ARGS -DMARLA_FUZZ_ONLY=ON -DCMAKE_CXX_COMPILER=${MARLA_CLANGXX} -DCMAKE_BUILD_TYPE=RelWithDebInfo
+    INSTALL_COMMAND ""
+    BUILD_ALWAYS ON)
+endif()
 
 enable_testing()
 add_subdirectory(tests)

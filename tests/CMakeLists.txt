@@ -32,3 +32,28 @@ add_dependencies(runtime_test marla marla-learner marla-worker)
 add_executable(checkpoint_writer integration/checkpoint_writer.cc)
 target_link_libraries(checkpoint_writer PRIVATE marla_learner marla_warnings)
 add_dependencies(runtime_test checkpoint_writer)
+
+# The seed corpora's generator (run by hand: build/bin/make_fuzz_seeds tests/fuzz/corpus).
+add_executable(make_fuzz_seeds fuzz/make_seeds.cc)
+target_link_libraries(make_fuzz_seeds PRIVATE marla_rollout marla_warnings)
+
+# Each fuzz target for a fixed number of inputs (10-20 s each here); new inputs go to
+# build/fuzz/corpus-*, never into the source tree. Longer runs: README "Fuzzing".
+if(TARGET marla_fuzz)
+  foreach(name worker_envelope learner_envelope config)
+    set(seeds ${PROJECT_SOURCE_DIR}/tests/fuzz/corpus/${name})
+    if(name STREQUAL "config")
+      set(seeds ${PROJECT_SOURCE_DIR}/deploy/configs)
+    endif()
+    set(runs 1000000)
+    if(name STREQUAL "config")
+      set(runs 300000)
+    endif()
+    set(work ${CMAKE_BINARY_DIR}/fuzz/corpus-${name})
+    file(MAKE_DIRECTORY ${work})
+    add_test(NAME fuzz_${name}
+             COMMAND ${CMAKE_BINARY_DIR}/fuzz/bin/fuzz_${name} -runs=${runs} -max_len=65536 -rss_limit_mb=2048
+                     ${work} ${seeds})
+    set_tests_properties(fuzz_${name} PROPERTIES TIMEOUT 180 LABELS fuzz)
+  endforeach()
+endif()
