@@ -11,6 +11,7 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <cstdlib>
 #include <random>
 #include <sys/wait.h>
 #include <sstream>
@@ -98,6 +99,7 @@ class RuntimeTest : public ::testing::Test {
     } else {
       argv.insert(argv.end(), {"--config", config_path_});
     }
+    argv.insert(argv.begin(), learner_prefix_.begin(), learner_prefix_.end());
     learner_ = ChildProcess::Spawn(argv, (dir_ / "learner.log").string());
     ASSERT_TRUE(WaitUntil([&] { return fs::exists(fs::path(run_dir_) / "endpoint") || !learner_.running(); }, seconds(30)));
     ASSERT_TRUE(learner_.running()) << "learner exited: " << DescribeWaitStatus(*learner_.status());
@@ -106,10 +108,12 @@ class RuntimeTest : public ::testing::Test {
     ASSERT_FALSE(endpoint_.empty());
   }
 
-  ChildProcess& StartWorker(const std::string& name, const std::vector<std::string>& extra = {}) {
-    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner", endpoint_, "--id",
-                                     name, "--envs", "16"};
+  ChildProcess& StartWorker(const std::string& name, const std::vector<std::string>& extra = {},
+                            const std::vector<std::string>& prefix = {}, const std::string& endpoint = "") {
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner",
+                                     endpoint.empty() ? endpoint_ : endpoint, "--id", name, "--envs", "16"};
     argv.insert(argv.end(), extra.begin(), extra.end());
+    argv.insert(argv.begin(), prefix.begin(), prefix.end());
     workers_[name] = ChildProcess::Spawn(argv, (dir_ / (name + ".log")).string());
     return workers_[name];
   }
@@ -170,6 +174,7 @@ class RuntimeTest : public ::testing::Test {
 
   fs::path dir_;
   std::string run_dir_, config_path_, endpoint_;
+  std::vector<std::string> learner_prefix_;  // e.g. {"ip", "netns", "exec", NS}
   ChildProcess learner_;
   std::map<std::string, ChildProcess> workers_;
 };
@@ -549,6 +554,93 @@ TEST(CheckpointKillTest, KillDuringWritesNeverLeavesATornCheckpoint) {
   EXPECT_EQ(torn, 0);
   EXPECT_GT(last_updates, 0u);
   std::cerr << "checkpoint kills: " << loaded << "/50 loaded, " << torn << " torn\n";
+}
+
+// Three hosts on one machine: the learner and two workers in network namespaces of their own,
+// joined by veth pairs (10.77.1.0/24 and 10.77.2.0/24), CURVE on. One worker's link is cut and
+// restored: training goes on without it and it rejoins by itself.
+class MultiHostTest : public RuntimeTest {
+ protected:
+  static int Run(const std::string& command) { return std::system((command + " >/dev/null 2>&1").c_str()); }
+
+  void SetUp() override {
+    RuntimeTest::SetUp();
+    const std::string tag = std::to_string(getpid() % 100000);
+    learner_ns_ = "marla" + tag + "l";
+    for (const char* w : {"a", "b"}) worker_ns_.push_back("marla" + tag + w);
+    if (getuid() != 0 || Run("ip netns add " + learner_ns_) != 0) {
+      GTEST_SKIP() << "cannot create network namespaces here (needs root and `ip netns`): multi-host test skipped";
+    }
+    created_ = true;
+    Run("ip -n " + learner_ns_ + " link set lo up");
+    for (size_t i = 0; i < worker_ns_.size(); ++i) {
+      const std::string ns = worker_ns_[i], net = "10.77." + std::to_string(i + 1) + ".";
+      const std::string left = "ml" + tag + "x" + std::to_string(i), right = "mw" + tag + "x" + std::to_string(i);
+      ASSERT_EQ(Run("ip netns add " + ns), 0);
+      ASSERT_EQ(Run("ip link add " + left + " type veth peer name " + right), 0);
+      ASSERT_EQ(Run("ip link set " + left + " netns " + learner_ns_), 0);
+      ASSERT_EQ(Run("ip link set " + right + " netns " + ns), 0);
+      ASSERT_EQ(Run("ip -n " + learner_ns_ + " addr add " + net + "1/24 dev " + left), 0);
+      ASSERT_EQ(Run("ip -n " + ns + " addr add " + net + "2/24 dev " + right), 0);
+      ASSERT_EQ(Run("ip -n " + learner_ns_ + " link set " + left + " up"), 0);
+      ASSERT_EQ(Run("ip -n " + ns + " link set " + right + " up"), 0);
+      ASSERT_EQ(Run("ip -n " + ns + " link set lo up"), 0);
+      worker_link_.push_back(right);
+      learner_address_.push_back("tcp://" + net + "1:5555");
+    }
+  }
+  void TearDown() override {
+    RuntimeTest::TearDown();  // processes first, then their namespaces
+    if (!created_) return;
+    Run("ip netns del " + learner_ns_);
+    for (const auto& ns : worker_ns_) Run("ip netns del " + ns);
+  }
+  std::vector<std::string> In(const std::string& ns) const { return {"/usr/sbin/ip", "netns", "exec", ns}; }
+
+  std::string learner_ns_;
+  std::vector<std::string> worker_ns_, worker_link_, learner_address_;
+  bool created_ = false;
+};
+
+TEST_F(MultiHostTest, WorkersOnTwoHostsTrainOverCurveAndOneRejoinsAfterItsLinkIsCut) {
+  const std::string keys = (dir_ / "keys").string(), allow = (dir_ / "allow").string();
+  fs::create_directories(keys);
+  fs::create_directories(allow);
+  for (const char* name : {"learner", "a", "b"}) ASSERT_TRUE(ExitedCleanly(RunMarla({"keygen", keys + "/" + name})));
+  for (const char* name : {"a", "b"}) fs::copy_file(keys + "/" + name + ".public", allow + "/" + name + ".public");
+  learner_prefix_ = In(learner_ns_);
+  StartLearner(50'000'000, "tcp://*:5555", false, {"--curve-secret", keys + "/learner.secret", "--allow", allow});
+  for (size_t i = 0; i < 2; ++i) {
+    const std::string name = i == 0 ? "a" : "b";
+    StartWorker(name, {"--curve-secret", keys + "/" + name + ".secret", "--server-public", keys + "/learner.public"},
+                In(worker_ns_[i]), learner_address_[i]);
+  }
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        const auto a = WorkerEntry("a", true), b = WorkerEntry("b", true);
+        return !a.is_null() && !b.is_null() && a.value("accepted_steps", 0u) > 0 && b.value("accepted_steps", 0u) > 0;
+      },
+      seconds(60)))
+      << Ingest().dump();
+  ASSERT_EQ(Run("ip -n " + worker_ns_[0] + " link set " + worker_link_[0] + " down"), 0);
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_timed_out") >= 1; }, seconds(15))) << Ingest().dump();
+  const uint64_t updates = IngestValue("updates");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= updates + 3; }, seconds(30))) << "training stalled";
+  ASSERT_EQ(Run("ip -n " + worker_ns_[0] + " link set " + worker_link_[0] + " up"), 0);
+  const auto restored = Clock::now();
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        const auto a = WorkerEntry("a", true);
+        return !a.is_null() && a.value("accepted_steps", 0u) > 0;
+      },
+      seconds(60)))
+      << "worker a did not rejoin: " << Ingest().dump();
+  std::cerr << "worker a trained again " << std::chrono::duration<double>(Clock::now() - restored).count()
+            << " s after its link came back\n";
+  EXPECT_EQ(Ingest()["rejected"].value("handshake_refused_key", 0u), 0u);
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
 }
 
 }  // namespace
