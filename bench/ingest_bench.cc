@@ -1,7 +1,8 @@
 // ingest_bench: how many agent-steps per second one learner can accept, check and decode
 // (marla-learner in --ingest-only mode: everything but training), fed over loopback TCP by
 // synthetic senders that replay a real M = 10 batch. This says how many worker hosts one
-// learner can serve. Usage: ingest_bench [seconds per run, default 5]
+// learner can serve; with CURVE off and on (every byte encrypted and authenticated), so the cost
+// of CURVE is a ratio measured in one run. Usage: ingest_bench [seconds per run, default 5]
 #include <unistd.h>
 
 #include <atomic>
@@ -17,6 +18,7 @@
 
 #include "common/actor.h"
 #include "common/config.h"
+#include "common/curve.h"
 #include "common/wire.h"
 #include "learner/learner_server.h"
 #include "rollout_worker/collector.h"
@@ -62,10 +64,27 @@ uint64_t Accepted(const std::filesystem::path& run_dir) {
   }
 }
 
-void Sender(const std::string& endpoint, const std::string& body, std::atomic<bool>& stop) {
+struct Keys {
+  std::string server_public, server_secret, client_public, client_secret;
+};
+
+Keys MakeKeys() {
+  char pub[41], sec[41];
+  Keys k;
+  zmq_curve_keypair(pub, sec);
+  k.server_public = pub;
+  k.server_secret = sec;
+  zmq_curve_keypair(pub, sec);
+  k.client_public = pub;
+  k.client_secret = sec;
+  return k;
+}
+
+void Sender(const std::string& endpoint, const std::string& body, std::atomic<bool>& stop, const Keys* keys) {
   zmq::context_t context(1);
   zmq::socket_t socket(context, zmq::socket_type::dealer);
   ConfigureSocket(socket, 16, 16);
+  if (keys) MakeCurveClient(socket, keys->client_secret, keys->server_public);
   socket.connect(endpoint);
   WorkerEnvelope hello;
   hello.mutable_hello()->set_worker_name("synthetic");
@@ -107,34 +126,49 @@ int main(int argc, char** argv) {
   std::printf("ingest_bench: M = %d, K = %d, %lld agent-steps per batch, %.1f bytes per agent-step, %u cores\n",
               spec.num_processes, spec.num_agents, static_cast<long long>(steps),
               static_cast<double>(body.size()) / steps, std::thread::hardware_concurrency());
-  for (int senders : {1, 2}) {
-    const auto run_dir = std::filesystem::temp_directory_path() / ("marla-ingest-bench-" + std::to_string(getpid()));
-    std::filesystem::remove_all(run_dir);
-    std::atomic<bool> stop_learner{false}, stop_senders{false};
-    std::promise<std::string> bound;
-    LearnerOptions options;
-    options.bind = "tcp://127.0.0.1:0";
-    options.run_dir = run_dir.string();
-    options.ingest_only = true;
-    options.stop = &stop_learner;
-    options.on_bound = [&](const std::string& endpoint) { bound.set_value(endpoint); };
-    std::thread learner([&] { RunLearner(config, options); });
-    const std::string endpoint = bound.get_future().get();
-    std::vector<std::thread> threads;
-    for (int i = 0; i < senders; ++i) threads.emplace_back(Sender, endpoint, std::cref(body), std::ref(stop_senders));
-    std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // warm up; counters are written every second
-    const uint64_t a = Accepted(run_dir);
-    const auto t0 = Clock::now();
-    std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
-    const uint64_t b = Accepted(run_dir);
-    const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
-    stop_senders = true;
-    for (auto& t : threads) t.join();
-    stop_learner = true;
-    learner.join();
-    std::printf("senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s)\n", senders,
-                (b - a) / dt / 1e6, (b - a) * static_cast<double>(body.size()) / steps / dt / 1e6);
-    std::filesystem::remove_all(run_dir);
+  const Keys keys = MakeKeys();
+  double plain_rate[3] = {0, 0, 0};
+  for (bool curve : {false, true}) {
+    for (int senders : {1, 2}) {
+      const auto run_dir = std::filesystem::temp_directory_path() / ("marla-ingest-bench-" + std::to_string(getpid()));
+      std::filesystem::remove_all(run_dir);
+      std::atomic<bool> stop_learner{false}, stop_senders{false};
+      std::promise<std::string> bound;
+      LearnerOptions options;
+      options.bind = "tcp://127.0.0.1:0";
+      options.run_dir = run_dir.string();
+      options.ingest_only = true;
+      options.stop = &stop_learner;
+      if (curve) {
+        options.curve_secret = keys.server_secret;
+        options.allowed_keys = {keys.client_public};
+      }
+      options.on_bound = [&](const std::string& endpoint) { bound.set_value(endpoint); };
+      std::thread learner([&] { RunLearner(config, options); });
+      const std::string endpoint = bound.get_future().get();
+      std::vector<std::thread> threads;
+      for (int i = 0; i < senders; ++i) {
+        threads.emplace_back(Sender, endpoint, std::cref(body), std::ref(stop_senders), curve ? &keys : nullptr);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // warm up; counters are written every second
+      const uint64_t a = Accepted(run_dir);
+      const auto t0 = Clock::now();
+      std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
+      const uint64_t b = Accepted(run_dir);
+      const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
+      stop_senders = true;
+      for (auto& t : threads) t.join();
+      stop_learner = true;
+      learner.join();
+      const double rate = (b - a) / dt;
+      if (!curve) plain_rate[senders] = rate;
+      std::printf("CURVE %s, senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s)%s\n",
+                  curve ? "on " : "off", senders, rate / 1e6, rate * static_cast<double>(body.size()) / steps / 1e6,
+                  curve && plain_rate[senders] > 0
+                      ? (", " + std::to_string(rate / plain_rate[senders]).substr(0, 4) + " of plaintext").c_str()
+                      : "");
+      std::filesystem::remove_all(run_dir);
+    }
   }
   return 0;
 }
