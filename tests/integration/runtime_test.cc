@@ -519,6 +519,90 @@ TEST_F(RuntimeTest, FrozenWorkerIsDroppedWithoutStallingAndRejoinsWhenThawed) {
   std::cerr << "learner exit after SIGTERM: " << shutdown_s << " s\n";
 }
 
+TEST_F(RuntimeTest, WorkerChurnNeverStallsTrainingAndEveryRestartRejoins) {
+  // Seeded schedule: every 2.5 s one of the two workers is SIGKILLed and restarted 0.5 s later.
+  StartLearner(50'000'000);
+  StartWorker("w0");
+  StartWorker("w1");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 3; }, seconds(60)));
+  const uint64_t steps_before = IngestValue("agent_steps");
+  const auto churn_start = Clock::now();
+  std::mt19937 rng(7);
+  double worst_rejoin_s = 0;
+  for (int round = 0; round < 5; ++round) {
+    const std::string victim = "w" + std::to_string(rng() % 2);
+    workers_[victim].Signal(SIGKILL);
+    ASSERT_TRUE(workers_[victim].WaitFor(seconds(5)));
+    std::this_thread::sleep_for(milliseconds(500));
+    const uint64_t joined = IngestValue("sessions_joined");
+    const auto restarted = Clock::now();
+    StartWorker(victim);
+    ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_joined") > joined; }, seconds(5)))
+        << victim << " did not rejoin within 5 s (round " << round << ")";
+    worst_rejoin_s = std::max(worst_rejoin_s, std::chrono::duration<double>(Clock::now() - restarted).count());
+    std::this_thread::sleep_for(milliseconds(2000));
+  }
+  const double churn_s = std::chrono::duration<double>(Clock::now() - churn_start).count();
+  const double churn_rate = (IngestValue("agent_steps") - steps_before) / churn_s;
+  // The same time without faults, for the ratio.
+  const uint64_t calm_before = IngestValue("agent_steps");
+  const auto calm_start = Clock::now();
+  std::this_thread::sleep_for(seconds(8));
+  const double calm_rate =
+      (IngestValue("agent_steps") - calm_before) / std::chrono::duration<double>(Clock::now() - calm_start).count();
+  // No stall: consecutive updates during the churn were never more than 2 s apart.
+  std::ifstream in(fs::path(run_dir_) / "metrics.csv");
+  std::string line;
+  std::getline(in, line);
+  double previous = -1, worst_gap = 0;
+  while (std::getline(in, line)) {
+    std::stringstream ss(line);
+    std::string cell;
+    for (int i = 0; i < 4 && std::getline(ss, cell, ','); ++i) {
+    }
+    const double wall = std::stod(cell);
+    if (previous >= 0) worst_gap = std::max(worst_gap, wall - previous);
+    previous = wall;
+  }
+  EXPECT_LT(worst_gap, 2.0) << "an update waited " << worst_gap << " s";
+  EXPECT_GT(churn_rate, 0.5 * calm_rate) << "churn " << churn_rate << " vs calm " << calm_rate;
+  EXPECT_EQ(Ingest()["rejected"].value("duplicate", 0u), 0u);
+  std::cerr << "churn: throughput " << churn_rate << " vs " << calm_rate << " agent-steps/s without faults ("
+            << 100 * churn_rate / calm_rate << "%), longest gap between updates " << worst_gap
+            << " s, slowest rejoin " << worst_rejoin_s << " s\n";
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+}
+
+TEST_F(RuntimeTest, AFloodingPeerDoesNotStarveTheWorkers) {
+  StartLearner(50'000'000);
+  StartWorker("honest");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 2; }, seconds(60)));
+  std::atomic<bool> stop{false};
+  std::atomic<uint64_t> flooded{0};
+  std::thread flooder([&] {
+    zmq::context_t context(1);
+    zmq::socket_t socket(context, zmq::socket_type::dealer);
+    socket.set(zmq::sockopt::linger, 0);
+    socket.set(zmq::sockopt::sndhwm, 100000);
+    socket.connect(endpoint_);
+    const std::string junk(512, '\x07');
+    while (!stop.load()) {
+      if (socket.send(zmq::buffer(junk), zmq::send_flags::dontwait)) ++flooded;
+    }
+  });
+  const uint64_t updates = IngestValue("updates");
+  const bool progressed = WaitUntil([&] { return IngestValue("updates") >= updates + 5; }, seconds(60));
+  stop = true;
+  flooder.join();
+  EXPECT_TRUE(progressed) << "training starved by a flood of " << flooded.load() << " messages";
+  EXPECT_GT(Ingest()["rejected"].value("parse", 0u), 1000u) << Ingest().dump();
+  std::cerr << "flood: " << flooded.load() << " junk messages sent while 5 updates went through\n";
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
 // SIGKILL at 50 seeded moments while checkpoints are being written: the newest readable
 // checkpoint always loads and is whole (0 torn loads).
 TEST(CheckpointKillTest, KillDuringWritesNeverLeavesATornCheckpoint) {
