@@ -57,3 +57,9 @@ if(TARGET marla_fuzz)
     set_tests_properties(fuzz_${name} PROPERTIES TIMEOUT 180 LABELS fuzz)
   endforeach()
 endif()
+
+# The Slurm recipe on a single-node Slurm cluster the test brings up (skipped, exit 77, where
+# Slurm is not installed or cannot start).
+add_test(NAME slurm_recipe COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_test.sh ${PROJECT_SOURCE_DIR}
+                                   ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 300 LABELS slurm SKIP_RETURN_CODE 77)

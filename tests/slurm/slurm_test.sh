@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# The Slurm recipe for real: a single-node Slurm cluster from Debian's slurm-wlm and munge
+# (munged, slurmctld, slurmd; state and spool in a temp dir), then
+#   sbatch --wait --ntasks=3 deploy/slurm/marla.sbatch CONFIG RUN_DIR
+# with CURVE keys: a learner and two workers as tasks. Checks that training progressed, both
+# workers contributed and the job ended cleanly; stops the daemons by their pids.
+# Exit 77 (ctest: skipped) with a message where Slurm is not installed or cannot start.
+# Usage: slurm_test.sh SOURCE_DIR BIN_DIR
+set -uo pipefail
+SRC=$1
+BIN=$2
+skip() { echo "SKIPPED: $*"; exit 77; }
+for tool in munged slurmctld slurmd sbatch sinfo scontrol; do
+  command -v "$tool" >/dev/null || skip "$tool not installed (Debian packages slurm-wlm and munge)"
+done
+[ "$(id -u)" = 0 ] || skip "the single-node cluster runs its daemons as root"
+
+D=$(mktemp -d /tmp/marla-slurm.XXXXXX)
+pids=()
+cleanup() {
+  for f in slurmd slurmctld munged; do
+    [ -f "$D/$f.pid" ] && kill "$(cat "$D/$f.pid")" 2>/dev/null
+  done
+  sleep 0.5
+  rm -rf "$D"
+}
+trap cleanup EXIT
+mkdir -p "$D/state" "$D/spool" "$D/keys/allow"
+H=$(hostname -s)
+head -c 1024 /dev/urandom > "$D/munge.key"
+chmod 600 "$D/munge.key"
+munged -f --key-file="$D/munge.key" --socket="$D/munge.sock" --pid-file="$D/munged.pid" \
+  --log-file="$D/munged.log" --seed-file="$D/munged.seed" || skip "munged does not start here"
+PORT=$((20000 + RANDOM % 20000))
+cat > "$D/slurm.conf" <<CONF
+ClusterName=marlatest
+SlurmctldHost=$H
+SlurmUser=root
+SlurmdUser=root
+SlurmctldPort=$PORT
+SlurmdPort=$((PORT + 1))
+AuthType=auth/munge
+AuthInfo=socket=$D/munge.sock
+CredType=cred/munge
+StateSaveLocation=$D/state
+SlurmdSpoolDir=$D/spool
+SlurmctldPidFile=$D/slurmctld.pid
+SlurmdPidFile=$D/slurmd.pid
+SlurmctldLogFile=$D/slurmctld.log
+SlurmdLogFile=$D/slurmd.log
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+SlurmdParameters=config_overrides
+MpiDefault=none
+ReturnToService=2
+NodeName=$H CPUs=8 State=UNKNOWN
+PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
+CONF
+export SLURM_CONF=$D/slurm.conf
+slurmctld -f "$SLURM_CONF" || skip "slurmctld does not start here"
+slurmd -f "$SLURM_CONF" || skip "slurmd does not start here"
+for _ in $(seq 100); do
+  sinfo -h -o %t 2>/dev/null | grep -q idle && break
+  sleep 0.2
+done
+sinfo -h -o %t 2>/dev/null | grep -q idle || skip "the Slurm node did not come up: $(tail -n 3 "$D/slurmd.log")"
+
+"$BIN/marla" keygen "$D/keys/learner" >/dev/null && "$BIN/marla" keygen "$D/keys/worker" >/dev/null || exit 1
+cp "$D/keys/worker.public" "$D/keys/allow/"
+RUN="$D/run"
+cd "$SRC"
+MARLA_BIN="$BIN" MARLA_KEYS="$D/keys" MARLA_STEPS=60000 MARLA_PORT=$((PORT + 2)) \
+  timeout 240 sbatch --wait --ntasks=3 --output="$D/job.out" deploy/slurm/marla.sbatch \
+  deploy/configs/independent-m5-learning.textproto "$RUN"
+status=$?
+fail() { echo "FAILED: $*"; echo "--- job output"; tail -n 30 "$D/job.out"; exit 1; }
+[ "$status" = 0 ] || fail "sbatch --wait returned $status"
+rows=$(($(wc -l < "$RUN/metrics.csv") - 1))
+[ "$rows" -ge 5 ] || fail "only $rows updates in metrics.csv"
+contributors=$(grep -cE '^   "accepted_steps": [1-9]' "$RUN/ingest.json")  # worker entries (top level is indented 1)
+[ "$contributors" = 2 ] || fail "$contributors workers contributed (want 2): $(cat "$RUN/ingest.json")"
+grep -q '"curve": true' "$RUN/ingest.json" || fail "the job ran without CURVE"
+[ -f "$RUN/final.ckpt" ] || fail "no final checkpoint"
+echo "PASSED: Slurm job with a learner and 2 workers (CURVE): $rows updates, $(tail -n 1 "$RUN/metrics.csv" | cut -d, -f2) agent-steps"
