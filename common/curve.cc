@@ -71,7 +71,9 @@ std::string ReadSecretKey(const std::string& path) {
   if (::stat(path.c_str(), &st) != 0) {
     throw KeyError("secret key file " + path + ": cannot read it: " + std::strerror(errno));
   }
-  if (st.st_mode & 077) {
+  // Others may not read or write it; the group may read (Kubernetes mounts secrets for a
+  // non-root user as 0440 with the pod's fsGroup) but not write.
+  if (st.st_mode & 027) {
     char mode[8];
     std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
     throw KeyError("secret key file " + path + " is readable by others (mode " + mode + "): run chmod 600 " + path);

@@ -1,7 +1,8 @@
 // CURVE authentication and encryption for the runtime's sockets (ZeroMQ CurveZMQ + ZAP).
 //
 // Key files hold one Z85 key (40 characters) and a newline: `marla keygen PATH` writes
-// PATH.public and PATH.secret (mode 0600). A secret key file that others can read is refused.
+// PATH.public and PATH.secret (mode 0600). A secret key file that others can read (or the
+// group write) is refused.
 //
 // The learner is the CURVE server. Its ZapHandler (one thread, bound in the socket's own
 // context) admits only the public keys of an allow-list; ZAP domain enforcement is switched on,
@@ -29,7 +30,7 @@ class KeyError : public std::runtime_error {
 // Writes PATH.public and PATH.secret (0600); refuses to overwrite either. Throws KeyError.
 void WriteKeyPair(const std::string& path);
 // Read and check one key file (Z85, 40 characters). ReadSecretKey also refuses a file whose
-// mode lets group or others read it. Throw KeyError naming the file and the problem.
+// mode lets others read or write it, or the group write it. Throw KeyError naming the file and the problem.
 std::string ReadPublicKey(const std::string& path);
 std::string ReadSecretKey(const std::string& path);
 std::string PublicKeyOf(const std::string& secret_z85);

@@ -63,3 +63,8 @@ endif()
 add_test(NAME slurm_recipe COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_test.sh ${PROJECT_SOURCE_DIR}
                                    ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
 set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 300 LABELS slurm SKIP_RETURN_CODE 77)
+
+# The container and Kubernetes recipes, as far as they can be checked without a cluster.
+add_test(NAME deploy_manifests COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/check_manifests.py
+                                       ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy_manifests PROPERTIES TIMEOUT 60 LABELS unit)
