@@ -592,6 +592,7 @@ class Learner {
     j["stale_steps"] = counters_.stale_steps;
     j["send_failures"] = counters_.send_failures;
     j["checkpoint_failures"] = counters_.checkpoint_failures;
+    j["metrics_write_failures"] = run_dir_->metrics_write_failures();
     j["sessions_joined"] = counters_.sessions_joined;
     j["sessions_timed_out"] = counters_.sessions_timed_out;
     j["curve"] = !options_.curve_secret.empty();

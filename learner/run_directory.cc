@@ -59,6 +59,12 @@ void RunDirectory::AppendMetrics(const MetricsRow& r) {
            << ',' << s.kl_coeff << ',' << s.entropy << ',' << s.lr << ',' << s.explained_variance << ','
            << s.clip_fraction << ',' << r.policy_lag_mean << ',' << r.policy_lag_max << ',' << r.workers << '\n';
   metrics_.flush();
+  // A failed write (a full disk) loses this row; clear the error so later rows are written
+  // once there is space again.
+  if (!metrics_) {
+    metrics_.clear();
+    ++metrics_write_failures_;
+  }
 }
 
 void RunDirectory::SavePeriodic(const Checkpoint& checkpoint, int keep) {

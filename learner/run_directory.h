@@ -45,10 +45,12 @@ class RunDirectory {
   void SaveBest(const Checkpoint& checkpoint);
   std::string SaveFinal(const Checkpoint& checkpoint);  // returns its path
   const std::string& path() const { return dir_; }
+  uint64_t metrics_write_failures() const { return metrics_write_failures_; }
 
  private:
   std::string dir_;
   std::ofstream metrics_;
+  uint64_t metrics_write_failures_ = 0;
 };
 
 }  // namespace marla

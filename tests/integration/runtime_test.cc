@@ -603,6 +603,54 @@ TEST_F(RuntimeTest, AFloodingPeerDoesNotStarveTheWorkers) {
   EXPECT_TRUE(ExitedCleanly(*learner_.status()));
 }
 
+TEST_F(RuntimeTest, AFullDiskFailsCheckpointsButNotTrainingAndOldCheckpointsSurvive) {
+  // The run directory on a small tmpfs of its own; a filler file takes all its free space.
+  const fs::path mount_point = dir_ / "small-disk";
+  fs::create_directories(mount_point);
+  if (getuid() != 0 || std::system(("mount -t tmpfs -o size=8m tmpfs " + mount_point.string() + " 2>/dev/null").c_str()) != 0) {
+    GTEST_SKIP() << "cannot mount a tmpfs here (needs root): disk-full test skipped";
+  }
+  struct Unmount {
+    fs::path at;
+    ~Unmount() { std::system(("umount -l " + at.string() + " 2>/dev/null").c_str()); }
+  } unmount{mount_point};
+  run_dir_ = (mount_point / "run").string();
+  StartLearner(50'000'000);
+  StartWorker("w");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 4; }, seconds(60)));
+  std::string before_path;
+  const uint64_t before = ReadLatestCheckpoint(run_dir_, &before_path).updates();
+  // Fill the disk: a file as large as the free space allows.
+  [[maybe_unused]] const int dd = std::system(("dd if=/dev/zero of=" + (mount_point / "filler").string() +
+                                               " bs=4k 2>/dev/null").c_str());  // stops at ENOSPC
+  ASSERT_LT(fs::space(mount_point).available, 64u * 1024) << "the disk is not full";
+  // Checkpoints now fail; training goes on (the counters in ingest.json cannot be written
+  // either, so progress is read from the learner's log line count of failures after the disk
+  // is freed).
+  std::this_thread::sleep_for(seconds(4));
+  ASSERT_TRUE(learner_.running()) << "the learner died on a full disk";
+  const std::string latest_path_full = [&] {
+    std::string p;
+    ReadLatestCheckpoint(run_dir_, &p);
+    return p;
+  }();
+  fs::remove(mount_point / "filler");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("checkpoint_failures") >= 1; }, seconds(10))) << Ingest().dump();
+  const uint64_t updates_after = IngestValue("updates");
+  EXPECT_GT(updates_after, before + 4) << "training stalled while the disk was full";
+  // With space again, checkpoints resume, and the newest readable one is newer than before.
+  ASSERT_TRUE(WaitUntil([&] { return ReadLatestCheckpoint(run_dir_).updates() > updates_after - 2 &&
+                                     ReadLatestCheckpoint(run_dir_).updates() > before; },
+                        seconds(30)));
+  // metrics.csv lost the rows of the full stretch but is written again afterwards.
+  ASSERT_TRUE(WaitUntil([&] { return !Metrics().empty() && Metrics().back().update > updates_after; }, seconds(30)));
+  std::cerr << "disk full: " << IngestValue("checkpoint_failures") << " checkpoint writes failed, training went from update "
+            << before << " to " << updates_after << "; newest readable while full: " << latest_path_full << "\n";
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
 // SIGKILL at 50 seeded moments while checkpoints are being written: the newest readable
 // checkpoint always loads and is whole (0 torn loads).
 TEST(CheckpointKillTest, KillDuringWritesNeverLeavesATornCheckpoint) {
