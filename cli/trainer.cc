@@ -27,6 +27,9 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   const EnvSpec spec = MakeEnvSpec(config.env(), "config");
   *config.mutable_ppo() = ValidatedPpoConfig(config.ppo(), "config");
   const PpoConfig& ppo = config.ppo();
+  // The same checkpoint cadence as the distributed learner: runtime.checkpoint_every / keep.
+  *config.mutable_runtime() = ValidatedRuntimeConfig(config.runtime(), "config");
+  const RuntimeConfig& runtime = config.runtime();
   const uint64_t total = options.total_steps.value_or(ppo.total_agent_steps());
 
   PpoLearner learner(spec, ppo, config.seed());
@@ -95,11 +98,11 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     const double secs = wall();
     MetricsRow row{report.updates, report.agent_steps, report.episodes, secs, risk, error, ass, stats};
     run_dir.AppendMetrics(row);
-    if (report.updates % static_cast<uint64_t>(options.checkpoint_every) == 0) {
+    if (report.updates % static_cast<uint64_t>(runtime.checkpoint_every()) == 0) {
       const bool best = risk_avg < best_risk;
       if (best) best_risk = risk_avg;
       const Checkpoint checkpoint = snapshot();
-      run_dir.SavePeriodic(checkpoint, options.keep_checkpoints);
+      run_dir.SavePeriodic(checkpoint, runtime.keep_checkpoints());
       if (best) run_dir.SaveBest(checkpoint);
     }
     if (options.on_update) {

@@ -24,8 +24,6 @@ struct TrainOptions {
   std::string run_dir;
   std::optional<uint64_t> total_steps;  // overrides ppo.total_agent_steps
   bool resume = false;                  // continue from the run directory's last checkpoint
-  int checkpoint_every = 10;            // updates
-  int keep_checkpoints = 3;
   const std::atomic<bool>* stop = nullptr;  // set by a signal handler: finish cleanly
   std::function<void(const TrainProgress&)> on_update;
 };

@@ -131,8 +131,9 @@ void ZapHandler::Serve() {
     zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
     try {
       zmq::poll(&item, 1, std::chrono::milliseconds(100));
-    } catch (const zmq::error_t&) {
-      continue;
+    } catch (const zmq::error_t& e) {
+      if (e.num() == ETERM) return;  // the context is going away
+      continue;                      // EINTR
     }
     if (!(item.revents & ZMQ_POLLIN)) continue;
     std::vector<zmq::message_t> frames;

@@ -124,7 +124,7 @@ std::optional<std::string> CheckTrajectoryData(const TrajectoryData& data, const
     return "episodes: " + std::to_string(data.episodes()) + " for " + std::to_string(steps) + " steps";
   }
   for (double v : {data.bayes_risk_sum(), data.wrong_sum(), data.samples_sum()}) {
-    if (!std::isfinite(v)) return std::string("episode sums: not finite");
+    if (!std::isfinite(v)) return "episode sums: " + std::to_string(v) + " is not finite";
   }
   return std::nullopt;
 }

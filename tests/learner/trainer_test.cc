@@ -28,13 +28,13 @@ ExperimentConfig TinyConfig() {
     seed: 4
     env { num_processes: 3 sampling_cost: 0.05 }
     ppo { batch_steps: 300 minibatch: 64 epochs: 2 rollout_envs: 8 }
+    runtime { checkpoint_every: 1 }
   )", "tiny");
 }
 
 TEST(TrainerTest, ResumeContinuesExactly) {
   const fs::path straight = TempDir("straight"), split = TempDir("split");
   TrainOptions options;
-  options.checkpoint_every = 1;
   options.run_dir = straight.string();
   options.total_steps = 1500;
   const TrainReport whole = TrainInProcess(TinyConfig(), options);

@@ -16,7 +16,6 @@ done
 [ "$(id -u)" = 0 ] || skip "the single-node cluster runs its daemons as root"
 
 D=$(mktemp -d /tmp/marla-slurm.XXXXXX)
-pids=()
 cleanup() {
   for f in slurmd slurmctld munged; do
     [ -f "$D/$f.pid" ] && kill "$(cat "$D/$f.pid")" 2>/dev/null
