@@ -21,6 +21,7 @@
 #include "common/curve.h"
 #include "common/rng.h"
 #include "common/wire.h"
+#include "learner/peer_ledger.h"
 #include "learner/ppo_learner.h"
 #include "learner/run_directory.h"
 
@@ -267,6 +268,20 @@ class Learner {
       if (!socket_.recv(frames.back(), zmq::recv_flags::dontwait)) break;
     }
     const std::string routing_id = routing.to_string();
+    size_t bytes = 0;
+    for (const auto& f : frames) bytes += f.size();
+    bool is_new = false;
+    const bool admitted = peers_.Admit(routing_id, bytes, Clock::now(), &is_new);
+    if (is_new && !frames.empty()) {
+      try {
+        peers_.SetAddress(routing_id, frames[0].gets("Peer-Address"));
+      } catch (const zmq::error_t&) {  // not a TCP peer
+      }
+    }
+    if (!admitted) {  // quarantined: over its rejection budget, dropped unread
+      ++counters_.rejected["rate_limited"];
+      return true;
+    }
     if (frames.size() != 1) {
       Reject("framing", routing_id, std::to_string(frames.size()) + " body frames, want 1");
       return true;
@@ -286,6 +301,7 @@ class Learner {
 
   void Reject(const std::string& reason, const std::string& routing_id, const std::string& detail) {
     ++counters_.rejected[reason];
+    peers_.CountRejected(routing_id);
     warnings_.Warn(reason, Describe(routing_id), detail);
   }
 
@@ -599,6 +615,12 @@ class Learner {
     j["zap_admitted"] = counters_.zap_admitted;
     j["zap_refused"] = counters_.zap_refused;
     j["rejected"] = counters_.rejected;
+    j["peers_tracked"] = peers_.size();
+    j["peers"] = nlohmann::json::array();  // the connections with the most rejected messages
+    for (const PeerStats& p : peers_.Worst(16)) {
+      j["peers"].push_back({{"routing_id", Hex(p.routing_id)}, {"address", p.address}, {"messages", p.messages},
+                            {"bytes", p.bytes}, {"rejected", p.rejected}, {"rate_limited", p.rate_limited}});
+    }
     j["workers"] = nlohmann::json::array();
     for (const auto& [id, s] : sessions_) j["workers"].push_back(s.ToJson(true));
     for (const auto& s : departed_) j["workers"].push_back(s);
@@ -636,6 +658,7 @@ class Learner {
   Clock::time_point start_ = Clock::now(), last_ingest_write_ = Clock::now();
   IngestCounters counters_;
   WarningLimiter warnings_;
+  PeerLedger peers_{static_cast<double>(runtime_.peer_rejects_per_s())};
 };
 
 }  // namespace

@@ -596,8 +596,24 @@ TEST_F(RuntimeTest, AFloodingPeerDoesNotStarveTheWorkers) {
   stop = true;
   flooder.join();
   EXPECT_TRUE(progressed) << "training starved by a flood of " << flooded.load() << " messages";
-  EXPECT_GT(Ingest()["rejected"].value("parse", 0u), 1000u) << Ingest().dump();
-  std::cerr << "flood: " << flooded.load() << " junk messages sent while 5 updates went through\n";
+  // The flooder spent its rejection budget (runtime.peer_rejects_per_s, 100) at once and was
+  // quarantined: most of its messages were dropped unread, and all are counted against it.
+  ASSERT_TRUE(WaitUntil([&] { return Ingest()["rejected"].value("rate_limited", 0u) > 1000u; }, seconds(10)))
+      << Ingest().dump();
+  const nlohmann::json ingest = Ingest();
+  const auto& peers = ingest.value("peers", nlohmann::json::array());
+  ASSERT_FALSE(peers.empty()) << ingest.dump();
+  const nlohmann::json& worst = peers[0];
+  EXPECT_EQ(worst.value("rejected", 0u), ingest["rejected"].value("parse", 0u)) << ingest.dump();
+  EXPECT_EQ(worst.value("rate_limited", 0u), ingest["rejected"].value("rate_limited", 0u)) << ingest.dump();
+  EXPECT_GT(worst.value("rate_limited", 0u), 10 * worst.value("rejected", 0u)) << "the quarantine did not hold";
+  EXPECT_EQ(worst.value("address", ""), "127.0.0.1") << ingest.dump();
+  for (size_t i = 1; i < peers.size(); ++i) {  // the honest worker's connection: nothing rejected
+    EXPECT_EQ(peers[i].value("rejected", 1u) + peers[i].value("rate_limited", 1u), 0u) << peers[i].dump();
+  }
+  std::cerr << "flood: " << flooded.load() << " junk messages sent while 5 updates went through; "
+            << worst.value("rejected", 0u) << " parsed and rejected, " << worst.value("rate_limited", 0u)
+            << " dropped unread by the per-peer limit\n";
   learner_.Signal(SIGTERM);
   ASSERT_TRUE(learner_.WaitFor(seconds(15)));
   EXPECT_TRUE(ExitedCleanly(*learner_.status()));
