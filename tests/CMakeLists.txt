@@ -25,7 +25,7 @@ marla_test(trainer_test
 target_compile_definitions(trainer_test PRIVATE MARLA_LEARNING_TEST_STEPS=3000000)
 # Real marla-learner / marla-worker processes on loopback (the executables are dependencies).
 marla_test(runtime_test
-  SOURCES integration/runtime_test.cc
+  SOURCES integration/runtime_test.cc integration/fault_proxy.cc
   LIBS marla_common nlohmann_json::nlohmann_json TIMEOUT 300 LABEL integration)
 target_compile_definitions(runtime_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 add_dependencies(runtime_test marla marla-learner marla-worker)

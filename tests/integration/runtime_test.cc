@@ -21,6 +21,7 @@
 #include "common/checkpoint_file.h"
 #include "common/subprocess.h"
 #include "common/wire.h"
+#include "tests/integration/fault_proxy.h"
 
 namespace marla {
 namespace {
@@ -614,6 +615,98 @@ TEST_F(RuntimeTest, AFloodingPeerDoesNotStarveTheWorkers) {
   std::cerr << "flood: " << flooded.load() << " junk messages sent while 5 updates went through; "
             << worst.value("rejected", 0u) << " parsed and rejected, " << worst.value("rate_limited", 0u)
             << " dropped unread by the per-peer limit\n";
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
+// A worker behind a TCP fault proxy, CURVE on, next to a worker connected directly. The proxy
+// delays, blackholes, resets and corrupts the proxied worker's link in turn; after each fault
+// the learner is alive, training has gone on, and the proxied worker trains again by itself.
+// Under CURVE a corrupted byte fails authentication, so nothing corrupted reaches a decoder.
+TEST_F(RuntimeTest, ALinkThatDelaysBlackholesResetsAndCorruptsNeverHurtsTraining) {
+  const std::string keys = (dir_ / "keys").string(), allow = (dir_ / "allow").string();
+  fs::create_directories(keys);
+  fs::create_directories(allow);
+  for (const char* name : {"learner", "direct", "proxied"}) {
+    ASSERT_TRUE(ExitedCleanly(RunMarla({"keygen", keys + "/" + name})));
+    if (std::string(name) != "learner") fs::copy_file(keys + "/" + name + ".public", allow + "/" + name + ".public");
+  }
+  StartLearner(50'000'000, "tcp://127.0.0.1:0", false, {"--curve-secret", keys + "/learner.secret", "--allow", allow});
+  const int learner_port = std::stoi(endpoint_.substr(endpoint_.rfind(':') + 1));
+  FaultProxy proxy(learner_port, /*seed=*/31);
+  auto curve = [&](const std::string& name) {
+    return std::vector<std::string>{"--curve-secret", keys + "/" + name + ".secret", "--server-public",
+                                    keys + "/learner.public"};
+  };
+  StartWorker("direct", curve("direct"));
+  StartWorker("proxied", curve("proxied"), {}, proxy.endpoint());
+  // Steps accepted from the proxied worker over all its sessions.
+  auto proxied_steps = [&] {
+    uint64_t total = 0;
+    for (const auto& w : Ingest().value("workers", nlohmann::json::array())) {
+      if (w.value("name", "") == "proxied") total += w.value("accepted_steps", uint64_t{0});
+    }
+    return total;
+  };
+  // ingest.json is rewritten about every second; `before` must come from a write made after
+  // the fault, or steps accepted before it would count as recovery.
+  auto trains_again = [&](const char* fault, double* seconds_taken) {
+    const auto healed = Clock::now();
+    const double written = Ingest().value("wall_seconds", 0.0);
+    EXPECT_TRUE(WaitUntil([&] { return Ingest().value("wall_seconds", 0.0) > written; }, seconds(10)));
+    const uint64_t before = proxied_steps();
+    const bool ok = WaitUntil([&] { return proxied_steps() > before; }, seconds(30));
+    *seconds_taken = std::chrono::duration<double>(Clock::now() - healed).count();
+    EXPECT_TRUE(ok) << "the proxied worker did not train again after the " << fault << ": " << Ingest().dump();
+    return ok;
+  };
+  auto training_goes_on = [&](const char* fault) {
+    const uint64_t updates = IngestValue("updates");
+    EXPECT_TRUE(WaitUntil([&] { return IngestValue("updates") >= updates + 2; }, seconds(30)))
+        << "training stalled during the " << fault;
+    ASSERT_TRUE(learner_.running()) << "the learner died during the " << fault;
+  };
+  double seconds_taken = 0;
+  ASSERT_TRUE(trains_again("start", &seconds_taken));
+
+  proxy.SetMode(FaultProxy::Mode::kDelay, 150);  // 150 ms each way
+  training_goes_on("delay");
+  double delay_s = 0;
+  trains_again("delay", &delay_s);
+
+  proxy.SetMode(FaultProxy::Mode::kBlackhole);  // longer than runtime.worker_timeout_ms (2 s)
+  const uint64_t timed_out = IngestValue("sessions_timed_out");
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_timed_out") > timed_out; }, seconds(10)))
+      << "the blackholed worker was never dropped";
+  training_goes_on("blackhole");
+  proxy.SetMode(FaultProxy::Mode::kPass);
+  double blackhole_s = 0;
+  trains_again("blackhole", &blackhole_s);
+
+  const uint64_t connections = proxy.connections();
+  proxy.ResetAll();
+  double reset_s = 0;
+  trains_again("reset", &reset_s);
+  EXPECT_GT(proxy.connections(), connections) << "the worker never reconnected after the reset";
+
+  // A corrupted byte stalls or breaks the proxied connection (CURVE cannot authenticate it);
+  // the worker rebuilds its socket after 10 s without word from the learner.
+  proxy.SetMode(FaultProxy::Mode::kCorrupt, 0, 0.05);
+  ASSERT_TRUE(WaitUntil([&] { return proxy.bytes_corrupted() >= 1; }, seconds(30)));
+  training_goes_on("corruption");
+  proxy.SetMode(FaultProxy::Mode::kPass);
+  double corrupt_s = 0;
+  trains_again("corruption", &corrupt_s);
+
+  const nlohmann::json ingest = Ingest();
+  for (const char* reason : {"parse", "framing", "invalid_batch", "duplicate", "protocol_version"}) {
+    EXPECT_EQ(ingest["rejected"].value(reason, 0u), 0u) << reason << ": corrupted bytes reached a decoder: " << ingest.dump();
+  }
+  std::cerr << "fault proxy: trained again " << delay_s << " s into a 150 ms delay, " << blackhole_s
+            << " s after a blackhole healed, " << reset_s << " s after a reset, " << corrupt_s
+            << " s after corruption stopped (" << proxy.bytes_corrupted() << " chunks corrupted); rejected "
+            << ingest["rejected"].dump() << "\n";
   learner_.Signal(SIGTERM);
   ASSERT_TRUE(learner_.WaitFor(seconds(15)));
   EXPECT_TRUE(ExitedCleanly(*learner_.status()));
