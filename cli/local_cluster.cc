@@ -3,7 +3,9 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
+#include <deque>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -18,7 +20,10 @@ namespace fs = std::filesystem;
 namespace {
 
 using Clock = std::chrono::steady_clock;
-constexpr int kMaxRestartsPerWorker = 20;
+// A worker that crashes this often is given up on (a crash loop, not bad luck); one that crashes
+// now and then over a long run is restarted every time.
+constexpr int kMaxRestartsPerWindow = 10;
+constexpr auto kRestartWindow = std::chrono::seconds(60);
 
 std::string ReadEndpoint(const fs::path& file) {
   std::ifstream in(file);
@@ -60,7 +65,7 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
 
   ChildProcess learner;
   try {
-    learner = ChildProcess::Spawn(learner_argv);
+    learner = ChildProcess::Spawn(learner_argv, o.learner_output);
   } catch (const std::exception& e) {
     report.exit_code = 2;
     report.message = e.what();
@@ -88,8 +93,8 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
   struct Worker {
     ChildProcess process;
     std::string name, log;
-    int restarts = 0;
-    bool done = false;
+    std::deque<Clock::time_point> restarts;  // within the last kRestartWindow
+    bool done = false, given_up = false;
   };
   std::vector<Worker> workers(static_cast<size_t>(o.workers));
   auto start_worker = [&](Worker& w) {
@@ -104,7 +109,7 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
     start_worker(w);
   }
 
-  bool forwarded_stop = false;
+  bool forwarded_stop = false, all_workers_lost = false;
   Clock::time_point stop_time;
   while (learner.running()) {
     if (o.stop && o.stop->load() && !forwarded_stop) {
@@ -127,14 +132,31 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
       }
       std::fprintf(stderr, "\nmarla train: %s (pid %d) ended with %s; log %s\n", w.name.c_str(), w.process.pid(),
                    DescribeWaitStatus(status).c_str(), w.log.c_str());
-      if (w.restarts >= kMaxRestartsPerWorker) continue;
-      ++w.restarts;
+      if (w.given_up) continue;
+      while (!w.restarts.empty() && Clock::now() - w.restarts.front() > kRestartWindow) w.restarts.pop_front();
+      if (static_cast<int>(w.restarts.size()) >= kMaxRestartsPerWindow) {
+        std::fprintf(stderr, "marla train: %s crashed %d times within %lld s: not restarting it\n", w.name.c_str(),
+                     kMaxRestartsPerWindow, static_cast<long long>(kRestartWindow.count()));
+        w.given_up = true;
+        continue;
+      }
+      w.restarts.push_back(Clock::now());
       ++report.worker_restarts;
       try {
         start_worker(w);
       } catch (const std::exception& e) {
         std::fprintf(stderr, "marla train: cannot restart %s: %s\n", w.name.c_str(), e.what());
+        w.given_up = true;
       }
+    }
+    // With every worker given up on, nothing would ever train again: stop the learner cleanly.
+    if (!forwarded_stop && std::all_of(workers.begin(), workers.end(), [](const Worker& w) { return w.given_up; })) {
+      std::fprintf(stderr, "marla train: no worker left; stopping the learner (final checkpoint kept)\n");
+      learner.Signal(SIGTERM);
+      forwarded_stop = true;
+      stop_time = Clock::now();
+      report.stopped_early = true;
+      all_workers_lost = true;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
@@ -143,7 +165,10 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
     if (!w.process.WaitFor(std::chrono::seconds(5))) w.process.Stop(std::chrono::seconds(2));
   }
   const int status = learner.status().value_or(-1);
-  if (!learner.status() || !ExitedCleanly(status)) {
+  if (all_workers_lost) {
+    report.exit_code = 1;
+    report.message = "every worker crashed repeatedly (see the worker logs); resume with --resume once fixed";
+  } else if (!learner.status() || !ExitedCleanly(status)) {
     report.exit_code = 1;
     report.message = "marla-learner ended with " + (learner.status() ? DescribeWaitStatus(status) : "no status");
   }

@@ -22,6 +22,7 @@ struct ClusterOptions {
   std::optional<uint64_t> steps;
   int envs_per_worker = 0;  // 0: the config's ppo.rollout_envs
   const std::atomic<bool>* stop = nullptr;
+  std::string learner_output;  // a file for the learner's stdout/stderr; empty: this terminal
 };
 
 struct ClusterReport {

@@ -3,8 +3,10 @@
 #include <iostream>
 
 #include "cli/eval_command.h"
+#include "cli/experiment_command.h"
 #include "cli/keygen_command.h"
 #include "cli/train_command.h"
+#include "common/stop_signal.h"
 
 int main(int argc, char** argv) {
   CLI::App app{
@@ -15,6 +17,8 @@ int main(int argc, char** argv) {
   CLI::App* eval = marla::AddEvalCommand(app, eval_options);
   marla::TrainCommandOptions train_options;
   CLI::App* train = marla::AddTrainCommand(app, train_options);
+  marla::ExperimentOptions experiment_options;
+  CLI::App* experiment = marla::AddExperimentCommand(app, experiment_options);
   std::string key_path;
   CLI::App* keygen = marla::AddKeygenCommand(app, key_path);
   try {
@@ -25,6 +29,10 @@ int main(int argc, char** argv) {
   try {
     if (eval->parsed()) return marla::RunEvalCommand(eval_options);
     if (train->parsed()) return marla::RunTrainCommand(train_options);
+    if (experiment->parsed()) {
+      experiment_options.stop = &marla::InstallStopOnSignals();
+      return marla::RunExperiment(experiment_options);
+    }
     if (keygen->parsed()) return marla::RunKeygenCommand(key_path);
   } catch (const std::exception& e) {
     std::cerr << "marla: error: " << e.what() << "\n";

@@ -42,25 +42,33 @@ bool Finite(double x) { return std::isfinite(x); }
 
 }  // namespace
 
-ExperimentConfig ParseExperimentConfig(const std::string& text, const std::string& source) {
-  ExperimentConfig config;
+void ParseTextMessage(const std::string& text, const std::string& source, google::protobuf::Message* message) {
   google::protobuf::TextFormat::Parser parser;
   CollectingErrors errors;
   parser.RecordErrorsTo(&errors);
-  if (!parser.ParseFromString(text, &config)) {
+  if (!parser.ParseFromString(text, message)) {
     throw ConfigError(source + ": cannot parse: " +
                       (errors.first().empty() ? "malformed text format" : errors.first()));
   }
-  return config;
 }
 
-ExperimentConfig LoadExperimentConfig(const std::string& path) {
+std::string ReadConfigFile(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ConfigError(path + ": cannot open config file");
   std::ostringstream text;
   text << in.rdbuf();
   if (in.bad()) throw ConfigError(path + ": cannot read config file");
-  return ParseExperimentConfig(text.str(), path);
+  return text.str();
+}
+
+ExperimentConfig ParseExperimentConfig(const std::string& text, const std::string& source) {
+  ExperimentConfig config;
+  ParseTextMessage(text, source, &config);
+  return config;
+}
+
+ExperimentConfig LoadExperimentConfig(const std::string& path) {
+  return ParseExperimentConfig(ReadConfigFile(path), path);
 }
 
 EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {

@@ -13,6 +13,10 @@
 #include "common/env_spec.h"
 #include "marla/config.pb.h"
 
+namespace google::protobuf {
+class Message;
+}
+
 namespace marla {
 
 class ConfigError : public std::runtime_error {
@@ -25,6 +29,11 @@ inline constexpr int kMaxProcesses = 4096;
 inline constexpr int kMaxAgents = 64;
 inline constexpr int kMaxHorizon = 10'000'000;
 
+// Parses protobuf text format into *message; throws ConfigError naming `source` and the first
+// error's line and column.
+void ParseTextMessage(const std::string& text, const std::string& source, google::protobuf::Message* message);
+// Reads a whole config file; throws ConfigError if it cannot be opened or read.
+std::string ReadConfigFile(const std::string& path);
 // Parses text format. `source` names the input in error messages (a path or "<string>").
 ExperimentConfig ParseExperimentConfig(const std::string& text, const std::string& source);
 // Reads and parses a file; throws ConfigError if it cannot be read or parsed.

@@ -1,0 +1,21 @@
+#include "cli/experiment_command.h"
+
+namespace marla {
+
+CLI::App* AddExperimentCommand(CLI::App& app, ExperimentOptions& o) {
+  CLI::App* cmd = app.add_subcommand(
+      "experiment",
+      "Train and evaluate every cell of a suite (scenarios x variants x sampling costs x seeds, e.g. "
+      "deploy/experiments/paper-independent.textproto) with the learner and local workers, evaluate the "
+      "classical policies on the same held-out episodes, and write results.json, results.md and figures/ "
+      "to the output directory. Rerunning the same command skips finished cells and resumes an "
+      "interrupted one; Ctrl-C stops cleanly.");
+  cmd->add_option("--suite", o.suite_path, "Suite file (protobuf text format, proto/marla/suite.proto)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--out", o.out_dir, "Output directory (created; reuse it to resume)")->required();
+  cmd->add_flag("!--no-report", o.report, "Skip results.md and the figures (deploy/experiments/report.py)");
+  return cmd;
+}
+
+}  // namespace marla
