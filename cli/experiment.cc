@@ -379,6 +379,7 @@ int RunExperiment(const ExperimentOptions& o) {
     result["train_wall_seconds"] = final_checkpoint.wall_seconds();
     result["run_dir"] = fs::relative(run_dir, out).string();
     result["eval"] = EvalSummaryToJson(Evaluate(spec, *policy, eval));
+    result["eval"]["scenario"] = spec.Describe();
     WriteFileAtomically(result_file.string(), result.dump(1) + "\n");
     results.push_back(result);
     ++done;

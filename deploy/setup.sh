@@ -15,7 +15,7 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev
   clang libclang-rt-14-dev
   slurm-wlm munge
-  python3 python3-yaml
+  python3 python3-yaml python3-matplotlib
 )
 
 missing=()

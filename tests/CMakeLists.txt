@@ -23,6 +23,12 @@ marla_test(trainer_test
   SOURCES learner/trainer_test.cc
   LIBS marla_cli TIMEOUT 900 LABEL learning)
 target_compile_definitions(trainer_test PRIVATE MARLA_LEARNING_TEST_STEPS=3000000)
+# `marla experiment`: suite validation, and the smoke suite end to end (real processes).
+marla_test(experiment_test
+  SOURCES cli/experiment_test.cc
+  LIBS marla_cli nlohmann_json::nlohmann_json TIMEOUT 400 LABEL integration)
+target_compile_definitions(experiment_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+add_dependencies(experiment_test marla marla-learner marla-worker)
 # Real marla-learner / marla-worker processes on loopback (the executables are dependencies).
 marla_test(runtime_test
   SOURCES integration/runtime_test.cc integration/fault_proxy.cc

@@ -1,0 +1,335 @@
+#!/usr/bin/python3
+"""Figures and tables of a `marla experiment` output directory.
+
+Usage: report.py OUT [OUT ...] [--doc FILE]
+
+For each OUT (written by `marla experiment --suite SUITE --out OUT`) this reads OUT/results.json
+and the cells' metrics.csv and writes OUT/results.md and OUT/figures/<scenario>-*.{png,svg}:
+error rate vs average sample size, Bayes risk vs sampling cost, training curves. With --doc,
+one document with every OUT's results (figure paths relative to it), e.g. docs/results.md.
+Nothing here is typed in by hand: every number comes from results.json.
+"""
+import csv
+import json
+import math
+import os
+import sys
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+# Two-sided 95% Student t quantiles by degrees of freedom (seeds - 1).
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+
+LABELS = {
+    "marla-last-action": "MARLA, LAST_ACTION messages",
+    "marla-none": "MARLA, no messages",
+    "single-agent": "MARLA, single agent",
+}
+
+
+def mean_ci(values):
+    n = len(values)
+    if n == 0:
+        return float("nan"), float("nan")
+    m = sum(values) / n
+    if n == 1:
+        return m, float("nan")
+    sd = math.sqrt(sum((v - m) ** 2 for v in values) / (n - 1))
+    return m, T95.get(n - 1, 1.96) * sd / math.sqrt(n)
+
+
+def fmt(m, ci=None, digits=4):
+    if m != m:
+        return "n/a"
+    if ci is None or ci != ci:
+        return f"{m:.{digits}f}"
+    return f"{m:.{digits}f} ± {ci:.{digits}f}"
+
+
+def per_agent(summary):
+    agents = summary["agents"]
+    ass = sum(a["avg_samples"] for a in agents) / len(agents)
+    err = sum(a["error_rate"] for a in agents) / len(agents)
+    return ass, err
+
+
+def read_metrics(path):
+    rows = []
+    try:
+        with open(path) as f:
+            for r in csv.DictReader(f):
+                rows.append({k: float(v) for k, v in r.items() if v not in ("", None)})
+    except OSError:
+        pass
+    return rows
+
+
+def rolling(values, n=10):
+    out, acc = [], []
+    for v in values:
+        acc.append(v)
+        if len(acc) > n:
+            acc.pop(0)
+        out.append(sum(acc) / len(acc))
+    return out
+
+
+def time_to_95(rows):
+    """Agent-steps and wall seconds until the 10-update moving average of the training Bayes risk
+    first comes within 5% of its final level (the mean of the last 10% of updates)."""
+    if len(rows) < 10:
+        return None
+    risk = rolling([r["bayes_risk"] for r in rows])
+    tail = risk[-max(1, len(risk) // 10):]
+    final = sum(tail) / len(tail)
+    for r, avg in zip(rows, risk):
+        if avg <= final / 0.95:
+            return r["agent_steps"], r["wall_seconds"], final
+    return None
+
+
+def interpolate_ass(curve, error):
+    """ASS on a (ASS, error) curve at the given error rate, linear in log(error); None outside."""
+    pts = sorted((e, a) for a, e in curve if e > 0)
+    for (e0, a0), (e1, a1) in zip(pts, pts[1:]):
+        if e0 <= error <= e1 and e1 > e0:
+            t = (math.log(error) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return a0 + t * (a1 - a0)
+    return None
+
+
+def save(fig, out, name):
+    os.makedirs(os.path.join(out, "figures"), exist_ok=True)
+    paths = []
+    for ext in ("png", "svg"):
+        p = os.path.join(out, "figures", f"{name}.{ext}")
+        fig.savefig(p, dpi=110, bbox_inches="tight")
+        paths.append(p)
+    plt.close(fig)
+    return paths
+
+
+def report(out):
+    with open(os.path.join(out, "results.json")) as f:
+        res = json.load(f)
+    cells = res["cells"]
+    scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
+    lines = []
+    w = lines.append
+    m = res.get("machine", {})
+    w(f"## Suite `{res['suite']}`\n")
+    w(f"Made by `{res['command']}` on {m.get('host', '?')} ({m.get('cpu', '?')}, {m.get('cores', '?')} cores), then "
+      f"`/usr/bin/python3 deploy/experiments/report.py {out}`. Each cell: {res['agent_steps']:,} agent-steps with "
+      f"{res['workers']} local workers, {res['seeds']} training seeds; every policy evaluated on the same "
+      f"{res['eval_episodes']:,} held-out episodes (seed {res['eval_seed']}). ± is a 95% confidence interval across "
+      f"training seeds (Student t); classical policies have no training seeds and are shown with their best P.\n")
+    if not res.get("complete", False):
+        w("**This suite is incomplete: only the finished cells are shown.**\n")
+    summary = []
+    for sc in scenarios:
+        sc_cells = [c for c in cells if c["scenario"] == sc]
+        variants = list(dict.fromkeys(c["variant"] for c in sc_cells))
+        costs = sorted({c["sampling_cost"] for c in sc_cells})
+        classical = res["classical"][sc]
+        cost_tags = {float(k[1:]): k for k in classical}
+        by = defaultdict(list)
+        for c in sc_cells:
+            by[(c["variant"], c["sampling_cost"])].append(c)
+        w(f"### {sc}\n")
+        w(f"Scenario: `{sc_cells[0]['eval']['scenario']}` (shown for the first cell; the cost is each column's).\n")
+
+        # Bayes risk vs cost.
+        w("**Bayes risk vs sampling cost**\n")
+        kinds = [k for k in ("threshold", "fusion", "pooled") if k in classical[cost_tags[costs[0]]]]
+        header = ["policy"] + [f"c = {c:g}" for c in costs]
+        w("| " + " | ".join(header) + " |")
+        w("|" + "---|" * len(header))
+        risk = {}
+        for v in variants:
+            row = [LABELS.get(v, v)]
+            for c in costs:
+                mm, ci = mean_ci([x["eval"]["bayes_risk"] for x in by[(v, c)]])
+                risk[(v, c)] = mm
+                row.append(fmt(mm, ci))
+            w("| " + " | ".join(row) + " |")
+            if v == "single-agent":
+                w("| " + " | ".join(["2 × single agent (two agents that never talk)"] +
+                                    [fmt(2 * risk[(v, c)]) for c in costs]) + " |")
+        best_classical = {}
+        for k in kinds:
+            row = [f"{k} (best P)"]
+            for c in costs:
+                rows = classical[cost_tags[c]][k]
+                b = min(rows, key=lambda r: r["bayes_risk"])
+                best_classical[(k, c)] = b
+                row.append(f"{b['bayes_risk']:.4f} (P={b['p']:g})")
+            w("| " + " | ".join(row) + " |")
+        w("")
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for v in variants:
+            ms = [mean_ci([x["eval"]["bayes_risk"] for x in by[(v, c)]]) for c in costs]
+            ax.errorbar(costs, [a for a, _ in ms], yerr=[0 if b != b else b for _, b in ms], marker="o",
+                        capsize=3, label=LABELS.get(v, v))
+        for k in kinds:
+            ax.plot(costs, [best_classical[(k, c)]["bayes_risk"] for c in costs], "--", marker="s",
+                    label=f"{k} (best P)")
+        ax.set_xscale("log")
+        ax.set_xlabel("sampling cost c")
+        ax.set_ylabel("Bayes risk")
+        ax.set_title(f"{sc}: Bayes risk vs sampling cost")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        risk_fig = save(fig, out, f"{sc}-risk_vs_cost")
+
+        # Error rate vs ASS (per agent).
+        fig, ax = plt.subplots(figsize=(6, 4))
+        curves = {}
+        for v in variants:
+            pts = []
+            for c in costs:
+                vals = [per_agent(x["eval"]) for x in by[(v, c)]]
+                pts.append((sum(a for a, _ in vals) / len(vals), sum(e for _, e in vals) / len(vals)))
+            curves[v] = pts
+            ax.plot([a for a, _ in pts], [e for _, e in pts], marker="o", label=LABELS.get(v, v))
+        for k in kinds:
+            rows = classical[cost_tags[costs[0]]][k]  # a classical policy's behaviour does not depend on c
+            pts = sorted(per_agent(r) for r in rows)
+            ax.plot([a for a, _ in pts], [e for _, e in pts], "--", marker="s", label=f"{k} (P sweep)")
+        ax.set_yscale("log")
+        ax.set_xlabel("average sample size per agent")
+        ax.set_ylabel("error rate per agent")
+        ax.set_title(f"{sc}: error rate vs average sample size")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3, which="both")
+        error_fig = save(fig, out, f"{sc}-error_vs_ass")
+
+        w("**Error rate and average sample size per agent (mean over agents and seeds)**\n")
+        w("| policy | " + " | ".join(f"c = {c:g}: ASS / error" for c in costs) + " |")
+        w("|" + "---|" * (len(costs) + 1))
+        for v in variants:
+            w("| " + LABELS.get(v, v) + " | " + " | ".join(f"{a:.2f} / {e:.4f}" for a, e in curves[v]) + " |")
+        for k in kinds:
+            rows = classical[cost_tags[costs[0]]][k]
+            w(f"| {k}, P = " + ", ".join(f"{r['p']:g}" for r in rows) + " | " +
+              "; ".join(f"{a:.2f} / {e:.4f}" for a, e in (per_agent(r) for r in rows)) + " |" + " |" * (len(costs) - 1))
+        w("")
+
+        # Claims.
+        w("**The paper's claims, with these numbers**\n")
+        if "marla-last-action" in curves and "single-agent" in curves:
+            reductions = []
+            for (a, e), c in zip(curves["marla-last-action"], costs):
+                single = interpolate_ass(curves["single-agent"], e)
+                if single:
+                    reductions.append((c, 1 - a / single))
+            if reductions:
+                text = ", ".join(f"{100 * r:.0f}% at c = {c:g}" for c, r in reductions)
+                mean_r = sum(r for _, r in reductions) / len(reductions)
+                verdict = ("within" if 0.15 <= mean_r <= 0.20 else "above" if mean_r > 0.20 else "below")
+                w(f"- Detection delay of MARLA with messages vs a single agent at equal error rate (single agent's "
+                  f"ASS interpolated at MARLA's error rate, log scale): {text}; mean {100 * mean_r:.0f}%, {verdict} "
+                  f"the paper's 15–20%.")
+                summary.append((res["suite"], sc, "delay reduction vs single agent", f"{100 * mean_r:.0f}%"))
+            else:
+                w("- Detection delay vs a single agent: the error rates do not overlap, so no equal-error comparison.")
+        for c in costs:
+            parts = [f"{LABELS.get(v, v)} {risk[(v, c)]:.4f}" for v in variants]
+            w(f"- Bayes risk at c = {c:g}: " + "; ".join(parts) + ".")
+        if "threshold" in kinds and "pooled" in kinds and "marla-last-action" in variants:
+            for c in costs:
+                th = best_classical[("threshold", c)]["bayes_risk"]
+                po = best_classical[("pooled", c)]["bayes_risk"]
+                best_cl = min(best_classical[(k, c)]["bayes_risk"] for k in kinds if k != "pooled")
+                ma = risk[("marla-last-action", c)]
+                gap = (th - ma) / (th - po) if th > po else float("nan")
+                w(f"- c = {c:g}: MARLA with messages {ma:.4f}; best decentralized classical {best_cl:.4f}; "
+                  f"pooled bound {po:.4f}. MARLA closes {100 * gap:.0f}% of the gap from the no-message threshold "
+                  f"team ({th:.4f}) to pooled" + (", and beats every decentralized classical policy." if ma < best_cl
+                                                 else f", {ma - best_cl:+.4f} from the best decentralized classical policy."))
+                summary.append((res["suite"], sc, f"gap closed at c = {c:g}", f"{100 * gap:.0f}%"))
+        w("")
+
+        # Training curves (the middle cost) and time to 95% of the final quality.
+        c_mid = costs[len(costs) // 2]
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+        w(f"**Training: agent-steps and wall time until the training batches' Bayes risk (10-update average) is within "
+          f"5% of its final level, c = {c_mid:g}** (training wall time excludes the warm start)\n")
+        w("| variant | warm start | agent-steps | wall time | final training risk | runs |")
+        w("|---|---|---|---|---|---|")
+        for i, v in enumerate(variants):
+            hits = []
+            for x in by[(v, c_mid)]:
+                rows = read_metrics(os.path.join(out, x["run_dir"], "metrics.csv"))
+                if not rows:
+                    continue
+                sm = rolling([r["bayes_risk"] for r in rows])
+                color = f"C{i}"
+                ax1.plot([r["agent_steps"] for r in rows], sm, color=color, alpha=0.8,
+                         label=LABELS.get(v, v) if x["seed"] == 1 else None)
+                ax2.plot([r["wall_seconds"] for r in rows], sm, color=color, alpha=0.8,
+                         label=LABELS.get(v, v) if x["seed"] == 1 else None)
+                t = time_to_95(rows)
+                if t:
+                    hits.append(t)
+            warm = ", ".join(sorted({x["warm_start"] or "none" for x in by[(v, c_mid)]}))
+            if hits:
+                s_m, _ = mean_ci([h[0] for h in hits])
+                t_m, _ = mean_ci([h[1] for h in hits])
+                f_m, _ = mean_ci([h[2] for h in hits])
+                w(f"| {LABELS.get(v, v)} | {warm} | {s_m:,.0f} | {t_m:.1f} s | {f_m:.4f} | {len(hits)} |")
+        for ax, xl in ((ax1, "agent-steps"), (ax2, "wall seconds (training)")):
+            ax.set_xlabel(xl)
+            ax.set_ylabel("Bayes risk of training batches (10-update avg)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        fig.suptitle(f"{sc}: training curves, c = {c_mid:g} (one line per seed)")
+        train_fig = save(fig, out, f"{sc}-training")
+        w("")
+        for title, paths in (("Bayes risk vs sampling cost", risk_fig), ("Error rate vs ASS", error_fig),
+                             ("Training curves", train_fig)):
+            w(f"![{sc}: {title}](figures/{os.path.basename(paths[0])})")
+        w("")
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "results.md"), "w") as f:
+        f.write(f"# Results of `{res['suite']}`\n\nGenerated by deploy/experiments/report.py from results.json; "
+                "do not edit by hand.\n\n" + text)
+    return text, summary
+
+
+def main(argv):
+    doc = None
+    if "--doc" in argv:
+        i = argv.index("--doc")
+        doc = argv[i + 1]
+        argv = argv[:i] + argv[i + 2:]
+    if not argv:
+        print(__doc__, file=sys.stderr)
+        return 2
+    parts, summaries = [], []
+    for out in argv:
+        text, summary = report(out)
+        summaries += summary
+        if doc:
+            rel = os.path.relpath(out, os.path.dirname(os.path.abspath(doc)) or ".")
+            parts.append(text.replace("](figures/", f"]({rel}/figures/"))
+        print(f"report.py: wrote {os.path.join(out, 'results.md')} and {os.path.join(out, 'figures')}/")
+    if doc:
+        with open(doc, "w") as f:
+            f.write("# MARLA results\n\nGenerated by `/usr/bin/python3 deploy/experiments/report.py "
+                    + " ".join(argv) + f" --doc {doc}` from the suites' results.json; do not edit by hand.\n\n")
+            if summaries:
+                f.write("| suite | scenario | measure | value |\n|---|---|---|---|\n")
+                for s in summaries:
+                    f.write("| " + " | ".join(s) + " |\n")
+                f.write("\n")
+            f.write("\n".join(parts))
+        print(f"report.py: wrote {doc}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,156 @@
+// `marla experiment`: the suite file is checked before anything runs, and the smoke suite runs
+// end to end with real learner and worker processes, stops cleanly on SIGTERM and resumes
+// without redoing finished cells. Every wait is bounded.
+#include "cli/experiment.h"
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "common/config.h"
+#include "common/subprocess.h"
+
+namespace marla {
+namespace {
+
+namespace fs = std::filesystem;
+using std::chrono::seconds;
+
+fs::path TempDir(const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / ("marla-" + name + "-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir;
+}
+
+std::string SuiteError(const std::string& text) {
+  const fs::path file = TempDir("suite") / "suite.textproto";
+  std::ofstream(file) << text;
+  try {
+    LoadExperimentSuite(file.string());
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+constexpr char kScenario[] = R"(scenario { name: "s" config { env { num_processes: 3 } } variant { name: "v" } } )";
+
+TEST(ExperimentSuiteTest, BadSuitesAreRefusedNamingTheFieldAndValue) {
+  EXPECT_EQ(SuiteError(std::string("name: \"ok\" sampling_cost: 0.01 ") + kScenario), "");
+  EXPECT_NE(SuiteError(std::string("name: \"a/b\" sampling_cost: 0.01 ") + kScenario).find("name = 'a/b'"),
+            std::string::npos);
+  EXPECT_NE(SuiteError(std::string("name: \"ok\" ") + kScenario).find("sampling_cost"), std::string::npos);
+  EXPECT_NE(SuiteError(std::string("name: \"ok\" sampling_cost: -1 ") + kScenario).find("sampling_cost = -1"),
+            std::string::npos);
+  EXPECT_NE(SuiteError(std::string("name: \"ok\" sampling_cost: 0.01 seeds: 0 ") + kScenario).find("seeds = 0"),
+            std::string::npos);
+  EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 scenario { name: \"s\" config { env { num_processes: 3 } } "
+                       "variant { name: \"v\" } variant { name: \"v\" } }")
+                .find("variant[1].name = 'v'"),
+            std::string::npos);
+  EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 scenario { name: \"s\" config { env { num_processes: 1 } } "
+                       "variant { name: \"v\" } }")
+                .find("num_processes"),
+            std::string::npos);
+  EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 scenario { name: \"s\" config { env { num_processes: 3 } } "
+                       "variant { name: \"v\" warm_start_kind: \"magic\" } }")
+                .find("warm_start_kind = 'magic'"),
+            std::string::npos);
+  EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 classical_p: 1.5 " + std::string(kScenario)).find("classical_p"),
+            std::string::npos);
+  EXPECT_NE(SuiteError("name: \"ok\" nonsense: 1").find("line 1"), std::string::npos);
+}
+
+// Runs `marla experiment` on the smoke suite; returns the wait status and the output.
+struct SmokeRun {
+  ChildProcess child;
+  fs::path log;
+};
+SmokeRun StartSmoke(const fs::path& out, const fs::path& log) {
+  fs::remove(log);
+  return {ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/marla", "experiment", "--suite",
+                               std::string(MARLA_SOURCE_DIR) + "/deploy/experiments/smoke.textproto", "--out",
+                               out.string()},
+                              log.string()),
+          log};
+}
+std::string Read(const fs::path& path) {
+  std::ifstream in(path);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+std::vector<fs::path> Results(const fs::path& out) {
+  std::vector<fs::path> found;
+  if (!fs::exists(out / "cells")) return found;
+  for (const auto& e : fs::recursive_directory_iterator(out / "cells")) {
+    if (e.path().filename() == "result.json") found.push_back(e.path());
+  }
+  return found;
+}
+
+TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCells) {
+  const fs::path dir = TempDir("experiment-smoke"), out = dir / "out";
+  // First run: stopped with SIGTERM once the first cell is done.
+  SmokeRun first = StartSmoke(out, dir / "first.log");
+  const auto deadline = std::chrono::steady_clock::now() + seconds(120);
+  while (Results(out).empty() && first.child.running() && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_FALSE(Results(out).empty()) << Read(first.log);
+  first.child.Signal(SIGTERM);
+  ASSERT_TRUE(first.child.WaitFor(seconds(60))) << Read(first.log);
+  const int status = *first.child.status();
+  ASSERT_TRUE(WIFEXITED(status)) << DescribeWaitStatus(status);
+  const std::vector<fs::path> before = Results(out);
+  if (before.size() < 6) {
+    EXPECT_EQ(WEXITSTATUS(status), 130) << Read(first.log);
+    EXPECT_NE(Read(first.log).find("run the same command again"), std::string::npos) << Read(first.log);
+  }
+  std::map<fs::path, fs::file_time_type> written;
+  for (const auto& p : before) written[p] = fs::last_write_time(p);
+
+  // Second run: finishes, and the cells done before are not redone.
+  SmokeRun second = StartSmoke(out, dir / "second.log");
+  ASSERT_TRUE(second.child.WaitFor(seconds(240))) << Read(second.log);
+  const std::string log = Read(second.log);
+  ASSERT_TRUE(ExitedCleanly(*second.child.status())) << DescribeWaitStatus(*second.child.status()) << "\n" << log;
+  EXPECT_NE(log.find("6/6 cells done (" + std::to_string(before.size()) + " from an earlier run)"), std::string::npos)
+      << log;
+  for (const auto& [path, time] : written) EXPECT_EQ(fs::last_write_time(path), time) << path << " was redone";
+
+  std::ifstream in(out / "results.json");
+  const nlohmann::json results = nlohmann::json::parse(in);
+  EXPECT_TRUE(results.value("complete", false));
+  ASSERT_EQ(results["cells"].size(), 6u);
+  for (const auto& cell : results["cells"]) {
+    EXPECT_GE(cell.value("agent_steps", 0u), 40000u) << cell.dump();
+    EXPECT_EQ(cell["eval"].value("episodes", 0), 2000) << cell.dump();
+    const double risk = cell["eval"].value("bayes_risk", -1.0);
+    EXPECT_TRUE(risk > 0 && risk < 10) << cell.dump();
+    EXPECT_FALSE(cell.value("warm_start", "").empty()) << "every smoke variant warm-starts: " << cell.dump();
+    if (cell.value("variant", "") == "single-agent") EXPECT_EQ(cell["eval"]["agents"].size(), 1u);
+  }
+  for (const char* kind : {"threshold", "fusion", "pooled"}) {
+    EXPECT_EQ(results["classical"]["independent-m5"]["c0.01"][kind].size(), 5u) << kind;
+  }
+  // The report: tables and both figure formats.
+  const std::string md = Read(out / "results.md");
+  EXPECT_NE(md.find("Bayes risk vs sampling cost"), std::string::npos);
+  EXPECT_NE(md.find("marla experiment --suite"), std::string::npos) << "the command belongs next to the numbers";
+  for (const char* figure : {"risk_vs_cost", "error_vs_ass", "training"}) {
+    for (const char* ext : {"png", "svg"}) {
+      const fs::path f = out / "figures" / (std::string("independent-m5-") + figure + "." + ext);
+      EXPECT_TRUE(fs::exists(f) && fs::file_size(f) > 1000) << f;
+    }
+  }
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace marla
