@@ -88,6 +88,9 @@ ExperimentConfig CellConfig(const CellKey& cell) {
     // J has K + 1 entries; keep the first ones (J(w) for w up to the new K).
     while (env.terminal_cost_size() > cell.variant->agents() + 1) env.mutable_terminal_cost()->RemoveLast();
   }
+  if (cell.variant->full_access()) {
+    for (auto& agent : *env.mutable_agent()) agent.clear_processes();
+  }
   config.mutable_ppo()->MergeFrom(cell.variant->ppo());
   return config;
 }

@@ -5,6 +5,7 @@
 #include "cli/eval_command.h"
 #include "cli/experiment_command.h"
 #include "cli/keygen_command.h"
+#include "cli/render_command.h"
 #include "cli/train_command.h"
 #include "common/stop_signal.h"
 
@@ -19,6 +20,8 @@ int main(int argc, char** argv) {
   CLI::App* train = marla::AddTrainCommand(app, train_options);
   marla::ExperimentOptions experiment_options;
   CLI::App* experiment = marla::AddExperimentCommand(app, experiment_options);
+  marla::RenderCommandOptions render_options;
+  CLI::App* render = marla::AddRenderCommand(app, render_options);
   std::string key_path;
   CLI::App* keygen = marla::AddKeygenCommand(app, key_path);
   try {
@@ -33,6 +36,7 @@ int main(int argc, char** argv) {
       experiment_options.stop = &marla::InstallStopOnSignals();
       return marla::RunExperiment(experiment_options);
     }
+    if (render->parsed()) return marla::RunRenderCommand(render_options);
     if (keygen->parsed()) return marla::RunKeygenCommand(key_path);
   } catch (const std::exception& e) {
     std::cerr << "marla: error: " << e.what() << "\n";

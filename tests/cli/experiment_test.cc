@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <thread>
 
 #include "common/config.h"
@@ -66,6 +67,16 @@ TEST(ExperimentSuiteTest, BadSuitesAreRefusedNamingTheFieldAndValue) {
   EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 classical_p: 1.5 " + std::string(kScenario)).find("classical_p"),
             std::string::npos);
   EXPECT_NE(SuiteError("name: \"ok\" nonsense: 1").find("line 1"), std::string::npos);
+}
+
+TEST(ExperimentSuiteTest, EveryShippedSuiteIsValid) {
+  int suites = 0;
+  for (const auto& e : fs::directory_iterator(std::string(MARLA_SOURCE_DIR) + "/deploy/experiments")) {
+    if (e.path().extension() != ".textproto") continue;
+    EXPECT_NO_THROW(LoadExperimentSuite(e.path().string())) << e.path();
+    ++suites;
+  }
+  EXPECT_GE(suites, 5);
 }
 
 // Runs `marla experiment` on the smoke suite; returns the wait status and the output.
@@ -149,6 +160,52 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
       EXPECT_TRUE(fs::exists(f) && fs::file_size(f) > 1000) << f;
     }
   }
+  fs::remove_all(dir);
+}
+
+TEST(RenderTest, AnEpisodeIsWrittenStepByStepAndTheSameSeedGivesTheSameEpisode) {
+  const fs::path dir = TempDir("render");
+  auto render = [&](const std::string& out) {
+    ChildProcess child = ChildProcess::Spawn(
+        {std::string(MARLA_BIN_DIR) + "/marla", "render", "--config",
+         std::string(MARLA_SOURCE_DIR) + "/deploy/configs/independent.textproto", "--policy", "fusion:0.9", "--seed",
+         "3", "--episode", "5", "--out", (dir / out).string(), "--no-draw"},
+        (dir / (out + ".log")).string());
+    EXPECT_TRUE(child.WaitFor(seconds(30)));
+    EXPECT_TRUE(ExitedCleanly(child.status().value_or(-1))) << Read(dir / (out + ".log"));
+  };
+  render("a");
+  render("b");
+  const std::string csv = Read(dir / "a" / "episode.csv");
+  EXPECT_EQ(csv, Read(dir / "b" / "episode.csv"));
+  std::ifstream in(dir / "a" / "episode.json");
+  const nlohmann::json meta = nlohmann::json::parse(in);
+  const int m = meta["num_processes"], k = meta["num_agents"];
+  ASSERT_EQ(k, 2);
+  std::vector<int> sampled(k, 0), stops(k, 0);
+  std::istringstream lines(csv);
+  std::string line;
+  std::getline(lines, line);  // header
+  int rows = 0;
+  while (std::getline(lines, line)) {
+    std::vector<double> f;
+    std::stringstream ss(line);
+    for (std::string cell; std::getline(ss, cell, ',');) f.push_back(std::stod(cell));
+    ASSERT_EQ(f.size(), static_cast<size_t>(6 + m)) << line;
+    const int agent = static_cast<int>(f[1]), action = static_cast<int>(f[3]);
+    if (action >= 0 && action < m) ++sampled[agent];
+    if (action >= m) ++stops[agent];
+    double sum = 0;
+    for (int i = 0; i < m; ++i) sum += f[6 + i];
+    EXPECT_NEAR(sum, 1.0, 1e-6) << line;
+    ++rows;
+  }
+  EXPECT_GT(rows, 2 * k);
+  for (int a = 0; a < k; ++a) {
+    EXPECT_EQ(sampled[a], meta["samples"][a].get<int>()) << "agent " << a;
+    EXPECT_EQ(stops[a], 1) << "agent " << a;
+  }
+  EXPECT_GE(meta.value("anomaly", -1), 0);
   fs::remove_all(dir);
 }
 
