@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -53,6 +54,12 @@ std::string BatchWithoutSequence(const EnvSpec& spec, int64_t steps, int64_t* st
   data.clear_sequence();
   *steps_out = data.action_size();
   return data.SerializeAsString();
+}
+
+double ProcessCpuSeconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
 }
 
 uint64_t Accepted(const std::filesystem::path& run_dir) {
@@ -153,8 +160,10 @@ int main(int argc, char** argv) {
       std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // warm up; counters are written every second
       const uint64_t a = Accepted(run_dir);
       const auto t0 = Clock::now();
+      const double cpu0 = ProcessCpuSeconds();
       std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
       const uint64_t b = Accepted(run_dir);
+      const double cpu = ProcessCpuSeconds() - cpu0;
       const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
       stop_senders = true;
       for (auto& t : threads) t.join();
@@ -162,8 +171,13 @@ int main(int argc, char** argv) {
       learner.join();
       const double rate = (b - a) / dt;
       if (!curve) plain_rate[senders] = rate;
-      std::printf("CURVE %s, senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s)%s\n",
+      // CPU of the whole process (senders, learner and both ends' ZeroMQ I/O threads) per
+      // batch: what a message costs to send, encrypt, decrypt, check and decode.
+      const double messages = static_cast<double>(b - a) / static_cast<double>(steps);
+      std::printf("CURVE %s, senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s), %.0f us CPU per "
+                  "message (both ends; %.2f cores busy)%s\n",
                   curve ? "on " : "off", senders, rate / 1e6, rate * static_cast<double>(body.size()) / steps / 1e6,
+                  messages > 0 ? 1e6 * cpu / messages : 0.0, cpu / dt,
                   curve && plain_rate[senders] > 0
                       ? (", " + std::to_string(rate / plain_rate[senders]).substr(0, 4) + " of plaintext").c_str()
                       : "");
