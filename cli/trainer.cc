@@ -50,7 +50,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     const auto warm_start = std::chrono::steady_clock::now();
     if (auto imitation = WarmStart(learner, spec, ppo, config.seed())) {
       std::fprintf(stderr, "warm start: imitated %s in %.1f s (cross-entropy %.3f -> %.3f, %.1f%% of actions matched)\n",
-                   ppo.warm_start().c_str(),
+                   imitation->teacher.c_str(),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - warm_start).count(),
                    imitation->first_epoch_loss, imitation->last_epoch_loss, 100 * imitation->accuracy);
     }

@@ -127,7 +127,7 @@ class Learner {
       const auto warm_start = Clock::now();
       if (auto imitation = WarmStart(learner_, spec_, ppo_, config_.seed())) {
         spdlog::info("warm start: imitated {} in {:.1f} s (cross-entropy {:.3f} -> {:.3f}, {:.1f}% of actions matched)",
-                     ppo_.warm_start(), std::chrono::duration<double>(Clock::now() - warm_start).count(),
+                     imitation->teacher, std::chrono::duration<double>(Clock::now() - warm_start).count(),
                      imitation->first_epoch_loss, imitation->last_epoch_loss, 100 * imitation->accuracy);
       }
     }

@@ -10,8 +10,10 @@
 
 #include "common/actor.h"
 #include "common/config.h"
+#include "common/eval_stats.h"
 #include "common/policy.h"
 #include "common/rng.h"
+#include "common/vec_env.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 
@@ -321,17 +323,51 @@ void PpoLearner::LoadState(const Checkpoint& c) {
   impl_->version = c.policy_version();
 }
 
+std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t seed) {
+  if (ppo.warm_start().empty() || ppo.warm_start() == "none") return "";
+  if (ppo.warm_start() != "auto") return ppo.warm_start();
+  // The best P of the classical rule that uses the same channel, on episodes of their own. Fusion
+  // declares the argmax of its fused belief; an actor can copy that only when it names the
+  // process itself (LEARNED). Under the other rules an agent declares from its own posterior, and
+  // imitating fusion's sampling alone was measured worse than the threshold rule (M = 10).
+  const bool fusion = spec.messages == LAST_ACTION && spec.num_agents > 1 && spec.declaration == LEARNED;
+  const std::string kind = fusion ? "fusion" : "threshold";
+  std::string best;
+  double best_risk = INFINITY;
+  for (const char* p : {"0.7", "0.8", "0.9", "0.95", "0.98", "0.99"}) {
+    const std::string name = kind + ":" + p;
+    std::unique_ptr<TeamPolicy> policy = MakeClassicalPolicy(name, spec, DeriveSeed(seed, 0xA070));
+    constexpr int64_t kEpisodes = 2000;
+    VecEnv env(spec, 256, DeriveSeed(seed, 0xA071), kEpisodes);
+    EvalStats stats(spec, kEpisodes);
+    const size_t slots = static_cast<size_t>(env.num_envs()) * spec.num_agents;
+    std::vector<int32_t> actions(slots, 0), declarations(slots, kRuleDeclaration);
+    while (env.any_live()) {
+      policy->Act(env, actions, declarations);
+      env.Step(actions, declarations);
+      stats.AddFinished(env);
+    }
+    const double risk = stats.Summarize(name).bayes_risk.mean;
+    if (risk < best_risk) {
+      best_risk = risk;
+      best = name;
+    }
+  }
+  return best;
+}
+
 std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) {
-  if (ppo.warm_start().empty()) return std::nullopt;
+  const std::string teacher_name = ResolveWarmStart(ppo, spec, seed);
+  if (teacher_name.empty()) return std::nullopt;
   std::unique_ptr<TeamPolicy> teacher;
   try {
-    teacher = MakeClassicalPolicy(ppo.warm_start(), spec, DeriveSeed(seed, 0xDE30));
+    teacher = MakeClassicalPolicy(teacher_name, spec, DeriveSeed(seed, 0xDE30));
   } catch (const PolicySpecError& e) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() + "\": " + e.what());
   }
   if (!teacher) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
-                      "\": not a classical policy (threshold:P, random:P or fusion:P)");
+                      "\": not a classical policy (auto, none, threshold:P, random:P or fusion:P)");
   }
   if (!teacher->decentralized()) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
@@ -341,7 +377,9 @@ std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec
       CollectDemonstrations(spec, *teacher, ppo.rollout_envs(), DeriveSeed(seed, 0xDE31), ppo.warm_start_steps());
   // Imitation has its own step size and small minibatches: it is plain supervised learning and
   // should not inherit PPO's (fine-tuning) settings.
-  return learner.Imitate(demo, ppo.warm_start_epochs(), /*minibatch=*/256, ppo.warm_start_lr());
+  ImitationStats stats = learner.Imitate(demo, ppo.warm_start_epochs(), /*minibatch=*/256, ppo.warm_start_lr());
+  stats.teacher = teacher_name;
+  return stats;
 }
 
 }  // namespace marla

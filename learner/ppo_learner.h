@@ -30,6 +30,7 @@ struct UpdateStats {
 struct ImitationStats {
   double first_epoch_loss = 0, last_epoch_loss = 0;  // mean cross-entropy (nats)
   double accuracy = 0;                               // greedy actor == teacher, after training
+  std::string teacher;                               // the classical policy imitated
 };
 
 class PpoLearner {
@@ -67,10 +68,14 @@ class PpoLearner {
   std::unique_ptr<Impl> impl_;
 };
 
-// Applies ppo.warm_start to a fresh learner (nothing when it is empty): demonstrations of the
+// Applies ppo.warm_start to a fresh learner (nothing for "" / "none"): demonstrations of the
 // named classical policy, then Imitate. Throws ConfigError naming ppo.warm_start when the
 // policy string is not a classical policy for this scenario.
 std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed);
+// The classical policy ppo.warm_start names: "" for none ("" or "none"); for "auto", the best
+// of fusion:P (LAST_ACTION, K > 1, LEARNED declarations) or else threshold:P, over P in
+// {0.7 .. 0.99}, on 2,000 episodes of seeds of their own; else the string itself.
+std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t seed);
 
 }  // namespace marla
 
