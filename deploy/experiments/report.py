@@ -171,9 +171,12 @@ def report(out):
         w("")
         fig, ax = plt.subplots(figsize=(6, 4))
         for v in variants:
-            ms = [mean_ci([x["eval"]["bayes_risk"] for x in by[(v, c)]]) for c in costs]
+            # A single agent's risk is a team of one's (J = [0, 1]); two of them side by side,
+            # never talking, are what compares with a team of two.
+            scale = 2 if v == "single-agent" else 1
+            ms = [mean_ci([scale * x["eval"]["bayes_risk"] for x in by[(v, c)]]) for c in costs]
             ax.errorbar(costs, [a for a, _ in ms], yerr=[0 if b != b else b for _, b in ms], marker="o",
-                        capsize=3, label=LABELS.get(v, v))
+                        capsize=3, label=("2 × " if scale == 2 else "") + LABELS.get(v, v))
         for k in kinds:
             ax.plot(costs, [best_classical[(k, c)]["bayes_risk"] for c in costs], "--", marker="s",
                     label=f"{k} (best P)")
