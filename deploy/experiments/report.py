@@ -139,6 +139,9 @@ def report(out):
         by = defaultdict(list)
         for c in sc_cells:
             by[(c["variant"], c["sampling_cost"])].append(c)
+        # The team's size: a single agent's risk is a team of one's (J = [0, 1]); K of them side
+        # by side, never talking, are what compares with the team.
+        team = max(len(c["eval"]["agents"]) for c in sc_cells)
         w(f"### {sc}\n")
         w(f"Scenario: `{sc_cells[0]['eval']['scenario']}` (shown for the first cell; the cost is each column's).\n")
 
@@ -157,8 +160,8 @@ def report(out):
                 row.append(fmt(mm, ci))
             w("| " + " | ".join(row) + " |")
             if v == "single-agent":
-                w("| " + " | ".join(["2 × single agent (two agents that never talk)"] +
-                                    [fmt(2 * risk[(v, c)]) for c in costs]) + " |")
+                w("| " + " | ".join([f"{team} × single agent ({team} agents that never talk)"] +
+                                    [fmt(team * risk[(v, c)]) for c in costs]) + " |")
         best_classical = {}
         for k in kinds:
             row = [f"{k} (best P)"]
@@ -171,12 +174,10 @@ def report(out):
         w("")
         fig, ax = plt.subplots(figsize=(6, 4))
         for v in variants:
-            # A single agent's risk is a team of one's (J = [0, 1]); two of them side by side,
-            # never talking, are what compares with a team of two.
-            scale = 2 if v == "single-agent" else 1
+            scale = team if v == "single-agent" else 1
             ms = [mean_ci([scale * x["eval"]["bayes_risk"] for x in by[(v, c)]]) for c in costs]
             ax.errorbar(costs, [a for a, _ in ms], yerr=[0 if b != b else b for _, b in ms], marker="o",
-                        capsize=3, label=("2 × " if scale == 2 else "") + LABELS.get(v, v))
+                        capsize=3, label=(f"{team} × " if scale > 1 else "") + LABELS.get(v, v))
         for k in kinds:
             ax.plot(costs, [best_classical[(k, c)]["bayes_risk"] for c in costs], "--", marker="s",
                     label=f"{k} (best P)")
