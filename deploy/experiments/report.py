@@ -126,7 +126,9 @@ def report(out):
       f"`/usr/bin/python3 deploy/experiments/report.py {out}`. Each cell: {res['agent_steps']:,} agent-steps with "
       f"{res['workers']} local workers, {res['seeds']} training seeds; every policy evaluated on the same "
       f"{res['eval_episodes']:,} held-out episodes (seed {res['eval_seed']}). ± is a 95% confidence interval across "
-      f"training seeds (Student t); classical policies have no training seeds and are shown with their best P.\n")
+      f"training seeds (Student t); classical policies have no training seeds and are shown with their best P. "
+      f"Training wall time, all {len(cells)} cells: {sum(c.get('train_wall_seconds', 0) for c in cells) / 60:.1f} min "
+      f"(warm starts and evaluations not included).\n")
     if not res.get("complete", False):
         w("**This suite is incomplete: only the finished cells are shown.**\n")
     summary = []
