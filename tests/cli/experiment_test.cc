@@ -145,7 +145,9 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
     const double risk = cell["eval"].value("bayes_risk", -1.0);
     EXPECT_TRUE(risk > 0 && risk < 10) << cell.dump();
     EXPECT_FALSE(cell.value("warm_start", "").empty()) << "every smoke variant warm-starts: " << cell.dump();
-    if (cell.value("variant", "") == "single-agent") EXPECT_EQ(cell["eval"]["agents"].size(), 1u);
+    if (cell.value("variant", "") == "single-agent") {
+      EXPECT_EQ(cell["eval"]["agents"].size(), 1u);
+    }
   }
   for (const char* kind : {"threshold", "fusion", "pooled"}) {
     EXPECT_EQ(results["classical"]["independent-m5"]["c0.01"][kind].size(), 5u) << kind;
