@@ -3,6 +3,7 @@
 #include <google/protobuf/text_format.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -123,18 +124,12 @@ json EvaluateClassical(const EnvSpec& spec, const ExperimentSuite& suite, const 
   return out;
 }
 
-std::string BestSpec(const json& rows, const std::string& kind) {
-  double best = INFINITY;
-  std::string spec;
-  for (const auto& row : rows) {
-    if (row["bayes_risk"].get<double>() < best) {
-      best = row["bayes_risk"].get<double>();
-      char name[64];
-      std::snprintf(name, sizeof name, "%s:%g", kind.c_str(), row["p"].get<double>());
-      spec = name;
-    }
-  }
-  return spec;
+// The policy string ("kind:P") of the row with the lowest Bayes risk.
+std::string BestSpec(const json& rows) {
+  const auto best = std::min_element(rows.begin(), rows.end(), [](const json& a, const json& b) {
+    return a["bayes_risk"].get<double>() < b["bayes_risk"].get<double>();
+  });
+  return best == rows.end() ? "" : (*best)["policy"].get<std::string>();
 }
 
 json Machine() {
@@ -320,7 +315,7 @@ int RunExperiment(const ExperimentOptions& o) {
         fs::create_directories(warm_file.parent_path());
         WriteFileAtomically(warm_file.string(), rows.dump(1) + "\n");
       }
-      config.mutable_ppo()->set_warm_start(BestSpec(rows, cell.variant->warm_start_kind()));
+      config.mutable_ppo()->set_warm_start(BestSpec(rows));
     }
     const fs::path run_dir = cell.dir / "run";
     const fs::path config_file = cell.dir / "config.textproto";

@@ -5,10 +5,12 @@
 #define MARLA_COMMON_EVAL_STATS_H_
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
 #include "common/env_spec.h"
+#include "common/policy.h"
 #include "common/vec_env.h"
 
 namespace marla {
@@ -61,6 +63,19 @@ class EvalStats {
   std::vector<int> samples_;      // [episode * K + k]
   std::vector<uint8_t> correct_;  // [episode * K + k]
 };
+
+// Evaluate: runs a team policy for a fixed number of episodes with common random numbers and
+// summarises it. Episode n of seed S is the same episode (anomaly and noise streams) for every
+// policy, so differences between policies are not sampling noise of the episodes themselves.
+struct EvalOptions {
+  int64_t episodes = 10000;
+  uint64_t seed = 1;
+  int num_envs = 256;  // episodes stepped together; does not change the results
+  // Called now and then with the number of finished episodes (for progress display).
+  std::function<void(int64_t finished)> on_progress;
+};
+
+EvalSummary Evaluate(const EnvSpec& spec, TeamPolicy& policy, const EvalOptions& options);
 
 }  // namespace marla
 

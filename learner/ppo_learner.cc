@@ -13,7 +13,6 @@
 #include "common/eval_stats.h"
 #include "common/policy.h"
 #include "common/rng.h"
-#include "common/vec_env.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 
@@ -337,17 +336,10 @@ std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t
   for (const char* p : {"0.7", "0.8", "0.9", "0.95", "0.98", "0.99"}) {
     const std::string name = kind + ":" + p;
     std::unique_ptr<TeamPolicy> policy = MakeClassicalPolicy(name, spec, DeriveSeed(seed, 0xA070));
-    constexpr int64_t kEpisodes = 2000;
-    VecEnv env(spec, 256, DeriveSeed(seed, 0xA071), kEpisodes);
-    EvalStats stats(spec, kEpisodes);
-    const size_t slots = static_cast<size_t>(env.num_envs()) * spec.num_agents;
-    std::vector<int32_t> actions(slots, 0), declarations(slots, kRuleDeclaration);
-    while (env.any_live()) {
-      policy->Act(env, actions, declarations);
-      env.Step(actions, declarations);
-      stats.AddFinished(env);
-    }
-    const double risk = stats.Summarize(name).bayes_risk.mean;
+    EvalOptions eval;
+    eval.episodes = 2000;
+    eval.seed = DeriveSeed(seed, 0xA071);
+    const double risk = Evaluate(spec, *policy, eval).bayes_risk.mean;
     if (risk < best_risk) {
       best_risk = risk;
       best = name;
