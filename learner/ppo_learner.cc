@@ -15,6 +15,7 @@
 #include "common/rng.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
+#include "learner/torch_actor.h"
 
 namespace marla {
 namespace {
@@ -41,14 +42,6 @@ torch::nn::Sequential MakeMlp(int inputs, const google::protobuf::RepeatedField<
   return net;
 }
 
-std::vector<torch::nn::Linear> Linears(const torch::nn::Sequential& net) {
-  std::vector<torch::nn::Linear> out;
-  for (const auto& child : net->children()) {
-    if (auto linear = std::dynamic_pointer_cast<torch::nn::LinearImpl>(child)) out.emplace_back(linear);
-  }
-  return out;
-}
-
 std::string SaveToBytes(const std::function<void(std::ostream&)>& save) {
   std::ostringstream out;
   save(out);
@@ -61,7 +54,8 @@ struct PpoLearner::Impl {
   EnvSpec spec;
   PpoConfig ppo;
   uint64_t seed;
-  torch::nn::Sequential actor{nullptr}, critic{nullptr};
+  TorchActor actor{nullptr};
+  torch::nn::Sequential critic{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer;
   double kl_coeff;
   uint64_t version = 0;
@@ -82,15 +76,12 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
   impl_->seed = seed;
   impl_->kl_coeff = ppo.kl_coeff();
   torch::manual_seed(DeriveSeed(seed, 0x1EA7) & 0x7FFFFFFFFFFFFFFFull);
-  impl_->actor = MakeMlp(spec.observation_size(), ppo.actor_hidden(), spec.num_actions(), ppo.orthogonal_init(), 0.01);
+  impl_->actor = TorchActor(spec, ppo);
   if (ppo.initial_stop_probability() > 0) {
     // P(stop) = n_stop e^b / (n_stop e^b + n_sample) = p  =>  e^b = p n_sample / ((1 - p) n_stop).
     const int m = spec.num_processes, n_stop = spec.num_actions() - m;
     const double p = ppo.initial_stop_probability();
-    const double bias = std::log(p * m / ((1.0 - p) * n_stop));
-    torch::NoGradGuard no_grad;
-    auto output = Linears(impl_->actor).back();
-    output->bias.slice(0, m, spec.num_actions()).fill_(bias);
+    impl_->actor->SetStopBias(std::log(p * m / ((1.0 - p) * n_stop)));
   }
   impl_->critic = MakeMlp(spec.global_state_size() + spec.num_agents, ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
   impl_->optimizer = std::make_unique<torch::optim::Adam>(impl_->Parameters(), torch::optim::AdamOptions(ppo.lr()));
@@ -102,18 +93,8 @@ uint64_t PpoLearner::policy_version() const { return impl_->version; }
 double PpoLearner::kl_coeff() const { return impl_->kl_coeff; }
 
 ActorWeights PpoLearner::ExportActor() const {
-  ActorWeights w;
+  ActorWeights w = impl_->actor->Export();
   w.set_policy_version(impl_->version);
-  w.set_observation_size(impl_->spec.observation_size());
-  w.set_num_actions(impl_->spec.num_actions());
-  const auto linears = Linears(impl_->actor);
-  for (size_t l = 0; l < linears.size(); ++l) {
-    const auto weight = linears[l]->weight.detach().contiguous();
-    const auto bias = linears[l]->bias.detach().contiguous();
-    *w.add_layer() = MakeDenseLayer(static_cast<int>(weight.size(1)), static_cast<int>(weight.size(0)),
-                                    weight.data_ptr<float>(), bias.data_ptr<float>(),
-                                    l + 1 == linears.size() ? DenseLayer::LINEAR : DenseLayer::TANH);
-  }
   return w;
 }
 

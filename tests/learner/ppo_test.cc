@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <filesystem>
 #include <cstring>
 #include <random>
@@ -97,9 +99,13 @@ TEST(LrScheduleTest, IsPiecewiseConstant) {
 }
 
 TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
-  for (const char* env : {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED"}) {
+  for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
+  for (const char* env : {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED",
+                          "num_processes: 5 messages: NONE"}) {
+    SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
     const EnvSpec spec = SpecFromText(env);
     PpoConfig config;
+    config.set_actor(kind);
     config.add_actor_hidden(64);
     config.add_actor_hidden(32);
     config.set_orthogonal_init(false);  // LibTorch's default init: larger weights, a harder test
@@ -119,9 +125,11 @@ TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
 }
 
 TEST(ActorTest, UntrainedActorStopsWithTheConfiguredProbability) {
+  for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
   for (const char* env : {"num_processes: 10", "num_processes: 6 declaration: LEARNED"}) {
     const EnvSpec spec = SpecFromText(env);
     PpoConfig ppo;
+    ppo.set_actor(kind);
     ppo.set_initial_stop_probability(0.02);
     PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
     const int batch = 64;
@@ -135,6 +143,92 @@ TEST(ActorTest, UntrainedActorStopsWithTheConfiguredProbability) {
     }
     EXPECT_NEAR(stop / sum, 0.02, 0.005) << env;
   }
+}
+
+// Relabelling the processes (posterior and message slots alike) relabels the sampling and
+// declaration logits the same way and leaves the stop logit alone.
+TEST(ActorTest, TheEquivariantActorCommutesWithRelabellingTheProcesses) {
+  for (const char* env : {"num_processes: 6", "num_processes: 6 num_agents: 3 declaration: LEARNED"}) {
+    SCOPED_TRACE(env);
+    const EnvSpec spec = SpecFromText(env);
+    PpoConfig config;
+    config.set_actor(PERMUTATION_EQUIVARIANT);
+    config.set_orthogonal_init(false);
+    PpoLearner learner(spec, ValidatedPpoConfig(config), 9);
+    const ActorNetwork net = ActorNetwork::FromProto(learner.ExportActor());
+    ASSERT_TRUE(net.equivariant());
+    const int m = spec.num_processes, o = spec.observation_size(), a = spec.num_actions();
+    const int peers = (o - m) / (m + 1);
+    std::mt19937 rng(4);
+    std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+    std::vector<int> perm(m);
+    std::iota(perm.begin(), perm.end(), 0);
+    for (int trial = 0; trial < 20; ++trial) {
+      std::vector<float> obs(o, 0.0f), moved(o, 0.0f);
+      float sum = 0;
+      for (int i = 0; i < m; ++i) sum += obs[i] = unit(rng) * unit(rng);
+      for (int i = 0; i < m; ++i) obs[i] /= sum;
+      for (int j = 0; j < peers; ++j) {
+        obs[m + j * (m + 1) + static_cast<int>(unit(rng) * m) % m] = 1.0f;
+        obs[m + j * (m + 1) + m] = unit(rng) < 0.3f ? 1.0f : 0.0f;
+      }
+      std::shuffle(perm.begin(), perm.end(), rng);  // process i moves to slot perm[i]
+      for (int i = 0; i < m; ++i) {
+        moved[perm[i]] = obs[i];
+        for (int j = 0; j < peers; ++j) moved[m + j * (m + 1) + perm[i]] = obs[m + j * (m + 1) + i];
+      }
+      for (int j = 0; j < peers; ++j) moved[m + j * (m + 1) + m] = obs[m + j * (m + 1) + m];
+      ActorNetwork::RowMatrix before, after;
+      net.Logits(obs.data(), 1, before);
+      net.Logits(moved.data(), 1, after);
+      for (int i = 0; i < m; ++i) {
+        EXPECT_NEAR(after(0, perm[i]), before(0, i), 1e-5);
+        if (a == 2 * m) {
+          EXPECT_NEAR(after(0, m + perm[i]), before(0, m + i), 1e-5);
+        }
+      }
+      if (a == m + 1) {
+        EXPECT_NEAR(after(0, m), before(0, m), 1e-5);
+      }
+      // And the logits do depend on the input: a different posterior moves them.
+      std::swap(obs[0], obs[1]);
+      if (std::abs(obs[0] - obs[1]) > 0.05f) {
+        ActorNetwork::RowMatrix swapped;
+        net.Logits(obs.data(), 1, swapped);
+        EXPECT_GT(std::abs(swapped(0, 0) - before(0, 0)), 1e-6);
+      }
+    }
+  }
+}
+
+TEST(ActorTest, BadEquivariantWeightsAreRefused) {
+  const EnvSpec spec = SpecFromText("num_processes: 4");
+  PpoConfig config;
+  config.set_actor(PERMUTATION_EQUIVARIANT);
+  PpoLearner learner(spec, ValidatedPpoConfig(config), 1);
+  const ActorWeights good = learner.ExportActor();
+  EXPECT_NO_THROW(ActorNetwork::FromProto(good));
+  ActorWeights bad = good;
+  bad.clear_stop_head();
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.set_num_processes(3);
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.set_num_processes(0);
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.mutable_stop_head()->set_inputs(bad.stop_head().inputs() + 1);
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.mutable_layer(0)->set_inputs(spec.observation_size());  // as if it were an MLP
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.set_kind(MLP);  // an MLP message must not carry equivariant fields
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.set_kind(static_cast<ActorKind>(7));
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
 }
 
 TEST(ActorTest, BadWeightsAreRefused) {

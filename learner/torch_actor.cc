@@ -1,0 +1,134 @@
+#include "learner/torch_actor.h"
+
+#include <cmath>
+#include <string>
+
+#include "common/actor.h"
+
+namespace marla {
+namespace {
+
+torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double gain) {
+  torch::nn::Linear linear(inputs, outputs);
+  if (orthogonal) {
+    torch::NoGradGuard no_grad;
+    torch::nn::init::orthogonal_(linear->weight, gain);
+    linear->bias.zero_();
+  }
+  return linear;
+}
+
+DenseLayer ExportLinear(const torch::nn::Linear& linear, DenseLayer::Activation activation) {
+  const auto weight = linear->weight.detach().contiguous();
+  const auto bias = linear->bias.detach().contiguous();
+  return MakeDenseLayer(static_cast<int>(weight.size(1)), static_cast<int>(weight.size(0)), weight.data_ptr<float>(),
+                        bias.data_ptr<float>(), activation);
+}
+
+// linear([own_i, context]) for every process i of own [B, M, W] and context [B, C]: the
+// context term is computed once per sample, not once per process (same numbers, M times fewer
+// multiplications for it).
+torch::Tensor PerProcessLinear(const torch::nn::Linear& linear, const torch::Tensor& own, const torch::Tensor& context) {
+  const int64_t w = own.size(2);
+  const auto& weight = linear->weight;
+  const auto per_sample = torch::addmm(linear->bias, context, weight.slice(1, w).t());
+  return torch::matmul(own, weight.slice(1, 0, w).t()) + per_sample.unsqueeze(1);
+}
+
+torch::Tensor Pool(const torch::Tensor& h) { return torch::cat({h.mean(1), h.amax(1)}, 1); }
+
+}  // namespace
+
+TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
+    : equivariant_(ppo.actor() == PERMUTATION_EQUIVARIANT),
+      num_processes_(spec.num_processes),
+      peers_(spec.messages == LAST_ACTION ? spec.num_agents - 1 : 0),
+      observation_size_(spec.observation_size()),
+      num_actions_(spec.num_actions()) {
+  const bool orthogonal = ppo.orthogonal_init();
+  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_) : observation_size_;
+  auto add = [&](int outputs, double gain) {
+    const std::string name = equivariant_ ? "layer" + std::to_string(layers_.size())
+                                          : std::to_string(2 * layers_.size());
+    layers_.push_back(register_module(name, MakeLinear(width, outputs, orthogonal, gain)));
+  };
+  for (int h : ppo.actor_hidden()) {
+    add(h, std::sqrt(2.0));
+    width = equivariant_ ? 3 * h : h;
+  }
+  if (!equivariant_) {
+    add(num_actions_, 0.01);
+    return;
+  }
+  const bool learned = num_actions_ == 2 * num_processes_;
+  const int last_hidden = ppo.actor_hidden(ppo.actor_hidden_size() - 1);
+  add(learned ? 2 : 1, 0.01);
+  if (!learned) {
+    stop_head_ = register_module(
+        "stop_head", MakeLinear(2 * last_hidden + EquivariantGlobalFeatures(peers_), 1, orthogonal, 0.01));
+  }
+}
+
+torch::Tensor TorchActorImpl::forward(const torch::Tensor& obs) {
+  if (equivariant_) return EquivariantForward(obs);
+  torch::Tensor x = obs;
+  for (size_t l = 0; l < layers_.size(); ++l) {
+    x = layers_[l]->forward(x);
+    if (l + 1 < layers_.size()) x = torch::tanh(x);
+  }
+  return x;
+}
+
+torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
+  const int m = num_processes_;
+  const auto p = obs.slice(1, 0, m);
+  const auto top = p.amax(1, true);
+  std::vector<torch::Tensor> features = {p, (p.clamp_min(1e-12).log() - top.clamp_min(1e-12).log()) / 10.0};
+  std::vector<torch::Tensor> global = {top, (1.0 - top).clamp_min(1e-7).log() / 10.0};
+  for (int j = 0; j < peers_; ++j) {
+    const int64_t base = m + static_cast<int64_t>(j) * (m + 1);
+    const auto msg = obs.slice(1, base, base + m);
+    const auto stopped = obs.slice(1, base + m, base + m + 1);
+    features.push_back(msg * (1.0 - stopped));
+    features.push_back(msg * stopped);
+    global.push_back(stopped);
+  }
+  const auto f = torch::stack(features, 2);  // [B, M, F]
+  const auto g = torch::cat(global, 1);      // [B, G]
+  torch::Tensor own = f, context = torch::cat({f.mean(1), g}, 1);
+  for (size_t l = 0; l + 1 < layers_.size(); ++l) {
+    own = torch::tanh(PerProcessLinear(layers_[l], own, context));
+    context = Pool(own);
+  }
+  const auto head = PerProcessLinear(layers_.back(), own, context);  // [B, M, 1 or 2]
+  if (!stop_head_) return torch::cat({head.select(2, 0), head.select(2, 1)}, 1);
+  return torch::cat({head.select(2, 0), stop_head_->forward(torch::cat({context, g}, 1))}, 1);
+}
+
+void TorchActorImpl::SetStopBias(double bias) {
+  torch::NoGradGuard no_grad;
+  if (!equivariant_) {
+    layers_.back()->bias.slice(0, num_processes_, num_actions_).fill_(bias);
+  } else if (stop_head_) {
+    stop_head_->bias.fill_(bias);
+  } else {
+    layers_.back()->bias[1].fill_(bias);
+  }
+}
+
+ActorWeights TorchActorImpl::Export() const {
+  ActorWeights w;
+  w.set_observation_size(observation_size_);
+  w.set_num_actions(num_actions_);
+  for (size_t l = 0; l < layers_.size(); ++l) {
+    *w.add_layer() = ExportLinear(layers_[l], l + 1 == layers_.size() ? DenseLayer::LINEAR : DenseLayer::TANH);
+  }
+  if (equivariant_) {
+    w.set_kind(PERMUTATION_EQUIVARIANT);
+    w.set_num_processes(num_processes_);
+    if (stop_head_) *w.mutable_stop_head() = ExportLinear(stop_head_, DenseLayer::LINEAR);
+  }
+  return w;
+}
+
+}  // namespace marla
