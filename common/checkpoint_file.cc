@@ -81,6 +81,12 @@ Checkpoint ReadCheckpoint(const std::string& path) {
     throw CheckpointError("checkpoint " + path + " has format version " + std::to_string(checkpoint.format_version()) +
                           ", this build reads 1");
   }
+  // Written before ppo.actor existed, when every actor was an MLP: say so, so that resuming
+  // under today's default (the equivariant actor) rebuilds the network the file holds.
+  if (!checkpoint.config().ppo().has_actor()) {
+    checkpoint.mutable_config()->mutable_ppo()->set_actor(
+        checkpoint.actor().kind() == PERMUTATION_EQUIVARIANT ? PERMUTATION_EQUIVARIANT : MLP);
+  }
   return checkpoint;
 }
 

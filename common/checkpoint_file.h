@@ -21,6 +21,8 @@ inline constexpr size_t kMaxCheckpointBytes = size_t{1} << 30;
 // Writes `bytes` to `path` atomically; throws CheckpointError naming the path and errno text.
 void WriteFileAtomically(const std::string& path, const std::string& bytes);
 void WriteCheckpoint(const std::string& path, const Checkpoint& checkpoint);
+// Checks the format; a config without ppo.actor (an older checkpoint) gets the kind of the
+// actor the file holds.
 Checkpoint ReadCheckpoint(const std::string& path);
 // A checkpoint file itself, or in a run directory its final checkpoint (final.ckpt), else its
 // newest periodic one (checkpoints/ckpt-*.ckpt). Throws CheckpointError if there is none.

@@ -220,10 +220,17 @@ void CheckRange(const std::string& source, const std::string& field, double valu
 
 PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   PpoConfig ppo = in;
+  // Explicit in the validated config, so a run directory records the kind it trained even if
+  // the default changes again.
+  ppo.set_actor(ppo.actor() == ACTOR_KIND_UNSPECIFIED ? PERMUTATION_EQUIVARIANT : ppo.actor());
+  // The equivariant actor's layers run once per process: 32 wide learned as well as 64 on M = 10
+  // (README "Learning") at about half the update time.
+  const int actor_width = ppo.actor() == PERMUTATION_EQUIVARIANT ? 32 : 64;
   for (auto* hidden : {ppo.mutable_actor_hidden(), ppo.mutable_critic_hidden()}) {
     if (hidden->empty()) {
-      hidden->Add(64);
-      hidden->Add(64);
+      const int width = hidden == ppo.mutable_actor_hidden() ? actor_width : 64;
+      hidden->Add(width);
+      hidden->Add(width);
     }
   }
   auto check_hidden = [&](const std::string& field, const google::protobuf::RepeatedField<int32_t>& hidden) {

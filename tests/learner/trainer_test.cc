@@ -79,6 +79,33 @@ TEST(TrainerTest, ResumeContinuesExactly) {
   fs::remove_all(split);
 }
 
+// A run trained before ppo.actor existed has an MLP in its checkpoints and no actor field in
+// their config; resuming it under today's default (equivariant) must rebuild an MLP.
+TEST(TrainerTest, ACheckpointFromBeforeTheActorFieldResumesAsAnMlp) {
+  const fs::path dir = TempDir("old-run");
+  ExperimentConfig config = TinyConfig();
+  config.mutable_ppo()->set_actor(MLP);
+  TrainOptions options;
+  options.run_dir = dir.string();
+  options.total_steps = 300;
+  const TrainReport first = TrainInProcess(config, options);
+  Checkpoint old = ReadCheckpoint(first.final_checkpoint);
+  ASSERT_EQ(old.actor().kind(), ACTOR_KIND_UNSPECIFIED);  // an MLP message carries no kind
+  old.mutable_config()->mutable_ppo()->clear_actor();
+  WriteCheckpoint(first.final_checkpoint, old);
+  fs::remove_all(dir / "checkpoints");
+
+  const Checkpoint read = ReadLatestCheckpoint(dir.string());
+  ASSERT_TRUE(read.config().ppo().has_actor());
+  EXPECT_EQ(read.config().ppo().actor(), MLP);
+  options.resume = true;
+  options.total_steps = 600;
+  const TrainReport resumed = TrainInProcess(read.config(), options);
+  EXPECT_GT(resumed.agent_steps, first.agent_steps);
+  EXPECT_FALSE(ReadCheckpoint(resumed.final_checkpoint).actor().has_kind());
+  fs::remove_all(dir);
+}
+
 TEST(TrainerTest, CheckpointsAreReadableByEval) {
   const fs::path dir = TempDir("eval");
   TrainOptions options;
@@ -100,17 +127,16 @@ TEST(TrainerTest, CheckpointsAreReadableByEval) {
   fs::remove_all(dir);
 }
 
-TEST(LearningTest, LearnedTeamBeatsTheBestThresholdTeamWithoutMessages) {
-  // M = 5, K = 2 independent, LAST_ACTION, c = 0.01. Seeded; evaluated on held-out episodes
-  // (seed 77) shared by every policy.
-  const ExperimentConfig config = ParseExperimentConfig(R"(
-    seed: 1
-    env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
-  )", "learning");
+// Trains `config_text` from scratch in process for `steps` agent-steps, then evaluates the
+// final policy and every threshold:P team without messages on the same 20,000 held-out
+// episodes (seed 77), and expects the learned team's upper 95% bound below the best threshold.
+void ExpectLearnedTeamBeatsTheBestThresholdTeam(const std::string& config_text, uint64_t steps,
+                                                std::initializer_list<double> threshold_ps) {
+  const ExperimentConfig config = ParseExperimentConfig(config_text, "learning");
   const fs::path dir = TempDir("learning");
   TrainOptions options;
   options.run_dir = dir.string();
-  options.total_steps = MARLA_LEARNING_TEST_STEPS;
+  options.total_steps = steps;
   const TrainReport report = TrainInProcess(config, options);
 
   const EnvSpec spec = MakeEnvSpec(config.env());
@@ -122,7 +148,7 @@ TEST(LearningTest, LearnedTeamBeatsTheBestThresholdTeamWithoutMessages) {
   auto learned = MakePolicy("checkpoint:" + report.final_checkpoint, spec, 77);
   const EvalSummary marla = Evaluate(spec, *learned, eval);
   double best_threshold = 1e9, best_ci = 0;
-  for (double p : {0.8, 0.85, 0.9, 0.93, 0.95}) {
+  for (double p : threshold_ps) {
     auto threshold = MakePolicy("threshold:" + std::to_string(p), no_messages, 77);
     const EvalSummary s = Evaluate(no_messages, *threshold, eval);
     if (s.bayes_risk.mean < best_threshold) best_threshold = s.bayes_risk.mean, best_ci = s.bayes_risk.ci95;
@@ -132,6 +158,19 @@ TEST(LearningTest, LearnedTeamBeatsTheBestThresholdTeamWithoutMessages) {
               best_threshold, best_ci);
   EXPECT_LT(marla.bayes_risk.mean + marla.bayes_risk.ci95, best_threshold);
   fs::remove_all(dir);
+}
+
+TEST(LearningTest, LearnedTeamBeatsTheBestThresholdTeamWithoutMessages) {
+  // M = 5, K = 2 independent, LAST_ACTION, c = 0.01, default PPO settings.
+  ExpectLearnedTeamBeatsTheBestThresholdTeam(R"(
+    seed: 1
+    env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
+  )", MARLA_LEARNING_TEST_STEPS, {0.8, 0.85, 0.9, 0.93, 0.95});
+}
+
+TEST(LearningTest, AnEnvOnlyConfigLearnsTheDefaultScenario) {
+  // `env { }`: M = 10, K = 2 independent, LAST_ACTION, c = 0.01, and every PPO default.
+  ExpectLearnedTeamBeatsTheBestThresholdTeam("env { }", MARLA_DEFAULT_SCENARIO_TEST_STEPS, {0.7, 0.8, 0.9, 0.95});
 }
 
 }  // namespace
