@@ -67,6 +67,16 @@ void EvalStats::AddFinished(const VecEnv& env) {
   }
 }
 
+MeanCi PairedDifference(const EvalSummary& a, const EvalSummary& b) {
+  if (a.episode_bayes_risk.size() != b.episode_bayes_risk.size() || a.episode_bayes_risk.empty()) {
+    throw std::invalid_argument("PairedDifference: " + a.policy + " has " + std::to_string(a.episode_bayes_risk.size()) +
+                                " episode costs, " + b.policy + " " + std::to_string(b.episode_bayes_risk.size()));
+  }
+  std::vector<double> diff(a.episode_bayes_risk.size());
+  for (size_t n = 0; n < diff.size(); ++n) diff[n] = a.episode_bayes_risk[n] - b.episode_bayes_risk[n];
+  return MeanWithCi(diff);
+}
+
 EvalSummary EvalStats::Summarize(const std::string& policy) const {
   if (recorded_ != episodes_) {
     throw std::logic_error("EvalStats: " + std::to_string(recorded_) + " of " + std::to_string(episodes_) +
@@ -76,6 +86,7 @@ EvalSummary EvalStats::Summarize(const std::string& policy) const {
   out.policy = policy;
   out.episodes = episodes_;
   out.bayes_risk = MeanWithCi(bayes_risk_);
+  out.episode_bayes_risk = bayes_risk_;
   const int k_agents = spec_.num_agents;
   int64_t team_wrong = 0, horizon = 0, missed = 0;
   double total_samples = 0.0;

@@ -43,7 +43,13 @@ struct EvalSummary {
   int message_bits = 0;        // bits per message of the env's scheme
   double message_bits_per_episode = 0.0;
   double agent_steps = 0.0;    // total agent-steps (samples + stops) simulated
+  std::vector<double> episode_bayes_risk;  // team cost of each episode, in episode order
 };
+
+// Mean and 95% half-width of a's team cost minus b's, episode by episode. With common random
+// numbers (the same seed) this is much tighter than comparing the two intervals: the episodes'
+// own luck cancels. Throws std::invalid_argument if the two did not run the same episodes.
+MeanCi PairedDifference(const EvalSummary& a, const EvalSummary& b);
 
 class EvalStats {
  public:

@@ -40,7 +40,10 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
   }
   out << Pad("team error", 20) << Pad("horizon", 9);
   if (restricted) out << Pad("none named", 11);
-  out << Pad("bits/msg", 9) << "bits/episode\n";
+  const bool paired = best >= 0 && rows.size() > 1;
+  out << Pad("bits/msg", 9) << Pad("bits/episode", 14);
+  if (paired) out << "minus best (paired)";
+  out << "\n";
   for (size_t i = 0; i < rows.size(); ++i) {
     const EvalSummary& r = rows[i];
     out << Pad((static_cast<int>(i) == best ? "*" : " ") + r.policy, name_width)
@@ -53,13 +56,20 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
         << Pad(Fmt("%.4f%.0s", r.horizon_rate.mean, 0), 9);
     if (restricted) out << Pad(Fmt("%.4f%.0s", r.anomaly_missed_rate.mean, 0), 11);
     if (r.centralized) {
-      out << Pad("raw", 9) << "(pools raw observations)\n";
+      out << Pad("raw", 9) << Pad("(pooled)", 14);
     } else {
-      out << Pad(std::to_string(r.message_bits), 9) << Fmt("%.1f%.0s", r.message_bits_per_episode, 0) << "\n";
+      out << Pad(std::to_string(r.message_bits), 9) << Pad(Fmt("%.1f%.0s", r.message_bits_per_episode, 0), 14);
     }
+    if (paired && static_cast<int>(i) != best && r.episode_bayes_risk.size() == rows[best].episode_bayes_risk.size() &&
+        !r.episode_bayes_risk.empty()) {
+      const MeanCi d = PairedDifference(r, rows[best]);
+      out << Fmt("%+.4f ± %.4f", d.mean, d.ci95);
+    }
+    out << "\n";
   }
   out << rows.front().episodes << " episodes per policy, common random numbers; ± = 95% CI";
   if (best >= 0) out << "; * = lowest Bayes risk";
+  if (paired) out << "; minus best: Bayes risk minus the best's, episode by episode";
   out << "\n";
   return out.str();
 }

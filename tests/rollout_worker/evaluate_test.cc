@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdio>
+
 #include "cli/eval_command.h"
 #include "rollout_worker/eval_report.h"
 #include "tests/test_util.h"
@@ -64,6 +67,30 @@ TEST(EvaluateTest, BestOfASweepHasTheLowestRisk) {
   for (const auto& r : rows) EXPECT_LE(rows[best].bayes_risk.mean, r.bayes_risk.mean);
   EXPECT_EQ(ExpandSweep("threshold:0.9,0.99,fusion:0.9,0.95"),
             (std::vector<std::string>{"threshold:0.9", "threshold:0.99", "fusion:0.9", "fusion:0.95"}));
+}
+
+TEST(EvaluateTest, PairedDifferencesUseTheSharedEpisodes) {
+  const EnvSpec spec = SpecFromText("num_processes: 5");
+  const EvalSummary a = EvalRun(spec, "threshold:0.9", 64, 3), b = EvalRun(spec, "threshold:0.95", 64, 3);
+  const MeanCi d = PairedDifference(a, b);
+  EXPECT_NEAR(d.mean, a.bayes_risk.mean - b.bayes_risk.mean, 1e-9);
+  // Common random numbers: the paired interval is tighter than the two intervals combined.
+  EXPECT_LT(d.ci95, std::hypot(a.bayes_risk.ci95, b.bayes_risk.ci95));
+  EXPECT_GT(d.ci95, 0);
+  const MeanCi self = PairedDifference(a, a);
+  EXPECT_EQ(self.mean, 0);
+  EXPECT_EQ(self.ci95, 0);
+  // Different episodes (another count) cannot be paired.
+  EvalOptions fewer;
+  fewer.episodes = 100;
+  auto p = MakePolicy("threshold:0.9", spec, 3);
+  EXPECT_THROW(PairedDifference(a, Evaluate(spec, *p, fewer)), std::invalid_argument);
+  // The table shows it for every row but the best.
+  const std::string table = FormatEvalTable(spec, {a, b}, BestByBayesRisk({a, b}));
+  EXPECT_NE(table.find("minus best (paired)"), std::string::npos);
+  char shown[32];
+  std::snprintf(shown, sizeof shown, "%+.4f ± ", std::abs(d.mean));
+  EXPECT_NE(table.find(shown), std::string::npos) << table;
 }
 
 TEST(EvaluateTest, ConfidenceIntervalFormulas) {
