@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # End-to-end training throughput on this machine: the in-process loop against marla-learner
-# with 1 and 2 local workers, default scenario (M = 10), STEPS agent-steps each, and the wall
-# time until a warm-started 2-worker run's batches (5-update moving average) beat the best
-# threshold team. Prints markdown tables (README "Distributed training").
-# Usage: deploy/throughput.sh [STEPS]   (default 1000000)
+# with 1 and 2 local workers, STEPS agent-steps each, from scratch with the default PPO settings,
+# and the training time until the 2-worker run's batches (5-update moving average) beat the
+# best threshold team. Prints markdown tables (README "Distributed training").
+# Usage: deploy/throughput.sh [STEPS [CONFIG [THRESHOLD_RISK]]]
+#   defaults: 1000000, deploy/configs/independent.textproto (M = 10, c = 0.01), 1.2044
+#   (threshold:0.8 on 10,000 held-out episodes, the table `marla train` prints for that config).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 STEPS=${1:-1000000}
+CONFIG=${2:-deploy/configs/independent.textproto}
+BEST=${3:-1.2044}
 MARLA=build/bin/marla
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
@@ -14,17 +18,13 @@ trap 'rm -rf "$OUT"' EXIT
 echo "| loop | agent-steps | wall (training) | agent-steps/s |"
 echo "|---|---|---|---|"
 for w in 0 1 2; do
-  "$MARLA" train --config deploy/configs/independent.textproto --workers "$w" --steps "$STEPS" \
+  "$MARLA" train --config "$CONFIG" --workers "$w" --steps "$STEPS" \
     --eval-episodes 0 --run-dir "$OUT/w$w" > "$OUT/w$w.log" 2>&1
   label=$([ "$w" = 0 ] && echo "in process" || echo "learner + $w worker(s)")
   tail -n 1 "$OUT/w$w/metrics.csv" | awk -F, -v l="$label" '{printf "| %s | %d | %.1f s | %.0f |\n", l, $2, $4, $2 / $4}'
 done
 
-# Time to the best threshold team's Bayes risk (1.2020 on 50,000 held-out episodes, c = 0.01).
-"$MARLA" train --config deploy/configs/m10-warm-last-action.textproto --workers 2 --steps "$STEPS" \
-  --eval-episodes 0 --run-dir "$OUT/warm" > "$OUT/warm.log" 2>&1
 echo
-awk -F, 'NR > 1 { r[NR] = $5; s = 0; n = 0; for (i = NR; i > 1 && i > NR - 5; --i) { s += r[i]; ++n }
-  if (n == 5 && s / n < 1.2020 && !done) { printf "warm-started (fusion:0.9), 2 workers: batches beat threshold:0.8 (1.2020) from update %d, %d agent-steps, %.1f s\n", $1, $2, $4; done = 1 } }
-  END { if (!done) print "warm-started run: never below 1.2020" }' "$OUT/warm/metrics.csv"
-grep -o "warm start: imitated .* in [0-9.]* s" "$OUT/warm.log" | sed 's/^/before that, /' || true
+awk -F, -v best="$BEST" 'NR > 1 { r[NR] = $5; s = 0; n = 0; for (i = NR; i > 1 && i > NR - 5; --i) { s += r[i]; ++n }
+  if (n == 5 && s / n < best && !done) { printf "2 workers, from scratch: batches beat the best threshold team (%s) from update %d, %d agent-steps, %.1f s of training\n", best, $1, $2, $4; done = 1 } }
+  END { if (!done) printf "2 workers, from scratch: never below %s in %d agent-steps\n", best, $2 }' "$OUT/w2/metrics.csv"
