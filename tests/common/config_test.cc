@@ -162,6 +162,15 @@ TEST(ConfigTest, BadPpoSectionsNameTheFieldAndTheValue) {
   const PpoConfig defaults = ValidatedPpoConfig(PpoConfig());
   EXPECT_EQ(defaults.actor_hidden_size(), 2);
   EXPECT_EQ(defaults.critic_hidden(1), 64);
+  // The default actor is the equivariant one, 32 wide per process, and the validated config
+  // says so explicitly (so a run directory records it); the MLP defaults to 64-64.
+  EXPECT_TRUE(defaults.has_actor());
+  EXPECT_EQ(defaults.actor(), PERMUTATION_EQUIVARIANT);
+  EXPECT_EQ(defaults.actor_hidden(0), 32);
+  const PpoConfig mlp = ValidatedPpoConfig(ParseExperimentConfig("ppo { actor: MLP }", "t").ppo(), "t");
+  EXPECT_EQ(mlp.actor(), MLP);
+  EXPECT_EQ(mlp.actor_hidden(0), 64);
+  EXPECT_THROW(ParseExperimentConfig("ppo { actor: TRANSFORMER }", "t"), ConfigError);
 }
 
 TEST(ConfigTest, BadRuntimeSectionsNameTheFieldAndTheValue) {
