@@ -98,6 +98,10 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
                        " outputs, expected " + (learned ? "2" : "1"));
   }
   if (net.layers_.size() < 2) throw WeightsError("actor weights: an equivariant actor needs a hidden layer");
+  for (size_t l = 0; l + 1 < net.layers_.size(); ++l) {
+    // EquivariantLogits applies tanh to every hidden layer: a message saying otherwise is wrong.
+    if (!net.layers_[l].tanh) throw WeightsError("actor weights: hidden layer " + std::to_string(l) + " must be TANH");
+  }
   if (learned != !w.has_stop_head()) {
     throw WeightsError(std::string("actor weights: stop_head ") + (learned ? "given" : "missing") + " for " +
                        std::to_string(net.num_actions_) + " actions");

@@ -224,6 +224,9 @@ TEST(ActorTest, BadEquivariantWeightsAreRefused) {
   bad.mutable_layer(0)->set_inputs(spec.observation_size());  // as if it were an MLP
   EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
   bad = good;
+  bad.mutable_layer(0)->set_activation(DenseLayer::LINEAR);  // hidden layers are tanh
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
   bad.set_kind(MLP);  // an MLP message must not carry equivariant fields
   EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
   bad = good;
