@@ -25,13 +25,7 @@ torch::nn::Sequential MakeMlp(int inputs, const google::protobuf::RepeatedField<
   torch::nn::Sequential net;
   int width = inputs;
   auto add_linear = [&](int out, double gain) {
-    torch::nn::Linear linear(width, out);
-    if (orthogonal) {
-      torch::NoGradGuard no_grad;
-      torch::nn::init::orthogonal_(linear->weight, gain);
-      linear->bias.zero_();
-    }
-    net->push_back(linear);
+    net->push_back(MakeLinear(width, out, orthogonal, gain));
     width = out;
   };
   for (int h : hidden) {

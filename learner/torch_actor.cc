@@ -8,16 +8,6 @@
 namespace marla {
 namespace {
 
-torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double gain) {
-  torch::nn::Linear linear(inputs, outputs);
-  if (orthogonal) {
-    torch::NoGradGuard no_grad;
-    torch::nn::init::orthogonal_(linear->weight, gain);
-    linear->bias.zero_();
-  }
-  return linear;
-}
-
 DenseLayer ExportLinear(const torch::nn::Linear& linear, DenseLayer::Activation activation) {
   const auto weight = linear->weight.detach().contiguous();
   const auto bias = linear->bias.detach().contiguous();
@@ -38,6 +28,16 @@ torch::Tensor PerProcessLinear(const torch::nn::Linear& linear, const torch::Ten
 torch::Tensor Pool(const torch::Tensor& h) { return torch::cat({h.mean(1), h.amax(1)}, 1); }
 
 }  // namespace
+
+torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double gain) {
+  torch::nn::Linear linear(inputs, outputs);
+  if (orthogonal) {
+    torch::NoGradGuard no_grad;
+    torch::nn::init::orthogonal_(linear->weight, gain);
+    linear->bias.zero_();
+  }
+  return linear;
+}
 
 TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
     : equivariant_(ppo.actor() == PERMUTATION_EQUIVARIANT),

@@ -17,6 +17,10 @@
 
 namespace marla {
 
+// A Linear layer; with `orthogonal`, orthogonal weights of this gain and zero bias (else
+// LibTorch's default init). The actor's and the critic's layers are all made here.
+torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double gain);
+
 class TorchActorImpl : public torch::nn::Module {
  public:
   // ppo.actor picks the kind, ppo.actor_hidden the hidden widths (validated config).
