@@ -26,6 +26,11 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   const EnvSpec spec = MakeEnvSpec(config.env());
   std::vector<EvalSummary> rows;
   std::vector<std::string> policies = {"checkpoint:" + final_checkpoint};
+  // With validation on, best.ckpt was chosen on other episodes than these: show it too.
+  const auto best = std::filesystem::path(final_checkpoint).parent_path() / "best.ckpt";
+  if (config.runtime().validation_episodes() > 0 && std::filesystem::exists(best)) {
+    policies.push_back("checkpoint:" + best.string());
+  }
   for (const auto& p : ExpandSweep("threshold:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
   if (spec.messages == LAST_ACTION) {
     for (const auto& p : ExpandSweep("fusion:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);

@@ -12,6 +12,7 @@
 #include "common/rng.h"
 #include "learner/ppo_learner.h"
 #include "learner/run_directory.h"
+#include "learner/validation.h"
 #include "rollout_worker/collector.h"
 
 namespace marla {
@@ -56,6 +57,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     }
   }
   RunDirectory run_dir(options.run_dir, options.resume, config, report.updates);
+  BestCheckpoint best_checkpoint(spec, runtime, config.seed(), best_risk);
 
   RolloutCollector collector(spec, ppo.rollout_envs(), DeriveSeed(config.seed(), kRolloutStream),
                              static_cast<int64_t>(next_episode), ppo.reward_shaping());
@@ -71,7 +73,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     checkpoint.set_updates(report.updates);
     checkpoint.set_next_episode(static_cast<uint64_t>(collector.next_episode()));
     checkpoint.set_wall_seconds(wall());
-    checkpoint.set_best_bayes_risk(best_risk);
+    checkpoint.set_best_bayes_risk(best_checkpoint.best_risk());
     return checkpoint;
   };
 
@@ -99,17 +101,22 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     MetricsRow row{report.updates, report.agent_steps, report.episodes, secs, risk, error, ass, stats};
     run_dir.AppendMetrics(row);
     if (report.updates % static_cast<uint64_t>(runtime.checkpoint_every()) == 0) {
-      const bool best = risk_avg < best_risk;
-      if (best) best_risk = risk_avg;
+      const bool best =
+          best_checkpoint.Consider(learner.ExportActor(), risk_avg, report.updates, report.agent_steps, wall(), run_dir);
       const Checkpoint checkpoint = snapshot();
       run_dir.SavePeriodic(checkpoint, runtime.keep_checkpoints());
       if (best) run_dir.SaveBest(checkpoint);
     }
     if (options.on_update) {
       const double run_secs = secs - wall_offset;
-      options.on_update({report.agent_steps, total, report.episodes, report.updates, learner.policy_version(), secs,
-                         run_secs > 0 ? (report.agent_steps - steps_at_start) / run_secs : 0.0, risk_avg, error_avg,
-                         1});
+      TrainProgress progress{report.agent_steps, total, report.episodes, report.updates, learner.policy_version(),
+                             secs, run_secs > 0 ? (report.agent_steps - steps_at_start) / run_secs : 0.0, risk_avg,
+                             error_avg, 1};
+      if (best_checkpoint.last_validation()) {
+        progress.validation_risk = best_checkpoint.last_validation()->bayes_risk.mean;
+        progress.best_validation_risk = best_checkpoint.best_risk();
+      }
+      options.on_update(progress);
     }
   }
   report.wall_seconds = wall();

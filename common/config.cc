@@ -301,6 +301,7 @@ RuntimeConfig ValidatedRuntimeConfig(const RuntimeConfig& runtime, const std::st
   check("checkpoint_every", runtime.checkpoint_every(), 1, 1'000'000);
   check("keep_checkpoints", runtime.keep_checkpoints(), 1, 1000);
   check("peer_rejects_per_s", runtime.peer_rejects_per_s(), 1, 1'000'000);
+  check("validation_episodes", runtime.validation_episodes(), 0, 100'000'000);
   return runtime;
 }
 

@@ -1,6 +1,7 @@
 #include "common/progress.h"
 
 #include <algorithm>
+#include <cmath>
 
 namespace marla {
 
@@ -21,15 +22,20 @@ void ProgressLine::Update(const TrainProgress& p) {
   last_print_ = p.wall_seconds;
   const double left = static_cast<double>(p.total_steps - std::min(p.agent_steps, p.total_steps));
   const double eta = p.steps_per_second > 0 ? left / p.steps_per_second : 0;
+  char validation[64] = "";
+  if (!std::isnan(p.validation_risk)) {
+    std::snprintf(validation, sizeof validation, " | validation %.4f (best %.4f)", p.validation_risk,
+                  p.best_validation_risk);
+  }
   std::fprintf(out_,
                "%ssteps %llu/%llu (%.0f%%) | %.0f steps/s | episodes %llu | policy v%llu | workers %d | "
-               "Bayes risk %.4f | error %.4f | ETA %s%s",
+               "Bayes risk %.4f | error %.4f%s | ETA %s%s",
                tty_ ? "\r\033[K" : "", static_cast<unsigned long long>(p.agent_steps),
                static_cast<unsigned long long>(p.total_steps),
                p.total_steps ? 100.0 * static_cast<double>(p.agent_steps) / static_cast<double>(p.total_steps) : 0.0,
                p.steps_per_second, static_cast<unsigned long long>(p.episodes),
                static_cast<unsigned long long>(p.policy_version), p.workers, p.bayes_risk_avg, p.error_rate_avg,
-               FormatDuration(eta).c_str(), tty_ ? "" : "\n");
+               validation, FormatDuration(eta).c_str(), tty_ ? "" : "\n");
   std::fflush(out_);
   drawn_ = tty_;
 }

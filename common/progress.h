@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <cstdio>
+#include <limits>
 #include <string>
 
 namespace marla {
@@ -15,6 +16,9 @@ struct TrainProgress {
   double wall_seconds = 0, steps_per_second = 0;
   double bayes_risk_avg = 0, error_rate_avg = 0;  // moving averages over recent batches
   int workers = 1;
+  // Of the last validation (runtime.validation_episodes > 0); NaN when there was none.
+  double validation_risk = std::numeric_limits<double>::quiet_NaN();
+  double best_validation_risk = std::numeric_limits<double>::quiet_NaN();
 };
 
 std::string FormatDuration(double seconds);  // "3m07s", "1h02m"

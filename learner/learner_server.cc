@@ -16,6 +16,7 @@
 #include <vector>
 #include <zmq.hpp>
 
+#include "common/actor.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
 #include "common/curve.h"
@@ -24,6 +25,7 @@
 #include "learner/peer_ledger.h"
 #include "learner/ppo_learner.h"
 #include "learner/run_directory.h"
+#include "learner/validation.h"
 
 namespace marla {
 namespace {
@@ -120,7 +122,7 @@ class Learner {
       episodes_ = checkpoint.episodes();
       updates_ = checkpoint.updates();
       wall_offset_ = checkpoint.wall_seconds();
-      if (checkpoint.has_best_bayes_risk()) best_risk_ = checkpoint.best_bayes_risk();
+      if (checkpoint.has_best_bayes_risk()) resumed_best_risk_ = checkpoint.best_bayes_risk();
       spdlog::info("resumed from {}: {} agent-steps, {} updates, policy v{}", path, agent_steps_, updates_,
                    learner_.policy_version());
     } else {
@@ -132,6 +134,7 @@ class Learner {
       }
     }
     run_dir_.emplace(options_.run_dir, options_.resume, config_, updates_);
+    best_checkpoint_.emplace(spec_, runtime_, config_.seed(), resumed_best_risk_);
     total_ = options_.total_steps.value_or(ppo_.total_agent_steps());
     weights_ = learner_.ExportActor();
   }
@@ -560,8 +563,16 @@ class Learner {
     row.workers = static_cast<int>(sessions_.size());
     run_dir_->AppendMetrics(row);
     if (updates_ % static_cast<uint64_t>(runtime_.checkpoint_every()) == 0) {
-      const bool best = risk_avg_ < best_risk_;
-      if (best) best_risk_ = risk_avg_;
+      bool best = false;
+      try {
+        best = best_checkpoint_->Consider(weights_, risk_avg_, updates_, agent_steps_, Wall(), *run_dir_);
+      } catch (const WeightsError& e) {  // cannot happen for the learner's own actor; never fatal
+        spdlog::error("validation: {}", e.what());
+      }
+      if (const auto& v = best_checkpoint_->last_validation(); v && best_checkpoint_->validating()) {
+        spdlog::info("validation at update {}: Bayes risk {:.4f} ± {:.4f}{}", updates_, v->bayes_risk.mean,
+                     v->bayes_risk.ci95, best ? " (best so far)" : "");
+      }
       const Checkpoint checkpoint = Snapshot();
       try {
         run_dir_->SavePeriodic(checkpoint, runtime_.keep_checkpoints());
@@ -574,9 +585,14 @@ class Learner {
     WriteIngest();
     if (options_.on_update) {
       const double secs = std::chrono::duration<double>(Clock::now() - start_).count();
-      options_.on_update({agent_steps_, total_, episodes_, updates_, learner_.policy_version(), Wall(),
-                          secs > 0 ? (agent_steps_ - steps_at_start_) / secs : 0.0, risk_avg_, error_avg_,
-                          static_cast<int>(sessions_.size())});
+      TrainProgress progress{agent_steps_, total_, episodes_, updates_, learner_.policy_version(), Wall(),
+                             secs > 0 ? (agent_steps_ - steps_at_start_) / secs : 0.0, risk_avg_, error_avg_,
+                             static_cast<int>(sessions_.size())};
+      if (const auto& v = best_checkpoint_->last_validation()) {
+        progress.validation_risk = v->bayes_risk.mean;
+        progress.best_validation_risk = best_checkpoint_->best_risk();
+      }
+      options_.on_update(progress);
     }
   }
 
@@ -588,7 +604,7 @@ class Learner {
     checkpoint.set_episodes(episodes_);
     checkpoint.set_updates(updates_);
     checkpoint.set_wall_seconds(Wall());
-    checkpoint.set_best_bayes_risk(best_risk_);
+    checkpoint.set_best_bayes_risk(best_checkpoint_->best_risk());
     return checkpoint;
   }
 
@@ -638,6 +654,7 @@ class Learner {
   RuntimeConfig runtime_;
   PpoLearner learner_;
   std::optional<RunDirectory> run_dir_;
+  std::optional<BestCheckpoint> best_checkpoint_;
   zmq::context_t context_{1};
   zmq::socket_t socket_;
   zmq::socket_t monitor_{context_, zmq::socket_type::pair};
@@ -651,7 +668,7 @@ class Learner {
   std::vector<TrajectoryBatch> pending_;
   int64_t pending_steps_ = 0;
   uint64_t agent_steps_ = 0, episodes_ = 0, updates_ = 0, steps_at_start_ = 0;
-  double wall_offset_ = 0, best_risk_ = std::numeric_limits<double>::infinity();
+  double wall_offset_ = 0, resumed_best_risk_ = std::numeric_limits<double>::infinity();
   double risk_avg_ = 0, error_avg_ = 0;
   bool have_avg_ = false;
   std::string shutting_down_;  // non-empty once the run is over: every message gets a Shutdown

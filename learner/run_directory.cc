@@ -18,6 +18,8 @@ namespace {
 constexpr char kMetricsHeader[] =
     "update,agent_steps,episodes,wall_seconds,bayes_risk,error_rate,avg_samples,policy_loss,value_loss,kl,kl_coeff,"
     "entropy,lr,explained_variance,clip_fraction,policy_lag,policy_lag_max,workers\n";
+constexpr char kValidationHeader[] =
+    "update,agent_steps,wall_seconds,bayes_risk,bayes_risk_ci95,error_rate,avg_samples,best\n";
 
 }  // namespace
 
@@ -28,28 +30,50 @@ std::string DefaultRunDir(const ExperimentConfig& config) {
   return "runs/" + (config.name().empty() ? std::string("run") : config.name()) + "-" + stamp;
 }
 
+namespace {
+
+// Opens a per-update CSV for appending. A new run (or a missing file) starts it with `header`;
+// a resumed run keeps only the rows of updates up to `resumed_updates` (later ones were
+// written before a crash and are trained again).
+std::ofstream OpenUpdateCsv(const fs::path& path, const char* header, bool resume, uint64_t resumed_updates) {
+  std::error_code ec;
+  const bool fresh = !resume || !fs::exists(path, ec);
+  if (!fresh) {
+    std::ifstream in(path);
+    std::string line, kept;
+    bool first = true;
+    while (std::getline(in, line)) {
+      if (first || std::strtoull(line.c_str(), nullptr, 10) <= resumed_updates) kept += line + "\n";
+      first = false;
+    }
+    WriteFileAtomically(path.string(), kept);
+  }
+  std::ofstream out(path, fresh ? std::ios::trunc : std::ios::app);
+  if (!out) throw CheckpointError("cannot write " + path.string());
+  if (fresh) out << header << std::flush;
+  return out;
+}
+
+// A failed write (a full disk) loses this row; clear the error so later rows are written once
+// there is space again.
+void FlushRow(std::ofstream& out, uint64_t& failures) {
+  out.flush();
+  if (!out) {
+    out.clear();
+    ++failures;
+  }
+}
+
+}  // namespace
+
 RunDirectory::RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config,
                            uint64_t resumed_updates)
-    : dir_(dir) {
+    : dir_(dir), resume_(resume), resumed_updates_(resumed_updates) {
   std::error_code ec;
   fs::create_directories(fs::path(dir) / "checkpoints", ec);
   if (ec) throw CheckpointError("cannot create run directory " + dir + ": " + ec.message());
   if (!resume) WriteFileAtomically((fs::path(dir) / "config.textproto").string(), ConfigToText(config));
-  const fs::path metrics_path = fs::path(dir) / "metrics.csv";
-  const bool fresh = !resume || !fs::exists(metrics_path, ec);
-  if (!fresh) {
-    std::ifstream in(metrics_path);
-    std::string line, kept;
-    bool header = true;
-    while (std::getline(in, line)) {
-      if (header || std::strtoull(line.c_str(), nullptr, 10) <= resumed_updates) kept += line + "\n";
-      header = false;
-    }
-    WriteFileAtomically(metrics_path.string(), kept);
-  }
-  metrics_.open(metrics_path, fresh ? std::ios::trunc : std::ios::app);
-  if (!metrics_) throw CheckpointError("cannot write " + metrics_path.string());
-  if (fresh) metrics_ << kMetricsHeader << std::flush;
+  metrics_ = OpenUpdateCsv(fs::path(dir) / "metrics.csv", kMetricsHeader, resume, resumed_updates);
 }
 
 void RunDirectory::AppendMetrics(const MetricsRow& r) {
@@ -58,13 +82,16 @@ void RunDirectory::AppendMetrics(const MetricsRow& r) {
            << ',' << r.error_rate << ',' << r.avg_samples << ',' << s.policy_loss << ',' << s.value_loss << ',' << s.kl
            << ',' << s.kl_coeff << ',' << s.entropy << ',' << s.lr << ',' << s.explained_variance << ','
            << s.clip_fraction << ',' << r.policy_lag_mean << ',' << r.policy_lag_max << ',' << r.workers << '\n';
-  metrics_.flush();
-  // A failed write (a full disk) loses this row; clear the error so later rows are written
-  // once there is space again.
-  if (!metrics_) {
-    metrics_.clear();
-    ++metrics_write_failures_;
+  FlushRow(metrics_, metrics_write_failures_);
+}
+
+void RunDirectory::AppendValidation(const ValidationRow& r) {
+  if (!validation_.is_open()) {
+    validation_ = OpenUpdateCsv(fs::path(dir_) / "validation.csv", kValidationHeader, resume_, resumed_updates_);
   }
+  validation_ << r.update << ',' << r.agent_steps << ',' << r.wall_seconds << ',' << r.bayes_risk << ','
+              << r.bayes_risk_ci95 << ',' << r.error_rate << ',' << r.avg_samples << ',' << (r.best ? 1 : 0) << '\n';
+  FlushRow(validation_, metrics_write_failures_);
 }
 
 void RunDirectory::SavePeriodic(const Checkpoint& checkpoint, int keep) {

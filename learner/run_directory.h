@@ -3,7 +3,10 @@
 //   config.textproto          the effective config (written once, at the start of a new run)
 //   metrics.csv               one row per PPO update (appended to on resume)
 //   checkpoints/ckpt-N.ckpt   every few updates, the last few kept
-//   best.ckpt                 the checkpoint with the lowest moving-average Bayes risk so far
+//   best.ckpt                 the checkpoint with the lowest validation Bayes risk so far
+//                             (runtime.validation_episodes > 0), else the lowest moving average
+//                             of the training batches' Bayes risk
+//   validation.csv            one row per validation (only when validation is on)
 //   final.ckpt                at the end of the run or on a clean stop
 // Every file is replaced atomically, so a crash never leaves a torn checkpoint.
 #ifndef MARLA_LEARNER_RUN_DIRECTORY_H_
@@ -28,6 +31,13 @@ struct MetricsRow {
   int workers = 1;
 };
 
+// One validation of the current actor on the held-out episodes (learner/validation.h).
+struct ValidationRow {
+  uint64_t update = 0, agent_steps = 0;
+  double wall_seconds = 0, bayes_risk = 0, bayes_risk_ci95 = 0, error_rate = 0, avg_samples = 0;
+  bool best = false;  // the lowest so far: this checkpoint became best.ckpt
+};
+
 // runs/<config name>-<local time>, the default when the user names no run directory.
 std::string DefaultRunDir(const ExperimentConfig& config);
 
@@ -40,16 +50,20 @@ class RunDirectory {
   RunDirectory(const std::string& dir, bool resume, const ExperimentConfig& config, uint64_t resumed_updates = 0);
 
   void AppendMetrics(const MetricsRow& row);
+  void AppendValidation(const ValidationRow& row);  // creates validation.csv on first use
   // checkpoints/ckpt-<updates>.ckpt, pruning all but the newest `keep`.
   void SavePeriodic(const Checkpoint& checkpoint, int keep);
   void SaveBest(const Checkpoint& checkpoint);
   std::string SaveFinal(const Checkpoint& checkpoint);  // returns its path
   const std::string& path() const { return dir_; }
+  // Rows of metrics.csv or validation.csv lost to failed writes.
   uint64_t metrics_write_failures() const { return metrics_write_failures_; }
 
  private:
   std::string dir_;
-  std::ofstream metrics_;
+  bool resume_;
+  uint64_t resumed_updates_;
+  std::ofstream metrics_, validation_;
   uint64_t metrics_write_failures_ = 0;
 };
 

@@ -181,6 +181,7 @@ TEST(ConfigTest, BadRuntimeSectionsNameTheFieldAndTheValue) {
       {"worker_timeout_ms: 10", "runtime.worker_timeout_ms = 10"},
       {"heartbeat_ms: 3000 worker_timeout_ms: 5000", "runtime.heartbeat_ms = 3000"},
       {"checkpoint_every: 0", "runtime.checkpoint_every = 0"},
+      {"validation_episodes: -3", "runtime.validation_episodes = -3"},
   };
   for (const auto& [body, expected] : cases) {
     try {

@@ -31,13 +31,15 @@ using Clock = std::chrono::steady_clock;
 using std::chrono::milliseconds;
 using std::chrono::seconds;
 
-// Small and fast: M = 5, short batches, quick timeouts, a checkpoint every 2 updates.
+// Small and fast: M = 5, short batches, quick timeouts, a checkpoint (and a validation on 200
+// episodes) every 2 updates.
 constexpr char kConfig[] = R"(
 name: "runtime-test"
 seed: 5
 env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
 ppo { batch_steps: 2000 rollout_envs: 16 }
-runtime { worker_timeout_ms: 2000 heartbeat_ms: 200 straggler_ms: 500 checkpoint_every: 2 keep_checkpoints: 3 }
+runtime { worker_timeout_ms: 2000 heartbeat_ms: 200 straggler_ms: 500 checkpoint_every: 2 keep_checkpoints: 3
+          validation_episodes: 200 }
 )";
 
 bool WaitUntil(const std::function<bool()>& condition, std::chrono::milliseconds timeout) {
@@ -172,6 +174,20 @@ class RuntimeTest : public ::testing::Test {
     }
     return rows;
   }
+  // validation.csv rows as (update, best flag).
+  std::vector<std::pair<uint64_t, bool>> Validations() const {
+    std::ifstream in(fs::path(run_dir_) / "validation.csv");
+    std::string line;
+    std::getline(in, line);
+    std::vector<std::pair<uint64_t, bool>> rows;
+    while (std::getline(in, line)) {
+      std::vector<std::string> f;
+      std::stringstream ss(line);
+      for (std::string cell; std::getline(ss, cell, ',');) f.push_back(cell);
+      if (f.size() == 8) rows.emplace_back(std::stoull(f[0]), f[7] == "1");
+    }
+    return rows;
+  }
 
   fs::path dir_;
   std::string run_dir_, config_path_, endpoint_;
@@ -203,6 +219,15 @@ TEST_F(RuntimeTest, TwoWorkersTrainTogether) {
   ASSERT_GE(rows.size(), 30u);
   EXPECT_EQ(ingest.value("policy_version", 0u), rows.back().update);
   EXPECT_EQ(rows.back().workers, 2);
+  // A validation at every checkpoint, and best.ckpt is the last one flagged best.
+  const auto validations = Validations();
+  ASSERT_EQ(validations.size(), rows.back().update / 2);
+  uint64_t last_best = 0;
+  for (size_t i = 0; i < validations.size(); ++i) {
+    EXPECT_EQ(validations[i].first, 2 * (i + 1));
+    if (validations[i].second) last_best = validations[i].first;
+  }
+  EXPECT_EQ(ReadCheckpoint((fs::path(run_dir_) / "best.ckpt").string()).updates(), last_best);
   // Learning: the last ten batches beat the first ten. A batch (~90 episodes, per-episode sd
   // of the team cost ≈ 0.8) has a standard error of ≈ 0.085, a mean of ten ≈ 0.027, the
   // difference of two such means ≈ 0.038: the 0.1 margin is over 2.5 of those, and the gap
@@ -288,6 +313,10 @@ TEST_F(RuntimeTest, KilledLearnerResumesAndWorkersCarryOnWithoutCountingTwice) {
     EXPECT_GT(rows[i].agent_steps, rows[i - 1].agent_steps) << "metrics row " << i;
   }
   EXPECT_EQ(rows.back().agent_steps, ingest.value("agent_steps", 0u));
+  // validation.csv, too, continues from the checkpoint without repeating an update.
+  const auto validations = Validations();
+  ASSERT_FALSE(validations.empty());
+  for (size_t i = 0; i < validations.size(); ++i) EXPECT_EQ(validations[i].first, 2 * (i + 1)) << "row " << i;
 }
 
 TEST_F(RuntimeTest, GarbageFromTheNetworkIsCountedAndNeverTrainedOn) {

@@ -6,10 +6,14 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
+#include <map>
+#include <set>
 #include <sstream>
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "learner/validation.h"
 #include "rollout_worker/evaluate.h"
 
 namespace marla {
@@ -124,6 +128,81 @@ TEST(TrainerTest, CheckpointsAreReadableByEval) {
   const std::string garbage = (dir / "garbage.ckpt").string();
   WriteFileAtomically(garbage, "definitely not a checkpoint");
   EXPECT_THROW(MakePolicy("checkpoint:" + garbage, spec, 1), PolicySpecError);
+  fs::remove_all(dir);
+}
+
+// The validation.csv rows of a run: update -> (Bayes risk, best flag).
+std::map<uint64_t, std::pair<double, bool>> ValidationRows(const fs::path& dir) {
+  std::ifstream in(dir / "validation.csv");
+  std::map<uint64_t, std::pair<double, bool>> rows;
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
+    EXPECT_EQ(cells.size(), 8u) << line;
+    if (cells.size() != 8) continue;
+    EXPECT_EQ(rows.count(std::stoull(cells[0])), 0u) << "update " << cells[0] << " twice";
+    rows[std::stoull(cells[0])] = {std::stod(cells[3]), cells[7] == "1"};
+  }
+  return rows;
+}
+
+// With runtime.validation_episodes, best.ckpt is the periodic checkpoint that did best on the
+// validation episodes: replaying every kept checkpoint on them finds none better.
+TEST(TrainerTest, BestCheckpointIsTheOneThatDidBestOnTheValidationEpisodes) {
+  const fs::path dir = TempDir("validation");
+  ExperimentConfig config = TinyConfig();
+  config.mutable_runtime()->set_validation_episodes(400);
+  config.mutable_runtime()->set_keep_checkpoints(100);
+  config.mutable_ppo()->set_lr(0.01);  // big steps, so the checkpoints differ
+  TrainOptions options;
+  options.run_dir = dir.string();
+  options.total_steps = 3000;
+  const TrainReport report = TrainInProcess(config, options);
+
+  const auto rows = ValidationRows(dir);
+  ASSERT_EQ(rows.size(), report.updates);  // checkpoint_every: 1
+  const Checkpoint best = ReadCheckpoint((dir / "best.ckpt").string());
+  const EnvSpec spec = MakeEnvSpec(config.env());
+  const Validator validator(spec, ValidatedRuntimeConfig(config.runtime()), config.seed());
+  const double best_risk = validator.Run(best.actor()).bayes_risk.mean;
+  EXPECT_DOUBLE_EQ(best_risk, best.best_bayes_risk());  // replaying gives what was recorded
+  double running_min = std::numeric_limits<double>::infinity(), lowest_replayed = running_min;
+  std::set<double> distinct;
+  for (const auto& [update, row] : rows) {
+    EXPECT_EQ(row.second, row.first < running_min) << "best flag of update " << update;
+    running_min = std::min(running_min, row.first);
+    char name[64];
+    std::snprintf(name, sizeof name, "ckpt-%08llu.ckpt", static_cast<unsigned long long>(update));
+    const Checkpoint periodic = ReadCheckpoint((dir / "checkpoints" / name).string());
+    const double replayed = validator.Run(periodic.actor()).bayes_risk.mean;
+    EXPECT_NEAR(replayed, row.first, 1e-5 * (1 + row.first)) << "update " << update;  // csv keeps 6 digits
+    lowest_replayed = std::min(lowest_replayed, replayed);
+    distinct.insert(replayed);
+  }
+  EXPECT_DOUBLE_EQ(best_risk, lowest_replayed);
+  EXPECT_NEAR(best_risk, running_min, 1e-5 * (1 + running_min));
+  EXPECT_GT(distinct.size(), 2u);  // the selection had a choice to make
+  // The validation episodes are none of those `marla eval` and the final comparison use.
+  EXPECT_NE(validator.seed(), config.seed());
+  EXPECT_NE(validator.seed(), config.seed() + 1000);
+
+  // Resuming after update 4 drops the later rows (trained again) and continues them.
+  const uint64_t updates = report.updates;
+  fs::remove_all(dir / "final.ckpt");
+  for (const auto& entry : fs::directory_iterator(dir / "checkpoints")) {
+    if (entry.path().filename().string() > "ckpt-00000004.ckpt") fs::remove(entry.path());
+  }
+  options.resume = true;
+  TrainInProcess(config, options);
+  const auto resumed_rows = ValidationRows(dir);
+  EXPECT_EQ(resumed_rows.size(), updates);
+  for (const auto& [update, row] : rows) {
+    ASSERT_EQ(resumed_rows.count(update), 1u) << update;
+    EXPECT_EQ(resumed_rows.at(update), row) << "update " << update;
+  }
   fs::remove_all(dir);
 }
 

@@ -1,0 +1,61 @@
+#include "learner/validation.h"
+
+#include <algorithm>
+#include <memory>
+
+#include "common/actor.h"
+#include "common/actor_policy.h"
+#include "common/rng.h"
+
+namespace marla {
+
+Validator::Validator(const EnvSpec& spec, const RuntimeConfig& runtime, uint64_t config_seed)
+    : spec_(spec),
+      episodes_(runtime.validation_episodes()),
+      greedy_(runtime.validation_greedy()),
+      seed_(DeriveSeed(config_seed, kValidationStream)) {}
+
+EvalSummary Validator::Run(const ActorWeights& weights) const {
+  auto network = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights));
+  ActorPolicy policy(network, spec_, greedy_, seed_, "validation");
+  EvalOptions options;
+  options.episodes = episodes_;
+  options.seed = seed_;
+  return Evaluate(spec_, policy, options);
+}
+
+BestCheckpoint::BestCheckpoint(const EnvSpec& spec, const RuntimeConfig& runtime, uint64_t config_seed,
+                               double best_so_far)
+    : validator_(spec, runtime, config_seed), best_risk_(best_so_far) {}
+
+bool BestCheckpoint::Consider(const ActorWeights& actor, double batch_risk_avg, uint64_t updates,
+                              uint64_t agent_steps, double wall_seconds, RunDirectory& run_dir) {
+  if (!validator_.enabled()) {
+    const bool best = batch_risk_avg < best_risk_;
+    if (best) best_risk_ = batch_risk_avg;
+    return best;
+  }
+  last_ = validator_.Run(actor);
+  const bool best = last_->bayes_risk.mean < best_risk_;
+  if (best) best_risk_ = last_->bayes_risk.mean;
+  ValidationRow row;
+  row.update = updates;
+  row.agent_steps = agent_steps;
+  row.wall_seconds = wall_seconds;
+  row.bayes_risk = last_->bayes_risk.mean;
+  row.bayes_risk_ci95 = last_->bayes_risk.ci95;
+  // Per agent, averaged over the agents, as metrics.csv has them.
+  double errors = 0, samples = 0;
+  for (const AgentSummary& a : last_->agents) {
+    errors += a.error_rate.mean;
+    samples += a.avg_samples.mean;
+  }
+  const double agents = std::max<double>(1.0, static_cast<double>(last_->agents.size()));
+  row.error_rate = errors / agents;
+  row.avg_samples = samples / agents;
+  row.best = best;
+  run_dir.AppendValidation(row);
+  return best;
+}
+
+}  // namespace marla

@@ -1,0 +1,67 @@
+// Validation: model selection on held-out episodes. PPO's own batch Bayes risk is measured on a
+// few hundred sampled episodes per update, too noisy to tell two policies 1% apart; the
+// validator plays runtime.validation_episodes episodes of a fixed set (common random numbers:
+// the same episodes for every checkpoint, so the comparison between checkpoints is paired)
+// and the trainer keeps the checkpoint that did best there as best.ckpt.
+//
+// The episodes come from DeriveSeed(config seed, kValidationStream), a stream neither training
+// (its rollout streams) nor `marla eval --seed S` / `marla train`'s final comparison (seed
+// + 1000) uses, so a checkpoint chosen here is still judged on episodes it was not chosen on.
+#ifndef MARLA_LEARNER_VALIDATION_H_
+#define MARLA_LEARNER_VALIDATION_H_
+
+#include <cstdint>
+#include <optional>
+
+#include "common/env_spec.h"
+#include "common/eval_stats.h"
+#include "learner/run_directory.h"
+#include "marla/config.pb.h"
+#include "marla/policy.pb.h"
+
+namespace marla {
+
+inline constexpr uint64_t kValidationStream = 0x7a11d;
+
+class Validator {
+ public:
+  // Validation is off (enabled() false) when runtime.validation_episodes is 0.
+  Validator(const EnvSpec& spec, const RuntimeConfig& runtime, uint64_t config_seed);
+  bool enabled() const { return episodes_ > 0; }
+  uint64_t seed() const { return seed_; }
+  // Plays the validation episodes with these weights (greedy or sampled as
+  // runtime.validation_greedy says). Throws WeightsError if they do not fit the spec.
+  EvalSummary Run(const ActorWeights& weights) const;
+
+ private:
+  EnvSpec spec_;
+  int64_t episodes_;
+  bool greedy_;
+  uint64_t seed_;
+};
+
+// BestCheckpoint: decides, at each periodic checkpoint, whether it becomes best.ckpt: by the
+// validator when validation is on (writing the row to validation.csv), else by the moving
+// average of the training batches' Bayes risk. Shared by the in-process trainer and
+// marla-learner so both keep the same best.ckpt.
+class BestCheckpoint {
+ public:
+  // `best_so_far`: the checkpoint's best_bayes_risk on resume, else +infinity.
+  BestCheckpoint(const EnvSpec& spec, const RuntimeConfig& runtime, uint64_t config_seed, double best_so_far);
+  // True when the checkpoint about to be written at this update is the best so far (and then
+  // best_risk() is its risk). Throws WeightsError if the actor does not fit the spec.
+  bool Consider(const ActorWeights& actor, double batch_risk_avg, uint64_t updates, uint64_t agent_steps,
+                double wall_seconds, RunDirectory& run_dir);
+  double best_risk() const { return best_risk_; }
+  const std::optional<EvalSummary>& last_validation() const { return last_; }
+  bool validating() const { return validator_.enabled(); }
+
+ private:
+  Validator validator_;
+  double best_risk_;
+  std::optional<EvalSummary> last_;
+};
+
+}  // namespace marla
+
+#endif  // MARLA_LEARNER_VALIDATION_H_
