@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -38,6 +39,9 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->check(CLI::Range(1, 65536));
   cmd->add_option("--json", o.json_path, "Also write the results as JSON to this file");
   cmd->add_flag("--greedy", o.greedy, "Learned policies: take the most likely action instead of sampling");
+  cmd->add_option("--paired-with", o.paired_with,
+                  "With --sweep: the last column is each policy's Bayes risk minus this one's (one of the swept "
+                  "policies, e.g. fusion:0.9), paired episode by episode, instead of minus the best's");
   return cmd;
 }
 
@@ -62,9 +66,20 @@ std::vector<std::string> ExpandSweep(const std::string& sweep) {
   return out;
 }
 
+namespace {
+
+std::string JoinPolicies(const std::vector<std::string>& policies) {
+  std::string out;
+  for (const auto& p : policies) out += (out.empty() ? "" : ", ") + p;
+  return out;
+}
+
+}  // namespace
+
 int RunEvalCommand(const EvalCommandOptions& o) {
   EnvSpec spec;
   uint64_t seed = 1;
+  int reference = -1;  // --paired-with: index into policies
   std::vector<std::string> policies = o.sweep.empty() ? std::vector<std::string>{o.policy} : ExpandSweep(o.sweep);
   try {
     ExperimentConfig config = LoadExperimentConfig(o.config_path);
@@ -73,6 +88,14 @@ int RunEvalCommand(const EvalCommandOptions& o) {
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");
     for (const auto& p : policies) MakePolicy(p, spec, seed, o.greedy);  // reject bad specs before running
+    if (!o.paired_with.empty()) {
+      const auto it = std::find(policies.begin(), policies.end(), o.paired_with);
+      if (it == policies.end()) {
+        throw PolicySpecError("--paired-with '" + o.paired_with + "' is not one of the evaluated policies (" +
+                              JoinPolicies(policies) + ")");
+      }
+      reference = static_cast<int>(it - policies.begin());
+    }
   } catch (const ConfigError& e) {
     std::cerr << "marla eval: " << e.what() << "\n";
     return 2;
@@ -103,7 +126,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
                  static_cast<long long>(o.episodes), rows.back().agent_steps, secs);
   }
   const int best = rows.size() > 1 ? BestByBayesRisk(rows) : -1;
-  std::cout << FormatEvalTable(spec, rows, best);
+  std::cout << FormatEvalTable(spec, rows, best, reference);
 
   if (!o.json_path.empty()) {
     nlohmann::json j;
@@ -115,6 +138,14 @@ int RunEvalCommand(const EvalCommandOptions& o) {
       for (const auto& r : rows) j["sweep"].push_back(EvalSummaryToJson(r));
       j["best"] = best;
       j["best_policy"] = rows[best].policy;
+      if (reference >= 0) {
+        j["paired_with"] = rows[reference].policy;
+        for (size_t i = 0; i < rows.size(); ++i) {
+          const MeanCi d = PairedDifference(rows[i], rows[reference]);
+          j["sweep"][i]["minus_paired_with"] = d.mean;
+          j["sweep"][i]["minus_paired_with_ci95"] = d.ci95;
+        }
+      }
     }
     j["seed"] = seed;
     j["scenario"] = spec.Describe();

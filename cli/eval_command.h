@@ -20,6 +20,7 @@ struct EvalCommandOptions {
   int envs = 256;
   std::string json_path;
   bool greedy = false;
+  std::string paired_with;  // empty: paired differences against the best
 };
 
 // Registers the subcommand and its flags; `options` must outlive parsing.

@@ -27,7 +27,7 @@ int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
   return best;
 }
 
-std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best) {
+std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best, int reference) {
   std::ostringstream out;
   if (rows.empty()) return "no policies evaluated\n";
   const bool restricted = spec.restricted();
@@ -40,9 +40,11 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
   }
   out << Pad("team error", 20) << Pad("horizon", 9);
   if (restricted) out << Pad("none named", 11);
-  const bool paired = best >= 0 && rows.size() > 1;
+  if (reference < 0 || reference >= static_cast<int>(rows.size())) reference = best;
+  const bool by_best = reference == best;
+  const bool paired = reference >= 0 && rows.size() > 1;
   out << Pad("bits/msg", 9) << Pad("bits/episode", 14);
-  if (paired) out << "minus best (paired)";
+  if (paired) out << (by_best ? std::string("minus best (paired)") : "minus " + rows[reference].policy + " (paired)");
   out << "\n";
   for (size_t i = 0; i < rows.size(); ++i) {
     const EvalSummary& r = rows[i];
@@ -60,16 +62,19 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
     } else {
       out << Pad(std::to_string(r.message_bits), 9) << Pad(Fmt("%.1f%.0s", r.message_bits_per_episode, 0), 14);
     }
-    if (paired && static_cast<int>(i) != best && r.episode_bayes_risk.size() == rows[best].episode_bayes_risk.size() &&
-        !r.episode_bayes_risk.empty()) {
-      const MeanCi d = PairedDifference(r, rows[best]);
+    if (paired && static_cast<int>(i) != reference &&
+        r.episode_bayes_risk.size() == rows[reference].episode_bayes_risk.size() && !r.episode_bayes_risk.empty()) {
+      const MeanCi d = PairedDifference(r, rows[reference]);
       out << Fmt("%+.4f ± %.4f", d.mean, d.ci95);
     }
     out << "\n";
   }
   out << rows.front().episodes << " episodes per policy, common random numbers; ± = 95% CI";
   if (best >= 0) out << "; * = lowest Bayes risk";
-  if (paired) out << "; minus best: Bayes risk minus the best's, episode by episode";
+  if (paired) {
+    out << (by_best ? "; minus best: Bayes risk minus the best's" : "; minus " + rows[reference].policy + ": Bayes risk minus its")
+        << ", episode by episode (negative: better)";
+  }
   out << "\n";
   return out.str();
 }

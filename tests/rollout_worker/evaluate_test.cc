@@ -91,6 +91,11 @@ TEST(EvaluateTest, PairedDifferencesUseTheSharedEpisodes) {
   char shown[32];
   std::snprintf(shown, sizeof shown, "%+.4f ± ", std::abs(d.mean));
   EXPECT_NE(table.find(shown), std::string::npos) << table;
+  // Against a named reference (`marla eval --paired-with`), whichever is better: a minus b.
+  const std::string against_b = FormatEvalTable(spec, {a, b}, BestByBayesRisk({a, b}), /*reference=*/1);
+  EXPECT_NE(against_b.find("minus threshold:0.95 (paired)"), std::string::npos) << against_b;
+  std::snprintf(shown, sizeof shown, "%+.4f ± ", d.mean);
+  EXPECT_NE(against_b.find(shown), std::string::npos) << against_b;
 }
 
 TEST(EvaluateTest, ConfidenceIntervalFormulas) {
