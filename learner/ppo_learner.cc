@@ -71,11 +71,14 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
   impl_->kl_coeff = ppo.kl_coeff();
   torch::manual_seed(DeriveSeed(seed, 0x1EA7) & 0x7FFFFFFFFFFFFFFFull);
   impl_->actor = TorchActor(spec, ppo);
+  const int m = spec.num_processes, n_stop = spec.num_actions() - m;
   if (ppo.initial_stop_probability() > 0) {
     // P(stop) = n_stop e^b / (n_stop e^b + n_sample) = p  =>  e^b = p n_sample / ((1 - p) n_stop).
-    const int m = spec.num_processes, n_stop = spec.num_actions() - m;
     const double p = ppo.initial_stop_probability();
     impl_->actor->SetStopBias(std::log(p * m / ((1.0 - p) * n_stop)));
+  } else if (ppo.initial_stop_probability() == 0 && n_stop > 1) {
+    // Several stop actions (LEARNED) share one action's probability: e^b = 1 / n_stop.
+    impl_->actor->SetStopBias(-std::log(static_cast<double>(n_stop)));
   }
   impl_->critic = MakeMlp(spec.global_state_size() + spec.num_agents, ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
   impl_->optimizer = std::make_unique<torch::optim::Adam>(impl_->Parameters(), torch::optim::AdamOptions(ppo.lr()));

@@ -145,6 +145,32 @@ TEST(ActorTest, UntrainedActorStopsWithTheConfiguredProbability) {
   }
 }
 
+// The default (0) stops as the authors' uniform start over M samples + one stop, whatever the
+// declaration rule; a negative value is uniform over all actions (half of them stops under
+// LEARNED).
+TEST(ActorTest, UntrainedActorStopsLikeOneActionByDefault) {
+  for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
+  for (const char* env : {"num_processes: 10", "num_processes: 6 declaration: LEARNED"})
+  for (const double setting : {0.0, -1.0}) {
+    SCOPED_TRACE(std::string(env) + " initial_stop_probability " + std::to_string(setting));
+    const EnvSpec spec = SpecFromText(env);
+    PpoConfig ppo;
+    ppo.set_actor(kind);
+    ppo.set_initial_stop_probability(setting);
+    PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
+    std::vector<float> obs(static_cast<size_t>(spec.observation_size()), 1.0f / spec.num_processes);
+    const std::vector<float> logits = learner.ActorLogits(obs, 1);
+    const int a = spec.num_actions(), m = spec.num_processes;
+    double sum = 0, stop = 0;
+    for (int i = 0; i < a; ++i) {
+      sum += std::exp(logits[i]);
+      if (i >= m) stop += std::exp(logits[i]);
+    }
+    const double expected = setting == 0 ? 1.0 / (m + 1) : static_cast<double>(a - m) / a;
+    EXPECT_NEAR(stop / sum, expected, 0.01);  // the untrained output layer's logits are ~0.01
+  }
+}
+
 // Relabelling the processes (posterior and message slots alike) relabels the sampling and
 // declaration logits the same way and leaves the stop logit alone.
 TEST(ActorTest, TheEquivariantActorCommutesWithRelabellingTheProcesses) {
