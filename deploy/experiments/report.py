@@ -314,12 +314,23 @@ def report(out):
                 best_cl = min(best_classical[(k, c)]["bayes_risk"] for k in kinds if k != "pooled")
                 ma = risk[("marla-last-action", c)]
                 gap = (th - ma) / (th - po) if th > po else float("nan")
+                # "Beats" only beyond the evaluation noise: the two unpaired 95% half-widths combined
+                # (the episodes are shared, so this is conservative; `marla eval --paired-with` is tighter).
+                best_row_c = min((best_classical[(k, c)] for k in kinds if k != "pooled"), key=lambda r: r["bayes_risk"])
+                ma_ci = max(x["eval"]["bayes_risk_ci95"] for x in by[("marla-last-action", c)])
+                noise = (ma_ci ** 2 + best_row_c["bayes_risk_ci95"] ** 2) ** 0.5
+                if ma < best_cl - noise:
+                    verdict = ", and beats every decentralized classical policy."
+                elif ma <= best_cl + noise:
+                    verdict = (f", level with the best decentralized classical policy ({ma - best_cl:+.4f}, within the "
+                               f"evaluation's ±{noise:.4f} on {res['eval_episodes']:,} episodes).")
+                else:
+                    verdict = f", {ma - best_cl:+.4f} from the best decentralized classical policy."
                 w(f"- c = {c:g}: MARLA with messages {ma:.4f}; best decentralized classical {best_cl:.4f}; "
                   f"pooled bound {po:.4f}. MARLA closes {100 * gap:.0f}% of the gap from the no-message threshold "
-                  f"team ({th:.4f}) to pooled" + (", and beats every decentralized classical policy." if ma < best_cl
-                                                 else f", {ma - best_cl:+.4f} from the best decentralized classical policy."))
+                  f"team ({th:.4f}) to pooled" + verdict)
                 summary.append((res["suite"], sc, f"gap closed at c = {c:g}", f"{100 * gap:.0f}%"))
-                if ma >= best_cl:
+                if ma > best_cl + noise:
                     best_kind = min((k for k in kinds if k != "pooled"), key=lambda k: best_classical[(k, c)]["bayes_risk"])
                     w("  - Why: " + gap_reason(out, by[("marla-last-action", c)], by.get(("marla-none", c), []),
                                                best_classical[(best_kind, c)], best_kind, c))
