@@ -176,19 +176,25 @@ class Learner {
         report.stopped_early = true;
         break;
       }
-      zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
-      Poll(item, 50);
-      // Drain what is queued, but for at most 50 ms, so timeouts, counters and updates keep
-      // their pace under any load.
-      const auto until = Clock::now() + std::chrono::milliseconds(50);
-      while (Clock::now() < until && ReceiveOne()) {
+      try {
+        zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+        Poll(item, 50);
+        // Drain what is queued, but for at most 50 ms, so timeouts, counters and updates keep
+        // their pace under any load.
+        const auto until = Clock::now() + std::chrono::milliseconds(50);
+        while (Clock::now() < until && ReceiveOne()) {
+        }
+        DrainMonitor();
+        DropSilentSessions();
+        if (Clock::now() - last_ingest_write_ > std::chrono::seconds(1)) WriteIngest();  // counters stay fresh
+        if (options_.ingest_only) continue;
+        MaybeUpdate();
+        GrantWork();
+      } catch (const zmq::error_t& e) {
+        // A signal (SIGTERM) interrupted a send or receive: the loop looks at the stop flag. A
+        // message it cut short is one the peer's timeouts already cover.
+        if (e.num() != EINTR) throw;
       }
-      DrainMonitor();
-      DropSilentSessions();
-      if (Clock::now() - last_ingest_write_ > std::chrono::seconds(1)) WriteIngest();  // counters stay fresh
-      if (options_.ingest_only) continue;
-      MaybeUpdate();
-      GrantWork();
     }
     const auto final_checkpoint = run_dir_->SaveFinal(Snapshot());
     ShutDownWorkers(report.stopped_early ? "learner stopped" : "training finished");

@@ -799,9 +799,16 @@ TEST(CheckpointKillTest, KillDuringWritesNeverLeavesATornCheckpoint) {
   uint64_t last_updates = 0;
   for (int trial = 0; trial < 50; ++trial) {
     ChildProcess writer = ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/checkpoint_writer", dir.string()});
-    // Wait until it has written at least one checkpoint, then kill it at a seeded moment.
-    ASSERT_TRUE(WaitUntil([&] { return fs::exists(dir / "checkpoints") && !fs::is_empty(dir / "checkpoints"); },
-                          seconds(20)));
+    // Wait until it has renamed at least one checkpoint into place (a temp file of the first
+    // write, ckpt-N.ckpt.tmp.PID, does not count), then kill it at a seeded moment.
+    auto has_checkpoint = [&] {
+      std::error_code ec;
+      for (const auto& entry : fs::directory_iterator(dir / "checkpoints", ec)) {
+        if (entry.path().extension() == ".ckpt") return true;
+      }
+      return false;
+    };
+    ASSERT_TRUE(WaitUntil(has_checkpoint, seconds(20)));
     std::this_thread::sleep_for(milliseconds(1 + rng() % 40));
     writer.Signal(SIGKILL);
     ASSERT_TRUE(writer.WaitFor(seconds(5)));
