@@ -45,7 +45,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     report.updates = checkpoint.updates();
     next_episode = checkpoint.next_episode();
     wall_offset = checkpoint.wall_seconds();
-    if (checkpoint.has_best_bayes_risk()) best_risk = checkpoint.best_bayes_risk();
+    best_risk = ResumedBestRisk(checkpoint, config);
   }
   if (!options.resume) {
     const auto warm_start = std::chrono::steady_clock::now();

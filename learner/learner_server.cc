@@ -122,7 +122,7 @@ class Learner {
       episodes_ = checkpoint.episodes();
       updates_ = checkpoint.updates();
       wall_offset_ = checkpoint.wall_seconds();
-      if (checkpoint.has_best_bayes_risk()) resumed_best_risk_ = checkpoint.best_bayes_risk();
+      resumed_best_risk_ = ResumedBestRisk(checkpoint, config_);
       spdlog::info("resumed from {}: {} agent-steps, {} updates, policy v{}", path, agent_steps_, updates_,
                    learner_.policy_version());
     } else {

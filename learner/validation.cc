@@ -1,6 +1,7 @@
 #include "learner/validation.h"
 
 #include <algorithm>
+#include <limits>
 #include <memory>
 
 #include "common/actor.h"
@@ -56,6 +57,16 @@ bool BestCheckpoint::Consider(const ActorWeights& actor, double batch_risk_avg, 
   row.best = best;
   run_dir.AppendValidation(row);
   return best;
+}
+
+double ResumedBestRisk(const Checkpoint& checkpoint, const ExperimentConfig& config) {
+  const RuntimeConfig& then = checkpoint.config().runtime();
+  const RuntimeConfig& now = config.runtime();
+  const bool same_measure = then.validation_episodes() == now.validation_episodes() &&
+                            (now.validation_episodes() == 0 || (then.validation_greedy() == now.validation_greedy() &&
+                                                                checkpoint.config().seed() == config.seed()));
+  if (!checkpoint.has_best_bayes_risk() || !same_measure) return std::numeric_limits<double>::infinity();
+  return checkpoint.best_bayes_risk();
 }
 
 }  // namespace marla

@@ -62,6 +62,12 @@ class BestCheckpoint {
   std::optional<EvalSummary> last_;
 };
 
+// The bar a resumed run's next checkpoint must beat to become best.ckpt: the checkpoint's
+// best_bayes_risk if it was measured as this run measures (the same validation episodes, or
+// the batch moving average both times), else +infinity: a validation risk and a batch moving
+// average, or two validations on different episodes, are not comparable.
+double ResumedBestRisk(const Checkpoint& checkpoint, const ExperimentConfig& config);
+
 }  // namespace marla
 
 #endif  // MARLA_LEARNER_VALIDATION_H_

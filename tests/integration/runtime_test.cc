@@ -22,6 +22,7 @@
 #include "common/subprocess.h"
 #include "common/wire.h"
 #include "tests/integration/fault_proxy.h"
+#include "tests/test_util.h"
 
 namespace marla {
 namespace {
@@ -161,14 +162,8 @@ class RuntimeTest : public ::testing::Test {
     int workers;
   };
   std::vector<Row> Metrics() const {
-    std::ifstream in(fs::path(run_dir_) / "metrics.csv");
-    std::string line;
-    std::getline(in, line);
     std::vector<Row> rows;
-    while (std::getline(in, line)) {
-      std::vector<std::string> f;
-      std::stringstream ss(line);
-      for (std::string cell; std::getline(ss, cell, ',');) f.push_back(cell);
+    for (const auto& f : marla::testing::ReadCsvRows(fs::path(run_dir_) / "metrics.csv")) {
       if (f.size() < 18) continue;
       rows.push_back({std::stoull(f[0]), std::stoull(f[1]), std::stod(f[4]), std::stoi(f[17])});
     }
@@ -176,14 +171,8 @@ class RuntimeTest : public ::testing::Test {
   }
   // validation.csv rows as (update, best flag).
   std::vector<std::pair<uint64_t, bool>> Validations() const {
-    std::ifstream in(fs::path(run_dir_) / "validation.csv");
-    std::string line;
-    std::getline(in, line);
     std::vector<std::pair<uint64_t, bool>> rows;
-    while (std::getline(in, line)) {
-      std::vector<std::string> f;
-      std::stringstream ss(line);
-      for (std::string cell; std::getline(ss, cell, ',');) f.push_back(cell);
+    for (const auto& f : marla::testing::ReadCsvRows(fs::path(run_dir_) / "validation.csv")) {
       if (f.size() == 8) rows.emplace_back(std::stoull(f[0]), f[7] == "1");
     }
     return rows;

@@ -15,6 +15,7 @@
 #include "common/config.h"
 #include "learner/validation.h"
 #include "rollout_worker/evaluate.h"
+#include "tests/test_util.h"
 
 namespace marla {
 namespace {
@@ -62,12 +63,8 @@ TEST(TrainerTest, ResumeContinuesExactly) {
   // The resumed run's metrics continue the first part's rows: the same rows as the straight
   // run, but for the wall-clock column.
   auto rows = [](const fs::path& dir) {
-    std::ifstream in(dir / "metrics.csv");
     std::vector<std::string> out;
-    for (std::string line; std::getline(in, line);) {
-      std::vector<std::string> cells;
-      std::stringstream ss(line);
-      for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
+    for (auto cells : marla::testing::ReadCsvRows(dir / "metrics.csv", /*skip_header=*/false)) {
       if (cells.size() > 3) cells.erase(cells.begin() + 3);  // wall_seconds
       std::string joined;
       for (const auto& c : cells) joined += c + ",";
@@ -133,20 +130,36 @@ TEST(TrainerTest, CheckpointsAreReadableByEval) {
 
 // The validation.csv rows of a run: update -> (Bayes risk, best flag).
 std::map<uint64_t, std::pair<double, bool>> ValidationRows(const fs::path& dir) {
-  std::ifstream in(dir / "validation.csv");
   std::map<uint64_t, std::pair<double, bool>> rows;
-  std::string line;
-  std::getline(in, line);  // header
-  while (std::getline(in, line)) {
-    std::vector<std::string> cells;
-    std::stringstream ss(line);
-    for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
-    EXPECT_EQ(cells.size(), 8u) << line;
+  for (const auto& cells : marla::testing::ReadCsvRows(dir / "validation.csv")) {
+    EXPECT_EQ(cells.size(), 8u);
     if (cells.size() != 8) continue;
     EXPECT_EQ(rows.count(std::stoull(cells[0])), 0u) << "update " << cells[0] << " twice";
     rows[std::stoull(cells[0])] = {std::stod(cells[3]), cells[7] == "1"};
   }
   return rows;
+}
+
+// A resumed run keeps its best.ckpt bar only when it measures the way the checkpoint did.
+TEST(TrainerTest, AResumedRunComparesBestRisksOnlyWhenMeasuredAlike) {
+  Checkpoint checkpoint;
+  checkpoint.set_best_bayes_risk(0.5);
+  checkpoint.mutable_config()->set_seed(3);
+  ExperimentConfig now;
+  now.set_seed(3);
+  EXPECT_EQ(ResumedBestRisk(checkpoint, now), 0.5);  // batch moving average both times
+  now.mutable_runtime()->set_validation_episodes(100);
+  EXPECT_EQ(ResumedBestRisk(checkpoint, now), std::numeric_limits<double>::infinity());  // validation newly on
+  checkpoint.mutable_config()->mutable_runtime()->set_validation_episodes(100);
+  EXPECT_EQ(ResumedBestRisk(checkpoint, now), 0.5);  // the same 100 episodes
+  now.mutable_runtime()->set_validation_greedy(false);
+  EXPECT_EQ(ResumedBestRisk(checkpoint, now), std::numeric_limits<double>::infinity());
+  now.mutable_runtime()->set_validation_greedy(true);
+  now.set_seed(4);  // other episodes
+  EXPECT_EQ(ResumedBestRisk(checkpoint, now), std::numeric_limits<double>::infinity());
+  checkpoint.clear_best_bayes_risk();
+  now.set_seed(3);
+  EXPECT_EQ(ResumedBestRisk(checkpoint, now), std::numeric_limits<double>::infinity());
 }
 
 // With runtime.validation_episodes, best.ckpt is the periodic checkpoint that did best on the
