@@ -64,7 +64,10 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   int inputs = net.observation_size_;
   if (net.equivariant_) {
     const int m = w.num_processes();
-    if (m < 2 || m > net.observation_size_ || (net.observation_size_ - m) % (m + 1) != 0) {
+    net.peer_counts_ = w.peer_sample_counts();
+    net.peer_width_ = net.peer_counts_ ? 2 * m + 1 : m + 1;
+    if (m < 2 || m > net.observation_size_ || (net.observation_size_ - m) % net.peer_width_ != 0 ||
+        (net.peer_counts_ && net.observation_size_ == m)) {
       throw WeightsError("actor weights: num_processes " + std::to_string(m) + " does not fit observation_size " +
                          std::to_string(net.observation_size_));
     }
@@ -73,10 +76,11 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
                          std::to_string(m + 1) + " nor " + std::to_string(2 * m));
     }
     net.num_processes_ = m;
-    net.peers_ = (net.observation_size_ - m) / (m + 1);
-    inputs = EquivariantFirstLayerInputs(net.peers_);
-  } else if (w.has_stop_head() || w.has_num_processes()) {
-    throw WeightsError("actor weights: stop_head and num_processes belong to a PERMUTATION_EQUIVARIANT actor");
+    net.peers_ = (net.observation_size_ - m) / net.peer_width_;
+    inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_);
+  } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts()) {
+    throw WeightsError(
+        "actor weights: stop_head, num_processes and peer_sample_counts belong to a PERMUTATION_EQUIVARIANT actor");
   }
   for (int l = 0; l < w.layer_size(); ++l) {
     Layer out = BuildLayer(w.layer(l), inputs, "actor weights: layer " + std::to_string(l));
@@ -154,7 +158,8 @@ void ActorNetwork::Pool(const RowMatrix& h, int batch, RowMatrix& out) const {
 }
 
 void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& logits) const {
-  const int m = num_processes_, f = EquivariantProcessFeatures(peers_), g = EquivariantGlobalFeatures(peers_);
+  const int m = num_processes_, f = EquivariantProcessFeatures(peers_, peer_counts_),
+            g = EquivariantGlobalFeatures(peers_), pw = peer_width_, per_peer = peer_counts_ ? 3 : 2;
   // A layer's input row for process i is [own_i, context], the context being the same for all
   // processes of a sample: so W [own_i, context] + b = W_own own_i + (W_context context + b),
   // and the second term is computed once per sample, not once per process.
@@ -170,15 +175,16 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& log
     global_(b, 0) = top;
     global_(b, 1) = std::log(std::max(1.0f - top, 1e-7f)) / 10.0f;
     const float log_top = std::log(std::max(top, 1e-12f));
-    for (int j = 0; j < peers_; ++j) global_(b, 2 + j) = o[m + j * (m + 1) + m];
+    for (int j = 0; j < peers_; ++j) global_(b, 2 + j) = o[m + j * pw + m];
     auto rows = own.middleRows(static_cast<Eigen::Index>(b) * m, m);
     for (int i = 0; i < m; ++i) {
       rows(i, 0) = o[i];
       rows(i, 1) = (std::log(std::max(o[i], 1e-12f)) - log_top) / 10.0f;
       for (int j = 0; j < peers_; ++j) {
-        const float msg = o[m + j * (m + 1) + i], stopped = o[m + j * (m + 1) + m];
-        rows(i, 2 + 2 * j) = msg * (1.0f - stopped);
-        rows(i, 3 + 2 * j) = msg * stopped;
+        const float msg = o[m + j * pw + i], stopped = o[m + j * pw + m];
+        rows(i, 2 + per_peer * j) = msg * (1.0f - stopped);
+        rows(i, 3 + per_peer * j) = msg * stopped;
+        if (peer_counts_) rows(i, 4 + per_peer * j) = o[m + j * pw + m + 1 + i];
       }
     }
     context.row(b).head(f) = rows.colwise().sum() / static_cast<float>(m);

@@ -6,7 +6,8 @@
 // with p the agent's posterior, p* = max_i p_i, and for each peer j the message one-hot msg_j
 // and stop flag s_j (the observation layout of EnvSpec):
 //   per process i (kProcessFeatures): p_i, (ln max(p_i, 1e-12) − ln max(p*, 1e-12)) / 10, and
-//     per peer msg_j[i] (1 − s_j) (j samples i) and msg_j[i] s_j (j declared i);
+//     per peer msg_j[i] (1 − s_j) (j samples i) and msg_j[i] s_j (j declared i), and with
+//     peer_sample_counts j's count feature for i as the observation holds it;
 //   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, and per peer s_j.
 // Layer 0 sees [f_i, mean_k f_k, g]; every later layer and the per-process head see
 // [h_i, mean_k h_k, max_k h_k]; the stop head sees [mean_k h_k, max_k h_k, g]. The learner's
@@ -37,11 +38,11 @@ inline constexpr int kMaxLayerWidth = 8192;
 inline constexpr int kMaxLayers = 16;
 
 // Input widths of the permutation-equivariant actor for `peers` = K − 1 message senders
-// (0 without messages).
-inline int EquivariantProcessFeatures(int peers) { return 2 + 2 * peers; }
+// (0 without messages), with or without the peers' sample counts in the observation.
+inline int EquivariantProcessFeatures(int peers, bool counts) { return 2 + (counts ? 3 : 2) * peers; }
 inline int EquivariantGlobalFeatures(int peers) { return 2 + peers; }
-inline int EquivariantFirstLayerInputs(int peers) {
-  return 2 * EquivariantProcessFeatures(peers) + EquivariantGlobalFeatures(peers);
+inline int EquivariantFirstLayerInputs(int peers, bool counts) {
+  return 2 * EquivariantProcessFeatures(peers, counts) + EquivariantGlobalFeatures(peers);
 }
 
 class ActorNetwork {
@@ -76,7 +77,8 @@ class ActorNetwork {
   std::vector<Layer> layers_;
   // PERMUTATION_EQUIVARIANT only.
   bool equivariant_ = false;
-  int num_processes_ = 0, peers_ = 0;
+  int num_processes_ = 0, peers_ = 0, peer_width_ = 0;  // peer_width_: observation slots per peer
+  bool peer_counts_ = false;
   Layer stop_head_;
   mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
 };

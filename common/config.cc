@@ -104,6 +104,10 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   if (spec.messages == MESSAGES_UNSPECIFIED) {
     Fail(source, "messages", "MESSAGES_UNSPECIFIED", "choose NONE or LAST_ACTION");
   }
+  if (env.peer_sample_counts() && spec.messages != LAST_ACTION) {
+    Fail(source, "peer_sample_counts", "true", "counts what peers' messages said: needs messages: LAST_ACTION");
+  }
+  spec.peer_sample_counts = env.peer_sample_counts();
   spec.declaration = env.declaration();
   if (spec.declaration == DECLARATION_UNSPECIFIED) {
     Fail(source, "declaration", "DECLARATION_UNSPECIFIED",

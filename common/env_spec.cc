@@ -14,8 +14,12 @@ int EnvSpec::message_width_per_peer() const {
   return messages == LAST_ACTION ? num_processes + 1 : 0;
 }
 
+int EnvSpec::observation_width_per_peer() const {
+  return message_width_per_peer() + (messages == LAST_ACTION && peer_sample_counts ? num_processes : 0);
+}
+
 int EnvSpec::observation_size() const {
-  return num_processes + (num_agents - 1) * message_width_per_peer();
+  return num_processes + (num_agents - 1) * observation_width_per_peer();
 }
 
 int EnvSpec::message_symbols() const {
@@ -48,7 +52,8 @@ std::string EnvSpec::Describe() const {
       << " sigma=" << noise_std << " c=" << sampling_cost << " J=[";
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
-      << " declaration=" << DeclarationRule_Name(declaration) << " access=";
+      << (peer_sample_counts ? "+counts" : "") << " declaration=" << DeclarationRule_Name(declaration)
+      << " access=";
   for (size_t k = 0; k < access.size(); ++k) {
     out << (k ? "|" : "");
     if (static_cast<int>(access[k].size()) == num_processes) {

@@ -33,6 +33,7 @@ struct EnvSpec {
   DeclarationRule declaration = ARGMAX_POSTERIOR;
   std::vector<std::vector<int>> access;  // per agent, sorted, distinct process ids
   std::vector<double> prior;             // M values, sum 1
+  bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
 
   // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
   std::vector<uint8_t> access_mask;
@@ -45,7 +46,10 @@ struct EnvSpec {
   // Slots of one peer in a received-message vector: one-hot of the process it sampled or
   // declared, plus a "has stopped" flag. Zero under NONE.
   int message_width_per_peer() const;
-  // Observation of one agent: normalised posterior (M) + messages from its K-1 peers.
+  // Observation slots of one peer: its message, then (peer_sample_counts) M counts
+  // ln(1 + n_i) / ln(1 + horizon) of its samples of each process so far.
+  int observation_width_per_peer() const;
+  // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers.
   int observation_size() const;
   // Centralised critic input: every agent's observation, zeros for stopped agents.
   int global_state_size() const { return num_agents * observation_size(); }

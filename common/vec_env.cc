@@ -55,6 +55,12 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
   weight_sum_.assign(s, 1.0);
   loglik_.assign(s * m_, 0.0);
   weight_.assign(s * m_, 0.0);
+  if (spec.peer_sample_counts) {
+    sample_count_.assign(s * m_, 0);  // an agent samples at most `horizon` times
+    for (int n = 0; n <= spec.horizon; ++n) {
+      count_feature_.push_back(static_cast<float>(std::log1p(n) / std::log1p(spec.horizon)));
+    }
+  }
   noise_rng_.assign(s, Rng());
   finished_.assign(e, Finished{});
   fin_samples_.assign(s, 0);
@@ -105,6 +111,7 @@ void VecEnv::StartEpisode(int e) {
     declaration_[s] = kRuleDeclaration;
     message_[s] = kNoMessage;
     confidence_[s] = 0.0;
+    if (spec_.peer_sample_counts) std::fill_n(sample_count_.begin() + static_cast<size_t>(s) * m_, m_, 0);
     noise_rng_[s].Seed(DeriveSeed(seed_, static_cast<uint64_t>(n), static_cast<uint64_t>(k)));
     std::copy(log_prior_.begin(), log_prior_.end(), loglik_.begin() + static_cast<size_t>(s) * m_);
     Rebase(s);
@@ -141,6 +148,7 @@ void VecEnv::Sample(int s, int process) {
   weight_sum_[s] = sum;
   if (top > kRebaseHigh || top < kRebaseLow) Rebase(s);
   ++samples_[s];
+  if (spec_.peer_sample_counts) ++sample_count_[base + process];
   last_sampled_[s] = process;
   last_obs_[s] = o;
   message_[s] = process;
@@ -294,6 +302,10 @@ void VecEnv::WriteObservation(int s, float* out) const {
       msg[m_] = 1.0f;
     }
     msg += width;
+    if (!spec_.peer_sample_counts) continue;
+    const int* counts = &sample_count_[static_cast<size_t>(e * k_ + j) * m_];
+    for (int i = 0; i < m_; ++i) msg[i] = count_feature_[counts[i]];
+    msg += m_;
   }
 }
 

@@ -96,7 +96,9 @@ class VecEnv {
   int32_t message_symbol(int s) const { return message_[s]; }
 
   // Writes E*K observations of observation_size() floats: the normalised posterior, then for
-  // each peer j != k in order, one-hot of what it sampled or declared plus a "stopped" flag.
+  // each peer j != k in order, one-hot of what it sampled or declared plus a "stopped" flag,
+  // then (peer_sample_counts) ln(1 + n_ji) / ln(1 + horizon) for j's n_ji samples of each
+  // process i, counted up to the step its message is from.
   void WriteObservations(std::span<float> out) const;
   void WriteObservation(int s, float* out) const;
   // Writes E global states of global_state_size() floats: each agent's observation, zeros for
@@ -155,6 +157,8 @@ class VecEnv {
   // Per agent slot.
   std::vector<uint8_t> active_;
   std::vector<int> samples_, last_sampled_;
+  std::vector<int> sample_count_;  // [s * M + i]: samples of process i (peer_sample_counts only)
+  std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon
   std::vector<int32_t> declaration_, message_;
   std::vector<double> last_obs_, confidence_, ref_, weight_sum_;
   std::vector<double> loglik_, weight_;  // [s * M + i]

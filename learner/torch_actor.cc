@@ -41,12 +41,14 @@ torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double ga
 
 TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
     : equivariant_(ppo.actor() == PERMUTATION_EQUIVARIANT),
+      peer_counts_(spec.messages == LAST_ACTION && spec.peer_sample_counts),
       num_processes_(spec.num_processes),
       peers_(spec.messages == LAST_ACTION ? spec.num_agents - 1 : 0),
+      peer_width_(spec.observation_width_per_peer()),
       observation_size_(spec.observation_size()),
       num_actions_(spec.num_actions()) {
   const bool orthogonal = ppo.orthogonal_init();
-  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_) : observation_size_;
+  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_) : observation_size_;
   auto add = [&](int outputs, double gain) {
     const std::string name = equivariant_ ? "layer" + std::to_string(layers_.size())
                                           : std::to_string(2 * layers_.size());
@@ -86,11 +88,12 @@ torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
   std::vector<torch::Tensor> features = {p, (p.clamp_min(1e-12).log() - top.clamp_min(1e-12).log()) / 10.0};
   std::vector<torch::Tensor> global = {top, (1.0 - top).clamp_min(1e-7).log() / 10.0};
   for (int j = 0; j < peers_; ++j) {
-    const int64_t base = m + static_cast<int64_t>(j) * (m + 1);
+    const int64_t base = m + static_cast<int64_t>(j) * peer_width_;
     const auto msg = obs.slice(1, base, base + m);
     const auto stopped = obs.slice(1, base + m, base + m + 1);
     features.push_back(msg * (1.0 - stopped));
     features.push_back(msg * stopped);
+    if (peer_counts_) features.push_back(obs.slice(1, base + m + 1, base + 2 * m + 1));
     global.push_back(stopped);
   }
   const auto f = torch::stack(features, 2);  // [B, M, F]
@@ -126,6 +129,7 @@ ActorWeights TorchActorImpl::Export() const {
   if (equivariant_) {
     w.set_kind(PERMUTATION_EQUIVARIANT);
     w.set_num_processes(num_processes_);
+    if (peer_counts_) w.set_peer_sample_counts(true);
     if (stop_head_) *w.mutable_stop_head() = ExportLinear(stop_head_, DenseLayer::LINEAR);
   }
   return w;

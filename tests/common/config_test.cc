@@ -116,7 +116,8 @@ INSTANTIATE_TEST_SUITE_P(
                       BadConfig{"messages: MESSAGES_UNSPECIFIED", "messages", "MESSAGES_UNSPECIFIED"},
                       BadConfig{"num_processes: 3 prior: [0.5, 0.5]", "prior", "2 values"},
                       BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
-                      BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"}),
+                      BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"},
+                      BadConfig{"messages: NONE peer_sample_counts: true", "peer_sample_counts", "true"}),
     [](const ::testing::TestParamInfo<BadConfig>& param_info) {
       std::string name = std::to_string(param_info.index) + "_" + param_info.param.field;
       for (char& c : name) {

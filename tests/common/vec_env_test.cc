@@ -108,6 +108,45 @@ TEST(VecEnvTest, LastActionMessagesArriveOneStepLater) {
   EXPECT_NEAR(std::accumulate(global.begin(), global.begin() + 4, 0.0f), 1.0f, 1e-6);
 }
 
+// Counts are what the received messages add up to: they lag the peer's samples by the same
+// one step as its message, stay put after it stopped, and restart with the next episode.
+TEST(VecEnvTest, PeerSampleCountsAreTheRunningTallyOfThePeersMessages) {
+  const EnvSpec spec =
+      SpecFromText("num_processes: 3 num_agents: 3 horizon: 7 peer_sample_counts: true sampling_cost: 0.5");
+  ASSERT_EQ(spec.observation_width_per_peer(), 4 + 3);
+  ASSERT_EQ(spec.observation_size(), 3 + 2 * 7);
+  VecEnv env(spec, 1, 8);
+  const int o = spec.observation_size();
+  std::vector<float> obs(3 * o);
+  auto count = [&](int agent, int peer_slot, int process) { return obs[agent * o + 3 + peer_slot * 7 + 4 + process]; };
+  auto feature = [](int n) { return static_cast<float>(std::log1p(n) / std::log1p(7.0)); };
+  env.WriteObservations(obs);
+  for (int a = 0; a < 3; ++a) {
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(count(a, 0, i), 0.0f);
+  }
+  // Agent 1 samples 2, 2, 0; agent 2 samples 1 then stops; agent 0 samples 0 throughout.
+  const std::vector<std::vector<int32_t>> steps = {{0, 2, 1}, {0, 2, 3}, {0, 0, 0}};
+  for (const auto& actions : steps) env.Step(actions);
+  env.WriteObservations(obs);
+  // Agent 0 sees peers 1, 2 in slots 0, 1; agent 2 sees peers 0, 1.
+  EXPECT_FLOAT_EQ(count(0, 0, 0), feature(1));
+  EXPECT_FLOAT_EQ(count(0, 0, 1), feature(0));
+  EXPECT_FLOAT_EQ(count(0, 0, 2), feature(2));
+  EXPECT_FLOAT_EQ(count(0, 1, 1), feature(1));
+  EXPECT_FLOAT_EQ(count(0, 1, 0), feature(0));
+  EXPECT_FLOAT_EQ(count(1, 0, 0), feature(3));  // agent 1's slot 0 is agent 0
+  // Counts are not the whole message: the one-hot of the last action is still there.
+  EXPECT_EQ(obs[3 + 0], 1.0f);  // agent 0 received "agent 1 sampled 0"
+  // The next episode starts from zero counts.
+  while (env.finished_count() == 0) env.Step(std::vector<int32_t>{3, 3, 3});
+  env.WriteObservations(obs);
+  for (int a = 0; a < 3; ++a) {
+    for (int p = 0; p < 2; ++p) {
+      for (int i = 0; i < 3; ++i) EXPECT_EQ(count(a, p, i), 0.0f) << a << " " << p << " " << i;
+    }
+  }
+}
+
 TEST(VecEnvTest, NoMessagesMeansPosteriorOnly) {
   const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 2 messages: NONE");
   EXPECT_EQ(spec.observation_size(), 4);

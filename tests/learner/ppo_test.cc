@@ -101,7 +101,8 @@ TEST(LrScheduleTest, IsPiecewiseConstant) {
 TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
   for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
   for (const char* env : {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED",
-                          "num_processes: 5 messages: NONE"}) {
+                          "num_processes: 5 messages: NONE", "num_processes: 7 num_agents: 3 peer_sample_counts: true",
+                          "num_processes: 6 declaration: LEARNED peer_sample_counts: true"}) {
     SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
     const EnvSpec spec = SpecFromText(env);
     PpoConfig config;
@@ -171,10 +172,11 @@ TEST(ActorTest, UntrainedActorStopsLikeOneActionByDefault) {
   }
 }
 
-// Relabelling the processes (posterior and message slots alike) relabels the sampling and
-// declaration logits the same way and leaves the stop logit alone.
+// Relabelling the processes (posterior, message and count slots alike) relabels the sampling
+// and declaration logits the same way and leaves the stop logit alone.
 TEST(ActorTest, TheEquivariantActorCommutesWithRelabellingTheProcesses) {
-  for (const char* env : {"num_processes: 6", "num_processes: 6 num_agents: 3 declaration: LEARNED"}) {
+  for (const char* env : {"num_processes: 6", "num_processes: 6 num_agents: 3 declaration: LEARNED",
+                          "num_processes: 6 num_agents: 3 peer_sample_counts: true"}) {
     SCOPED_TRACE(env);
     const EnvSpec spec = SpecFromText(env);
     PpoConfig config;
@@ -184,7 +186,8 @@ TEST(ActorTest, TheEquivariantActorCommutesWithRelabellingTheProcesses) {
     const ActorNetwork net = ActorNetwork::FromProto(learner.ExportActor());
     ASSERT_TRUE(net.equivariant());
     const int m = spec.num_processes, o = spec.observation_size(), a = spec.num_actions();
-    const int peers = (o - m) / (m + 1);
+    const int w = spec.observation_width_per_peer(), peers = (o - m) / w;
+    const bool counts = spec.peer_sample_counts;
     std::mt19937 rng(4);
     std::uniform_real_distribution<float> unit(0.0f, 1.0f);
     std::vector<int> perm(m);
@@ -195,15 +198,21 @@ TEST(ActorTest, TheEquivariantActorCommutesWithRelabellingTheProcesses) {
       for (int i = 0; i < m; ++i) sum += obs[i] = unit(rng) * unit(rng);
       for (int i = 0; i < m; ++i) obs[i] /= sum;
       for (int j = 0; j < peers; ++j) {
-        obs[m + j * (m + 1) + static_cast<int>(unit(rng) * m) % m] = 1.0f;
-        obs[m + j * (m + 1) + m] = unit(rng) < 0.3f ? 1.0f : 0.0f;
+        obs[m + j * w + static_cast<int>(unit(rng) * m) % m] = 1.0f;
+        obs[m + j * w + m] = unit(rng) < 0.3f ? 1.0f : 0.0f;
+        if (counts) {
+          for (int i = 0; i < m; ++i) obs[m + j * w + m + 1 + i] = unit(rng);
+        }
       }
       std::shuffle(perm.begin(), perm.end(), rng);  // process i moves to slot perm[i]
       for (int i = 0; i < m; ++i) {
         moved[perm[i]] = obs[i];
-        for (int j = 0; j < peers; ++j) moved[m + j * (m + 1) + perm[i]] = obs[m + j * (m + 1) + i];
+        for (int j = 0; j < peers; ++j) {
+          moved[m + j * w + perm[i]] = obs[m + j * w + i];
+          if (counts) moved[m + j * w + m + 1 + perm[i]] = obs[m + j * w + m + 1 + i];
+        }
       }
-      for (int j = 0; j < peers; ++j) moved[m + j * (m + 1) + m] = obs[m + j * (m + 1) + m];
+      for (int j = 0; j < peers; ++j) moved[m + j * w + m] = obs[m + j * w + m];
       ActorNetwork::RowMatrix before, after;
       net.Logits(obs.data(), 1, before);
       net.Logits(moved.data(), 1, after);
@@ -216,7 +225,14 @@ TEST(ActorTest, TheEquivariantActorCommutesWithRelabellingTheProcesses) {
       if (a == m + 1) {
         EXPECT_NEAR(after(0, m), before(0, m), 1e-5);
       }
-      // And the logits do depend on the input: a different posterior moves them.
+      // And the logits do depend on the input: a different count or posterior moves them.
+      if (counts) {
+        std::vector<float> recounted = obs;
+        recounted[m + m + 1] += 0.5f;  // peer 0 sampled process 0 more often
+        ActorNetwork::RowMatrix other;
+        net.Logits(recounted.data(), 1, other);
+        EXPECT_GT(std::abs(other(0, 0) - before(0, 0)), 1e-6);
+      }
       std::swap(obs[0], obs[1]);
       if (std::abs(obs[0] - obs[1]) > 0.05f) {
         ActorNetwork::RowMatrix swapped;
@@ -257,6 +273,9 @@ TEST(ActorTest, BadEquivariantWeightsAreRefused) {
   EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
   bad = good;
   bad.set_kind(static_cast<ActorKind>(7));
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.set_peer_sample_counts(true);  // 4 + 5 observation slots cannot hold a peer's 9
   EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
 }
 
