@@ -75,3 +75,8 @@ set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 300 LABELS slurm SKIP_RETUR
 add_test(NAME deploy_manifests COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/check_manifests.py
                                        ${PROJECT_SOURCE_DIR})
 set_tests_properties(deploy_manifests PROPERTIES TIMEOUT 60 LABELS unit)
+
+# Training several seeds and selecting on held-out episodes (deploy/experiments/best_of_seeds.py).
+add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/best_of_seeds_test.py
+                                           ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+set_tests_properties(deploy_best_of_seeds PROPERTIES TIMEOUT 300 LABELS integration)
