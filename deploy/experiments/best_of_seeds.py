@@ -64,13 +64,13 @@ def seeded_config(text, seed):
     return "\n".join(kept) + f"\nseed: {seed}\n"
 
 
-def run(cmd, log=None):
+def run(cmd, log):
+    """Runs cmd with its output in the file `log`; a failure stops the script, naming both."""
     print("+ " + " ".join(cmd), flush=True)
-    with open(log, "w") if log else open(os.devnull, "w") as sink:
-        done = subprocess.run(cmd, stdout=sink if log else None, stderr=subprocess.STDOUT if log else None)
+    with open(log, "w") as sink:
+        done = subprocess.run(cmd, stdout=sink, stderr=subprocess.STDOUT)
     if done.returncode != 0:
-        where = f" (log: {log})" if log else ""
-        raise SystemExit(f"best_of_seeds: command failed with exit status {done.returncode}{where}: {' '.join(cmd)}")
+        raise SystemExit(f"best_of_seeds: exit status {done.returncode} (log: {log}): {' '.join(cmd)}")
 
 
 def train(args, seed):

@@ -311,12 +311,13 @@ def report(out):
             for c in costs:
                 th = best_classical[("threshold", c)]["bayes_risk"]
                 po = best_classical[("pooled", c)]["bayes_risk"]
-                best_cl = min(best_classical[(k, c)]["bayes_risk"] for k in kinds if k != "pooled")
+                best_kind = min((k for k in kinds if k != "pooled"), key=lambda k: best_classical[(k, c)]["bayes_risk"])
+                best_row_c = best_classical[(best_kind, c)]
+                best_cl = best_row_c["bayes_risk"]
                 ma = risk[("marla-last-action", c)]
                 gap = (th - ma) / (th - po) if th > po else float("nan")
                 # "Beats" only beyond the evaluation noise: the two unpaired 95% half-widths combined
                 # (the episodes are shared, so this is conservative; `marla eval --paired-with` is tighter).
-                best_row_c = min((best_classical[(k, c)] for k in kinds if k != "pooled"), key=lambda r: r["bayes_risk"])
                 ma_ci = max(x["eval"]["bayes_risk_ci95"] for x in by[("marla-last-action", c)])
                 noise = (ma_ci ** 2 + best_row_c["bayes_risk_ci95"] ** 2) ** 0.5
                 if ma < best_cl - noise:
@@ -331,9 +332,8 @@ def report(out):
                   f"team ({th:.4f}) to pooled" + verdict)
                 summary.append((res["suite"], sc, f"gap closed at c = {c:g}", f"{100 * gap:.0f}%"))
                 if ma > best_cl + noise:
-                    best_kind = min((k for k in kinds if k != "pooled"), key=lambda k: best_classical[(k, c)]["bayes_risk"])
                     w("  - Why: " + gap_reason(out, by[("marla-last-action", c)], by.get(("marla-none", c), []),
-                                               best_classical[(best_kind, c)], best_kind, c))
+                                               best_row_c, best_kind, c))
         w("")
 
         # Training curves (the middle cost) and time to 95% of the final quality.
