@@ -288,6 +288,9 @@ int RunExperiment(const ExperimentOptions& o) {
   json results = json::array();
   int done = 0, skipped = 0, trained = 0;
   double training_seconds = 0;
+  // The ETA counts only cells still to train: finished ones anywhere in the order are skipped.
+  const auto to_train = static_cast<int>(std::count_if(
+      cells.begin(), cells.end(), [](const CellKey& cell) { return !fs::exists(cell.dir / "result.json"); }));
   for (const CellKey& cell : cells) {
     const fs::path result_file = cell.dir / "result.json";
     try {
@@ -378,6 +381,8 @@ int RunExperiment(const ExperimentOptions& o) {
     result["run_dir"] = fs::relative(run_dir, out).string();
     result["eval"] = EvalSummaryToJson(Evaluate(spec, *policy, eval));
     result["eval"]["scenario"] = spec.Describe();
+    // Named relative to the suite's directory, so results stay true when it is moved or copied.
+    result["eval"]["policy"] = "checkpoint:" + result["run_dir"].get<std::string>();
     WriteFileAtomically(result_file.string(), result.dump(1) + "\n");
     results.push_back(result);
     ++done;
@@ -387,7 +392,7 @@ int RunExperiment(const ExperimentOptions& o) {
                  result["eval"]["bayes_risk_ci95"].get<double>(),
                  static_cast<unsigned long long>(final_checkpoint.agent_steps()), FormatDuration(seconds).c_str(),
                  FormatDuration(std::chrono::duration<double>(Clock::now() - started).count()).c_str(),
-                 FormatDuration(per_cell * static_cast<double>(cells.size() - static_cast<size_t>(done))).c_str());
+                 FormatDuration(per_cell * std::max(0, to_train - trained)).c_str());
   }
 
   json all;

@@ -145,6 +145,10 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
     const double risk = cell["eval"].value("bayes_risk", -1.0);
     EXPECT_TRUE(risk > 0 && risk < 10) << cell.dump();
     EXPECT_FALSE(cell.value("warm_start", "").empty()) << "every smoke variant warm-starts: " << cell.dump();
+    // The checkpoint is named relative to the suite's directory, so a copied suite stays true.
+    const std::string run_dir = cell.value("run_dir", "");
+    EXPECT_EQ(cell["eval"].value("policy", ""), "checkpoint:" + run_dir) << cell.dump();
+    EXPECT_TRUE(fs::is_directory(out / run_dir)) << cell.dump();
     if (cell.value("variant", "") == "single-agent") {
       EXPECT_EQ(cell["eval"]["agents"].size(), 1u);
     }
