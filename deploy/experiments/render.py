@@ -13,6 +13,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+plt.rcParams["svg.hashsalt"] = "marla"  # the same episode gives the same SVG bytes
+
 
 def main(out):
     with open(os.path.join(out, "episode.json")) as f:
@@ -57,7 +59,8 @@ def main(out):
     fig.suptitle(f"{meta['policy']}, seed {meta['seed']} episode {meta['episode']}: anomaly in process {anomaly}, "
                  f"Bayes risk {meta.get('bayes_risk', float('nan')):.3f}\n{meta['scenario']}", fontsize=9)
     for ext in ("png", "svg"):
-        fig.savefig(os.path.join(out, f"episode.{ext}"), dpi=110, bbox_inches="tight")
+        fig.savefig(os.path.join(out, f"episode.{ext}"), dpi=110, bbox_inches="tight",
+                    metadata={"Date": None} if ext == "svg" else None)
     print(f"render.py: wrote {os.path.join(out, 'episode.png')} and .svg")
     return 0
 

@@ -21,6 +21,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+# The same results give the same SVG bytes (no date, fixed element ids), so regenerating the
+# report changes only the figures whose data changed.
+plt.rcParams["svg.hashsalt"] = "marla"
+
 # Two-sided 95% Student t quantiles by degrees of freedom (seeds - 1).
 T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 
@@ -107,7 +111,7 @@ def save(fig, out, name):
     paths = []
     for ext in ("png", "svg"):
         p = os.path.join(out, "figures", f"{name}.{ext}")
-        fig.savefig(p, dpi=110, bbox_inches="tight")
+        fig.savefig(p, dpi=110, bbox_inches="tight", metadata={"Date": None} if ext == "svg" else None)
         paths.append(p)
     plt.close(fig)
     return paths
@@ -316,6 +320,9 @@ def report(out):
                 best_cl = best_row_c["bayes_risk"]
                 ma = risk[("marla-last-action", c)]
                 gap = (th - ma) / (th - po) if th > po else float("nan")
+                # The same fraction measured from the best decentralized classical policy, the
+                # harder reference: 0% is level with it, 100% is the pooled bound.
+                gap_best = (best_cl - ma) / (best_cl - po) if best_cl > po else float("nan")
                 # "Beats" only beyond the evaluation noise: the two unpaired 95% half-widths combined
                 # (the episodes are shared, so this is conservative; `marla eval --paired-with` is tighter).
                 ma_ci = max(x["eval"]["bayes_risk_ci95"] for x in by[("marla-last-action", c)])
@@ -329,8 +336,10 @@ def report(out):
                     verdict = f", {ma - best_cl:+.4f} from the best decentralized classical policy."
                 w(f"- c = {c:g}: MARLA with messages {ma:.4f}; best decentralized classical {best_cl:.4f}; "
                   f"pooled bound {po:.4f}. MARLA closes {100 * gap:.0f}% of the gap from the no-message threshold "
-                  f"team ({th:.4f}) to pooled" + verdict)
-                summary.append((res["suite"], sc, f"gap closed at c = {c:g}", f"{100 * gap:.0f}%"))
+                  f"team ({th:.4f}) to pooled and {100 * gap_best:.0f}% of the gap from the best decentralized "
+                  f"classical policy ({best_kind}:{best_row_c['p']:g}) to pooled" + verdict)
+                summary.append((res["suite"], sc, f"gap closed at c = {c:g}: from threshold / from {best_kind}",
+                                f"{100 * gap:.0f}% / {100 * gap_best:.0f}%"))
                 if ma > best_cl + noise:
                     w("  - Why: " + gap_reason(out, by[("marla-last-action", c)], by.get(("marla-none", c), []),
                                                best_row_c, best_kind, c))
