@@ -378,11 +378,12 @@ int RunExperiment(const ExperimentOptions& o) {
     result["agent_steps"] = final_checkpoint.agent_steps();
     result["updates"] = final_checkpoint.updates();
     result["train_wall_seconds"] = final_checkpoint.wall_seconds();
-    result["run_dir"] = fs::relative(run_dir, out).string();
+    const std::string run_dir_in_suite = fs::relative(run_dir, out).string();
+    result["run_dir"] = run_dir_in_suite;
     result["eval"] = EvalSummaryToJson(Evaluate(spec, *policy, eval));
     result["eval"]["scenario"] = spec.Describe();
     // Named relative to the suite's directory, so results stay true when it is moved or copied.
-    result["eval"]["policy"] = "checkpoint:" + result["run_dir"].get<std::string>();
+    result["eval"]["policy"] = "checkpoint:" + run_dir_in_suite;
     WriteFileAtomically(result_file.string(), result.dump(1) + "\n");
     results.push_back(result);
     ++done;
