@@ -2,7 +2,10 @@
 // (marla-learner in --ingest-only mode: everything but training), fed over loopback TCP by
 // synthetic senders that replay a real M = 10 batch. This says how many worker hosts one
 // learner can serve; with CURVE off and on (every byte encrypted and authenticated), so the cost
-// of CURVE is a ratio measured in one run. Usage: ingest_bench [seconds per run, default 5]
+// of CURVE is a ratio measured in one run, and with the behaviour log-probability check on and
+// off (the learner recomputes every batch's log-probabilities with the granted actor), so the
+// cost of that check is one too. Senders answer grants, as workers do.
+// Usage: ingest_bench [seconds per run, default 5]
 #include <unistd.h>
 
 #include <atomic>
@@ -22,6 +25,7 @@
 #include "common/curve.h"
 #include "common/wire.h"
 #include "learner/learner_server.h"
+#include "learner/ppo_learner.h"
 #include "rollout_worker/collector.h"
 
 namespace {
@@ -39,16 +43,14 @@ std::string Varint(uint64_t v) {
   return out;
 }
 
-// A real batch (uniform-random actor on the default scenario), serialised without its
-// sequence number: senders append "sequence = n" (protobuf: the last value of a field wins),
-// so each message is a memcpy and the senders cost little of the shared CPU.
-std::string BatchWithoutSequence(const EnvSpec& spec, int64_t steps, int64_t* steps_out) {
-  ActorWeights weights;
-  weights.set_observation_size(spec.observation_size());
-  weights.set_num_actions(spec.num_actions());
-  std::vector<float> w(static_cast<size_t>(spec.observation_size()) * spec.num_actions(), 0.0f), b(spec.num_actions(), 0.0f);
-  *weights.add_layer() = MakeDenseLayer(spec.observation_size(), spec.num_actions(), w.data(), b.data(), DenseLayer::LINEAR);
-  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights));
+// A real batch, played by the learner's own untrained actor (the default actor; the same seed
+// gives the learner the same weights, so the batch passes the log-probability check), serialised
+// without its sequence number: senders append "sequence = n" (protobuf: the last value of a
+// field wins), so each message is a memcpy and the senders cost little of the shared CPU.
+std::string BatchWithoutSequence(const ExperimentConfig& config, const EnvSpec& spec, int64_t steps,
+                                 int64_t* steps_out) {
+  PpoLearner learner(spec, ValidatedPpoConfig(config.ppo()), config.seed());
+  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
   RolloutCollector collector(spec, 64, 1);
   TrajectoryData data = ToWire(collector.Collect(actor, steps), 0);
   data.clear_sequence();
@@ -108,6 +110,18 @@ void Sender(const std::string& endpoint, const std::string& body, std::atomic<bo
   header.set_session(answer.assignment().session());
   const std::string prefix = header.SerializeAsString();
   for (uint64_t sequence = 1; !stop.load(); ++sequence) {
+    // One batch per grant, as a worker: wait (bounded, so `stop` is seen) for the next one.
+    bool granted = false;
+    while (!granted && !stop.load()) {
+      zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+      zmq::poll(&item, 1, std::chrono::milliseconds(100));
+      zmq::message_t message;
+      LearnerEnvelope envelope;
+      while (socket.recv(message, zmq::recv_flags::dontwait)) {
+        granted |= envelope.ParseFromArray(message.data(), static_cast<int>(message.size())) && envelope.has_grant();
+      }
+    }
+    if (!granted) break;
     const std::string suffix = std::string(1, '\x08') + Varint(sequence);  // field 1, varint
     const std::string length = Varint(body.size() + suffix.size());
     zmq::message_t message(prefix.size() + 1 + length.size() + body.size() + suffix.size());
@@ -129,13 +143,17 @@ int main(int argc, char** argv) {
   ExperimentConfig config = ParseExperimentConfig("name: \"ingest-bench\" env { }", "<bench>");
   const EnvSpec spec = MakeEnvSpec(config.env());
   int64_t steps = 0;
-  const std::string body = BatchWithoutSequence(spec, 4000, &steps);
-  std::printf("ingest_bench: M = %d, K = %d, %lld agent-steps per batch, %.1f bytes per agent-step, %u cores\n",
-              spec.num_processes, spec.num_agents, static_cast<long long>(steps),
+  const std::string body = BatchWithoutSequence(config, spec, 4000, &steps);
+  std::printf("ingest_bench: M = %d, K = %d, %s actor, %lld agent-steps per batch, %.1f bytes per agent-step, %u cores\n",
+              spec.num_processes, spec.num_agents, ActorKind_Name(ValidatedPpoConfig(config.ppo()).actor()).c_str(), static_cast<long long>(steps),
               static_cast<double>(body.size()) / steps, std::thread::hardware_concurrency());
   const Keys keys = MakeKeys();
-  double plain_rate[3] = {0, 0, 0};
-  for (bool curve : {false, true}) {
+  double plain_rate[3] = {0, 0, 0}, unchecked_rate[3] = {0, 0, 0};
+  struct Setting {
+    bool curve, verify;
+  };
+  for (const Setting setting : {Setting{false, false}, Setting{false, true}, Setting{true, true}}) {
+    const bool curve = setting.curve;
     for (int senders : {1, 2}) {
       const auto run_dir = std::filesystem::temp_directory_path() / ("marla-ingest-bench-" + std::to_string(getpid()));
       std::filesystem::remove_all(run_dir);
@@ -145,6 +163,7 @@ int main(int argc, char** argv) {
       options.bind = "tcp://127.0.0.1:0";
       options.run_dir = run_dir.string();
       options.ingest_only = true;
+      options.verify_behaviour = setting.verify;
       options.stop = &stop_learner;
       if (curve) {
         options.curve_secret = keys.server_secret;
@@ -170,16 +189,20 @@ int main(int argc, char** argv) {
       stop_learner = true;
       learner.join();
       const double rate = (b - a) / dt;
-      if (!curve) plain_rate[senders] = rate;
+      if (!curve && !setting.verify) unchecked_rate[senders] = rate;
+      if (!curve && setting.verify) plain_rate[senders] = rate;
       // CPU of the whole process (senders, learner and both ends' ZeroMQ I/O threads) per
       // batch: what a message costs to send, encrypt, decrypt, check and decode.
       const double messages = static_cast<double>(b - a) / static_cast<double>(steps);
-      std::printf("CURVE %s, senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s), %.0f us CPU per "
-                  "message (both ends; %.2f cores busy)%s\n",
-                  curve ? "on " : "off", senders, rate / 1e6, rate * static_cast<double>(body.size()) / steps / 1e6,
+      std::printf("CURVE %s, log-prob check %s, senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s), "
+                  "%.0f us CPU per message (both ends; %.2f cores busy)%s%s\n",
+                  curve ? "on " : "off", setting.verify ? "on " : "off", senders, rate / 1e6, rate * static_cast<double>(body.size()) / steps / 1e6,
                   messages > 0 ? 1e6 * cpu / messages : 0.0, cpu / dt,
                   curve && plain_rate[senders] > 0
                       ? (", " + std::to_string(rate / plain_rate[senders]).substr(0, 4) + " of plaintext").c_str()
+                      : "",
+                  !curve && setting.verify && unchecked_rate[senders] > 0
+                      ? (", " + std::to_string(rate / unchecked_rate[senders]).substr(0, 4) + " of unchecked").c_str()
                       : "");
       std::filesystem::remove_all(run_dir);
     }

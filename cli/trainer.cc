@@ -87,7 +87,14 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     }
     auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
     const TrajectoryBatch batch = collector.Collect(actor, ppo.batch_steps());
-    const UpdateStats stats = learner.Update(batch, report.agent_steps);
+    UpdateStats stats;
+    try {
+      stats = learner.Update(batch, report.agent_steps);
+    } catch (const UpdateError& e) {  // the learner is as it was: drop the batch, go on
+      ++report.dropped_updates;
+      std::fprintf(stderr, "%s: batch of %lld agent-steps dropped\n", e.what(), static_cast<long long>(batch.steps()));
+      continue;
+    }
     report.agent_steps += static_cast<uint64_t>(batch.steps());
     report.episodes += static_cast<uint64_t>(batch.episodes);
     ++report.updates;
@@ -101,11 +108,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     MetricsRow row{report.updates, report.agent_steps, report.episodes, secs, risk, error, ass, stats};
     run_dir.AppendMetrics(row);
     if (report.updates % static_cast<uint64_t>(runtime.checkpoint_every()) == 0) {
-      const bool best =
-          best_checkpoint.Consider(learner.ExportActor(), risk_avg, report.updates, report.agent_steps, wall(), run_dir);
-      const Checkpoint checkpoint = snapshot();
-      run_dir.SavePeriodic(checkpoint, runtime.keep_checkpoints());
-      if (best) run_dir.SaveBest(checkpoint);
+      best_checkpoint.SaveCheckpoints(learner.ExportActor(), risk_avg, snapshot(), runtime.keep_checkpoints(), run_dir);
     }
     if (options.on_update) {
       const double run_secs = secs - wall_offset;

@@ -34,6 +34,7 @@ struct TrainReport {
   double final_bayes_risk_avg = 0;
   std::string final_checkpoint;
   bool stopped_early = false;
+  uint64_t dropped_updates = 0;  // updates that failed and were undone (UpdateError)
 };
 
 // Throws ConfigError for a bad config, CheckpointError for I/O problems with the run directory.

@@ -1,8 +1,35 @@
 #include "common/actor_policy.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace marla {
+
+float LegalLogProb(const float* z, const uint8_t* legal, int num_actions, int32_t action) {
+  double top = -INFINITY;
+  for (int a = 0; a < num_actions; ++a) {
+    if (legal[a] && z[a] > top) top = z[a];
+  }
+  double sum = 0.0;
+  for (int a = 0; a < num_actions; ++a) sum += legal[a] ? std::exp(z[a] - top) : 0.0;
+  return static_cast<float>(z[action] - top - std::log(sum));
+}
+
+void BehaviourLogProbs(const ActorNetwork& network, const float* observations, const uint8_t* legal,
+                       const int32_t* actions, int64_t n, std::vector<float>& out) {
+  const int obs = network.observation_size(), a_size = network.num_actions();
+  out.resize(static_cast<size_t>(n));
+  ActorNetwork::RowMatrix logits;
+  constexpr int64_t kChunk = 4096;  // bounds the scratch memory of one forward pass
+  for (int64_t start = 0; start < n; start += kChunk) {
+    const int rows = static_cast<int>(std::min(kChunk, n - start));
+    network.Logits(observations + start * obs, rows, logits);
+    for (int i = 0; i < rows; ++i) {
+      const int64_t row = start + i;
+      out[row] = LegalLogProb(logits.data() + static_cast<size_t>(i) * a_size, legal + row * a_size, a_size, actions[row]);
+    }
+  }
+}
 
 void CheckActorFitsSpec(const ActorNetwork& network, const EnvSpec& spec) {
   if (network.observation_size() != spec.observation_size() || network.num_actions() != spec.num_actions()) {
@@ -77,7 +104,7 @@ void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<i
       }
     }
     taken_[i] = pick;
-    logp_[i] = static_cast<float>(z[pick] - top - std::log(sum));
+    logp_[i] = static_cast<float>(z[pick] - top - std::log(sum));  // as LegalLogProb, reusing top and sum
     actions[slots_[i]] = pick;
     declarations[slots_[i]] = kRuleDeclaration;
   }

@@ -53,6 +53,14 @@ class ActorPolicy : public TeamPolicy {
   ActorNetwork::RowMatrix logits_;
 };
 
+// The log-probability of `action` under softmax(logits) restricted to the legal actions,
+// computed as ActorPolicy computes the behaviour log-probability it reports.
+float LegalLogProb(const float* logits, const uint8_t* legal, int num_actions, int32_t action);
+// The same for n rows at once (observations row-major): what the learner recomputes to check
+// that a batch came from the granted policy.
+void BehaviourLogProbs(const ActorNetwork& network, const float* observations, const uint8_t* legal,
+                       const int32_t* actions, int64_t n, std::vector<float>& out);
+
 // Checks that a network fits a spec (observation size, number of actions); throws WeightsError.
 void CheckActorFitsSpec(const ActorNetwork& network, const EnvSpec& spec);
 

@@ -1,6 +1,12 @@
 #include "common/wire.h"
 
+#include <google/protobuf/io/coded_stream.h>
+
+#include <algorithm>
 #include <cmath>
+#include <vector>
+
+#include "common/actor_policy.h"
 
 namespace marla {
 
@@ -64,29 +70,117 @@ TrajectoryBatch FromWire(const TrajectoryData& data) {
   return batch;
 }
 
-std::optional<std::string> CheckTrajectoryData(const TrajectoryData& data, const EnvSpec& spec,
-                                               uint64_t current_version) {
+RewardBounds StepRewardBounds(const EnvSpec& spec, double reward_shaping) {
+  const double max_j = *std::max_element(spec.terminal_cost.begin(), spec.terminal_cost.end());
+  const int k = spec.num_agents;
+  return {-(spec.sampling_cost * (k - 1) * spec.horizon + max_j + k * spec.horizon_penalty +
+            spec.sampling_cost * k) - reward_shaping,
+          reward_shaping};
+}
+
+int64_t MaxTrajectoryFrameBytes(const EnvSpec& spec, int64_t steps) {
+  // Per step: observation and state floats, the legal and last bytes, action and agent varints
+  // (at most 5 bytes each), log_prob and reward floats; plus the envelope's fixed fields.
+  const int64_t per_step = 4 * (spec.observation_size() + spec.global_state_size()) + spec.num_actions() + 1 + 5 +
+                           5 + 4 + 4;
+  return 4096 + steps * per_step;
+}
+
+std::optional<uint64_t> PeekSession(const void* frame, size_t size) {
+  google::protobuf::io::CodedInputStream in(static_cast<const uint8_t*>(frame),
+                                            static_cast<int>(std::min<size_t>(size, 32)));
+  for (int field = 0; field < 2; ++field) {
+    const uint32_t tag = in.ReadTag();
+    uint64_t value = 0;
+    if (tag == 0) return std::nullopt;  // no tag can be read: not a protobuf message
+    if (tag == (1u << 3)) {  // protocol_version, varint
+      if (!in.ReadVarint64(&value)) return std::nullopt;
+    } else if (tag == (2u << 3)) {  // session, varint
+      if (!in.ReadVarint64(&value)) return std::nullopt;
+      return value;
+    } else {
+      return uint64_t{0};  // the body follows at once: no session (a Hello)
+    }
+  }
+  return uint64_t{0};
+}
+
+namespace {
+
+BatchRefusal Refuse(const char* reason, std::string detail) { return {reason, std::move(detail)}; }
+
+std::string At(int64_t t) { return " at step " + std::to_string(t); }
+
+// One observation row (or a block of the critic's state) as VecEnv::WriteObservation writes it.
+std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec) {
+  const int m = spec.num_processes;
+  double sum = 0;
+  for (int i = 0; i < m; ++i) {
+    if (!(o[i] >= 0.0f && o[i] <= 1.0f)) return "posterior entry " + std::to_string(i) + " is " + std::to_string(o[i]);
+    sum += o[i];
+  }
+  if (std::abs(sum - 1.0) > 1e-3) return "posterior sums to " + std::to_string(sum);
+  if (spec.messages != LAST_ACTION) return std::nullopt;
+  const float* peer = o + m;
+  for (int j = 0; j < spec.num_agents - 1; ++j) {
+    int hot = 0;
+    for (int i = 0; i <= m; ++i) {
+      if (peer[i] != 0.0f && peer[i] != 1.0f) return "peer " + std::to_string(j) + " message slot " + std::to_string(i) + " is " + std::to_string(peer[i]);
+      hot += i < m && peer[i] == 1.0f;
+    }
+    if (hot > 1) return "peer " + std::to_string(j) + " message names " + std::to_string(hot) + " processes";
+    peer += m + 1;
+    if (!spec.peer_sample_counts) continue;
+    for (int i = 0; i < m; ++i) {
+      if (!(peer[i] >= 0.0f && peer[i] <= 1.0f)) return "peer " + std::to_string(j) + " count " + std::to_string(i) + " is " + std::to_string(peer[i]);
+    }
+    peer += m;
+  }
+  return std::nullopt;
+}
+
+// What the shaping terms added to each step (RolloutCollector::Shape), from the observations.
+double ShapingTerm(const TrajectoryData& data, const EnvSpec& spec, double shaping, int64_t t, bool last) {
+  if (shaping <= 0) return 0.0;
+  const int obs = spec.observation_size(), m = spec.num_processes;
+  auto phi = [&](int64_t step) {
+    const float* p = data.observation().data() + step * obs;
+    return -shaping * (1.0 - *std::max_element(p, p + m));
+  };
+  return (last ? 0.0 : phi(t + 1)) - phi(t);
+}
+
+}  // namespace
+
+std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, const EnvSpec& spec,
+                                                const BatchContext& context) {
   const int obs = spec.observation_size(), actions = spec.num_actions(), k_agents = spec.num_agents;
+  const int m = spec.num_processes;
+  auto invalid = [](std::string detail) { return Refuse("invalid_batch", std::move(detail)); };
   if (data.observation_width() != obs) {
-    return "observation_width: " + std::to_string(data.observation_width()) + ", the spec has " + std::to_string(obs);
+    return invalid("observation_width: " + std::to_string(data.observation_width()) + ", the spec has " + std::to_string(obs));
   }
   if (data.num_actions() != actions) {
-    return "num_actions: " + std::to_string(data.num_actions()) + ", the spec has " + std::to_string(actions);
+    return invalid("num_actions: " + std::to_string(data.num_actions()) + ", the spec has " + std::to_string(actions));
   }
   if (data.num_agents() != k_agents) {
-    return "num_agents: " + std::to_string(data.num_agents()) + ", the spec has " + std::to_string(k_agents);
+    return invalid("num_agents: " + std::to_string(data.num_agents()) + ", the spec has " + std::to_string(k_agents));
   }
-  if (data.policy_version() > current_version) {
-    return "policy_version: " + std::to_string(data.policy_version()) + " is newer than the learner's " +
-           std::to_string(current_version);
+  if (data.policy_version() > context.current_version) {
+    return invalid("policy_version: " + std::to_string(data.policy_version()) + " is newer than the learner's " +
+                   std::to_string(context.current_version));
   }
   const int64_t steps = data.action_size();
-  if (steps <= 0) return std::string("action: empty batch");
-  if (steps > kMaxBatchSteps) return "action: " + std::to_string(steps) + " steps, more than " + std::to_string(kMaxBatchSteps);
-  auto size_error = [&](const char* field, int64_t got, int64_t want) -> std::optional<std::string> {
+  if (steps <= 0) return invalid("action: empty batch");
+  const int64_t max_steps = std::min(context.max_steps, kMaxBatchSteps);
+  if (steps > max_steps) {
+    return Refuse("oversized", "action: " + std::to_string(steps) + " steps, more than the " +
+                                   std::to_string(max_steps) + " its grant allows");
+  }
+  auto size_error = [&](const char* field, int64_t got, int64_t want) -> std::optional<BatchRefusal> {
     if (got == want) return std::nullopt;
-    return std::string(field) + ": " + std::to_string(got) + " values for " + std::to_string(steps) + " steps (want " +
-           std::to_string(want) + ")";
+    return invalid(std::string(field) + ": " + std::to_string(got) + " values for " + std::to_string(steps) +
+                   " steps (want " + std::to_string(want) + ")");
   };
   for (auto error : {size_error("observation", data.observation().size(), steps * obs),
                      size_error("state", data.state_size(), steps * obs * k_agents),
@@ -98,33 +192,173 @@ std::optional<std::string> CheckTrajectoryData(const TrajectoryData& data, const
   }
   for (auto error : {CheckFinite(data.observation(), "observation"), CheckFinite(data.state(), "state"),
                      CheckFinite(data.reward(), "reward"), CheckFinite(data.log_prob(), "log_prob")}) {
-    if (error) return error;
+    if (error) return invalid(*error);
   }
   const std::string& legal = data.legal();
   const std::string& last = data.last();
   for (int64_t t = 0; t < steps; ++t) {
     const int32_t a = data.action(static_cast<int>(t));
-    if (a < 0 || a >= actions) return "action: value " + std::to_string(a) + " at step " + std::to_string(t) + " out of range";
+    if (a < 0 || a >= actions) return invalid("action: value " + std::to_string(a) + At(t) + " out of range");
     for (int i = 0; i < actions; ++i) {
       const char l = legal[static_cast<size_t>(t * actions + i)];
-      if (l != 0 && l != 1) return "legal: byte at step " + std::to_string(t) + " is not 0 or 1";
+      if (l != 0 && l != 1) return invalid("legal: byte" + At(t) + " is not 0 or 1");
     }
     if (legal[static_cast<size_t>(t * actions + a)] != 1) {
-      return "action: " + std::to_string(a) + " at step " + std::to_string(t) + " was not legal";
+      return invalid("action: " + std::to_string(a) + At(t) + " was not legal");
     }
     const int32_t k = data.agent(static_cast<int>(t));
-    if (k < 0 || k >= k_agents) return "agent: value " + std::to_string(k) + " at step " + std::to_string(t) + " out of range";
-    if (data.log_prob(static_cast<int>(t)) > 1e-4f) return "log_prob: positive at step " + std::to_string(t);
+    if (k < 0 || k >= k_agents) return invalid("agent: value " + std::to_string(k) + At(t) + " out of range");
     if (last[static_cast<size_t>(t)] != 0 && last[static_cast<size_t>(t)] != 1) {
-      return "last: byte at step " + std::to_string(t) + " is not 0 or 1";
+      return invalid("last: byte" + At(t) + " is not 0 or 1");
+    }
+    const float lp = data.log_prob(static_cast<int>(t));
+    if (lp > 1e-4f || lp < kMinLogProb) {
+      return Refuse("log_prob_out_of_range", "log_prob: " + std::to_string(lp) + At(t) + " is outside [" +
+                                                 std::to_string(kMinLogProb) + ", 0]");
     }
   }
-  if (last[static_cast<size_t>(steps - 1)] != 1) return std::string("last: the final agent trajectory does not end");
-  if (data.episodes() <= 0 || data.episodes() > steps) {
-    return "episodes: " + std::to_string(data.episodes()) + " for " + std::to_string(steps) + " steps";
+  if (last[static_cast<size_t>(steps - 1)] != 1) return invalid("last: the final agent trajectory does not end");
+
+  // Observations, and the critic's state that holds them.
+  const int state_width = obs * k_agents;
+  for (int64_t t = 0; t < steps; ++t) {
+    const float* o = data.observation().data() + t * obs;
+    if (auto error = CheckObservation(o, spec)) return Refuse("observation_out_of_range", "observation: " + *error + At(t));
+    const float* state = data.state().data() + t * state_width;
+    const int k = data.agent(static_cast<int>(t));
+    for (int j = 0; j < k_agents; ++j) {
+      const float* block = state + j * obs;
+      if (j == k) {
+        if (!std::equal(block, block + obs, o)) {
+          return Refuse("observation_out_of_range", "state: agent " + std::to_string(k) + "'s block" + At(t) +
+                                                        " differs from its observation");
+        }
+      } else if (std::any_of(block, block + obs, [](float v) { return v != 0.0f; })) {
+        if (auto error = CheckObservation(block, spec)) {
+          return Refuse("observation_out_of_range", "state: agent " + std::to_string(j) + "'s block: " + *error + At(t));
+        }
+      }
+    }
+  }
+
+  // Episodes: K agent trajectories each (agents 0 .. K-1), samples then one stop, legal masks as
+  // the env writes them, rewards that add up to one Bayes risk.
+  const RewardBounds bounds = StepRewardBounds(spec, context.reward_shaping);
+  const double c = spec.sampling_cost;
+  const double last_lowest = -(c * (k_agents - 1) * spec.horizon +
+                               *std::max_element(spec.terminal_cost.begin(), spec.terminal_cost.end()) +
+                               k_agents * spec.horizon_penalty);
+  int64_t episodes = 0;
+  double risk_sum = 0, risk_tolerance = 0, samples_sum = 0, wrong_low = 0, wrong_high = 0;
+  std::vector<uint8_t> want_legal(static_cast<size_t>(actions));
+  int64_t t = 0;
+  while (t < steps) {
+    const int64_t episode_start = t;
+    double episode_risk = 0, episode_tolerance = 0;
+    int episode_samples = 0, horizon_stopped = 0;
+    for (int k = 0; k < k_agents; ++k) {
+      if (t >= steps) return invalid("agent: episode at step " + std::to_string(episode_start) + " has " + std::to_string(k) + " of " + std::to_string(k_agents) + " agent trajectories");
+      double total = 0, magnitude = 0;
+      for (int64_t n = 0;; ++n, ++t) {
+        if (t >= steps) return invalid("last: the final agent trajectory does not end");
+        if (data.agent(static_cast<int>(t)) != k) {
+          return invalid("agent: " + std::to_string(data.agent(static_cast<int>(t))) + At(t) + ", the episode's trajectory " + std::to_string(k) + " is agent " + std::to_string(k));
+        }
+        if (n > spec.horizon) return invalid("action: agent trajectory" + At(t) + " longer than horizon + 1 steps");
+        const bool is_last = last[static_cast<size_t>(t)] == 1;
+        const int32_t a = data.action(static_cast<int>(t));
+        if (is_last != (a >= m)) {
+          return invalid("action: " + std::to_string(a) + At(t) + (is_last ? " ends a trajectory without stopping" : " stops before the trajectory ends"));
+        }
+        for (int i = 0; i < actions; ++i) want_legal[i] = i >= m || (n < spec.horizon && spec.can_sample(k, i));
+        if (!std::equal(want_legal.begin(), want_legal.end(), legal.begin() + t * actions,
+                        [](uint8_t w, char l) { return w == static_cast<uint8_t>(l); })) {
+          return invalid("legal: mask" + At(t) + " is not agent " + std::to_string(k) + "'s after " + std::to_string(n) + " samples");
+        }
+        const float r = data.reward(static_cast<int>(t));
+        if (r < bounds.lowest || r > bounds.highest) {
+          return Refuse("reward_out_of_range", "reward: " + std::to_string(r) + At(t) + " is outside [" +
+                                                   std::to_string(bounds.lowest) + ", " + std::to_string(bounds.highest) + "]");
+        }
+        const double shape = ShapingTerm(data, spec, context.reward_shaping, t, is_last);
+        const double base = r - shape;
+        const double tol = 1e-5 + 1e-6 * (std::abs(r) + std::abs(shape));
+        const bool in_range = is_last ? base >= last_lowest - tol && base <= tol
+                                      : base >= -c * k_agents - tol && base <= -c + tol;
+        if (!in_range) {
+          return Refuse("reward_out_of_range", "reward: " + std::to_string(r) + At(t) + " is not what a " +
+                                                   (is_last ? "stop" : "sample") + " can pay");
+        }
+        total += base;
+        magnitude += tol;
+        if (is_last) {
+          episode_samples += static_cast<int>(n);
+          horizon_stopped += n == spec.horizon ? 1 : 0;
+          ++t;
+          break;
+        }
+      }
+      if (k == 0) {
+        episode_risk = -total;
+        episode_tolerance = magnitude;
+      } else if (std::abs(-total - episode_risk) > episode_tolerance + magnitude) {
+        return Refuse("inconsistent_episode", "reward: agent " + std::to_string(k) + " of the episode at step " +
+                                                 std::to_string(episode_start) + " sums to " + std::to_string(total) +
+                                                 ", agent 0 to " + std::to_string(-episode_risk));
+      }
+    }
+    const double terminal = episode_risk - c * episode_samples - spec.horizon_penalty * horizon_stopped;
+    int low = -1, high = -1;
+    for (int w = 0; w <= k_agents; ++w) {
+      if (std::abs(terminal - spec.terminal_cost[w]) <= episode_tolerance + 1e-6 * std::abs(terminal)) {
+        if (low < 0) low = w;
+        high = w;
+      }
+    }
+    if (low < 0) {
+      return Refuse("inconsistent_episode", "reward: the episode at step " + std::to_string(episode_start) +
+                                               " has a terminal cost of " + std::to_string(terminal) + ", which is no J(w)");
+    }
+    ++episodes;
+    risk_sum += episode_risk;
+    risk_tolerance += episode_tolerance;
+    samples_sum += episode_samples;
+    wrong_low += low;
+    wrong_high += high;
+  }
+  if (data.episodes() != episodes) {
+    return Refuse("forged_episode_sums", "episodes: " + std::to_string(data.episodes()) + ", the steps hold " + std::to_string(episodes));
   }
   for (double v : {data.bayes_risk_sum(), data.wrong_sum(), data.samples_sum()}) {
-    if (!std::isfinite(v)) return "episode sums: " + std::to_string(v) + " is not finite";
+    if (!std::isfinite(v)) return invalid("episode sums: " + std::to_string(v) + " is not finite");
+  }
+  if (std::abs(data.bayes_risk_sum() - risk_sum) > risk_tolerance + 1e-9 * std::abs(risk_sum)) {
+    return Refuse("forged_episode_sums", "bayes_risk_sum: " + std::to_string(data.bayes_risk_sum()) + ", the rewards say " + std::to_string(risk_sum));
+  }
+  if (std::abs(data.samples_sum() - samples_sum) > 0.5) {
+    return Refuse("forged_episode_sums", "samples_sum: " + std::to_string(data.samples_sum()) + ", the steps hold " + std::to_string(samples_sum));
+  }
+  if (data.wrong_sum() < wrong_low - 0.5 || data.wrong_sum() > wrong_high + 0.5) {
+    return Refuse("forged_episode_sums", "wrong_sum: " + std::to_string(data.wrong_sum()) + ", the terminal costs allow " +
+                                             std::to_string(wrong_low) + " to " + std::to_string(wrong_high));
+  }
+
+  if (context.behaviour) return CheckBehaviourLogProbs(data, *context.behaviour);
+  return std::nullopt;
+}
+
+std::optional<BatchRefusal> CheckBehaviourLogProbs(const TrajectoryData& data, const ActorNetwork& behaviour) {
+  const int64_t steps = data.action_size();
+  std::vector<float> recomputed;
+  BehaviourLogProbs(behaviour, data.observation().data(), reinterpret_cast<const uint8_t*>(data.legal().data()),
+                    data.action().data(), steps, recomputed);
+  for (int64_t i = 0; i < steps; ++i) {
+    const double claimed = data.log_prob(static_cast<int>(i));
+    if (std::abs(claimed - recomputed[i]) > kLogProbTolerance * (1.0 + std::abs(recomputed[i]))) {
+      return Refuse("not_behaviour_policy", "log_prob: " + std::to_string(claimed) + At(i) + ", policy v" +
+                                                std::to_string(data.policy_version()) + " gives " +
+                                                std::to_string(recomputed[i]));
+    }
   }
   return std::nullopt;
 }

@@ -113,10 +113,14 @@ int main(int argc, char** argv) {
     spdlog::info("{} agent-steps, {} updates in {}{}; final checkpoint {}", report.agent_steps, report.updates,
                  marla::FormatDuration(report.wall_seconds), report.stopped_early ? " (stopped)" : "",
                  report.final_checkpoint);
+  } catch (const marla::ListenError& e) {
+    progress.Finish();
+    std::cerr << "marla-learner: " << e.what() << "\n";
+    return 2;
   } catch (const zmq::error_t& e) {
     progress.Finish();
-    std::cerr << "marla-learner: cannot listen on " << bind << ": " << e.what() << "\n";
-    return 2;
+    std::cerr << "marla-learner: ZeroMQ failed while running: " << e.what() << "\n";
+    return 1;
   } catch (const marla::ConfigError& e) {
     progress.Finish();
     std::cerr << "marla-learner: " << e.what() << "\n";

@@ -10,6 +10,7 @@
 #include <deque>
 #include <filesystem>
 #include <limits>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <unordered_map>
@@ -31,6 +32,9 @@ namespace marla {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+// Hello, Heartbeat and Goodbye are far smaller; anything larger must be an answer to a grant.
+constexpr size_t kSmallFrameBytes = 64 << 10;
 
 double Millis(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
 
@@ -90,6 +94,7 @@ struct Session {
   uint64_t weights_version = 0;  // the newest weights this worker was sent
   bool wants_grant = true;
   uint64_t accepted_batches = 0, accepted_steps = 0, joined_version = 0;
+  int num_envs = 0;  // episodes the worker steps together (its Hello, or ppo.rollout_envs)
 
   nlohmann::json ToJson(bool alive) const {
     char id_hex[20];
@@ -136,7 +141,7 @@ class Learner {
     run_dir_.emplace(options_.run_dir, options_.resume, config_, updates_);
     best_checkpoint_.emplace(spec_, runtime_, config_.seed(), resumed_best_risk_);
     total_ = options_.total_steps.value_or(ppo_.total_agent_steps());
-    weights_ = learner_.ExportActor();
+    PublishWeights();
   }
 
   LearnerReport Run() {
@@ -159,7 +164,11 @@ class Learner {
                            ZMQ_EVENT_HANDSHAKE_FAILED_AUTH);
     monitor_.set(zmq::sockopt::linger, 0);
     monitor_.connect("inproc://marla-learner-monitor");
-    socket_.bind(options_.bind);
+    try {
+      socket_.bind(options_.bind);
+    } catch (const zmq::error_t& e) {
+      throw ListenError("cannot listen on " + options_.bind + ": " + e.what());
+    }
     const std::string endpoint = socket_.get(zmq::sockopt::last_endpoint);
     spdlog::info("learner listening on {} ({} mode, batch {} agent-steps, budget {})", endpoint,
                  runtime_.mode() == RuntimeConfig::SYNC ? "sync" : "async", ppo_.batch_steps(), total_);
@@ -187,8 +196,7 @@ class Learner {
         DrainMonitor();
         DropSilentSessions();
         if (Clock::now() - last_ingest_write_ > std::chrono::seconds(1)) WriteIngest();  // counters stay fresh
-        if (options_.ingest_only) continue;
-        MaybeUpdate();
+        if (!options_.ingest_only) MaybeUpdate();  // ingest-only still grants: batches answer grants
         GrantWork();
       } catch (const zmq::error_t& e) {
         // A signal (SIGTERM) interrupted a send or receive: the loop looks at the stop flag. A
@@ -336,7 +344,34 @@ class Learner {
     }
   }
 
+  // Agent-steps a batch answering this session's grant may hold: the grant, plus the episodes
+  // that were in flight when it was met (each of its environments finishes one).
+  int64_t MaxSteps(const Session& s) const {
+    return s.granted + static_cast<int64_t>(s.num_envs) * spec_.num_agents * (spec_.horizon + 1);
+  }
+
+  // Frames above kSmallFrameBytes are trajectories: refused before they are parsed unless their
+  // session holds a grant they fit, so a worker cannot make the learner decode more than it asked for.
+  bool AdmitFrameSize(const std::string& routing_id, const zmq::message_t& frame) {
+    if (frame.size() <= kSmallFrameBytes) return true;
+    const std::optional<uint64_t> id = PeekSession(frame.data(), frame.size());
+    auto it = id ? sessions_.find(*id) : sessions_.end();
+    if (it == sessions_.end() || it->second.granted == 0) {
+      Reject("no_grant", routing_id, std::to_string(frame.size()) + " bytes from a session that holds no grant");
+      return false;
+    }
+    Session& session = it->second;
+    const int64_t limit = MaxTrajectoryFrameBytes(spec_, MaxSteps(session));
+    if (static_cast<int64_t>(frame.size()) <= limit) return true;
+    Reject("oversized", routing_id,
+           std::to_string(frame.size()) + " bytes, more than the " + std::to_string(limit) + " its grant allows");
+    session.granted = 0;  // it answered; the grant goes to whoever asks next
+    session.wants_grant = true;
+    return false;
+  }
+
   void Handle(const std::string& routing_id, zmq::message_t& frame) {
+    if (!AdmitFrameSize(routing_id, frame)) return;
     WorkerEnvelope envelope;
     if (frame.size() == 0 || !envelope.ParseFromArray(frame.data(), static_cast<int>(frame.size()))) {
       Reject("parse", routing_id, std::to_string(frame.size()) + " bytes that are not a WorkerEnvelope");
@@ -423,6 +458,7 @@ class Learner {
       session.peer = "?";
     }
     session.incarnation = hello.incarnation();
+    session.num_envs = hello.num_envs() > 0 ? hello.num_envs() : ppo_.rollout_envs();
     session.joined = session.last_seen = Clock::now();
     session.joined_version = learner_.policy_version();
     session.weights_version = learner_.policy_version();
@@ -457,18 +493,37 @@ class Learner {
       return;
     }
     session.last_sequence = data.sequence();
-    session.granted = 0;
-    session.wants_grant = true;
-    if (auto error = CheckTrajectoryData(data, spec_, learner_.policy_version())) {
-      Reject("invalid_batch", session.routing_id, *error);
+    if (session.granted == 0) {
+      Reject("no_grant", session.routing_id, "a batch from a session that holds no grant");
       return;
     }
-    const uint64_t lag = learner_.policy_version() - data.policy_version();
-    const uint64_t max_lag = runtime_.mode() == RuntimeConfig::SYNC ? 0 : runtime_.max_policy_lag();
-    if (lag > max_lag) {
+    BatchContext context;
+    context.current_version = learner_.policy_version();
+    context.reward_shaping = ppo_.reward_shaping();
+    context.max_steps = MaxSteps(session);
+    session.granted = 0;
+    session.wants_grant = true;
+    if (auto refusal = CheckTrajectoryData(data, spec_, context)) {  // garbage is refused, even if late
+      Reject(refusal->reason, session.routing_id, refusal->detail);
+      return;
+    }
+    const uint64_t version = data.policy_version();
+    if (context.current_version - version > MaxLag()) {
       ++counters_.stale_batches;
       counters_.stale_steps += data.action_size();
       return;
+    }
+    if (options_.verify_behaviour) {
+      auto behaviour = behaviour_.find(version);
+      if (behaviour == behaviour_.end()) {
+        Reject("unverifiable_version", session.routing_id,
+               "policy v" + std::to_string(version) + " is no longer held, so its log-probabilities cannot be checked");
+        return;
+      }
+      if (auto refusal = CheckBehaviourLogProbs(data, *behaviour->second)) {
+        Reject(refusal->reason, session.routing_id, refusal->detail);
+        return;
+      }
     }
     ++counters_.accepted_batches;
     counters_.accepted_steps += data.action_size();
@@ -480,6 +535,16 @@ class Learner {
     }
     pending_steps_ += data.action_size();
     pending_.push_back(FromWire(data));
+  }
+
+  uint64_t MaxLag() const { return runtime_.mode() == RuntimeConfig::SYNC ? 0 : runtime_.max_policy_lag(); }
+
+  // The weights workers get from now on, and the actors whose data can still be checked.
+  void PublishWeights() {
+    weights_ = learner_.ExportActor();
+    const uint64_t version = learner_.policy_version();
+    behaviour_[version] = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights_));
+    while (!behaviour_.empty() && behaviour_.begin()->first + MaxLag() < version) behaviour_.erase(behaviour_.begin());
   }
 
   void DropSilentSessions() {
@@ -550,8 +615,16 @@ class Learner {
     }
     pending_.clear();
     pending_steps_ = 0;
-    const UpdateStats stats = learner_.Update(batch, agent_steps_);
-    weights_ = learner_.ExportActor();
+    UpdateStats stats;
+    try {
+      stats = learner_.Update(batch, agent_steps_);
+    } catch (const UpdateError& e) {  // the learner is as it was before the update
+      ++counters_.dropped_updates;
+      counters_.dropped_update_steps += batch.steps();
+      spdlog::error("{}: batch of {} agent-steps dropped", e.what(), batch.steps());
+      return;
+    }
+    PublishWeights();
     agent_steps_ += batch.steps();
     counters_.trained_steps += batch.steps();
     episodes_ += batch.episodes;
@@ -571,21 +644,16 @@ class Learner {
     if (updates_ % static_cast<uint64_t>(runtime_.checkpoint_every()) == 0) {
       bool best = false;
       try {
-        best = best_checkpoint_->Consider(weights_, risk_avg_, updates_, agent_steps_, Wall(), *run_dir_);
+        best = best_checkpoint_->SaveCheckpoints(weights_, risk_avg_, Snapshot(), runtime_.keep_checkpoints(), *run_dir_);
       } catch (const WeightsError& e) {  // cannot happen for the learner's own actor; never fatal
         spdlog::error("validation: {}", e.what());
+      } catch (const CheckpointError& e) {  // e.g. a full disk: keep training, keep the old files
+        ++counters_.checkpoint_failures;
+        spdlog::error("{}", e.what());
       }
       if (const auto& v = best_checkpoint_->last_validation(); v && best_checkpoint_->validating()) {
         spdlog::info("validation at update {}: Bayes risk {:.4f} ± {:.4f}{}", updates_, v->bayes_risk.mean,
                      v->bayes_risk.ci95, best ? " (best so far)" : "");
-      }
-      const Checkpoint checkpoint = Snapshot();
-      try {
-        run_dir_->SavePeriodic(checkpoint, runtime_.keep_checkpoints());
-        if (best) run_dir_->SaveBest(checkpoint);
-      } catch (const CheckpointError& e) {  // e.g. a full disk: keep training, keep the old files
-        ++counters_.checkpoint_failures;
-        spdlog::error("{}", e.what());
       }
     }
     WriteIngest();
@@ -630,6 +698,8 @@ class Learner {
     j["stale_steps"] = counters_.stale_steps;
     j["send_failures"] = counters_.send_failures;
     j["checkpoint_failures"] = counters_.checkpoint_failures;
+    j["dropped_updates"] = counters_.dropped_updates;
+    j["dropped_update_steps"] = counters_.dropped_update_steps;
     j["metrics_write_failures"] = run_dir_->metrics_write_failures();
     j["sessions_joined"] = counters_.sessions_joined;
     j["sessions_timed_out"] = counters_.sessions_timed_out;
@@ -668,6 +738,7 @@ class Learner {
   uint64_t incarnation_ = 0, total_ = 0;
   std::mt19937_64 session_rng_{std::random_device{}()};
   ActorWeights weights_;
+  std::map<uint64_t, std::shared_ptr<const ActorNetwork>> behaviour_;  // by policy version
   std::unordered_map<uint64_t, Session> sessions_;
   std::unordered_map<std::string, uint64_t> routing_to_session_;
   std::deque<nlohmann::json> departed_;

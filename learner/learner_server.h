@@ -24,6 +24,7 @@
 #include <map>
 #include <optional>
 #include <set>
+#include <stdexcept>
 #include <string>
 
 #include "common/progress.h"
@@ -43,6 +44,9 @@ struct LearnerOptions {
   // Capacity measurement: accept, check and decode batches as usual, then drop them; never
   // train. (marla-learner --ingest-only; bench/ingest_bench.)
   bool ingest_only = false;
+  // Recompute every batch's behaviour log-probabilities with the granted actor (common/wire.h).
+  // Off only to measure what the check costs (bench/ingest_bench).
+  bool verify_behaviour = true;
   // CURVE (common/curve.h): the learner's secret key (Z85) and the workers' public keys it
   // admits. Empty: plaintext, and then only a loopback endpoint is accepted unless
   // insecure_bind_all is set.
@@ -58,6 +62,7 @@ struct IngestCounters {
   uint64_t stale_batches = 0, stale_steps = 0;  // too old for the mode, dropped
   uint64_t send_failures = 0;                   // grants/replies ZeroMQ could not queue
   uint64_t checkpoint_failures = 0;             // periodic checkpoints that could not be written
+  uint64_t dropped_updates = 0, dropped_update_steps = 0;  // updates that failed (UpdateError)
   uint64_t sessions_joined = 0, sessions_timed_out = 0;
   uint64_t zap_admitted = 0, zap_refused = 0;   // CURVE handshakes by the allow-list
   std::map<std::string, uint64_t> rejected;     // reason -> messages
@@ -71,9 +76,17 @@ struct LearnerReport {
   IngestCounters ingest;
 };
 
+// The endpoint could not be bound (in use, bad address): nothing was trained.
+class ListenError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 // Throws ConfigError / CheckpointError for a bad config or run directory (ConfigError also for
-// a non-loopback endpoint without CURVE), zmq::error_t when the endpoint cannot be bound. Returns when the step budget is reached or *stop is set,
-// after a final checkpoint and a Shutdown to every worker.
+// a non-loopback endpoint without CURVE), ListenError when the endpoint cannot be bound, and
+// zmq::error_t only for a ZeroMQ failure after that (never because of what a worker sent).
+// Returns when the step budget is reached or *stop is set, after a final checkpoint and a
+// Shutdown to every worker.
 LearnerReport RunLearner(const ExperimentConfig& config, const LearnerOptions& options);
 
 }  // namespace marla

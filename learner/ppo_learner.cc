@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <random>
 #include <sstream>
@@ -54,6 +55,35 @@ struct PpoLearner::Impl {
   double kl_coeff;
   uint64_t version = 0;
   int critic_only_updates = 0;  // left after a warm start: the actor is frozen meanwhile
+
+  // What an update changes, saved before it so a failed update can be undone bit for bit.
+  struct Saved {
+    std::vector<torch::Tensor> parameters;
+    std::string optimizer;
+    int critic_only_updates;
+  };
+  Saved Save() const {
+    torch::NoGradGuard no_grad;
+    Saved saved;
+    for (const auto& p : Parameters()) saved.parameters.push_back(p.detach().clone());
+    saved.optimizer = SaveToBytes([&](std::ostream& out) { torch::save(*optimizer, out); });
+    saved.critic_only_updates = critic_only_updates;
+    return saved;
+  }
+  void Restore(const Saved& saved) {
+    torch::NoGradGuard no_grad;
+    auto params = Parameters();
+    for (size_t i = 0; i < params.size(); ++i) params[i].copy_(saved.parameters[i]);
+    std::istringstream in(saved.optimizer);
+    torch::load(*optimizer, in);
+    critic_only_updates = saved.critic_only_updates;
+  }
+  bool ParametersFinite() const {
+    for (const auto& p : Parameters()) {
+      if (!torch::isfinite(p).all().item<bool>()) return false;
+    }
+    return true;
+  }
 
   std::vector<torch::Tensor> Parameters() const {
     auto params = actor->parameters();
@@ -217,6 +247,7 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
     stats.explained_variance = var_ret > 0 ? 1.0 - (ret - old_values).var().item<double>() / var_ret : 0.0;
   }
 
+  const Impl::Saved before = m.Save();
   const bool critic_only = m.critic_only_updates > 0;
   if (critic_only) --m.critic_only_updates;
   std::vector<int64_t> order(n);
@@ -248,8 +279,21 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
                                     : terms.surrogate + m.kl_coeff * terms.kl + m.ppo.vf_coeff() * value_term -
                                           m.ppo.entropy_coeff() * terms.entropy;
       m.optimizer->zero_grad();
+      if (!std::isfinite(loss.item<double>())) {  // bad data in this minibatch: no step
+        ++stats.skipped_minibatches;
+        if (n < mb) break;
+        continue;
+      }
       loss.backward();
-      if (m.ppo.max_grad_norm() > 0) torch::nn::utils::clip_grad_norm_(params, m.ppo.max_grad_norm());
+      // The total gradient norm (clip_grad_norm_ with an infinite bound only measures it).
+      const double grad_norm = torch::nn::utils::clip_grad_norm_(
+          params, m.ppo.max_grad_norm() > 0 ? m.ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
+      if (!std::isfinite(grad_norm)) {
+        m.optimizer->zero_grad();
+        ++stats.skipped_minibatches;
+        if (n < mb) break;
+        continue;
+      }
       m.optimizer->step();
       {
         torch::NoGradGuard no_grad;
@@ -263,14 +307,20 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
       if (n < mb) break;
     }
   }
+  auto fail = [&](const std::string& why) {
+    m.Restore(before);
+    throw UpdateError("PpoLearner::Update: " + why + "; the update was undone");
+  };
+  if (minibatches == 0) fail("every minibatch had a non-finite loss or gradient");
   stats.kl = kl_sum / minibatches;
   stats.policy_loss = policy_sum / minibatches;
   stats.value_loss = value_sum / minibatches;
   stats.entropy = entropy_sum / minibatches;
   stats.clip_fraction = clip_sum / minibatches;
-  if (!std::isfinite(stats.kl) || !std::isfinite(stats.policy_loss) || !std::isfinite(stats.value_loss)) {
-    throw std::runtime_error("PpoLearner::Update: the loss became non-finite (kl " + std::to_string(stats.kl) +
-                             ", value loss " + std::to_string(stats.value_loss) + ")");
+  if (!std::isfinite(stats.kl) || !std::isfinite(stats.policy_loss) || !std::isfinite(stats.value_loss) ||
+      !m.ParametersFinite()) {
+    fail("the loss or the parameters became non-finite (kl " + std::to_string(stats.kl) + ", value loss " +
+         std::to_string(stats.value_loss) + ")");
   }
   if (!critic_only) m.kl_coeff = AdaptKlCoeff(m.kl_coeff, stats.kl, m.ppo);
   stats.kl_coeff = m.kl_coeff;

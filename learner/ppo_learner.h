@@ -11,6 +11,7 @@
 
 #include <memory>
 #include <optional>
+#include <stdexcept>
 #include <string>
 
 #include "common/demonstrations.h"
@@ -25,6 +26,14 @@ struct UpdateStats {
   double policy_loss = 0, value_loss = 0, kl = 0, entropy = 0, kl_coeff = 0, lr = 0;
   double explained_variance = 0, clip_fraction = 0;
   int64_t samples = 0;
+  int skipped_minibatches = 0;  // non-finite loss or gradient: no optimizer step taken
+};
+
+// An update that could not be made (every minibatch non-finite, or the result non-finite). The
+// learner is left exactly as before the update: parameters, Adam state, KL coefficient, version.
+class UpdateError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 struct ImitationStats {
@@ -43,7 +52,9 @@ class PpoLearner {
 
   // One PPO update on a batch of complete trajectories; advances the policy version.
   // `agent_steps` (the run's counter) selects the learning rate of the schedule.
-  // Throws std::invalid_argument if the batch does not fit the spec.
+  // Throws std::invalid_argument if the batch does not fit the spec. A minibatch whose loss or
+  // gradient is not finite is skipped before the optimizer steps; if no minibatch was usable or
+  // the result is not finite, everything is restored and UpdateError is thrown.
   UpdateStats Update(const TrajectoryBatch& batch, uint64_t agent_steps);
 
   // Behaviour cloning: trains the actor to take the demonstrated actions (cross-entropy over

@@ -1,11 +1,13 @@
 #include "learner/validation.h"
 
 #include <algorithm>
+#include <exception>
 #include <limits>
 #include <memory>
 
 #include "common/actor.h"
 #include "common/actor_policy.h"
+#include "common/checkpoint_file.h"
 #include "common/rng.h"
 
 namespace marla {
@@ -29,33 +31,51 @@ BestCheckpoint::BestCheckpoint(const EnvSpec& spec, const RuntimeConfig& runtime
                                double best_so_far)
     : validator_(spec, runtime, config_seed), best_risk_(best_so_far) {}
 
-bool BestCheckpoint::Consider(const ActorWeights& actor, double batch_risk_avg, uint64_t updates,
-                              uint64_t agent_steps, double wall_seconds, RunDirectory& run_dir) {
-  if (!validator_.enabled()) {
-    const bool best = batch_risk_avg < best_risk_;
-    if (best) best_risk_ = batch_risk_avg;
-    return best;
+bool BestCheckpoint::SaveCheckpoints(const ActorWeights& actor, double batch_risk_avg, Checkpoint checkpoint,
+                                     int keep, RunDirectory& run_dir) {
+  double risk = batch_risk_avg;
+  if (validator_.enabled()) {
+    last_ = validator_.Run(actor);
+    risk = last_->bayes_risk.mean;
   }
-  last_ = validator_.Run(actor);
-  const bool best = last_->bayes_risk.mean < best_risk_;
-  if (best) best_risk_ = last_->bayes_risk.mean;
-  ValidationRow row;
-  row.update = updates;
-  row.agent_steps = agent_steps;
-  row.wall_seconds = wall_seconds;
-  row.bayes_risk = last_->bayes_risk.mean;
-  row.bayes_risk_ci95 = last_->bayes_risk.ci95;
-  // Per agent, averaged over the agents, as metrics.csv has them.
-  double errors = 0, samples = 0;
-  for (const AgentSummary& a : last_->agents) {
-    errors += a.error_rate.mean;
-    samples += a.avg_samples.mean;
+  bool best = risk < best_risk_;
+  std::exception_ptr failure;
+  if (best) {
+    checkpoint.set_best_bayes_risk(risk);
+    try {
+      run_dir.SaveBest(checkpoint);
+      best_risk_ = risk;
+    } catch (const CheckpointError&) {
+      failure = std::current_exception();
+      best = false;
+    }
   }
-  const double agents = std::max<double>(1.0, static_cast<double>(last_->agents.size()));
-  row.error_rate = errors / agents;
-  row.avg_samples = samples / agents;
-  row.best = best;
-  run_dir.AppendValidation(row);
+  checkpoint.set_best_bayes_risk(best_risk_);
+  try {
+    run_dir.SavePeriodic(checkpoint, keep);
+  } catch (const CheckpointError&) {
+    if (!failure) failure = std::current_exception();
+  }
+  if (validator_.enabled()) {
+    ValidationRow row;
+    row.update = checkpoint.updates();
+    row.agent_steps = checkpoint.agent_steps();
+    row.wall_seconds = checkpoint.wall_seconds();
+    row.bayes_risk = last_->bayes_risk.mean;
+    row.bayes_risk_ci95 = last_->bayes_risk.ci95;
+    // Per agent, averaged over the agents, as metrics.csv has them.
+    double errors = 0, samples = 0;
+    for (const AgentSummary& a : last_->agents) {
+      errors += a.error_rate.mean;
+      samples += a.avg_samples.mean;
+    }
+    const double agents = std::max<double>(1.0, static_cast<double>(last_->agents.size()));
+    row.error_rate = errors / agents;
+    row.avg_samples = samples / agents;
+    row.best = best;
+    run_dir.AppendValidation(row);
+  }
+  if (failure) std::rethrow_exception(failure);
   return best;
 }
 

@@ -48,10 +48,15 @@ class BestCheckpoint {
  public:
   // `best_so_far`: the checkpoint's best_bayes_risk on resume, else +infinity.
   BestCheckpoint(const EnvSpec& spec, const RuntimeConfig& runtime, uint64_t config_seed, double best_so_far);
-  // True when the checkpoint about to be written at this update is the best so far (and then
-  // best_risk() is its risk). Throws WeightsError if the actor does not fit the spec.
-  bool Consider(const ActorWeights& actor, double batch_risk_avg, uint64_t updates, uint64_t agent_steps,
-                double wall_seconds, RunDirectory& run_dir);
+  // Checkpoints the run at this update: plays the validation episodes (when validation is on)
+  // to decide whether `checkpoint` is the best so far, writes best.ckpt if so, then the periodic
+  // checkpoint, each carrying the bar that best.ckpt really holds, and appends the validation
+  // row saying whether best.ckpt changed. So validation.csv, the log and every checkpoint agree
+  // with best.ckpt even when a write fails: a failed best.ckpt write leaves the bar as it was.
+  // Returns whether best.ckpt was replaced. Throws WeightsError if the actor does not fit the
+  // spec (before anything is written) and the first CheckpointError once the rest is recorded.
+  bool SaveCheckpoints(const ActorWeights& actor, double batch_risk_avg, Checkpoint checkpoint, int keep,
+                       RunDirectory& run_dir);
   double best_risk() const { return best_risk_; }
   const std::optional<EvalSummary>& last_validation() const { return last_; }
   bool validating() const { return validator_.enabled(); }

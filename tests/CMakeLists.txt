@@ -36,6 +36,12 @@ marla_test(runtime_test
   LIBS marla_common nlohmann_json::nlohmann_json TIMEOUT 300 LABEL integration)
 target_compile_definitions(runtime_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 add_dependencies(runtime_test marla marla-learner marla-worker)
+# A hostile worker that joins properly and sends well-formed batches whose values lie.
+marla_test(hostile_worker_test
+  SOURCES integration/hostile_worker_test.cc integration/hostile_worker.cc
+  LIBS marla_learner marla_rollout nlohmann_json::nlohmann_json TIMEOUT 400 LABEL integration)
+target_compile_definitions(hostile_worker_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+add_dependencies(hostile_worker_test marla-learner marla-worker)
 add_executable(checkpoint_writer integration/checkpoint_writer.cc)
 target_link_libraries(checkpoint_writer PRIVATE marla_learner marla_warnings)
 add_dependencies(runtime_test checkpoint_writer)

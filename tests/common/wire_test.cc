@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <random>
 
 #include "common/actor.h"
 #include "rollout_worker/collector.h"
@@ -15,39 +16,58 @@ namespace {
 
 using marla::testing::SpecFromText;
 
-// A uniform-random actor (all weights zero) for the spec, built without the learner.
-std::shared_ptr<const ActorNetwork> UniformActor(const EnvSpec& spec, uint64_t version) {
+// An MLP actor with random weights (seeded) for the spec, built without the learner, so
+// log-probabilities differ from action to action and a forged one shows.
+std::shared_ptr<const ActorNetwork> RandomActor(const EnvSpec& spec, uint64_t version, uint32_t seed = 11) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> normal(0.0f, 0.7f);
   ActorWeights weights;
   weights.set_policy_version(version);
   weights.set_observation_size(spec.observation_size());
   weights.set_num_actions(spec.num_actions());
-  std::vector<float> w(static_cast<size_t>(spec.observation_size()) * spec.num_actions(), 0.0f);
-  std::vector<float> b(static_cast<size_t>(spec.num_actions()), 0.0f);
-  *weights.add_layer() = MakeDenseLayer(spec.observation_size(), spec.num_actions(), w.data(), b.data(), DenseLayer::LINEAR);
+  auto layer = [&](int in, int out, DenseLayer::Activation activation) {
+    std::vector<float> w(static_cast<size_t>(in) * out), b(static_cast<size_t>(out));
+    for (float& v : w) v = normal(rng);
+    for (float& v : b) v = normal(rng);
+    *weights.add_layer() = MakeDenseLayer(in, out, w.data(), b.data(), activation);
+  };
+  layer(spec.observation_size(), 16, DenseLayer::TANH);
+  layer(16, spec.num_actions(), DenseLayer::LINEAR);
   return std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights));
 }
 
 class WireTest : public ::testing::Test {
  protected:
-  WireTest() : spec_(SpecFromText("num_processes: 5")) {
+  WireTest() : spec_(SpecFromText("num_processes: 5")), actor_(RandomActor(spec_, 7)) {
     RolloutCollector collector(spec_, 8, 3);
-    batch_ = collector.Collect(UniformActor(spec_, 7), 500);
+    batch_ = collector.Collect(actor_, 500);
     data_ = ToWire(batch_, 1);
+    context_.current_version = 7;
+    context_.behaviour = actor_.get();
   }
-  // The reason a mutated copy is refused ("" if it is accepted).
-  std::string Refusal(const std::function<void(TrajectoryData&)>& mutate, uint64_t version = 7) {
+  // The refusal of a mutated copy ({"", ""} if it is accepted).
+  BatchRefusal Refusal(const std::function<void(TrajectoryData&)>& mutate) {
     TrajectoryData bad = data_;
     mutate(bad);
-    auto error = CheckTrajectoryData(bad, spec_, version);
-    return error ? *error : "";
+    auto refusal = CheckTrajectoryData(bad, spec_, context_);
+    return refusal ? *refusal : BatchRefusal{};
+  }
+  // Index of the first step that is (or is not) the last of its agent trajectory.
+  int FirstStep(bool last) const {
+    for (int t = 0; t < data_.action_size(); ++t) {
+      if ((data_.last()[t] == 1) == last) return t;
+    }
+    return -1;
   }
   EnvSpec spec_;
+  std::shared_ptr<const ActorNetwork> actor_;
   TrajectoryBatch batch_;
   TrajectoryData data_;
+  BatchContext context_;
 };
 
 TEST_F(WireTest, RoundTripKeepsEveryField) {
-  ASSERT_FALSE(CheckTrajectoryData(data_, spec_, 7).has_value());
+  ASSERT_FALSE(CheckTrajectoryData(data_, spec_, context_).has_value());
   std::string bytes = data_.SerializeAsString();
   TrajectoryData parsed;
   ASSERT_TRUE(parsed.ParseFromString(bytes));
@@ -69,44 +89,157 @@ TEST_F(WireTest, RoundTripKeepsEveryField) {
 TEST_F(WireTest, RefusesWhatCannotBeTrainedOnNamingTheField) {
   const float nan = std::numeric_limits<float>::quiet_NaN();
   const float inf = std::numeric_limits<float>::infinity();
+  const int sample_step = FirstStep(false), stop_step = FirstStep(true);
+  ASSERT_GE(sample_step, 0);
   struct Case {
+    const char* reason;
     const char* field;
     std::function<void(TrajectoryData&)> mutate;
   };
   const std::vector<Case> cases = {
-      {"observation_width", [](TrajectoryData& d) { d.set_observation_width(d.observation_width() + 1); }},
-      {"num_actions", [](TrajectoryData& d) { d.set_num_actions(3); }},
-      {"num_agents", [](TrajectoryData& d) { d.set_num_agents(3); }},
-      {"policy_version", [](TrajectoryData& d) { d.set_policy_version(8); }},
-      {"observation", [&](TrajectoryData& d) { d.set_observation(5, nan); }},
-      {"observation", [](TrajectoryData& d) { d.mutable_observation()->RemoveLast(); }},
-      {"state", [&](TrajectoryData& d) { d.set_state(0, inf); }},
-      {"reward", [&](TrajectoryData& d) { d.set_reward(2, nan); }},
-      {"log_prob", [&](TrajectoryData& d) { d.set_log_prob(1, -inf); }},
-      {"log_prob", [](TrajectoryData& d) { d.set_log_prob(1, 0.5f); }},
-      {"action", [](TrajectoryData& d) { d.set_action(0, 99); }},
-      {"action", [](TrajectoryData& d) { d.set_action(0, -1); }},
-      {"action", [](TrajectoryData& d) { d.clear_action(); }},
-      {"agent", [](TrajectoryData& d) { d.set_agent(0, 2); }},
-      {"legal", [](TrajectoryData& d) { d.mutable_legal()->push_back(1); }},
-      {"legal", [](TrajectoryData& d) { (*d.mutable_legal())[0] = 7; }},
-      {"last", [](TrajectoryData& d) { (*d.mutable_last())[d.last().size() - 1] = 0; }},
-      {"episodes", [](TrajectoryData& d) { d.set_episodes(0); }},
-      {"episode sums", [](TrajectoryData& d) { d.set_bayes_risk_sum(std::nan("")); }},
+      {"invalid_batch", "observation_width", [](TrajectoryData& d) { d.set_observation_width(d.observation_width() + 1); }},
+      {"invalid_batch", "num_actions", [](TrajectoryData& d) { d.set_num_actions(3); }},
+      {"invalid_batch", "num_agents", [](TrajectoryData& d) { d.set_num_agents(3); }},
+      {"invalid_batch", "policy_version", [](TrajectoryData& d) { d.set_policy_version(8); }},
+      {"invalid_batch", "observation", [&](TrajectoryData& d) { d.set_observation(5, nan); }},
+      {"invalid_batch", "observation", [](TrajectoryData& d) { d.mutable_observation()->RemoveLast(); }},
+      {"invalid_batch", "state", [&](TrajectoryData& d) { d.set_state(0, inf); }},
+      {"invalid_batch", "reward", [&](TrajectoryData& d) { d.set_reward(2, nan); }},
+      {"invalid_batch", "log_prob", [&](TrajectoryData& d) { d.set_log_prob(1, -inf); }},
+      {"log_prob_out_of_range", "log_prob", [](TrajectoryData& d) { d.set_log_prob(1, 0.5f); }},
+      {"log_prob_out_of_range", "log_prob", [](TrajectoryData& d) { d.set_log_prob(1, -1e30f); }},
+      {"invalid_batch", "action", [](TrajectoryData& d) { d.set_action(0, 99); }},
+      {"invalid_batch", "action", [](TrajectoryData& d) { d.set_action(0, -1); }},
+      {"invalid_batch", "action", [](TrajectoryData& d) { d.clear_action(); }},
+      {"invalid_batch", "agent", [](TrajectoryData& d) { d.set_agent(0, 2); }},
+      {"invalid_batch", "agent", [](TrajectoryData& d) { d.set_agent(0, 1 - d.agent(0)); }},
+      {"invalid_batch", "legal", [](TrajectoryData& d) { d.mutable_legal()->push_back(1); }},
+      {"invalid_batch", "legal", [](TrajectoryData& d) { (*d.mutable_legal())[0] = 7; }},
+      {"invalid_batch", "last", [](TrajectoryData& d) { (*d.mutable_last())[d.last().size() - 1] = 0; }},
+      // A sampling step marked as the end of its trajectory.
+      {"invalid_batch", "action", [&](TrajectoryData& d) { (*d.mutable_last())[sample_step] = 1; }},
+      // A mask the env would not write: a process the agent may sample marked illegal.
+      {"invalid_batch", "legal", [&](TrajectoryData& d) {
+         const int other = (d.action(sample_step) + 1) % 5;
+         (*d.mutable_legal())[static_cast<size_t>(sample_step) * 6 + other] = 0;
+       }},
+      {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(0, 1e30f); }},
+      {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(0, d.observation(0) + 0.1f); }},
+      {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(5, 0.5f); }},  // a message slot
+      {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(5, 1.0f), d.set_observation(6, 1.0f); }},
+      {"observation_out_of_range", "state", [](TrajectoryData& d) { d.set_state(0, 0.5f); }},  // agent 0's own block
+      {"reward_out_of_range", "reward", [](TrajectoryData& d) { d.set_reward(0, 3e38f); }},
+      {"reward_out_of_range", "reward", [](TrajectoryData& d) { d.set_reward(0, -3e38f); }},
+      {"reward_out_of_range", "reward", [](TrajectoryData& d) { d.set_reward(0, 1e18f); }},
+      {"inconsistent_episode", "reward", [&](TrajectoryData& d) { d.set_reward(stop_step, d.reward(stop_step) - 0.3f); }},
+      {"forged_episode_sums", "episodes", [](TrajectoryData& d) { d.set_episodes(1); }},
+      {"invalid_batch", "episode sums", [](TrajectoryData& d) { d.set_bayes_risk_sum(std::nan("")); }},
+      {"forged_episode_sums", "bayes_risk_sum", [](TrajectoryData& d) { d.set_bayes_risk_sum(-1e308); }},
+      {"forged_episode_sums", "wrong_sum", [](TrajectoryData& d) { d.set_wrong_sum(-1e308); }},
+      {"forged_episode_sums", "samples_sum", [](TrajectoryData& d) { d.set_samples_sum(d.samples_sum() + 1); }},
+      {"not_behaviour_policy", "log_prob", [](TrajectoryData& d) {
+         for (int t = 0; t < d.log_prob_size(); ++t) d.set_log_prob(t, 0.0f);
+       }},
+      {"not_behaviour_policy", "log_prob", [](TrajectoryData& d) { d.set_log_prob(3, d.log_prob(3) - 0.05f); }},
   };
   for (const auto& c : cases) {
-    const std::string why = Refusal(c.mutate);
-    EXPECT_EQ(why.rfind(c.field, 0), 0u) << "want a refusal naming " << c.field << ", got '" << why << "'";
+    const BatchRefusal why = Refusal(c.mutate);
+    EXPECT_EQ(why.reason, c.reason) << why.detail;
+    EXPECT_EQ(why.detail.rfind(c.field, 0), 0u) << "want a refusal naming " << c.field << ", got '" << why.detail << "'";
   }
   // An action the legal mask forbids.
-  const std::string why = Refusal([&](TrajectoryData& d) {
+  const BatchRefusal why = Refusal([&](TrajectoryData& d) {
     (*d.mutable_legal())[static_cast<size_t>(d.action(0))] = 0;
   });
-  EXPECT_NE(why.find("was not legal"), std::string::npos) << why;
+  EXPECT_NE(why.detail.find("was not legal"), std::string::npos) << why.detail;
+}
+
+TEST_F(WireTest, RewardBoundsAreTheScenariosToTheLastStep) {
+  // M = 5, K = 2, c = 0.01, horizon 300, J = [0, 1, 2], no horizon penalty, no shaping.
+  const RewardBounds bounds = StepRewardBounds(spec_, 0.0);
+  EXPECT_DOUBLE_EQ(bounds.lowest, -(0.01 * 300 + 2.0 + 0.02));
+  EXPECT_DOUBLE_EQ(bounds.highest, 0.0);
+  EXPECT_DOUBLE_EQ(StepRewardBounds(spec_, 0.5).highest, 0.5);
+  // A sampling step pays c or c K: the other of the two passes the step check (the episode's
+  // sum then disagrees), a little beyond either does not.
+  const int t = FirstStep(false);
+  const float other = data_.reward(t) == -0.02f ? -0.01f : -0.02f;
+  EXPECT_EQ(Refusal([&](TrajectoryData& d) { d.set_reward(t, other); }).reason, "inconsistent_episode");
+  EXPECT_EQ(Refusal([&](TrajectoryData& d) { d.set_reward(t, -0.0201f); }).reason, "reward_out_of_range");
+  EXPECT_EQ(Refusal([&](TrajectoryData& d) { d.set_reward(t, -0.0099f); }).reason, "reward_out_of_range");
+  // A stop carries at most c (K - 1) horizon + max J.
+  const int s = FirstStep(true);
+  EXPECT_EQ(Refusal([&](TrajectoryData& d) { d.set_reward(s, -5.0f); }).reason, "inconsistent_episode");
+  EXPECT_EQ(Refusal([&](TrajectoryData& d) { d.set_reward(s, -5.001f); }).reason, "reward_out_of_range");
+  EXPECT_EQ(Refusal([&](TrajectoryData& d) { d.set_reward(s, 0.001f); }).reason, "reward_out_of_range");
+}
+
+TEST_F(WireTest, LogProbFloorAndGrantSize) {
+  context_.behaviour = nullptr;  // the range alone
+  EXPECT_EQ(Refusal([](TrajectoryData& d) { d.set_log_prob(2, kMinLogProb); }).reason, "");
+  EXPECT_EQ(Refusal([](TrajectoryData& d) { d.set_log_prob(2, std::nextafter(kMinLogProb, -100.0f)); }).reason,
+            "log_prob_out_of_range");
+  EXPECT_EQ(Refusal([](TrajectoryData& d) { d.set_log_prob(2, 0.0f); }).reason, "");
+  context_.max_steps = data_.action_size();
+  EXPECT_EQ(Refusal([](TrajectoryData&) {}).reason, "");
+  context_.max_steps = data_.action_size() - 1;
+  EXPECT_EQ(Refusal([](TrajectoryData&) {}).reason, "oversized");
 }
 
 TEST_F(WireTest, OlderPolicyVersionsAreTheModesBusinessNotTheChecks) {
-  EXPECT_FALSE(CheckTrajectoryData(data_, spec_, 100).has_value());
+  context_.current_version = 100;
+  EXPECT_FALSE(CheckTrajectoryData(data_, spec_, context_).has_value());
+}
+
+TEST_F(WireTest, AnotherActorsLogProbsAreRefused) {
+  const auto other = RandomActor(spec_, 7, /*seed=*/12);
+  context_.behaviour = other.get();
+  EXPECT_EQ(Refusal([](TrajectoryData&) {}).reason, "not_behaviour_policy");
+}
+
+TEST_F(WireTest, FrameSizeAndSessionAreReadBeforeParsing) {
+  WorkerEnvelope envelope;
+  envelope.set_session(0xABCDEF0123ull);
+  *envelope.mutable_trajectories() = data_;
+  const std::string bytes = Serialize(envelope);
+  EXPECT_EQ(PeekSession(bytes.data(), bytes.size()), std::optional<uint64_t>(0xABCDEF0123ull));
+  EXPECT_LE(static_cast<int64_t>(bytes.size()), MaxTrajectoryFrameBytes(spec_, data_.action_size()));
+  WorkerEnvelope hello;
+  hello.mutable_hello()->set_worker_name("w");
+  const std::string hello_bytes = Serialize(hello);
+  EXPECT_EQ(PeekSession(hello_bytes.data(), hello_bytes.size()), std::optional<uint64_t>(0));
+  const std::string junk = "\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff";
+  EXPECT_FALSE(PeekSession(junk.data(), junk.size()).has_value());
+  EXPECT_FALSE(PeekSession(bytes.data(), 3).has_value());  // cut inside the session varint
+}
+
+// Honest batches pass every check in every kind of scenario the spec allows.
+TEST(WireScenarios, HonestBatchesAreAccepted) {
+  struct Scenario {
+    const char* env;
+    double shaping;
+  };
+  const std::vector<Scenario> scenarios = {
+      {"num_processes: 5", 0.5},
+      {"num_processes: 6 layout: OVERLAP declaration: NOT_MINE", 0.0},
+      {"num_processes: 6 layout: NO_OVERLAP declaration: LEARNED", 0.2},
+      {"num_processes: 4 num_agents: 3 peer_sample_counts: true", 0.0},
+      {"num_processes: 4 messages: NONE", 0.0},
+      {"num_processes: 3 horizon: 4 horizon_penalty: 0.7 terminal_cost: [0, 1, 1]", 1.0},
+      {"num_processes: 3 num_agents: 1 sampling_cost: 0.001", 0.0},
+  };
+  for (const Scenario& scenario : scenarios) {
+    const EnvSpec spec = SpecFromText(scenario.env);
+    const auto actor = RandomActor(spec, 3);
+    RolloutCollector collector(spec, 8, 5, 0, scenario.shaping);
+    const TrajectoryData data = ToWire(collector.Collect(actor, 2000), 1);
+    BatchContext context;
+    context.current_version = 3;
+    context.reward_shaping = scenario.shaping;
+    context.behaviour = actor.get();
+    const auto refusal = CheckTrajectoryData(data, spec, context);
+    EXPECT_FALSE(refusal.has_value()) << scenario.env << ": " << refusal->reason << ": " << refusal->detail;
+  }
 }
 
 }  // namespace

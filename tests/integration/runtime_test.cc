@@ -416,7 +416,10 @@ TEST_F(RuntimeTest, GarbageFromTheNetworkIsCountedAndNeverTrainedOn) {
   const nlohmann::json ingest = Ingest();
   EXPECT_EQ(rejected_total(), static_cast<uint64_t>(sent)) << ingest.dump();
   const auto& rejected = ingest["rejected"];
-  EXPECT_EQ(rejected.value("invalid_batch", 0u), 4u) << ingest.dump();  // NaN, dims, huge, future
+  // NaN, dims, huge, future: the first to arrive answers the poisoner's grant and is refused for
+  // what it holds; the rest find no grant (or, re-granted, are refused for what they hold).
+  EXPECT_EQ(rejected.value("invalid_batch", 0u) + rejected.value("no_grant", 0u) + rejected.value("oversized", 0u), 4u)
+      << ingest.dump();
   EXPECT_EQ(rejected.value("duplicate", 0u), 1u) << ingest.dump();
   EXPECT_EQ(rejected.value("framing", 0u), 1u) << ingest.dump();
   EXPECT_EQ(rejected.value("unknown_session", 0u), 1u) << ingest.dump();

@@ -417,3 +417,66 @@ TEST(ImitationTest, AutoPicksTheBestPOfTheRuleTheActorCanCopy) {
 
 }  // namespace
 }  // namespace marla
+
+namespace marla {
+namespace {
+
+// The learner state an update may change, as bytes: actor, critic, Adam, KL coefficient, version.
+std::string LearnerStateBytes(const PpoLearner& learner) {
+  Checkpoint c;
+  learner.SaveState(c);
+  return c.SerializeAsString();
+}
+
+class UpdateGuardTest : public ::testing::Test {
+ protected:
+  UpdateGuardTest() : spec_(SpecFromText("num_processes: 5")) {
+    PpoConfig ppo;
+    ppo.set_batch_steps(1000);
+    ppo.set_epochs(2);
+    ppo_ = ValidatedPpoConfig(ppo);
+    learner_ = std::make_unique<PpoLearner>(spec_, ppo_, 4);
+    auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner_->ExportActor()));
+    RolloutCollector collector(spec_, 16, 9);
+    batch_ = collector.Collect(actor, 1000);
+    learner_->Update(batch_, 0);  // Adam has state from here on
+  }
+  EnvSpec spec_;
+  PpoConfig ppo_;
+  std::unique_ptr<PpoLearner> learner_;
+  TrajectoryBatch batch_;
+};
+
+TEST_F(UpdateGuardTest, AnUpdateWithNoFiniteMinibatchLeavesTheLearnerBitIdentical) {
+  const std::string before = LearnerStateBytes(*learner_);
+  const uint64_t version = learner_->policy_version();
+  TrajectoryBatch poisoned = batch_;
+  poisoned.reward[0] = std::numeric_limits<float>::quiet_NaN();  // every advantage becomes NaN
+  EXPECT_THROW(learner_->Update(poisoned, 0), UpdateError);
+  EXPECT_EQ(learner_->policy_version(), version);
+  EXPECT_EQ(LearnerStateBytes(*learner_), before);
+  // And the learner still trains on good data.
+  const UpdateStats stats = learner_->Update(batch_, 0);
+  EXPECT_TRUE(std::isfinite(stats.value_loss));
+  EXPECT_EQ(stats.skipped_minibatches, 0);
+  EXPECT_NE(LearnerStateBytes(*learner_), before);
+}
+
+TEST_F(UpdateGuardTest, ANonFiniteMinibatchIsSkippedAndTheRestTrains) {
+  TrajectoryBatch poisoned = batch_;
+  // One observation row: only the minibatch that holds it has a non-finite loss.
+  poisoned.observation[0] = std::numeric_limits<float>::infinity();
+  const int64_t minibatches_per_epoch = std::max<int64_t>(1, poisoned.steps() / ppo_.minibatch());
+  ASSERT_GT(minibatches_per_epoch, 1);
+  const UpdateStats stats = learner_->Update(poisoned, 0);
+  // Minibatches are the first floor(n / mb) * mb of a shuffle: the row is in at most one per epoch.
+  EXPECT_GE(stats.skipped_minibatches, 1);
+  EXPECT_LE(stats.skipped_minibatches, ppo_.epochs());
+  EXPECT_TRUE(std::isfinite(stats.value_loss));
+  EXPECT_TRUE(std::isfinite(stats.kl));
+  const ActorNetwork net = ActorNetwork::FromProto(learner_->ExportActor());  // finite weights or it throws
+  EXPECT_EQ(net.num_actions(), spec_.num_actions());
+}
+
+}  // namespace
+}  // namespace marla
