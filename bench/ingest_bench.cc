@@ -151,9 +151,12 @@ int main(int argc, char** argv) {
   double plain_rate[3] = {0, 0, 0}, unchecked_rate[3] = {0, 0, 0};
   struct Setting {
     bool curve, verify;
+    double audit;  // runtime.log_prob_audit_fraction
   };
-  for (const Setting setting : {Setting{false, false}, Setting{false, true}, Setting{true, true}}) {
+  for (const Setting setting : {Setting{false, false, 1.0}, Setting{false, true, 1.0}, Setting{false, true, 0.1},
+                                Setting{true, true, 1.0}}) {
     const bool curve = setting.curve;
+    config.mutable_runtime()->set_log_prob_audit_fraction(setting.audit);
     for (int senders : {1, 2}) {
       const auto run_dir = std::filesystem::temp_directory_path() / ("marla-ingest-bench-" + std::to_string(getpid()));
       std::filesystem::remove_all(run_dir);
@@ -190,13 +193,13 @@ int main(int argc, char** argv) {
       learner.join();
       const double rate = (b - a) / dt;
       if (!curve && !setting.verify) unchecked_rate[senders] = rate;
-      if (!curve && setting.verify) plain_rate[senders] = rate;
+      if (!curve && setting.verify && setting.audit == 1.0) plain_rate[senders] = rate;
       // CPU of the whole process (senders, learner and both ends' ZeroMQ I/O threads) per
       // batch: what a message costs to send, encrypt, decrypt, check and decode.
       const double messages = static_cast<double>(b - a) / static_cast<double>(steps);
-      std::printf("CURVE %s, log-prob check %s, senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s), "
+      std::printf("CURVE %s, log-prob check %s (audit %.1f), senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s), "
                   "%.0f us CPU per message (both ends; %.2f cores busy)%s%s\n",
-                  curve ? "on " : "off", setting.verify ? "on " : "off", senders, rate / 1e6, rate * static_cast<double>(body.size()) / steps / 1e6,
+                  curve ? "on " : "off", setting.verify ? "on " : "off", setting.audit, senders, rate / 1e6, rate * static_cast<double>(body.size()) / steps / 1e6,
                   messages > 0 ? 1e6 * cpu / messages : 0.0, cpu / dt,
                   curve && plain_rate[senders] > 0
                       ? (", " + std::to_string(rate / plain_rate[senders]).substr(0, 4) + " of plaintext").c_str()

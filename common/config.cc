@@ -306,6 +306,10 @@ RuntimeConfig ValidatedRuntimeConfig(const RuntimeConfig& runtime, const std::st
   check("keep_checkpoints", runtime.keep_checkpoints(), 1, 1000);
   check("peer_rejects_per_s", runtime.peer_rejects_per_s(), 1, 1'000'000);
   check("validation_episodes", runtime.validation_episodes(), 0, 100'000'000);
+  if (!(runtime.log_prob_audit_fraction() > 0.0 && runtime.log_prob_audit_fraction() <= 1.0)) {
+    throw ConfigError(source + ": runtime.log_prob_audit_fraction = " + std::to_string(runtime.log_prob_audit_fraction()) +
+                      ": must be in (0, 1]");
+  }
   return runtime;
 }
 

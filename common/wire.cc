@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "common/actor_policy.h"
+#include "common/rng.h"
 
 namespace marla {
 
@@ -347,17 +348,42 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
   return std::nullopt;
 }
 
-std::optional<BatchRefusal> CheckBehaviourLogProbs(const TrajectoryData& data, const ActorNetwork& behaviour) {
+std::optional<BatchRefusal> CheckBehaviourLogProbs(const TrajectoryData& data, const ActorNetwork& behaviour,
+                                                   double audit_fraction, uint64_t audit_seed) {
   const int64_t steps = data.action_size();
+  const int obs = behaviour.observation_size(), a_size = behaviour.num_actions();
+  const float* observation = data.observation().data();
+  const uint8_t* legal = reinterpret_cast<const uint8_t*>(data.legal().data());
+  const int32_t* action = data.action().data();
+  std::vector<int64_t> rows;  // the audited steps; empty: all of them
+  std::vector<float> sub_observation;
+  std::vector<uint8_t> sub_legal;
+  std::vector<int32_t> sub_action;
+  if (audit_fraction < 1.0) {
+    Rng rng(audit_seed);
+    for (int64_t t = 0; t < steps; ++t) {
+      if (rng.Uniform() < audit_fraction) rows.push_back(t);
+    }
+    if (rows.empty()) rows.push_back(static_cast<int64_t>(rng.Uniform() * static_cast<double>(steps)));
+    for (int64_t t : rows) {
+      sub_observation.insert(sub_observation.end(), observation + t * obs, observation + (t + 1) * obs);
+      sub_legal.insert(sub_legal.end(), legal + t * a_size, legal + (t + 1) * a_size);
+      sub_action.push_back(action[t]);
+    }
+    observation = sub_observation.data();
+    legal = sub_legal.data();
+    action = sub_action.data();
+  }
+  const int64_t checked = rows.empty() ? steps : static_cast<int64_t>(rows.size());
   std::vector<float> recomputed;
-  BehaviourLogProbs(behaviour, data.observation().data(), reinterpret_cast<const uint8_t*>(data.legal().data()),
-                    data.action().data(), steps, recomputed);
-  for (int64_t i = 0; i < steps; ++i) {
+  BehaviourLogProbs(behaviour, observation, legal, action, checked, recomputed);
+  for (int64_t j = 0; j < checked; ++j) {
+    const int64_t i = rows.empty() ? j : rows[j];
     const double claimed = data.log_prob(static_cast<int>(i));
-    if (std::abs(claimed - recomputed[i]) > kLogProbTolerance * (1.0 + std::abs(recomputed[i]))) {
+    if (std::abs(claimed - recomputed[j]) > kLogProbTolerance * (1.0 + std::abs(recomputed[j]))) {
       return Refuse("not_behaviour_policy", "log_prob: " + std::to_string(claimed) + At(i) + ", policy v" +
                                                 std::to_string(data.policy_version()) + " gives " +
-                                                std::to_string(recomputed[i]));
+                                                std::to_string(recomputed[j]));
     }
   }
   return std::nullopt;

@@ -82,8 +82,11 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
 
 // The behaviour log-probabilities of a batch that passed CheckTrajectoryData, recomputed with
 // the actor of its policy version (one forward pass): refused as not_behaviour_policy when one
-// differs by more than kLogProbTolerance. CheckTrajectoryData calls it when given the actor.
-std::optional<BatchRefusal> CheckBehaviourLogProbs(const TrajectoryData& data, const ActorNetwork& behaviour);
+// differs by more than kLogProbTolerance. With `audit_fraction` < 1 only that fraction of the
+// steps is recomputed (at least one), drawn from `audit_seed`, which the sender must not know.
+// CheckTrajectoryData calls it, on every step, when given the actor.
+std::optional<BatchRefusal> CheckBehaviourLogProbs(const TrajectoryData& data, const ActorNetwork& behaviour,
+                                                   double audit_fraction = 1.0, uint64_t audit_seed = 0);
 
 // The range of one step's reward before shaping: a sampling step pays between -c K and -c; the
 // last step of an agent (it stopped) carries its peers' later sampling costs and the terminal

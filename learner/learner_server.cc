@@ -520,7 +520,8 @@ class Learner {
                "policy v" + std::to_string(version) + " is no longer held, so its log-probabilities cannot be checked");
         return;
       }
-      if (auto refusal = CheckBehaviourLogProbs(data, *behaviour->second)) {
+      if (auto refusal = CheckBehaviourLogProbs(data, *behaviour->second, runtime_.log_prob_audit_fraction(),
+                                                audit_rng_())) {
         Reject(refusal->reason, session.routing_id, refusal->detail);
         return;
       }
@@ -737,6 +738,7 @@ class Learner {
   std::unique_ptr<ZapHandler> zap_;  // declared after the sockets' context: stopped before it
   uint64_t incarnation_ = 0, total_ = 0;
   std::mt19937_64 session_rng_{std::random_device{}()};
+  std::mt19937_64 audit_rng_{std::random_device{}()};  // which steps are audited: unknown to workers
   ActorWeights weights_;
   std::map<uint64_t, std::shared_ptr<const ActorNetwork>> behaviour_;  // by policy version
   std::unordered_map<uint64_t, Session> sessions_;

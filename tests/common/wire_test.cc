@@ -197,6 +197,25 @@ TEST_F(WireTest, AnotherActorsLogProbsAreRefused) {
   EXPECT_EQ(Refusal([](TrajectoryData&) {}).reason, "not_behaviour_policy");
 }
 
+TEST_F(WireTest, AnAuditOfSomeStepsCatchesForgedOnesAndPassesHonestOnes) {
+  TrajectoryData forged = data_;
+  for (int t = 0; t < forged.log_prob_size(); ++t) forged.set_log_prob(t, 0.0f);
+  TrajectoryData one_forged = data_;
+  one_forged.set_log_prob(4, one_forged.log_prob(4) - 0.5f);
+  int caught_one = 0;
+  for (uint64_t seed = 1; seed <= 50; ++seed) {
+    EXPECT_FALSE(CheckBehaviourLogProbs(data_, *actor_, 0.1, seed).has_value()) << "seed " << seed;
+    const auto refusal = CheckBehaviourLogProbs(forged, *actor_, 0.1, seed);
+    EXPECT_TRUE(refusal && refusal->reason == "not_behaviour_policy") << "seed " << seed;
+    caught_one += CheckBehaviourLogProbs(one_forged, *actor_, 0.1, seed).has_value();
+  }
+  // One forged step of the batch is audited with probability 0.1: caught in 5 of 50 audits on
+  // average; at least once and far from always (P(0 of 50) = 0.005, P(> 15) < 1e-4).
+  EXPECT_GE(caught_one, 1);
+  EXPECT_LE(caught_one, 15);
+  EXPECT_TRUE(CheckBehaviourLogProbs(one_forged, *actor_, 1.0, 1).has_value());  // every step: always
+}
+
 TEST_F(WireTest, FrameSizeAndSessionAreReadBeforeParsing) {
   WorkerEnvelope envelope;
   envelope.set_session(0xABCDEF0123ull);
