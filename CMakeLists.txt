@@ -28,6 +28,20 @@ if(MARLA_FUZZ_ONLY)
   return()
 endif()
 
+# MARLA_SANITIZE: an instrumented build of everything, for the tests that start threads:
+#   cmake -S . -B build-tsan -DMARLA_SANITIZE=thread -DCMAKE_BUILD_TYPE=RelWithDebInfo
+#   cmake -S . -B build-asan -DMARLA_SANITIZE=address,undefined -DCMAKE_BUILD_TYPE=RelWithDebInfo
+# (README "Sanitizers" says which tests to run). Debian's LibTorch and libzmq are not
+# instrumented, so ThreadSanitizer sees only MARLA's own accesses.
+set(MARLA_SANITIZE "" CACHE STRING "Sanitizers for every target: thread, or address,undefined (empty: none)")
+if(MARLA_SANITIZE)
+  if(NOT MARLA_SANITIZE MATCHES "^(thread|address|undefined|address,undefined|undefined,address)$")
+    message(FATAL_ERROR "MARLA_SANITIZE=${MARLA_SANITIZE}: choose thread, or address,undefined")
+  endif()
+  add_compile_options(-fsanitize=${MARLA_SANITIZE} -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${MARLA_SANITIZE})
+endif()
+
 find_package(Protobuf REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
@@ -56,7 +70,7 @@ add_subdirectory(bench)
 # The fuzz targets, when clang is there (deploy/setup.sh installs it): an instrumented
 # sub-build in build/fuzz, rebuilt incrementally with the main build.
 find_program(MARLA_CLANGXX NAMES clang++ clang++-14)
-if(MARLA_CLANGXX)
+if(MARLA_CLANGXX AND NOT MARLA_SANITIZE)  # the sanitized build skips the fuzz sub-build
   include(ExternalProject)
   ExternalProject_Add(marla_fuzz
     SOURCE_DIR ${PROJECT_SOURCE_DIR}
