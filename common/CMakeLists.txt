@@ -4,6 +4,7 @@
 add_library(marla_common STATIC
   actor.cc
   actor_policy.cc
+  aif_policy.cc
   checkpoint_file.cc
   classical_policies.cc
   config.cc

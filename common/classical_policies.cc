@@ -3,8 +3,10 @@
 #include <cstdlib>
 #include <vector>
 
+#include "common/aif_policy.h"
 #include "common/policy.h"
 #include "common/rng.h"
+#include "common/threshold_decision.h"
 
 namespace marla {
 
@@ -26,25 +28,6 @@ void EpisodeStreams::Sync(const VecEnv& env) {
 
 namespace {
 
-// Writes the decision "threshold at P on this belief" for slot s.
-inline void Decide(const VecEnv& env, int s, const BeliefSummary& b, double p, std::span<int32_t> actions,
-                   std::span<int32_t> declarations, int sample_instead = -1) {
-  const EnvSpec& spec = env.spec();
-  const int m = spec.num_processes;
-  if (b.top_probability >= p || !env.can_sample_more(s) || b.best_accessible < 0) {
-    if (spec.declaration == LEARNED) {
-      actions[s] = m + (b.declaration < 0 ? 0 : b.declaration);
-      declarations[s] = kRuleDeclaration;
-    } else {
-      actions[s] = spec.stop_action();
-      declarations[s] = b.declaration;
-    }
-    return;
-  }
-  actions[s] = sample_instead >= 0 ? sample_instead : b.best_accessible;
-  declarations[s] = kRuleDeclaration;
-}
-
 class ThresholdPolicy : public TeamPolicy {
  public:
   ThresholdPolicy(std::string name, double p) : name_(std::move(name)), p_(p) {}
@@ -57,7 +40,7 @@ class ThresholdPolicy : public TeamPolicy {
         const int s = e * k_agents + k;
         if (!env.active(s)) continue;
         const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
-        Decide(env, s, b, p_, actions, declarations);
+        DecideThreshold(env, s, b, p_, actions, declarations);
       }
     }
   }
@@ -82,7 +65,7 @@ class RandomPolicy : public TeamPolicy {
         const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
         const auto& access = env.spec().access[k];
         const int pick = access[streams_.at(s).Below(static_cast<uint32_t>(access.size()))];
-        Decide(env, s, b, p_, actions, declarations, pick);
+        DecideThreshold(env, s, b, p_, actions, declarations, pick);
       }
     }
   }
@@ -95,22 +78,8 @@ class RandomPolicy : public TeamPolicy {
 
 class FusionPolicy : public TeamPolicy {
  public:
-  FusionPolicy(std::string name, double p, const EnvSpec& spec) : name_(std::move(name)), p_(p) {
-    const int m = spec.num_processes, k_agents = spec.num_agents;
-    // log P(peer j declares d | anomaly h), for d = process or kNotMine (index M).
-    log_confusion_.assign(static_cast<size_t>(k_agents) * (m + 1) * m, 0.0);
-    for (int j = 0; j < k_agents; ++j) {
-      const bool coarse = spec.declaration == NOT_MINE && static_cast<int>(spec.access[j].size()) < m;
-      const int declarable = coarse ? static_cast<int>(spec.access[j].size()) + 1 : m;
-      const double wrong = declarable > 1 ? (1.0 - p) / (declarable - 1) : 1e-300;
-      for (int d = 0; d <= m; ++d) {
-        for (int h = 0; h < m; ++h) {
-          const int truth = coarse && !spec.can_sample(j, h) ? m : h;
-          log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m + h] = std::log(d == truth ? p : wrong);
-        }
-      }
-    }
-  }
+  FusionPolicy(std::string name, double p, const EnvSpec& spec)
+      : name_(std::move(name)), p_(p), log_confusion_(DeclarationLogConfusion(spec, p)) {}
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
     const int k_agents = env.num_agents(), m = env.num_processes();
@@ -138,7 +107,7 @@ class FusionPolicy : public TeamPolicy {
         if (!env.active(s)) continue;
         FoldDeclarations(env, e, k);
         if (!has_offset_[s]) {
-          Decide(env, s, SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s)), p_, actions,
+          DecideThreshold(env, s, SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s)), p_, actions,
                  declarations);
           continue;
         }
@@ -148,7 +117,7 @@ class FusionPolicy : public TeamPolicy {
         for (int i = 0; i < m; ++i) top = std::max(top, l[i] + off[i]);
         double sum = 0.0;
         for (int i = 0; i < m; ++i) sum += scratch_[i] = std::exp(l[i] + off[i] - top);
-        Decide(env, s, SummarizeBelief(env.spec(), k, scratch_.data(), sum), p_, actions, declarations);
+        DecideThreshold(env, s, SummarizeBelief(env.spec(), k, scratch_.data(), sum), p_, actions, declarations);
       }
     }
   }
@@ -215,7 +184,7 @@ class PooledPolicy : public TeamPolicy {
         // All stop together: on the shared maximum, whatever this agent may declare.
         if (shared_max >= p_ || any_at_horizon) b.top_probability = 1.0;
         else b.top_probability = 0.0;
-        Decide(env, s, b, p_, actions, declarations);
+        DecideThreshold(env, s, b, p_, actions, declarations);
       }
     }
   }
@@ -231,6 +200,7 @@ class PooledPolicy : public TeamPolicy {
 std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const EnvSpec& spec, uint64_t seed) {
   const auto colon = text.find(':');
   const std::string kind = text.substr(0, colon);
+  if (kind == "aif") return MakeAifPolicy(text, spec);
   if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "pooled") return nullptr;
   if (colon == std::string::npos || colon + 1 >= text.size()) {
     throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind +

@@ -11,6 +11,8 @@
 //   fusion:P     threshold:P on a belief that also folds in each peer's declaration when it
 //                arrives, by Bayes' rule with the peer's confusion probabilities
 //                P(declares d | h) = P if d is h's declaration, (1 - P) / (|D| - 1) otherwise.
+//   aif:P        fusion:P plus what the peers' sampling actions reveal of their beliefs
+//                (common/aif_policy.h; "aif:P:LAMBDA:KAPPA" sets its two other constants).
 //   pooled:P     all agents pool their raw observations in one shared posterior; each samples
 //                its accessible process with the largest shared posterior; all stop together
 //                when the shared maximum reaches P (the full-information reference).
@@ -64,7 +66,7 @@ class PolicySpecError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// Parses "threshold:P", "random:P", "fusion:P", "pooled:P" with P in (0, 1).
+// Parses "threshold:P", "random:P", "fusion:P", "aif:P", "pooled:P" with P in (0, 1).
 // `seed` feeds the random policy's per-episode streams. Throws PolicySpecError naming the
 // offending part. Returns nullptr for a kind it does not know (so callers can try others).
 std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& spec_string, const EnvSpec& spec,

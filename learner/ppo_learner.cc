@@ -387,7 +387,7 @@ std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec
   }
   if (!teacher) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
-                      "\": not a classical policy (auto, none, threshold:P, random:P or fusion:P)");
+                      "\": not a classical policy (auto, none, threshold:P, random:P, fusion:P or aif:P)");
   }
   if (!teacher->decentralized()) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +

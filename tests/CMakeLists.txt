@@ -12,6 +12,7 @@ endfunction()
 
 marla_test(common_test
   SOURCES common/config_test.cc common/vec_env_test.cc common/policy_test.cc common/wire_test.cc
+          common/aif_policy_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 marla_test(rollout_worker_test
   SOURCES rollout_worker/evaluate_test.cc

@@ -1,0 +1,59 @@
+// aif:P, "action inference": fusion:P plus what a peer's sampling actions reveal of its belief.
+//
+// Under LAST_ACTION an agent sees, each step, which process each peer sampled. A peer that
+// samples where its belief points tells by staying on process i that its last sample of i was
+// good for i, and by leaving that it was bad, and the longer its run on i, the more a leave
+// means. So each observed event (stay or leave, after a run of r samples of i) adds a
+// log-likelihood increment to the agent's peer evidence about i; a peer's declaration is folded
+// in as fusion does. The agent stops when its own log-likelihood plus the peer evidence gives
+// some declarable hypothesis probability P, declares it, and otherwise samples the argmax of its
+// own log-likelihood plus kappa times the peer evidence (on its accessible processes).
+//
+// The increments are fitted, never hand-set: log P(event | i anomalous, r) − log P(event | i
+// normal, r) (Laplace-smoothed counts, runs longer than kMaxRun pooled), measured on episodes of
+// seeds of its own played by a team running the rule itself, shrunk by lambda, for kFitRounds
+// rounds starting from zero increments (fusion), at construction. Shrinking matters: each
+// agent's actions soon reflect what it read from the other, which the other then reads back as
+// new evidence (echo); unshrunk increments make both agents pile onto each other's guesses.
+// Fitting reads the true anomaly of its own simulated episodes, never of the episodes it is
+// then evaluated on. Construction costs about kFitEpisodes x kFitRounds episodes.
+#ifndef MARLA_COMMON_AIF_POLICY_H_
+#define MARLA_COMMON_AIF_POLICY_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/env_spec.h"
+#include "common/policy.h"
+
+namespace marla {
+
+inline constexpr int kAifMaxRun = 24;
+inline constexpr int kAifFitRounds = 3;
+inline constexpr int kAifFitEpisodes = 20000;
+
+struct AifParameters {
+  double p = 0.9;        // stopping threshold on the combined belief
+  double lambda = 0.7;   // shrinkage of the fitted increments
+  double kappa = 0.6;    // weight of the peer evidence in the sampling choice
+};
+
+// Increments in nats for run lengths 1 .. kAifMaxRun (index r - 1; the last pools longer runs).
+struct AifIncrements {
+  std::vector<double> stay, leave;
+};
+
+// Fits the increments for `spec` as the header says.
+AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& parameters);
+
+// "aif:P" or "aif:P:LAMBDA:KAPPA" (P in (0, 1), lambda in [0, 2], kappa in [0, 2]); fits its
+// increments. Throws PolicySpecError naming the bad part.
+std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& text, const EnvSpec& spec);
+// The policy with given increments (for tests, and the fitting rounds).
+std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec,
+                                          const AifParameters& parameters, const AifIncrements& increments);
+
+}  // namespace marla
+
+#endif  // MARLA_COMMON_AIF_POLICY_H_
