@@ -65,9 +65,11 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   if (net.equivariant_) {
     const int m = w.num_processes();
     net.peer_counts_ = w.peer_sample_counts();
+    net.peer_evidence_ = w.peer_evidence();
     net.peer_width_ = net.peer_counts_ ? 2 * m + 1 : m + 1;
-    if (m < 2 || m > net.observation_size_ || (net.observation_size_ - m) % net.peer_width_ != 0 ||
-        (net.peer_counts_ && net.observation_size_ == m)) {
+    const int peer_slots = net.observation_size_ - m - (net.peer_evidence_ ? m : 0);
+    if (m < 2 || peer_slots < 0 || peer_slots % net.peer_width_ != 0 ||
+        ((net.peer_counts_ || net.peer_evidence_) && peer_slots == 0)) {
       throw WeightsError("actor weights: num_processes " + std::to_string(m) + " does not fit observation_size " +
                          std::to_string(net.observation_size_));
     }
@@ -76,11 +78,12 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
                          std::to_string(m + 1) + " nor " + std::to_string(2 * m));
     }
     net.num_processes_ = m;
-    net.peers_ = (net.observation_size_ - m) / net.peer_width_;
-    inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_);
-  } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts()) {
+    net.peers_ = peer_slots / net.peer_width_;
+    inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_, net.peer_evidence_);
+  } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts() || w.has_peer_evidence()) {
     throw WeightsError(
-        "actor weights: stop_head, num_processes and peer_sample_counts belong to a PERMUTATION_EQUIVARIANT actor");
+        "actor weights: stop_head, num_processes, peer_sample_counts and peer_evidence belong to a "
+        "PERMUTATION_EQUIVARIANT actor");
   }
   for (int l = 0; l < w.layer_size(); ++l) {
     Layer out = BuildLayer(w.layer(l), inputs, "actor weights: layer " + std::to_string(l));
@@ -112,7 +115,7 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   }
   if (!learned) {
     const int hidden = static_cast<int>(net.layers_[net.layers_.size() - 2].weight.rows());
-    net.stop_head_ = BuildLayer(w.stop_head(), 2 * hidden + EquivariantGlobalFeatures(net.peers_),
+    net.stop_head_ = BuildLayer(w.stop_head(), 2 * hidden + EquivariantGlobalFeatures(net.peers_, net.peer_evidence_),
                                 "actor weights: stop_head");
     if (net.stop_head_.tanh || net.stop_head_.weight.rows() != 1) {
       throw WeightsError("actor weights: stop_head must be LINEAR with 1 output");
@@ -158,8 +161,9 @@ void ActorNetwork::Pool(const RowMatrix& h, int batch, RowMatrix& out) const {
 }
 
 void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& logits) const {
-  const int m = num_processes_, f = EquivariantProcessFeatures(peers_, peer_counts_),
-            g = EquivariantGlobalFeatures(peers_), pw = peer_width_, per_peer = peer_counts_ ? 3 : 2;
+  const int m = num_processes_, f = EquivariantProcessFeatures(peers_, peer_counts_, peer_evidence_),
+            g = EquivariantGlobalFeatures(peers_, peer_evidence_), pw = peer_width_, per_peer = peer_counts_ ? 3 : 2;
+  const int evidence_feature = 2 + per_peer * peers_, evidence_global = 2 + peers_;
   // A layer's input row for process i is [own_i, context], the context being the same for all
   // processes of a sample: so W [own_i, context] + b = W_own own_i + (W_context context + b),
   // and the second term is computed once per sample, not once per process.
@@ -186,6 +190,26 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& log
         rows(i, 3 + per_peer * j) = msg * stopped;
         if (peer_counts_) rows(i, 4 + per_peer * j) = o[m + j * pw + m + 1 + i];
       }
+    }
+    if (peer_evidence_) {
+      const float* ev = o + m + peers_ * pw;
+      // 1 - q* as rest / (1 + rest), rest the mass of all but the (first) top entry: no
+      // cancellation when q* is near 1.
+      float z_top = -INFINITY;
+      int arg_top = 0;
+      for (int i = 0; i < m; ++i) {
+        const float z = std::log(std::max(o[i], 1e-12f)) + 10.0f * ev[i];
+        if (z > z_top) z_top = z, arg_top = i;
+      }
+      float rest = 0.0f;
+      for (int i = 0; i < m; ++i) {
+        const float z = std::log(std::max(o[i], 1e-12f)) + 10.0f * ev[i] - z_top;
+        rows(i, evidence_feature) = ev[i];
+        rows(i, evidence_feature + 1) = z / 10.0f;
+        if (i != arg_top) rest += std::exp(z);
+      }
+      global_(b, evidence_global) = 1.0f / (1.0f + rest);
+      global_(b, evidence_global + 1) = std::log(std::max(rest / (1.0f + rest), 1e-7f)) / 10.0f;
     }
     context.row(b).head(f) = rows.colwise().sum() / static_cast<float>(m);
     context.row(b).tail(g) = global_.row(b);

@@ -8,7 +8,11 @@
 //   per process i (kProcessFeatures): p_i, (ln max(p_i, 1e-12) − ln max(p*, 1e-12)) / 10, and
 //     per peer msg_j[i] (1 − s_j) (j samples i) and msg_j[i] s_j (j declared i), and with
 //     peer_sample_counts j's count feature for i as the observation holds it;
-//   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, and per peer s_j.
+//     and with peer_evidence the evidence e_i (the observation's nats / 10) and the combined
+//     log belief (z_i − max_k z_k) / 10, z_i = ln max(p_i, 1e-12) + 10 e_i;
+//   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, per peer s_j, and with
+//     peer_evidence the combined top probability q* = 1 / Σ_k exp(z_k − max z) and
+//     ln max(1 − q*, 1e-7) / 10.
 // Layer 0 sees [f_i, mean_k f_k, g]; every later layer and the per-process head see
 // [h_i, mean_k h_k, max_k h_k]; the stop head sees [mean_k h_k, max_k h_k, g]. The learner's
 // LibTorch module computes the same (a test holds them within 1e-5).
@@ -39,10 +43,12 @@ inline constexpr int kMaxLayers = 16;
 
 // Input widths of the permutation-equivariant actor for `peers` = K − 1 message senders
 // (0 without messages), with or without the peers' sample counts in the observation.
-inline int EquivariantProcessFeatures(int peers, bool counts) { return 2 + (counts ? 3 : 2) * peers; }
-inline int EquivariantGlobalFeatures(int peers) { return 2 + peers; }
-inline int EquivariantFirstLayerInputs(int peers, bool counts) {
-  return 2 * EquivariantProcessFeatures(peers, counts) + EquivariantGlobalFeatures(peers);
+inline int EquivariantProcessFeatures(int peers, bool counts, bool evidence) {
+  return 2 + (counts ? 3 : 2) * peers + (evidence ? 2 : 0);
+}
+inline int EquivariantGlobalFeatures(int peers, bool evidence) { return 2 + peers + (evidence ? 2 : 0); }
+inline int EquivariantFirstLayerInputs(int peers, bool counts, bool evidence) {
+  return 2 * EquivariantProcessFeatures(peers, counts, evidence) + EquivariantGlobalFeatures(peers, evidence);
 }
 
 class ActorNetwork {
@@ -78,7 +84,7 @@ class ActorNetwork {
   // PERMUTATION_EQUIVARIANT only.
   bool equivariant_ = false;
   int num_processes_ = 0, peers_ = 0, peer_width_ = 0;  // peer_width_: observation slots per peer
-  bool peer_counts_ = false;
+  bool peer_counts_ = false, peer_evidence_ = false;
   Layer stop_head_;
   mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
 };

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <map>
+#include <mutex>
 
 #include "common/eval_stats.h"
 #include "common/rng.h"
@@ -77,21 +79,16 @@ class AifPolicy : public TeamPolicy {
       const int32_t symbol = env.message_symbol(e * k_agents + j);
       const size_t sj = s * k_agents + j;
       if (symbol >= 0 && symbol < m) {
-        const int previous = previous_[sj];
-        if (previous >= 0) {
-          const bool stay = symbol == previous;
-          const int r = std::min(run_[sj], kAifMaxRun) - 1;
-          evidence[previous] += stay ? increments_.stay[r] : increments_.leave[r];
-          if (counts_) {
-            const bool anomalous = previous == env.anomaly(e);  // fitting only: its own episodes
-            (stay ? (anomalous ? counts_->stay_anomalous : counts_->stay_normal)
-                  : (anomalous ? counts_->leave_anomalous : counts_->leave_normal))[r] += 1;
-          }
-          run_[sj] = stay ? run_[sj] + 1 : 1;
-        } else {
-          run_[sj] = 1;
+        int judged = -1, r = 0;
+        bool stay = false;
+        const double increment = ReadPeerSample(increments_, symbol, previous_[sj], run_[sj], &judged, &stay, &r);
+        if (judged < 0) continue;
+        evidence[judged] += increment;
+        if (counts_) {
+          const bool anomalous = judged == env.anomaly(e);  // fitting only: its own episodes
+          (stay ? (anomalous ? counts_->stay_anomalous : counts_->stay_normal)
+                : (anomalous ? counts_->leave_anomalous : counts_->leave_normal))[r] += 1;
         }
-        previous_[sj] = symbol;
       } else if (symbol >= m && !folded_[sj]) {
         const int d = symbol - m;  // 0..M-1 a process, M "not mine"
         const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m];
@@ -145,9 +142,11 @@ double ParseNumber(const std::string& text, const std::string& part, const char*
 
 }  // namespace
 
-AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& parameters) {
+AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& parameters) {
   AifIncrements increments{std::vector<double>(kAifMaxRun, 0.0), std::vector<double>(kAifMaxRun, 0.0)};
-  if (spec.messages != LAST_ACTION || spec.num_agents < 2) return increments;  // nothing to read
+  if (spec_in.messages != LAST_ACTION || spec_in.num_agents < 2) return increments;  // nothing to read
+  EnvSpec spec = spec_in;
+  spec.peer_evidence = false;  // the rule needs no observation feature (and fitting needs none)
   for (int round = 0; round < kAifFitRounds; ++round) {
     AifPolicy policy("aif-fit", spec, parameters, increments);
     EventCounts counts;
@@ -164,6 +163,21 @@ AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& paramet
     }
   }
   return increments;
+}
+
+const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec) {
+  static std::mutex mutex;
+  static std::map<std::string, AifIncrements> cache;
+  std::string key = spec.Describe();
+  for (double q : spec.prior) key += " " + std::to_string(q);
+  std::lock_guard<std::mutex> lock(mutex);
+  auto it = cache.find(key);
+  if (it == cache.end()) {
+    AifParameters parameters;
+    parameters.p = 0.95;
+    it = cache.emplace(key, FitAifIncrements(spec, parameters)).first;
+  }
+  return it->second;
 }
 
 std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec,

@@ -46,6 +46,29 @@ struct AifIncrements {
 
 // Fits the increments for `spec` as the header says.
 AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& parameters);
+// The increments behind env.peer_evidence: fitted with the default parameters at P = 0.95,
+// once per scenario and process (thread-safe).
+const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec);
+
+// Reads a peer's next sampled process `symbol`, given the process it was on (`previous`, -1
+// before its first message) and the length of that run: updates both and returns the evidence
+// increment about the process it was on (0 for its first message), that process in *judged
+// (-1 when none), the event in *stay and the run-length index in *run_index.
+inline double ReadPeerSample(const AifIncrements& increments, int symbol, int& previous, int& run, int* judged,
+                             bool* stay, int* run_index) {
+  *judged = previous;
+  if (previous < 0) {
+    previous = symbol;
+    run = 1;
+    return 0.0;
+  }
+  *stay = symbol == previous;
+  *run_index = (run < kAifMaxRun ? run : kAifMaxRun) - 1;
+  const double increment = *stay ? increments.stay[*run_index] : increments.leave[*run_index];
+  run = *stay ? run + 1 : 1;
+  previous = symbol;
+  return increment;
+}
 
 // "aif:P" or "aif:P:LAMBDA:KAPPA" (P in (0, 1), lambda in [0, 2], kappa in [0, 2]); fits its
 // increments. Throws PolicySpecError naming the bad part.

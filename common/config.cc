@@ -108,6 +108,7 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
     Fail(source, "peer_sample_counts", "true", "counts what peers' messages said: needs messages: LAST_ACTION");
   }
   spec.peer_sample_counts = env.peer_sample_counts();
+  spec.peer_evidence = env.peer_evidence() && spec.messages == LAST_ACTION;
   spec.declaration = env.declaration();
   if (spec.declaration == DECLARATION_UNSPECIFIED) {
     Fail(source, "declaration", "DECLARATION_UNSPECIFIED",

@@ -19,7 +19,7 @@ int EnvSpec::observation_width_per_peer() const {
 }
 
 int EnvSpec::observation_size() const {
-  return num_processes + (num_agents - 1) * observation_width_per_peer();
+  return num_processes + (num_agents - 1) * observation_width_per_peer() + (has_peer_evidence() ? num_processes : 0);
 }
 
 int EnvSpec::message_symbols() const {
@@ -52,7 +52,7 @@ std::string EnvSpec::Describe() const {
       << " sigma=" << noise_std << " c=" << sampling_cost << " J=[";
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
-      << (peer_sample_counts ? "+counts" : "") << " declaration=" << DeclarationRule_Name(declaration)
+      << (peer_sample_counts ? "+counts" : "") << (has_peer_evidence() ? "+evidence" : "") << " declaration=" << DeclarationRule_Name(declaration)
       << " access=";
   for (size_t k = 0; k < access.size(); ++k) {
     out << (k ? "|" : "");

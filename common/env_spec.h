@@ -34,6 +34,7 @@ struct EnvSpec {
   std::vector<std::vector<int>> access;  // per agent, sorted, distinct process ids
   std::vector<double> prior;             // M values, sum 1
   bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
+  bool peer_evidence = false;            // LAST_ACTION only (EnvConfig.peer_evidence); see has_peer_evidence
 
   // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
   std::vector<uint8_t> access_mask;
@@ -49,8 +50,10 @@ struct EnvSpec {
   // Observation slots of one peer: its message, then (peer_sample_counts) M counts
   // ln(1 + n_i) / ln(1 + horizon) of its samples of each process so far.
   int observation_width_per_peer() const;
-  // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers.
+  // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers,
+  // then (has_peer_evidence) M peer-evidence values.
   int observation_size() const;
+  bool has_peer_evidence() const { return peer_evidence && messages == LAST_ACTION && num_agents > 1; }
   // Centralised critic input: every agent's observation, zeros for stopped agents.
   int global_state_size() const { return num_agents * observation_size(); }
   // Distinct symbols one message can carry and the bits needed to send one (0 under NONE).

@@ -1,5 +1,7 @@
 #include "common/vec_env.h"
 
+#include "common/aif_policy.h"
+
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -61,6 +63,12 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
       count_feature_.push_back(static_cast<float>(std::log1p(n) / std::log1p(spec.horizon)));
     }
   }
+  if (spec.has_peer_evidence()) {
+    evidence_increments_ = &PeerEvidenceIncrements(spec);
+    evidence_.assign(s * m_, 0.0);
+    peer_previous_.assign(s * k_, -1);
+    peer_run_.assign(s * k_, 0);
+  }
   noise_rng_.assign(s, Rng());
   finished_.assign(e, Finished{});
   fin_samples_.assign(s, 0);
@@ -112,6 +120,11 @@ void VecEnv::StartEpisode(int e) {
     message_[s] = kNoMessage;
     confidence_[s] = 0.0;
     if (spec_.peer_sample_counts) std::fill_n(sample_count_.begin() + static_cast<size_t>(s) * m_, m_, 0);
+    if (evidence_increments_) {
+      std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
+      std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
+      std::fill_n(peer_run_.begin() + static_cast<size_t>(s) * k_, k_, 0);
+    }
     noise_rng_[s].Seed(DeriveSeed(seed_, static_cast<uint64_t>(n), static_cast<uint64_t>(k)));
     std::copy(log_prior_.begin(), log_prior_.end(), loglik_.begin() + static_cast<size_t>(s) * m_);
     Rebase(s);
@@ -240,9 +253,29 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       Stop(s, d);
     }
     reward_[e] = -spec_.sampling_cost * sampled;
+    if (evidence_increments_) ReadPeerSamples(e);
     if (active_count_[e] == 0) {
       FinishEpisode(e);
       StartEpisode(e);
+    }
+  }
+}
+
+// Each agent of env e reads what its peers sampled this step (the message it sees next step).
+// An active peer's action this step was a sample of message_[peer] (a stop makes it inactive).
+void VecEnv::ReadPeerSamples(int e) {
+  for (int k = 0; k < k_; ++k) {
+    const int s = e * k_ + k;
+    if (!active_[s]) continue;
+    for (int j = 0; j < k_; ++j) {
+      const int sj = e * k_ + j;
+      if (j == k || !active_[sj]) continue;
+      int judged = -1, run_index = 0;
+      bool stay = false;
+      const size_t tracker = static_cast<size_t>(s) * k_ + j;
+      const double increment = ReadPeerSample(*evidence_increments_, message_[sj], peer_previous_[tracker],
+                                              peer_run_[tracker], &judged, &stay, &run_index);
+      if (judged >= 0) evidence_[static_cast<size_t>(s) * m_ + judged] += increment;
     }
   }
 }
@@ -307,6 +340,9 @@ void VecEnv::WriteObservation(int s, float* out) const {
     for (int i = 0; i < m_; ++i) msg[i] = count_feature_[counts[i]];
     msg += m_;
   }
+  if (!evidence_increments_) return;
+  const double* evidence = &evidence_[static_cast<size_t>(s) * m_];
+  for (int i = 0; i < m_; ++i) msg[i] = static_cast<float>(std::clamp(evidence[i] / 10.0, -5.0, 5.0));
 }
 
 void VecEnv::WriteObservations(std::span<float> out) const {

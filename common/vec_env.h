@@ -34,6 +34,8 @@
 
 namespace marla {
 
+struct AifIncrements;
+
 // Declarations array entry meaning "use the env's declaration rule".
 inline constexpr int32_t kRuleDeclaration = -2;
 // Message symbol meaning "nothing received yet".
@@ -98,7 +100,9 @@ class VecEnv {
   // Writes E*K observations of observation_size() floats: the normalised posterior, then for
   // each peer j != k in order, one-hot of what it sampled or declared plus a "stopped" flag,
   // then (peer_sample_counts) ln(1 + n_ji) / ln(1 + horizon) for j's n_ji samples of each
-  // process i, counted up to the step its message is from.
+  // process i, counted up to the step its message is from; then (has_peer_evidence) for each
+  // process the peers' evidence about it read from the sampling messages received so far
+  // (ReadPeerSample with PeerEvidenceIncrements), in nats / 10, clipped to [-5, 5].
   void WriteObservations(std::span<float> out) const;
   void WriteObservation(int s, float* out) const;
   // Writes E global states of global_state_size() floats: each agent's observation, zeros for
@@ -159,6 +163,12 @@ class VecEnv {
   std::vector<int> samples_, last_sampled_;
   std::vector<int> sample_count_;  // [s * M + i]: samples of process i (peer_sample_counts only)
   std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon
+  // has_peer_evidence only: [s * M + i] what slot s read from its peers' sampling about i (nats),
+  // and [s * K + j] peer j's last sampled process and its run, as slot s received them.
+  const AifIncrements* evidence_increments_ = nullptr;
+  std::vector<double> evidence_;
+  std::vector<int> peer_previous_, peer_run_;
+  void ReadPeerSamples(int e);
   std::vector<int32_t> declaration_, message_;
   std::vector<double> last_obs_, confidence_, ref_, weight_sum_;
   std::vector<double> loglik_, weight_;  // [s * M + i]

@@ -137,6 +137,10 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
     }
     peer += m;
   }
+  if (!spec.has_peer_evidence()) return std::nullopt;
+  for (int i = 0; i < m; ++i) {
+    if (!(peer[i] >= -5.0f && peer[i] <= 5.0f)) return "peer evidence " + std::to_string(i) + " is " + std::to_string(peer[i]);
+  }
   return std::nullopt;
 }
 

@@ -42,13 +42,14 @@ torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double ga
 TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
     : equivariant_(ppo.actor() == PERMUTATION_EQUIVARIANT),
       peer_counts_(spec.messages == LAST_ACTION && spec.peer_sample_counts),
+      peer_evidence_(spec.has_peer_evidence()),
       num_processes_(spec.num_processes),
       peers_(spec.messages == LAST_ACTION ? spec.num_agents - 1 : 0),
       peer_width_(spec.observation_width_per_peer()),
       observation_size_(spec.observation_size()),
       num_actions_(spec.num_actions()) {
   const bool orthogonal = ppo.orthogonal_init();
-  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_) : observation_size_;
+  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_, peer_evidence_) : observation_size_;
   auto add = [&](int outputs, double gain) {
     const std::string name = equivariant_ ? "layer" + std::to_string(layers_.size())
                                           : std::to_string(2 * layers_.size());
@@ -67,7 +68,7 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
   add(learned ? 2 : 1, 0.01);
   if (!learned) {
     stop_head_ = register_module(
-        "stop_head", MakeLinear(2 * last_hidden + EquivariantGlobalFeatures(peers_), 1, orthogonal, 0.01));
+        "stop_head", MakeLinear(2 * last_hidden + EquivariantGlobalFeatures(peers_, peer_evidence_), 1, orthogonal, 0.01));
   }
 }
 
@@ -95,6 +96,19 @@ torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
     features.push_back(msg * stopped);
     if (peer_counts_) features.push_back(obs.slice(1, base + m + 1, base + 2 * m + 1));
     global.push_back(stopped);
+  }
+  if (peer_evidence_) {
+    const int64_t base = m + static_cast<int64_t>(peers_) * peer_width_;
+    const auto ev = obs.slice(1, base, base + m);
+    const auto z = p.clamp_min(1e-12).log() + 10.0 * ev;
+    const auto centred = z - z.amax(1, true);
+    // As the Eigen actor: 1 - q* = rest / (1 + rest), rest the mass of all but the first top.
+    const auto others = torch::ones_like(z).scatter(1, z.argmax(1, true), 0.0);
+    const auto rest = (centred.exp() * others).sum(1, true);
+    features.push_back(ev);
+    features.push_back(centred / 10.0);
+    global.push_back(1.0 / (1.0 + rest));
+    global.push_back((rest / (1.0 + rest)).clamp_min(1e-7).log() / 10.0);
   }
   const auto f = torch::stack(features, 2);  // [B, M, F]
   const auto g = torch::cat(global, 1);      // [B, G]
@@ -130,6 +144,7 @@ ActorWeights TorchActorImpl::Export() const {
     w.set_kind(PERMUTATION_EQUIVARIANT);
     w.set_num_processes(num_processes_);
     if (peer_counts_) w.set_peer_sample_counts(true);
+    if (peer_evidence_) w.set_peer_evidence(true);
     if (stop_head_) *w.mutable_stop_head() = ExportLinear(stop_head_, DenseLayer::LINEAR);
   }
   return w;

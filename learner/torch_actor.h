@@ -38,7 +38,7 @@ class TorchActorImpl : public torch::nn::Module {
  private:
   torch::Tensor EquivariantForward(const torch::Tensor& obs);
 
-  bool equivariant_, peer_counts_;
+  bool equivariant_, peer_counts_, peer_evidence_;
   int num_processes_, peers_, peer_width_, observation_size_, num_actions_;
   // MLP: hidden layers then the output layer, registered as "0", "2", ... like the
   // torch::nn::Sequential of earlier checkpoints (Tanh took the odd indices), so they load.

@@ -2,10 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numeric>
 #include <vector>
 
+#include "common/aif_policy.h"
+#include "common/policy.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -145,6 +148,60 @@ TEST(VecEnvTest, PeerSampleCountsAreTheRunningTallyOfThePeersMessages) {
       for (int i = 0; i < 3; ++i) EXPECT_EQ(count(a, p, i), 0.0f) << a << " " << p << " " << i;
     }
   }
+}
+
+// The peer evidence in an agent's observation is what the agent itself can compute from the
+// messages its observations held: replayed from the observations alone with ReadPeerSample, it
+// comes out the same, step after step, across episode boundaries.
+TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 num_agents: 3 peer_evidence: true");
+  ASSERT_EQ(spec.observation_size(), 5 + 2 * 6 + 5);
+  const AifIncrements& increments = PeerEvidenceIncrements(spec);
+  const int envs = 4, k_agents = 3, m = 5, o = spec.observation_size(), slots = envs * k_agents;
+  VecEnv env(spec, envs, 12);
+  auto policy = MakeClassicalPolicy("fusion:0.99", spec, 1);
+  std::vector<float> obs(static_cast<size_t>(slots) * o);
+  std::vector<int> previous(slots * k_agents, -1), run(slots * k_agents, 0);
+  std::vector<double> evidence(static_cast<size_t>(slots) * m, 0.0);
+  std::vector<int32_t> actions(slots), declarations(slots);
+  int checked = 0, nonzero = 0, episodes = 0;
+  for (int step = 0; step < 400; ++step) {
+    env.WriteObservations(obs);
+    for (int s = 0; s < slots; ++s) {
+      if (!env.live(s / k_agents) || !env.active(s)) continue;
+      const float* row = &obs[static_cast<size_t>(s) * o];
+      for (int p = 0; p < 2; ++p) {  // the two peer blocks: one-hot of M, then "stopped"
+        const float* block = row + m + p * (m + 1);
+        if (block[m] != 0.0f) continue;
+        const int sampled = static_cast<int>(std::max_element(block, block + m) - block);
+        if (block[sampled] != 1.0f) continue;  // nothing received yet
+        int judged = -1, r = 0;
+        bool stay = false;
+        const double inc = ReadPeerSample(increments, sampled, previous[s * k_agents + p], run[s * k_agents + p],
+                                          &judged, &stay, &r);
+        if (judged >= 0) evidence[static_cast<size_t>(s) * m + judged] += inc;
+      }
+      for (int i = 0; i < m; ++i) {
+        const float want = static_cast<float>(std::clamp(evidence[static_cast<size_t>(s) * m + i] / 10.0, -5.0, 5.0));
+        ASSERT_FLOAT_EQ(row[m + 2 * (m + 1) + i], want) << "step " << step << " slot " << s << " process " << i;
+        ++checked;
+        nonzero += want != 0.0f;
+      }
+    }
+    policy->Act(env, actions, declarations);
+    env.Step(actions, declarations);
+    for (int e = 0; e < envs; ++e) {
+      if (!env.done(e)) continue;
+      ++episodes;
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        std::fill_n(&previous[s * k_agents], k_agents, -1);
+        std::fill_n(&evidence[static_cast<size_t>(s) * m], m, 0.0);
+      }
+    }
+  }
+  EXPECT_GT(episodes, 10);
+  EXPECT_GT(nonzero, checked / 10);  // the feature is not all zeros
 }
 
 TEST(VecEnvTest, NoMessagesMeansPosteriorOnly) {

@@ -102,7 +102,9 @@ TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
   for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
   for (const char* env : {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED",
                           "num_processes: 5 messages: NONE", "num_processes: 7 num_agents: 3 peer_sample_counts: true",
-                          "num_processes: 6 declaration: LEARNED peer_sample_counts: true"}) {
+                          "num_processes: 6 declaration: LEARNED peer_sample_counts: true",
+                          "num_processes: 6 num_agents: 3 peer_evidence: true",
+                          "num_processes: 5 declaration: LEARNED peer_evidence: true peer_sample_counts: true"}) {
     SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
     const EnvSpec spec = SpecFromText(env);
     PpoConfig config;
