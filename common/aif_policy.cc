@@ -142,7 +142,11 @@ double ParseNumber(const std::string& text, const std::string& part, const char*
 
 }  // namespace
 
-AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& parameters) {
+double DefaultAifLambda(const EnvSpec& spec) { return spec.num_agents <= 2 ? 0.7 : 0.35; }
+
+AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& parameters_in) {
+  AifParameters parameters = parameters_in;
+  if (parameters.lambda < 0) parameters.lambda = DefaultAifLambda(spec_in);
   AifIncrements increments{std::vector<double>(kAifMaxRun, 0.0), std::vector<double>(kAifMaxRun, 0.0)};
   if (spec_in.messages != LAST_ACTION || spec_in.num_agents < 2) return increments;  // nothing to read
   EnvSpec spec = spec_in;
@@ -205,6 +209,7 @@ std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& text, const EnvSpec
     parameters.lambda = ParseNumber(text, parts[2], "LAMBDA", 0.0, 2.0, false);
     parameters.kappa = ParseNumber(text, parts[3], "KAPPA", 0.0, 2.0, false);
   }
+  if (parameters.lambda < 0) parameters.lambda = DefaultAifLambda(spec);
   return MakeAifPolicy(text, spec, parameters, FitAifIncrements(spec, parameters));
 }
 

@@ -35,7 +35,7 @@ inline constexpr int kAifFitEpisodes = 20000;
 
 struct AifParameters {
   double p = 0.9;        // stopping threshold on the combined belief
-  double lambda = 0.7;   // shrinkage of the fitted increments
+  double lambda = -1;    // shrinkage of the fitted increments; < 0: DefaultAifLambda
   double kappa = 0.6;    // weight of the peer evidence in the sampling choice
 };
 
@@ -43,6 +43,11 @@ struct AifParameters {
 struct AifIncrements {
   std::vector<double> stay, leave;
 };
+
+// The shrinkage used unless one is given: 0.7 for two agents, 0.35 for more (each agent's
+// actions then echo through more peers). Chosen on M = 10, c = 0.01, seed 777 episodes: K = 2
+// did best near 0.6-0.7; K = 3 and 4 did best at 0.35 of {0.23, 0.35, 0.4-0.49, 0.7}.
+double DefaultAifLambda(const EnvSpec& spec);
 
 // Fits the increments for `spec` as the header says.
 AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& parameters);

@@ -27,6 +27,7 @@ struct TrajectoryBatch {
   std::vector<float> log_prob;     // steps: behaviour log-probability of the action
   std::vector<float> reward;       // steps
   std::vector<uint8_t> last;       // steps: 1 at the last step of an agent trajectory
+  std::vector<int32_t> anomaly;    // steps: the episode's anomaly, for the centralized critic only
 
   // Episodes in the batch and their outcomes.
   int64_t episodes = 0;
@@ -51,6 +52,7 @@ struct TrajectoryBatch {
     cat(log_prob, other.log_prob);
     cat(reward, other.reward);
     cat(last, other.last);
+    cat(anomaly, other.anomaly);
     if (other.policy_version < policy_version) policy_version = other.policy_version;
     episodes += other.episodes;
     bayes_risk_sum += other.bayes_risk_sum;

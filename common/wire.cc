@@ -41,6 +41,7 @@ TrajectoryData ToWire(const TrajectoryBatch& batch, uint64_t sequence) {
   Assign(data.mutable_agent(), batch.agent);
   Assign(data.mutable_log_prob(), batch.log_prob);
   Assign(data.mutable_reward(), batch.reward);
+  Assign(data.mutable_anomaly(), batch.anomaly);
   data.set_last(std::string(batch.last.begin(), batch.last.end()));
   data.set_episodes(batch.episodes);
   data.set_bayes_risk_sum(batch.bayes_risk_sum);
@@ -63,6 +64,7 @@ TrajectoryBatch FromWire(const TrajectoryData& data) {
   batch.agent.assign(data.agent().begin(), data.agent().end());
   batch.log_prob.assign(data.log_prob().begin(), data.log_prob().end());
   batch.reward.assign(data.reward().begin(), data.reward().end());
+  batch.anomaly.assign(data.anomaly().begin(), data.anomaly().end());
   batch.last.assign(data.last().begin(), data.last().end());
   batch.episodes = data.episodes();
   batch.bayes_risk_sum = data.bayes_risk_sum();
@@ -192,6 +194,7 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
                      size_error("legal", static_cast<int64_t>(data.legal().size()), steps * actions),
                      size_error("agent", data.agent_size(), steps), size_error("log_prob", data.log_prob_size(), steps),
                      size_error("reward", data.reward_size(), steps),
+                     size_error("anomaly", data.anomaly_size(), steps),
                      size_error("last", static_cast<int64_t>(data.last().size()), steps)}) {
     if (error) return error;
   }
@@ -213,6 +216,11 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
     }
     const int32_t k = data.agent(static_cast<int>(t));
     if (k < 0 || k >= k_agents) return invalid("agent: value " + std::to_string(k) + At(t) + " out of range");
+    const int32_t h = data.anomaly(static_cast<int>(t));
+    if (h < 0 || h >= m) return invalid("anomaly: value " + std::to_string(h) + At(t) + " out of range");
+    if (t > 0 && h != data.anomaly(static_cast<int>(t - 1)) && last[static_cast<size_t>(t - 1)] != 1) {
+      return invalid("anomaly: changes inside an agent trajectory" + At(t));
+    }
     if (last[static_cast<size_t>(t)] != 0 && last[static_cast<size_t>(t)] != 1) {
       return invalid("last: byte" + At(t) + " is not 0 or 1");
     }
@@ -261,6 +269,8 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
     const int64_t episode_start = t;
     double episode_risk = 0, episode_tolerance = 0;
     int episode_samples = 0, horizon_stopped = 0;
+    const int32_t anomaly = data.anomaly(static_cast<int>(t));
+    int surely_wrong = 0, maybe_wrong = 0;  // declarations wrong for that anomaly (near-ties: maybe)
     for (int k = 0; k < k_agents; ++k) {
       if (t >= steps) return invalid("agent: episode at step " + std::to_string(episode_start) + " has " + std::to_string(k) + " of " + std::to_string(k_agents) + " agent trajectories");
       double total = 0, magnitude = 0;
@@ -296,6 +306,23 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
         }
         total += base;
         magnitude += tol;
+        if (data.anomaly(static_cast<int>(t)) != anomaly) {
+          return invalid("anomaly: " + std::to_string(data.anomaly(static_cast<int>(t))) + At(t) +
+                         ", the episode's is " + std::to_string(anomaly));
+        }
+        if (is_last && spec.declaration == LEARNED) {
+          const int wrong = a - m != anomaly;
+          surely_wrong += wrong;
+          maybe_wrong += wrong;
+        } else if (is_last && spec.declaration == ARGMAX_POSTERIOR) {
+          // The env declares the argmax of the posterior this row holds (rounded to float).
+          const float* p = data.observation().data() + t * obs;
+          const float top = *std::max_element(p, p + m);
+          bool others_near_top = false;
+          for (int i = 0; i < m; ++i) others_near_top |= i != anomaly && p[i] >= top - 1e-6f;
+          surely_wrong += p[anomaly] < top - 1e-6f;
+          maybe_wrong += others_near_top;
+        }
         if (is_last) {
           episode_samples += static_cast<int>(n);
           horizon_stopped += n == spec.horizon ? 1 : 0;
@@ -323,6 +350,12 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
     if (low < 0) {
       return Refuse("inconsistent_episode", "reward: the episode at step " + std::to_string(episode_start) +
                                                " has a terminal cost of " + std::to_string(terminal) + ", which is no J(w)");
+    }
+    if (spec.declaration != NOT_MINE && (surely_wrong > high || maybe_wrong < low)) {
+      return Refuse("inconsistent_episode", "anomaly: " + std::to_string(anomaly) + " for the episode at step " +
+                                                std::to_string(episode_start) + " makes " + std::to_string(surely_wrong) +
+                                                " to " + std::to_string(maybe_wrong) + " declarations wrong; its terminal cost says " +
+                                                std::to_string(low) + " to " + std::to_string(high));
     }
     ++episodes;
     risk_sum += episode_risk;

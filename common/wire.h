@@ -20,6 +20,8 @@
 //    gives the action (within kLogProbTolerance);
 //  - episode sums: episodes, samples and Bayes risk recomputed from the steps and compared,
 //    wrong declarations within what the terminal costs allow;
+//  - the anomaly each step carries for the critic: one process per episode, and (except under
+//    NOT_MINE) one that makes the declarations as wrong as the terminal cost says;
 //  - size: at most `max_steps` steps (the grant plus the episodes in flight).
 // What it cannot check: that the observation values came from real samples (a worker may
 // invent a consistent episode); that is what the log-probability check bounds: such data must
@@ -40,7 +42,7 @@ namespace marla {
 
 class ActorNetwork;
 
-inline constexpr uint32_t kProtocolVersion = 1;
+inline constexpr uint32_t kProtocolVersion = 2;  // 2: TrajectoryData.anomaly
 // Largest frame either side accepts (ZMQ_MAXMSGSIZE); a batch of 100k agent-steps at M = 10 is
 // ~30 MB. Bigger frames are dropped by ZeroMQ before they are read.
 inline constexpr int64_t kMaxFrameBytes = int64_t{64} << 20;

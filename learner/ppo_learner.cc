@@ -110,7 +110,8 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
     // Several stop actions (LEARNED) share one action's probability: e^b = 1 / n_stop.
     impl_->actor->SetStopBias(-std::log(static_cast<double>(n_stop)));
   }
-  impl_->critic = MakeMlp(spec.global_state_size() + spec.num_agents, ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
+  impl_->critic = MakeMlp(spec.global_state_size() + spec.num_agents + (ppo.critic_sees_anomaly() ? spec.num_processes : 0),
+                          ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
   impl_->optimizer = std::make_unique<torch::optim::Adam>(impl_->Parameters(), torch::optim::AdamOptions(ppo.lr()));
 }
 
@@ -201,10 +202,16 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
       static_cast<int64_t>(batch.last.size()) != n) {
     throw std::invalid_argument("PpoLearner::Update: batch shapes do not fit the scenario");
   }
+  const bool sees_anomaly = m.ppo.critic_sees_anomaly();
+  if (sees_anomaly && static_cast<int64_t>(batch.anomaly.size()) != n) {
+    throw std::invalid_argument("PpoLearner::Update: the critic sees the anomaly, but the batch does not carry it");
+  }
   for (int64_t i = 0; i < n; ++i) {
     if (batch.action[i] < 0 || batch.action[i] >= a_size || !batch.legal[i * a_size + batch.action[i]] ||
-        batch.agent[i] < 0 || batch.agent[i] >= k_agents) {
-      throw std::invalid_argument("PpoLearner::Update: step " + std::to_string(i) + " has an illegal action or agent");
+        batch.agent[i] < 0 || batch.agent[i] >= k_agents ||
+        (sees_anomaly && (batch.anomaly[i] < 0 || batch.anomaly[i] >= spec.num_processes))) {
+      throw std::invalid_argument("PpoLearner::Update: step " + std::to_string(i) +
+                                  " has an illegal action, agent or anomaly");
     }
   }
 
@@ -215,15 +222,17 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
     static_cast<torch::optim::AdamOptions&>(group.options()).lr(stats.lr);
   }
 
-  // Critic input: global state followed by the agent's one-hot index.
-  std::vector<float> critic_in(static_cast<size_t>(n) * (state_size + k_agents), 0.0f);
+  // Critic input: global state followed by the agent's one-hot index (and the anomaly's).
+  const int critic_width = state_size + k_agents + (sees_anomaly ? spec.num_processes : 0);
+  std::vector<float> critic_in(static_cast<size_t>(n) * critic_width, 0.0f);
   for (int64_t i = 0; i < n; ++i) {
-    float* row = &critic_in[i * (state_size + k_agents)];
+    float* row = &critic_in[i * critic_width];
     std::copy_n(&batch.state[i * state_size], state_size, row);
     row[state_size + batch.agent[i]] = 1.0f;
+    if (sees_anomaly) row[state_size + k_agents + batch.anomaly[i]] = 1.0f;
   }
   const auto obs = torch::from_blob(const_cast<float*>(batch.observation.data()), {n, obs_size}, torch::kFloat32);
-  const auto state = torch::from_blob(critic_in.data(), {n, state_size + k_agents}, torch::kFloat32);
+  const auto state = torch::from_blob(critic_in.data(), {n, critic_width}, torch::kFloat32);
   const auto legal =
       torch::from_blob(const_cast<uint8_t*>(batch.legal.data()), {n, a_size}, torch::kUInt8).to(torch::kBool);
   const auto actions =

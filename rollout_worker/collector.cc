@@ -54,7 +54,7 @@ TrajectoryBatch RolloutCollector::Collect(std::shared_ptr<const ActorNetwork> ac
         const int s = e * k_agents + k;
         const int i = acted_index[s];
         if (i < 0) continue;
-        steps_[s].push_back({policy_->action(i), policy_->log_prob(i), 0.0f});
+        steps_[s].push_back({policy_->action(i), policy_->log_prob(i), 0.0f, env_.anomaly(e)});
         obs_[s].insert(obs_[s].end(), policy_->observation(i), policy_->observation(i) + obs_size);
         state_[s].insert(state_[s].end(), state.begin(), state.end());
         legal_[s].insert(legal_[s].end(), policy_->legal(i), policy_->legal(i) + num_actions);
@@ -80,6 +80,7 @@ TrajectoryBatch RolloutCollector::Collect(std::shared_ptr<const ActorNetwork> ac
           batch.log_prob.push_back(steps_[s][t].log_prob);
           batch.reward.push_back(steps_[s][t].reward);
           batch.agent.push_back(k);
+          batch.anomaly.push_back(steps_[s][t].anomaly);
           batch.last.push_back(t + 1 == steps_[s].size() ? 1 : 0);
         }
         batch.observation.insert(batch.observation.end(), obs_[s].begin(), obs_[s].end());

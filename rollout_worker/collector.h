@@ -30,6 +30,7 @@ class RolloutCollector {
     int32_t action;
     float log_prob;
     float reward;
+    int32_t anomaly;
   };
   void Shape(int slot);  // adds the shaping terms to one finished agent trajectory
 

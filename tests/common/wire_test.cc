@@ -137,6 +137,32 @@ TEST_F(WireTest, RefusesWhatCannotBeTrainedOnNamingTheField) {
       {"forged_episode_sums", "bayes_risk_sum", [](TrajectoryData& d) { d.set_bayes_risk_sum(-1e308); }},
       {"forged_episode_sums", "wrong_sum", [](TrajectoryData& d) { d.set_wrong_sum(-1e308); }},
       {"forged_episode_sums", "samples_sum", [](TrajectoryData& d) { d.set_samples_sum(d.samples_sum() + 1); }},
+      {"invalid_batch", "anomaly", [](TrajectoryData& d) { d.set_anomaly(0, 5); }},
+      {"invalid_batch", "anomaly", [](TrajectoryData& d) { d.mutable_anomaly()->RemoveLast(); }},
+      {"invalid_batch", "anomaly", [](TrajectoryData& d) { d.set_anomaly(1, (d.anomaly(1) + 1) % 5); }},
+      // Another anomaly, one that no agent declared, for an episode where an agent was right:
+      // its declarations are then wrong in a way the terminal cost does not say.
+      {"inconsistent_episode", "anomaly", [](TrajectoryData& d) {
+         const int obs = d.observation_width();
+         auto declared = [&](int t) {
+           const float* p = d.observation().data() + t * obs;
+           return static_cast<int>(std::max_element(p, p + 5) - p);
+         };
+         for (int start = 0; start < d.action_size();) {
+           std::vector<int> ends;
+           for (int t = start; static_cast<int>(ends.size()) < 2; ++t) {
+             if (d.last()[t] == 1) ends.push_back(t);
+           }
+           const int h = d.anomaly(start);
+           if (declared(ends[0]) == h || declared(ends[1]) == h) {
+             int other = 0;
+             while (other == h || other == declared(ends[0]) || other == declared(ends[1])) ++other;
+             for (int t = start; t <= ends[1]; ++t) d.set_anomaly(t, other);
+             return;
+           }
+           start = ends[1] + 1;
+         }
+       }},
       {"not_behaviour_policy", "log_prob", [](TrajectoryData& d) {
          for (int t = 0; t < d.log_prob_size(); ++t) d.set_log_prob(t, 0.0f);
        }},

@@ -154,6 +154,9 @@ TEST_F(HostileWorkerTest, EveryPoisonedBatchIsRefusedWithItsReasonAndTrainingGoe
       {"wrong_sum -1e308", "forged_episode_sums", [](TrajectoryBatch& b) { b.wrong_sum = -1e308; }},
       {"samples_sum -1e308", "forged_episode_sums", [](TrajectoryBatch& b) { b.samples_sum = -1e308; }},
       {"episodes 1", "forged_episode_sums", [](TrajectoryBatch& b) { b.episodes = 1; }},
+      {"another anomaly for every episode", "inconsistent_episode", [](TrajectoryBatch& b) {
+         for (int32_t& h : b.anomaly) h = (h + 1) % 5;
+       }},
       {"200,000 steps for a small grant", "oversized", [](TrajectoryBatch& b) {
          const TrajectoryBatch one = b;
          while (b.steps() < 200'000) b.Append(one);
