@@ -2,10 +2,13 @@
 #ifndef MARLA_TESTS_TEST_UTIL_H_
 #define MARLA_TESTS_TEST_UTIL_H_
 
+#include <chrono>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "common/config.h"
@@ -29,6 +32,16 @@ inline std::vector<std::vector<std::string>> ReadCsvRows(const std::filesystem::
     for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
   }
   return rows;
+}
+
+// Polls `condition` until it holds or `timeout` passes; returns whether it held.
+inline bool WaitUntil(const std::function<bool()>& condition, std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (!condition()) {
+    if (std::chrono::steady_clock::now() > deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return true;
 }
 
 }  // namespace marla::testing

@@ -115,6 +115,9 @@ void FaultProxy::Loop() {
       }
     }
     poll(fds.data(), fds.size(), 5);
+    // Only the connections that were polled have entries in fds; ones accepted below wait for
+    // the next round (reading past fds was a heap overflow ThreadSanitizer found).
+    const size_t polled = connections.size();
     if (fds[0].revents & POLLIN) {
       for (int fd; (fd = accept(listen_fd_, nullptr, nullptr)) >= 0;) {
         const int upstream = socket(AF_INET, SOCK_STREAM, 0);
@@ -136,7 +139,8 @@ void FaultProxy::Loop() {
       }
     }
     size_t i = 1;
-    for (auto& c : connections) {
+    for (size_t index = 0; index < polled; ++index) {
+      Connection* c = connections[index].get();
       for (Pipe* p : {&c->up, &c->down}) {
         const pollfd& in = fds[i++];
         const pollfd& out = fds[i++];

@@ -41,14 +41,7 @@ runtime { worker_timeout_ms: 3000 heartbeat_ms: 200 straggler_ms: 500 checkpoint
 )";
 constexpr uint64_t kSteps = 120'000;
 
-bool WaitUntil(const std::function<bool()>& condition, milliseconds timeout) {
-  const auto deadline = Clock::now() + timeout;
-  while (!condition()) {
-    if (Clock::now() > deadline) return false;
-    std::this_thread::sleep_for(milliseconds(20));
-  }
-  return true;
-}
+using marla::testing::WaitUntil;
 
 class HostileWorkerTest : public ::testing::Test {
  protected:

@@ -43,14 +43,7 @@ runtime { worker_timeout_ms: 2000 heartbeat_ms: 200 straggler_ms: 500 checkpoint
           validation_episodes: 200 }
 )";
 
-bool WaitUntil(const std::function<bool()>& condition, std::chrono::milliseconds timeout) {
-  const auto deadline = Clock::now() + timeout;
-  while (!condition()) {
-    if (Clock::now() > deadline) return false;
-    std::this_thread::sleep_for(milliseconds(50));
-  }
-  return true;
-}
+using marla::testing::WaitUntil;
 
 // CPU seconds (user + system) a process has used, from /proc/PID/stat.
 double CpuSeconds(pid_t pid) {
