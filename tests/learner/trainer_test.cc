@@ -168,6 +168,9 @@ TEST(TrainerTest, BestCheckpointIsTheOneThatDidBestOnTheValidationEpisodes) {
   const fs::path dir = TempDir("validation");
   ExperimentConfig config = TinyConfig();
   config.mutable_runtime()->set_validation_episodes(400);
+  // Sampled actions, so every change of the weights shows in the validation risk (a greedy
+  // policy can stay the same action for action over a few small updates).
+  config.mutable_runtime()->set_validation_greedy(false);
   config.mutable_runtime()->set_keep_checkpoints(100);
   config.mutable_ppo()->set_lr(0.01);  // big steps, so the checkpoints differ
   TrainOptions options;
