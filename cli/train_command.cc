@@ -34,6 +34,7 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   for (const auto& p : ExpandSweep("threshold:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
   if (spec.messages == LAST_ACTION) {
     for (const auto& p : ExpandSweep("fusion:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
+    for (const auto& p : ExpandSweep("aif:0.9,0.95,0.97,0.99")) policies.push_back(p);
   }
   for (const auto& p : ExpandSweep("pooled:0.8,0.9,0.95,0.99")) policies.push_back(p);
   for (const auto& name : policies) {

@@ -229,7 +229,7 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   // the default changes again.
   ppo.set_actor(ppo.actor() == ACTOR_KIND_UNSPECIFIED ? PERMUTATION_EQUIVARIANT : ppo.actor());
   // The equivariant actor's layers run once per process: 32 wide learned as well as 64 on M = 10
-  // (README "Learning") at about half the update time.
+  // (README "Learning", docs/learning.md) at about half the update time.
   const int actor_width = ppo.actor() == PERMUTATION_EQUIVARIANT ? 32 : 64;
   for (auto* hidden : {ppo.mutable_actor_hidden(), ppo.mutable_critic_hidden()}) {
     if (hidden->empty()) {

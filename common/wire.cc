@@ -82,10 +82,10 @@ RewardBounds StepRewardBounds(const EnvSpec& spec, double reward_shaping) {
 }
 
 int64_t MaxTrajectoryFrameBytes(const EnvSpec& spec, int64_t steps) {
-  // Per step: observation and state floats, the legal and last bytes, action and agent varints
-  // (at most 5 bytes each), log_prob and reward floats; plus the envelope's fixed fields.
-  const int64_t per_step = 4 * (spec.observation_size() + spec.global_state_size()) + spec.num_actions() + 1 + 5 +
-                           5 + 4 + 4;
+  // Per step: observation and state floats, the legal and last bytes, action, agent and anomaly
+  // varints (at most 5 bytes each), log_prob and reward floats; plus the envelope's fixed fields.
+  const int64_t per_step = 4 * (spec.observation_size() + spec.global_state_size()) + spec.num_actions() + 1 +
+                           3 * 5 + 4 + 4;
   return 4096 + steps * per_step;
 }
 
