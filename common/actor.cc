@@ -80,10 +80,11 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     net.num_processes_ = m;
     net.peers_ = peer_slots / net.peer_width_;
     inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_, net.peer_evidence_);
-  } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts() || w.has_peer_evidence()) {
+  } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts() || w.has_peer_evidence() ||
+             w.has_declaration_log_posterior()) {
     throw WeightsError(
-        "actor weights: stop_head, num_processes, peer_sample_counts and peer_evidence belong to a "
-        "PERMUTATION_EQUIVARIANT actor");
+        "actor weights: stop_head, num_processes, peer_sample_counts, peer_evidence and "
+        "declaration_log_posterior belong to a PERMUTATION_EQUIVARIANT actor");
   }
   for (int l = 0; l < w.layer_size(); ++l) {
     Layer out = BuildLayer(w.layer(l), inputs, "actor weights: layer " + std::to_string(l));
@@ -109,6 +110,11 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     // EquivariantLogits applies tanh to every hidden layer: a message saying otherwise is wrong.
     if (!net.layers_[l].tanh) throw WeightsError("actor weights: hidden layer " + std::to_string(l) + " must be TANH");
   }
+  if (w.declaration_log_posterior() && !learned) {
+    throw WeightsError("actor weights: declaration_log_posterior needs LEARNED declarations (2M actions), got " +
+                       std::to_string(net.num_actions_) + " actions");
+  }
+  net.declaration_log_posterior_ = w.declaration_log_posterior();
   if (learned != !w.has_stop_head()) {
     throw WeightsError(std::string("actor weights: stop_head ") + (learned ? "given" : "missing") + " for " +
                        std::to_string(net.num_actions_) + " actions");
@@ -236,7 +242,11 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& log
   }
   if (num_actions_ == 2 * m) {
     for (int b = 0; b < batch; ++b) {
-      for (int i = 0; i < m; ++i) logits(b, m + i) = head(static_cast<Eigen::Index>(b) * m + i, 1);
+      const float* o = obs + static_cast<size_t>(b) * observation_size_;
+      for (int i = 0; i < m; ++i) {
+        const float prior = declaration_log_posterior_ ? std::log(std::max(o[i], 1e-12f)) : 0.0f;
+        logits(b, m + i) = head(static_cast<Eigen::Index>(b) * m + i, 1) + prior;
+      }
     }
     return;
   }

@@ -13,6 +13,8 @@
 //   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, per peer s_j, and with
 //     peer_evidence the combined top probability q* = 1 / Σ_k exp(z_k − max z) and
 //     ln max(1 − q*, 1e-7) / 10.
+// Under LEARNED declarations with declaration_log_posterior, each "declare i" logit also gets
+// ln max(p_i, 1e-12): the declaration given a stop starts from the agent's posterior.
 // Layer 0 sees [f_i, mean_k f_k, g]; every later layer and the per-process head see
 // [h_i, mean_k h_k, max_k h_k]; the stop head sees [mean_k h_k, max_k h_k, g]. The learner's
 // LibTorch module computes the same (a test holds them within 1e-5).
@@ -84,7 +86,7 @@ class ActorNetwork {
   // PERMUTATION_EQUIVARIANT only.
   bool equivariant_ = false;
   int num_processes_ = 0, peers_ = 0, peer_width_ = 0;  // peer_width_: observation slots per peer
-  bool peer_counts_ = false, peer_evidence_ = false;
+  bool peer_counts_ = false, peer_evidence_ = false, declaration_log_posterior_ = false;
   Layer stop_head_;
   mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
 };

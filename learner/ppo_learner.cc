@@ -101,7 +101,11 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
   impl_->kl_coeff = ppo.kl_coeff();
   torch::manual_seed(DeriveSeed(seed, 0x1EA7) & 0x7FFFFFFFFFFFFFFFull);
   impl_->actor = TorchActor(spec, ppo);
-  const int m = spec.num_processes, n_stop = spec.num_actions() - m;
+  // With the posterior in the declaration logits the M "declare i" logits are b + ln p_i, so
+  // they stop like one action of logit b (sum_i p_i = 1).
+  const int m = spec.num_processes, declarations = spec.num_actions() - m;
+  const bool from_posterior = impl_->actor->declares_from_posterior();
+  const int n_stop = from_posterior ? 1 : declarations;
   if (ppo.initial_stop_probability() > 0) {
     // P(stop) = n_stop e^b / (n_stop e^b + n_sample) = p  =>  e^b = p n_sample / ((1 - p) n_stop).
     const double p = ppo.initial_stop_probability();
@@ -109,6 +113,9 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
   } else if (ppo.initial_stop_probability() == 0 && n_stop > 1) {
     // Several stop actions (LEARNED) share one action's probability: e^b = 1 / n_stop.
     impl_->actor->SetStopBias(-std::log(static_cast<double>(n_stop)));
+  } else if (ppo.initial_stop_probability() < 0 && from_posterior) {
+    // Uniform over all actions at a uniform posterior: b + ln(1 / M) = 0.
+    impl_->actor->SetStopBias(std::log(static_cast<double>(declarations)));
   }
   impl_->critic = MakeMlp(spec.global_state_size() + spec.num_agents + (ppo.critic_sees_anomaly() ? spec.num_processes : 0),
                           ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);

@@ -64,6 +64,7 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
     return;
   }
   const bool learned = num_actions_ == 2 * num_processes_;
+  declare_from_posterior_ = learned && ppo.declare_from_posterior();
   const int last_hidden = ppo.actor_hidden(ppo.actor_hidden_size() - 1);
   add(learned ? 2 : 1, 0.01);
   if (!learned) {
@@ -118,7 +119,10 @@ torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
     context = Pool(own);
   }
   const auto head = PerProcessLinear(layers_.back(), own, context);  // [B, M, 1 or 2]
-  if (!stop_head_) return torch::cat({head.select(2, 0), head.select(2, 1)}, 1);
+  if (!stop_head_) {
+    const auto declare = head.select(2, 1);
+    return torch::cat({head.select(2, 0), declare_from_posterior_ ? declare + p.clamp_min(1e-12).log() : declare}, 1);
+  }
   return torch::cat({head.select(2, 0), stop_head_->forward(torch::cat({context, g}, 1))}, 1);
 }
 
@@ -145,6 +149,7 @@ ActorWeights TorchActorImpl::Export() const {
     w.set_num_processes(num_processes_);
     if (peer_counts_) w.set_peer_sample_counts(true);
     if (peer_evidence_) w.set_peer_evidence(true);
+    if (declare_from_posterior_) w.set_declaration_log_posterior(true);
     if (stop_head_) *w.mutable_stop_head() = ExportLinear(stop_head_, DenseLayer::LINEAR);
   }
   return w;

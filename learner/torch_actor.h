@@ -32,13 +32,17 @@ class TorchActorImpl : public torch::nn::Module {
   // Sets the output bias of the stop actions (the stop logit, or every "declare m" logit).
   void SetStopBias(double bias);
 
+  // Whether the "declare i" logits carry ln p_i (equivariant, LEARNED, declare_from_posterior):
+  // then the M declarations together stop like one action.
+  bool declares_from_posterior() const { return declare_from_posterior_; }
+
   // The weights message, policy_version left unset.
   ActorWeights Export() const;
 
  private:
   torch::Tensor EquivariantForward(const torch::Tensor& obs);
 
-  bool equivariant_, peer_counts_, peer_evidence_;
+  bool equivariant_, peer_counts_, peer_evidence_, declare_from_posterior_ = false;
   int num_processes_, peers_, peer_width_, observation_size_, num_actions_;
   // MLP: hidden layers then the output layer, registered as "0", "2", ... like the
   // torch::nn::Sequential of earlier checkpoints (Tanh took the odd indices), so they load.

@@ -279,6 +279,37 @@ TEST(ActorTest, BadEquivariantWeightsAreRefused) {
   bad = good;
   bad.set_peer_sample_counts(true);  // 4 + 5 observation slots cannot hold a peer's 9
   EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+  bad = good;
+  bad.set_declaration_log_posterior(true);  // a single stop action declares by the env's rule
+  EXPECT_THROW(ActorNetwork::FromProto(bad), WeightsError);
+}
+
+// Under LEARNED declarations, an untrained actor that stops names process i about as often as
+// its posterior p_i says (the head's untrained logits are ~0.01); without declare_from_posterior
+// it names them uniformly.
+TEST(ActorTest, AnUntrainedLearnedActorDeclaresAsItsPosterior) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 declaration: LEARNED");
+  const int m = spec.num_processes;
+  std::vector<float> obs(static_cast<size_t>(spec.observation_size()), 0.0f);
+  const float posterior[] = {0.6f, 0.2f, 0.1f, 0.07f, 0.03f};
+  std::copy(std::begin(posterior), std::end(posterior), obs.begin());
+  for (const bool from_posterior : {true, false}) {
+    SCOPED_TRACE(from_posterior);
+    PpoConfig ppo;
+    ppo.set_declare_from_posterior(from_posterior);
+    PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
+    EXPECT_EQ(learner.ExportActor().declaration_log_posterior(), from_posterior);
+    const std::vector<float> torch_logits = learner.ActorLogits(obs, 1);
+    ActorNetwork::RowMatrix eigen_logits;
+    ActorNetwork::FromProto(learner.ExportActor()).Logits(obs.data(), 1, eigen_logits);
+    double stop = 0;
+    for (int i = 0; i < m; ++i) stop += std::exp(torch_logits[m + i]);
+    for (int i = 0; i < m; ++i) {
+      const double declared = std::exp(torch_logits[m + i]) / stop;
+      EXPECT_NEAR(declared, from_posterior ? posterior[i] : 1.0 / m, 0.01) << i;
+      EXPECT_NEAR(eigen_logits(0, m + i), torch_logits[m + i], 1e-5) << i;
+    }
+  }
 }
 
 TEST(ActorTest, BadWeightsAreRefused) {
