@@ -66,6 +66,8 @@ add_subdirectory(rollout_worker)
 add_subdirectory(learner)
 add_subdirectory(cli)
 add_subdirectory(bench)
+# The Python module (optional: skipped with a configure message where pybind11 is missing).
+add_subdirectory(python)
 
 # The fuzz targets, when clang is there (deploy/setup.sh installs it): an instrumented
 # sub-build in build/fuzz, rebuilt incrementally with the main build.

@@ -16,6 +16,7 @@ PACKAGES=(
   clang libclang-rt-14-dev
   slurm-wlm munge
   python3 python3-yaml python3-matplotlib
+  python3-dev python3-numpy python3-pybind11 pybind11-dev python3-pytest python3-torch
 )
 
 missing=()

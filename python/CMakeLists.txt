@@ -1,0 +1,70 @@
+# The Python module `marla` (pybind11): the simulator, the policies and the evaluator of
+# marla_common / marla_rollout, with numpy arrays. Built into build/python/marla (the compiled
+# _marla extension next to the pure-Python package files), so `PYTHONPATH=build/python` imports
+# it. Optional: without pybind11 or the Python headers the rest of the build goes on without it.
+
+if(MARLA_SANITIZE)
+  # An instrumented extension only loads into a python started with the sanitizer runtime
+  # preloaded; the sanitized build is for the C++ tests.
+  message(STATUS "marla Python module: skipped in the sanitized build (MARLA_SANITIZE=${MARLA_SANITIZE})")
+  return()
+endif()
+
+# Debian's interpreter, whose numpy and pybind11 are the packages deploy/setup.sh installs
+# (a pyenv or virtualenv python earlier on PATH would lack them). -DPython_EXECUTABLE overrides.
+if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
+  set(Python_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python the marla module is built for")
+endif()
+find_package(Python 3.8 COMPONENTS Interpreter Development.Module QUIET)
+if(NOT Python_FOUND)
+  message(STATUS "marla Python module: skipped (no Python 3 interpreter with development headers; "
+                 "deploy/setup.sh installs python3-pybind11 and pybind11-dev)")
+  return()
+endif()
+find_package(pybind11 2.6 CONFIG QUIET)
+if(NOT pybind11_FOUND)
+  message(STATUS "marla Python module: skipped (pybind11 not found; deploy/setup.sh installs "
+                 "python3-pybind11 and pybind11-dev)")
+  return()
+endif()
+message(STATUS "marla Python module: building for ${Python_EXECUTABLE} (${Python_VERSION}), pybind11 ${pybind11_VERSION}")
+
+# The static libraries are compiled as position-dependent executables' code (-fPIE), which
+# cannot go into a shared object. Rather than make every target of the project -fPIC, the
+# extension compiles its own position-independent copy of their sources (read from the targets,
+# so the lists are not repeated here); the other targets are untouched.
+set(marla_py_sources)
+foreach(lib marla_proto marla_common marla_rollout)
+  get_target_property(lib_sources ${lib} SOURCES)
+  get_target_property(lib_dir ${lib} SOURCE_DIR)
+  foreach(src ${lib_sources})
+    if(NOT IS_ABSOLUTE ${src})
+      set(src ${lib_dir}/${src})
+    endif()
+    list(APPEND marla_py_sources ${src})
+  endforeach()
+endforeach()
+
+pybind11_add_module(marla_python MODULE NO_EXTRAS bindings.cc ${marla_py_sources})
+set_target_properties(marla_python PROPERTIES
+  OUTPUT_NAME _marla
+  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/marla
+  POSITION_INDEPENDENT_CODE ON)
+# The generated protobuf sources come from marla_proto's custom commands.
+add_dependencies(marla_python marla_proto)
+target_include_directories(marla_python PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/proto)
+target_link_libraries(marla_python PRIVATE protobuf::libprotobuf Eigen3::Eigen PkgConfig::ZMQ
+                                           nlohmann_json::nlohmann_json spdlog::spdlog)
+
+# The pure-Python part of the package, copied next to the extension.
+set(marla_py_files __init__.py parallel_env.py)
+set(marla_py_copied)
+foreach(f ${marla_py_files})
+  add_custom_command(
+    OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/marla/${f}
+    COMMAND ${CMAKE_COMMAND} -E copy ${CMAKE_CURRENT_SOURCE_DIR}/marla/${f} ${CMAKE_CURRENT_BINARY_DIR}/marla/${f}
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/marla/${f})
+  list(APPEND marla_py_copied ${CMAKE_CURRENT_BINARY_DIR}/marla/${f})
+endforeach()
+add_custom_target(marla_python_files ALL DEPENDS ${marla_py_copied})
+add_dependencies(marla_python marla_python_files)
