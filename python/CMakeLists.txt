@@ -68,3 +68,12 @@ foreach(f ${marla_py_files})
 endforeach()
 add_custom_target(marla_python_files ALL DEPENDS ${marla_py_copied})
 add_dependencies(marla_python marla_python_files)
+
+# For tests/CMakeLists.txt: the interpreter to run the pytest suite with, where it has pytest.
+execute_process(COMMAND ${Python_EXECUTABLE} -c "import pytest, numpy" RESULT_VARIABLE marla_pytest_rc
+                OUTPUT_QUIET ERROR_QUIET)
+if(marla_pytest_rc EQUAL 0)
+  set(MARLA_PYTEST_PYTHON ${Python_EXECUTABLE} PARENT_SCOPE)
+else()
+  message(STATUS "marla Python module: its tests are skipped (${Python_EXECUTABLE} lacks pytest or numpy)")
+endif()

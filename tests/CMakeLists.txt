@@ -87,3 +87,15 @@ set_tests_properties(deploy_manifests PROPERTIES TIMEOUT 60 LABELS unit)
 add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/best_of_seeds_test.py
                                            ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
 set_tests_properties(deploy_best_of_seeds PROPERTIES TIMEOUT 300 LABELS integration)
+
+# The Python module's tests (pytest: tests/python), where python/ built the module; skipped
+# (exit 77) where it did not.
+if(TARGET marla_python AND MARLA_PYTEST_PYTHON)
+  add_test(NAME python_module COMMAND ${MARLA_PYTEST_PYTHON} -m pytest -q -p no:cacheprovider
+                                      ${PROJECT_SOURCE_DIR}/tests/python)
+  set_tests_properties(python_module PROPERTIES TIMEOUT 300 LABELS python
+    ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MARLA_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};MARLA_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+else()
+  add_test(NAME python_module COMMAND sh -c "echo 'marla Python module not built (see the configure output): skipped'; exit 77")
+  set_tests_properties(python_module PROPERTIES TIMEOUT 10 LABELS python SKIP_RETURN_CODE 77)
+endif()

@@ -1,0 +1,284 @@
+"""Tests of the Python module `marla` (python/): the same episodes and numbers as the C++ CLI,
+errors that name the field, and the ParallelEnv wrapper's API.
+
+Run by ctest (tests/CMakeLists.txt, test python_module) with PYTHONPATH=build/python,
+MARLA_BIN_DIR=build/bin and MARLA_SOURCE_DIR set; by hand:
+    PYTHONPATH=build/python MARLA_BIN_DIR=build/bin /usr/bin/python3 -m pytest -q tests/python
+"""
+
+import json
+import math
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+import marla
+
+SOURCE_DIR = os.environ.get("MARLA_SOURCE_DIR", os.path.join(os.path.dirname(__file__), "..", ".."))
+BIN_DIR = os.environ.get("MARLA_BIN_DIR", os.path.join(SOURCE_DIR, "build", "bin"))
+M5 = os.path.join(SOURCE_DIR, "deploy", "configs", "independent-m5.textproto")
+NO_OVERLAP = os.path.join(SOURCE_DIR, "deploy", "configs", "no-overlap.textproto")
+
+
+def cli_eval(tmp_path, config, *args):
+    out = tmp_path / "eval.json"
+    subprocess.run([os.path.join(BIN_DIR, "marla"), "eval", "--config", config, "--json", str(out), *args],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=120)
+    return json.loads(out.read_text())
+
+
+# --- the same numbers as `marla eval --json` ---------------------------------------------------
+
+@pytest.mark.parametrize("spec", ["threshold:0.9", "random:0.9", "fusion:0.9", "aif:0.9", "pooled:0.9"])
+def test_evaluate_equals_cli(tmp_path, spec):
+    expected = cli_eval(tmp_path, M5, "--policy", spec, "--episodes", "3000", "--seed", "7")
+    got = marla.evaluate(M5, spec, episodes=3000, seed=7)
+    assert got == expected
+    assert got["episodes"] == 3000 and got["seed"] == 7
+
+
+def test_evaluate_sweep_equals_cli(tmp_path):
+    expected = cli_eval(tmp_path, NO_OVERLAP, "--sweep", "threshold:0.9,0.99,fusion:0.9", "--episodes", "2000",
+                        "--seed", "3", "--paired-with", "fusion:0.9", "--sampling-cost", "0.02")
+    got = marla.evaluate(NO_OVERLAP, "threshold:0.9,0.99,fusion:0.9", episodes=2000, seed=3,
+                         paired_with="fusion:0.9", sampling_cost=0.02)
+    assert got == expected
+    assert [r["policy"] for r in got["sweep"]] == ["threshold:0.9", "threshold:0.99", "fusion:0.9"]
+
+
+def test_evaluate_default_seed_is_the_configs(tmp_path):
+    cfg = marla.load_config(M5)
+    expected = cli_eval(tmp_path, M5, "--policy", "threshold:0.95", "--episodes", "1000")
+    assert marla.evaluate(cfg, marla.policy("threshold:0.95", cfg), episodes=1000) == expected
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A run directory of a few thousand agent-steps of `marla train` (an actor to load)."""
+    run_dir = tmp_path_factory.mktemp("run") / "tiny"
+    subprocess.run([os.path.join(BIN_DIR, "marla"), "train", "--config", M5, "--workers", "0", "--steps", "3000",
+                    "--eval-episodes", "0", "--run-dir", str(run_dir)],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=120)
+    return str(run_dir)
+
+
+@pytest.mark.parametrize("greedy", [False, True])
+def test_checkpoint_evaluate_equals_cli(tmp_path, tiny_run, greedy):
+    spec = "checkpoint:" + tiny_run
+    extra = ["--greedy"] if greedy else []
+    expected = cli_eval(tmp_path, M5, "--policy", spec, "--episodes", "1000", "--seed", "5", *extra)
+    assert marla.evaluate(M5, spec, episodes=1000, seed=5, greedy=greedy) == expected
+
+
+# --- VecEnv: the same episodes as the C++ evaluator, whatever the number of envs ---------------
+
+def run_episodes(config, spec, num_envs, episodes, seed):
+    """Every finished record of `episodes` episodes, by episode index, stepped from Python."""
+    env = marla.VecEnv(config, num_envs, seed, max_episodes=episodes)
+    pol = marla.policy(spec, config, seed=seed)
+    env.reset()
+    records, agent_steps = {}, 0
+    while env.any_live:
+        agent_steps += int(env.active.sum())
+        actions, declarations = pol.act(env)
+        res = env.step(actions, declarations)
+        for rec in res.finished:
+            assert int(rec["episode"]) not in records
+            records[int(rec["episode"])] = rec.copy()
+    return records, agent_steps
+
+
+@pytest.mark.parametrize("spec", ["threshold:0.9", "fusion:0.9", "random:0.95"])
+def test_vec_env_steps_the_evaluators_episodes(spec):
+    cfg = marla.load_config(M5)
+    records, agent_steps = run_episodes(cfg, spec, 16, 600, seed=11)
+    assert sorted(records) == list(range(600))
+    summary = marla.evaluate(cfg, spec, episodes=600, seed=11)
+    risks = [float(records[n]["bayes_risk"]) for n in range(600)]
+    assert math.isclose(sum(risks) / 600, summary["bayes_risk"], rel_tol=1e-12)
+    assert agent_steps == summary["agent_steps"]
+    for k in range(cfg.num_agents):
+        mean_samples = sum(int(records[n]["samples"][k]) for n in range(600)) / 600
+        assert math.isclose(mean_samples, summary["agents"][k]["avg_samples"], rel_tol=1e-12)
+    # The same episodes with another number of envs.
+    other, _ = run_episodes(cfg, spec, 5, 600, seed=11)
+    assert all(other[n].tobytes() == records[n].tobytes() for n in range(600))
+
+
+def test_step_returns_the_envs_own_arrays():
+    cfg = marla.load_config(M5)
+    env = marla.VecEnv(cfg, 3, seed=2)
+    res0 = env.reset()
+    assert res0.observations.shape == (6, cfg.observation_size) and res0.observations.dtype == np.float32
+    assert res0.states.shape == (3, cfg.global_state_size)
+    assert res0.legal.shape == (6, cfg.num_actions) and res0.legal.dtype == np.bool_
+    assert res0.rewards.shape == (3,) and res0.dones.dtype == np.bool_ and len(res0.finished) == 0
+    # Before any sample, every posterior is the prior (uniform here).
+    np.testing.assert_allclose(res0.observations[:, :5], 0.2, rtol=1e-6)
+    res1 = env.step(np.zeros(6, dtype=np.int64))
+    assert res1.observations is res0.observations and res1.observations is env.observations
+    assert res1.legal is env.legal and res1.states is env.states
+    np.testing.assert_allclose(res1.observations[:, :5].sum(axis=1), 1.0, rtol=1e-6)
+    # Everyone sampled process 0 once: each of the 3 envs paid c per agent.
+    np.testing.assert_allclose(res1.rewards, -2 * cfg.sampling_cost)
+    assert (env.samples() == 1).all()
+    # The global state is each agent's observation in a row.
+    np.testing.assert_array_equal(res1.states.reshape(6, -1), res1.observations)
+
+
+def test_horizon_leaves_only_stop_legal():
+    cfg = marla.load_config("env { num_processes: 3 horizon: 2 messages: NONE }")
+    env = marla.VecEnv(cfg, 1, seed=1)
+    env.reset()
+    env.step([0, 1])
+    res = env.step([0, 1])
+    assert not res.dones[0] and res.active.all()
+    assert not res.legal[:, :3].any() and res.legal[:, 3].all()
+    res = env.step([0, 0])  # a sample at the horizon is a stop: the episode ends
+    assert res.dones[0] and len(res.finished) == 1 and res.finished[0]["horizon_stopped"] == 2
+
+
+def test_reset_forgets_the_policys_memory():
+    cfg = marla.load_config(M5)
+    env = marla.VecEnv(cfg, 4, seed=9, max_episodes=40)
+    pol = marla.policy("fusion:0.9", cfg)
+
+    def play():
+        env.reset()
+        out = []
+        while env.any_live:
+            res = env.step(*pol.act(env))
+            out.extend(r.tobytes() for r in res.finished)
+        return sorted(out)
+
+    assert play() == play()
+
+
+def test_policy_for_another_env_is_refused():
+    a = marla.load_config(M5)
+    b = marla.load_config(NO_OVERLAP)
+    env = marla.VecEnv(b, 2, seed=1)
+    with pytest.raises(ValueError, match="made for the env of"):
+        marla.policy("threshold:0.9", a).act(env)
+    with pytest.raises(ValueError, match="made for the env of"):
+        marla.evaluate(b, marla.policy("threshold:0.9", a), episodes=10)
+
+
+def test_first_episode_and_seed():
+    cfg = marla.load_config(M5)
+    full, _ = run_episodes(cfg, "threshold:0.9", 2, 30, seed=4)
+    env = marla.VecEnv(cfg, 2, seed=4, first_episode=20, max_episodes=30)
+    pol = marla.policy("threshold:0.9", cfg, seed=4)
+    tail = {}
+    while env.any_live:
+        for rec in env.step(*pol.act(env)).finished:
+            tail[int(rec["episode"])] = rec.tobytes()
+    assert sorted(tail) == list(range(20, 30))
+    assert all(tail[n] == full[n].tobytes() for n in tail)
+    # Another seed, other episodes.
+    env.reset(seed=5, first_episode=0)
+    assert env.seed == 5 and env.next_episode == 2
+
+
+# --- errors name the field and the value ------------------------------------------------------
+
+def test_config_errors_name_the_field(tmp_path):
+    with pytest.raises(ValueError, match=r"<string>: env\.noise_std = -1: must be finite and > 0"):
+        marla.load_config("env { noise_std: -1 }")
+    bad = tmp_path / "bad.textproto"
+    bad.write_text("env { num_processes: 1 }\n")
+    with pytest.raises(ValueError, match=r"bad\.textproto: env\.num_processes = 1"):
+        marla.load_config(str(bad))
+    with pytest.raises(ValueError, match=r"ppo\.clip"):
+        marla.load_config("env { } ppo { clip: -1 }")
+    with pytest.raises(ValueError, match=r"line 1, column"):
+        marla.load_config("env { no_such_field: 3 }")
+    with pytest.raises(ValueError, match=r"nowhere\.textproto: cannot open config file"):
+        marla.load_config("nowhere.textproto")
+
+
+def test_policy_and_step_errors():
+    cfg = marla.load_config(M5)
+    with pytest.raises(ValueError, match=r"fusion:2"):
+        marla.policy("fusion:2", cfg)
+    with pytest.raises(ValueError, match=r"unknown policy 'bogus:0.9'"):
+        marla.policy("bogus:0.9", cfg)
+    with pytest.raises(ValueError, match=r"checkpoint:/nonexistent"):
+        marla.policy("checkpoint:/nonexistent", cfg)
+    env = marla.VecEnv(cfg, 2, seed=1)
+    with pytest.raises(ValueError, match=r"actions: 3 values, need one per agent slot"):
+        env.step(np.zeros(3, dtype=np.int32))
+    with pytest.raises(ValueError, match=r"action 99 of agent 0 out of range"):
+        env.step(np.full(4, 99))
+    with pytest.raises(TypeError, match=r"expected integers"):
+        env.step(np.zeros(4))
+    with pytest.raises(ValueError, match=r"num_envs = 0"):
+        marla.VecEnv(cfg, 0, seed=1)
+    with pytest.raises(ValueError, match=r"paired_with = 'fusion:0.9'"):
+        marla.evaluate(cfg, ["threshold:0.9", "threshold:0.99"], episodes=10, paired_with="fusion:0.9")
+
+
+# --- ParallelEnv (PettingZoo parallel API) ----------------------------------------------------
+
+def test_parallel_env_api():
+    pe = marla.ParallelEnv(M5)
+    assert pe.possible_agents == ["agent_0", "agent_1"]
+    space = pe.action_space("agent_0")
+    assert space.n == 6 and pe.observation_space("agent_1").shape == (11,)
+    with pytest.raises(KeyError):
+        pe.action_space("agent_7")
+    obs, infos = pe.reset(seed=3)
+    assert pe.agents == pe.possible_agents and set(obs) == set(pe.agents)
+    assert obs["agent_0"].shape == (11,) and obs["agent_0"].dtype == np.float32
+    assert pe.observation_space("agent_0").contains(obs["agent_0"])
+    team_return, steps = 0.0, 0
+    while pe.agents:
+        actions = {a: space.sample(infos[a]["action_mask"]) for a in pe.agents if not infos[a]["stopped"]}
+        for a, act in actions.items():
+            assert infos[a]["action_mask"][act]
+        obs, rewards, terms, truncs, infos = pe.step(actions)
+        assert len(set(rewards.values())) == 1  # one team reward
+        assert len(set(terms.values())) == 1  # everyone terminates together
+        assert not any(truncs.values())
+        team_return += rewards["agent_0"]
+        steps += 1
+    record = infos["agent_0"]["episode"]
+    assert record["episode"] == 0 and terms == {"agent_0": True, "agent_1": True}
+    assert math.isclose(team_return, -record["bayes_risk"], rel_tol=1e-9, abs_tol=1e-12)
+    with pytest.raises(RuntimeError, match="call reset"):
+        pe.step({})
+
+
+def test_parallel_env_plays_the_vec_envs_episodes():
+    cfg = marla.load_config(M5)
+    expected, _ = run_episodes(cfg, "threshold:0.9", 3, 6, seed=8)
+    pe = marla.ParallelEnv(cfg)
+    pol = marla.policy("threshold:0.9", cfg, seed=8)
+    for n in range(6):
+        pe.reset(seed=8) if n == 0 else pe.reset()
+        while pe.agents:
+            # Actions from the C++ policy on the wrapper's own VecEnv, given as a dict.
+            actions, _ = pol.act(pe.env)
+            _, _, _, _, infos = pe.step({a: int(actions[k]) for k, a in enumerate(pe.agents)})
+        record = infos["agent_1"]["episode"]
+        assert record["episode"] == n
+        assert math.isclose(record["bayes_risk"], float(expected[n]["bayes_risk"]), rel_tol=0, abs_tol=0)
+        assert record["samples"] == expected[n]["samples"].tolist()
+
+
+def test_parallel_env_requires_actions_of_active_agents():
+    pe = marla.ParallelEnv(M5)
+    pe.reset(seed=1)
+    with pytest.raises(ValueError, match="no action for agent_1"):
+        pe.step({"agent_0": 0})
+
+
+def test_discrete_sample_keeps_to_the_mask():
+    space = marla.ParallelEnv(M5).action_space("agent_0")
+    space.seed(0)
+    mask = np.array([0, 0, 1, 0, 0, 1], dtype=np.uint8)
+    assert {space.sample(mask) for _ in range(200)} == {2, 5}
+    with pytest.raises(ValueError):
+        space.sample(np.zeros(6))
