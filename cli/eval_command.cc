@@ -39,6 +39,9 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->check(CLI::Range(1, 65536));
   cmd->add_option("--json", o.json_path, "Also write the results as JSON to this file");
   cmd->add_flag("--greedy", o.greedy, "Learned policies: take the most likely action instead of sampling");
+  cmd->add_flag("--wide", o.wide,
+                "Show every column: each agent's error rate and average sample size with CIs, the horizon rate, "
+                "bits per message (the default table fits 100 columns; --json always has everything)");
   cmd->add_option("--paired-with", o.paired_with,
                   "With --sweep: the last column is each policy's Bayes risk minus this one's (one of the swept "
                   "policies, e.g. fusion:0.9), paired episode by episode, instead of minus the best's");
@@ -126,7 +129,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
                  static_cast<long long>(o.episodes), rows.back().agent_steps, secs);
   }
   const int best = rows.size() > 1 ? BestByBayesRisk(rows) : -1;
-  std::cout << FormatEvalTable(spec, rows, best, reference);
+  std::cout << FormatEvalTable(spec, rows, best, reference, o.wide ? TableColumns::kWide : TableColumns::kCompact);
 
   if (!o.json_path.empty()) {
     nlohmann::json j;

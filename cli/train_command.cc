@@ -44,7 +44,18 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
     eval.seed = config.seed() + 1000;  // held-out episodes, not the training streams
     rows.push_back(Evaluate(spec, *policy, eval));
   }
-  std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows));
+  // The paired column is against the best decentralized classical rule: the bar to beat.
+  int reference = -1;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    if (rows[i].centralized || rows[i].policy.rfind("checkpoint:", 0) == 0) continue;
+    if (reference < 0 || rows[i].bayes_risk.mean < rows[reference].bayes_risk.mean) reference = static_cast<int>(i);
+  }
+  std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows), reference);
+  if (reference < 0) return;
+  const MeanCi d = PairedDifference(rows[0], rows[reference]);
+  const char* verdict = d.mean + d.ci95 < 0 ? "ahead of" : d.mean - d.ci95 > 0 ? "behind" : "level with";
+  std::printf("the trained team (final.ckpt) is %s %s: %+.4f ± %.4f Bayes risk, paired, 95%% CI\n", verdict,
+              rows[reference].policy.c_str(), d.mean, d.ci95);
 }
 
 }  // namespace

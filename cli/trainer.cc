@@ -11,6 +11,7 @@
 #include "common/config.h"
 #include "common/rng.h"
 #include "learner/ppo_learner.h"
+#include "learner/ppo_math.h"
 #include "learner/run_directory.h"
 #include "learner/validation.h"
 #include "rollout_worker/collector.h"
@@ -26,12 +27,12 @@ constexpr uint64_t kRolloutStream = 0x2011;
 TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions& options) {
   ExperimentConfig config = config_in;
   const EnvSpec spec = MakeEnvSpec(config.env(), "config");
-  *config.mutable_ppo() = ValidatedPpoConfig(config.ppo(), "config");
+  *config.mutable_ppo() = WithStepBudget(ValidatedPpoConfig(config.ppo(), "config"), options.total_steps);
   const PpoConfig& ppo = config.ppo();
   // The same checkpoint cadence as the distributed learner: runtime.checkpoint_every / keep.
   *config.mutable_runtime() = ValidatedRuntimeConfig(config.runtime(), "config");
   const RuntimeConfig& runtime = config.runtime();
-  const uint64_t total = options.total_steps.value_or(ppo.total_agent_steps());
+  const uint64_t total = ppo.total_agent_steps();
 
   PpoLearner learner(spec, ppo, config.seed());
   TrainReport report;

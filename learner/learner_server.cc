@@ -25,6 +25,7 @@
 #include "common/wire.h"
 #include "learner/peer_ledger.h"
 #include "learner/ppo_learner.h"
+#include "learner/ppo_math.h"
 #include "learner/run_directory.h"
 #include "learner/validation.h"
 
@@ -112,7 +113,7 @@ class Learner {
       : config_(config_in),
         options_(options),
         spec_(MakeEnvSpec(config_.env(), "config")),
-        ppo_((*config_.mutable_ppo() = ValidatedPpoConfig(config_.ppo(), "config"))),
+        ppo_((*config_.mutable_ppo() = WithStepBudget(ValidatedPpoConfig(config_.ppo(), "config"), options.total_steps))),
         runtime_((*config_.mutable_runtime() = ValidatedRuntimeConfig(config_.runtime(), "config"))),
         learner_(spec_, ppo_, config_.seed()),
         socket_(context_, zmq::socket_type::router) {
@@ -140,7 +141,7 @@ class Learner {
     }
     run_dir_.emplace(options_.run_dir, options_.resume, config_, updates_);
     best_checkpoint_.emplace(spec_, runtime_, config_.seed(), resumed_best_risk_);
-    total_ = options_.total_steps.value_or(ppo_.total_agent_steps());
+    total_ = ppo_.total_agent_steps();
     PublishWeights();
   }
 

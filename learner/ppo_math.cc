@@ -1,5 +1,6 @@
 #include "learner/ppo_math.h"
 
+#include <algorithm>
 #include <stdexcept>
 
 namespace marla {
@@ -30,10 +31,22 @@ double AdaptKlCoeff(double beta, double kl, const PpoConfig& ppo) {
 
 double ScheduledLr(const PpoConfig& ppo, uint64_t agent_steps) {
   double lr = ppo.lr();
-  for (const auto& point : ppo.lr_schedule()) {
-    if (agent_steps >= point.agent_steps()) lr = point.lr();
+  if (ppo.lr_schedule_size() > 0) {
+    for (const auto& point : ppo.lr_schedule()) {
+      if (agent_steps >= point.agent_steps()) lr = point.lr();
+    }
+    return lr;
   }
-  return lr;
+  const double total = static_cast<double>(ppo.total_agent_steps());
+  const double start = ppo.lr_decay_from() * total;
+  if (ppo.lr_decay_from() >= 1.0 || static_cast<double>(agent_steps) <= start) return lr;
+  const double progress = std::min(1.0, (static_cast<double>(agent_steps) - start) / (total - start));
+  return lr * (1.0 - progress * (1.0 - ppo.lr_final_fraction()));
+}
+
+PpoConfig WithStepBudget(PpoConfig ppo, std::optional<uint64_t> steps) {
+  if (steps) ppo.set_total_agent_steps(*steps);
+  return ppo;
 }
 
 }  // namespace marla

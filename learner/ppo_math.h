@@ -3,6 +3,7 @@
 #define MARLA_LEARNER_PPO_MATH_H_
 
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <vector>
 
@@ -20,8 +21,14 @@ void ComputeGae(std::span<const float> reward, std::span<const float> value, std
 // kl < target / band, else unchanged.
 double AdaptKlCoeff(double beta, double kl, const PpoConfig& ppo);
 
-// Learning rate in force after `agent_steps` (piecewise constant schedule, else ppo.lr).
+// Learning rate in force after `agent_steps`: the piecewise constant ppo.lr_schedule if given,
+// else ppo.lr until lr_decay_from * total_agent_steps and from there linearly down to
+// lr * lr_final_fraction at total_agent_steps (and after it).
 double ScheduledLr(const PpoConfig& ppo, uint64_t agent_steps);
+
+// `ppo` with total_agent_steps set to the run's budget (`steps` when given, as --steps), which
+// is what ScheduledLr decays over; both training drivers pass their PpoConfig through it.
+PpoConfig WithStepBudget(PpoConfig ppo, std::optional<uint64_t> steps);
 
 }  // namespace marla
 

@@ -17,6 +17,12 @@ std::string Pad(const std::string& s, size_t width) {
   return s.size() >= width ? s + " " : s + std::string(width - s.size(), ' ');
 }
 
+double MeanSamplesPerAgent(const EvalSummary& r) {
+  double sum = 0;
+  for (const auto& a : r.agents) sum += a.avg_samples.mean;
+  return r.agents.empty() ? 0.0 : sum / static_cast<double>(r.agents.size());
+}
+
 }  // namespace
 
 int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
@@ -27,41 +33,48 @@ int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
   return best;
 }
 
-std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best, int reference) {
+std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best, int reference,
+                            TableColumns columns) {
   std::ostringstream out;
   if (rows.empty()) return "no policies evaluated\n";
-  const bool restricted = spec.restricted();
+  const bool restricted = spec.restricted(), wide = columns == TableColumns::kWide;
   size_t name_width = 18;  // long names (checkpoint paths) widen the column instead of shifting rows
   for (const auto& r : rows) name_width = std::max(name_width, r.policy.size() + 2);
   out << "scenario: " << spec.Describe() << "\n";
   out << Pad("policy", name_width) << Pad("Bayes risk", 20);
-  for (int k = 0; k < spec.num_agents; ++k) {
-    out << Pad("agent " + std::to_string(k) + " error", 20) << Pad("agent " + std::to_string(k) + " ASS", 17);
+  if (wide) {
+    for (int k = 0; k < spec.num_agents; ++k) {
+      out << Pad("agent " + std::to_string(k) + " error", 20) << Pad("agent " + std::to_string(k) + " ASS", 17);
+    }
+    out << Pad("team error", 20) << Pad("horizon", 9);
+  } else {
+    out << Pad("team error", 11) << Pad("samples/agent", 14);
   }
-  out << Pad("team error", 20) << Pad("horizon", 9);
   if (restricted) out << Pad("none named", 11);
   if (reference < 0 || reference >= static_cast<int>(rows.size())) reference = best;
   const bool by_best = reference == best;
   const bool paired = reference >= 0 && rows.size() > 1;
-  out << Pad("bits/msg", 9) << Pad("bits/episode", 14);
+  if (wide) out << Pad("bits/msg", 9);
+  out << Pad("bits/episode", 14);
   if (paired) out << (by_best ? std::string("minus best (paired)") : "minus " + rows[reference].policy + " (paired)");
   out << "\n";
   for (size_t i = 0; i < rows.size(); ++i) {
     const EvalSummary& r = rows[i];
     out << Pad((static_cast<int>(i) == best ? "*" : " ") + r.policy, name_width)
         << Pad(Fmt("%.4f ± %.4f", r.bayes_risk.mean, r.bayes_risk.ci95), 20);
-    for (const auto& a : r.agents) {
-      out << Pad(Fmt("%.4f ± %.4f", a.error_rate.mean, a.error_rate.ci95), 20)
-          << Pad(Fmt("%.2f ± %.2f", a.avg_samples.mean, a.avg_samples.ci95), 17);
-    }
-    out << Pad(Fmt("%.4f ± %.4f", r.team_error_rate.mean, r.team_error_rate.ci95), 20)
-        << Pad(Fmt("%.4f%.0s", r.horizon_rate.mean, 0), 9);
-    if (restricted) out << Pad(Fmt("%.4f%.0s", r.anomaly_missed_rate.mean, 0), 11);
-    if (r.centralized) {
-      out << Pad("raw", 9) << Pad("(pooled)", 14);
+    if (wide) {
+      for (const auto& a : r.agents) {
+        out << Pad(Fmt("%.4f ± %.4f", a.error_rate.mean, a.error_rate.ci95), 20)
+            << Pad(Fmt("%.2f ± %.2f", a.avg_samples.mean, a.avg_samples.ci95), 17);
+      }
+      out << Pad(Fmt("%.4f ± %.4f", r.team_error_rate.mean, r.team_error_rate.ci95), 20)
+          << Pad(Fmt("%.4f%.0s", r.horizon_rate.mean, 0), 9);
     } else {
-      out << Pad(std::to_string(r.message_bits), 9) << Pad(Fmt("%.1f%.0s", r.message_bits_per_episode, 0), 14);
+      out << Pad(Fmt("%.4f%.0s", r.team_error_rate.mean, 0), 11) << Pad(Fmt("%.2f%.0s", MeanSamplesPerAgent(r), 0), 14);
     }
+    if (restricted) out << Pad(Fmt("%.4f%.0s", r.anomaly_missed_rate.mean, 0), 11);
+    if (wide) out << Pad(r.centralized ? "raw" : std::to_string(r.message_bits), 9);
+    out << Pad(r.centralized ? "(pooled)" : Fmt("%.1f%.0s", r.message_bits_per_episode, 0), 14);
     if (paired && static_cast<int>(i) != reference &&
         r.episode_bayes_risk.size() == rows[reference].episode_bayes_risk.size() && !r.episode_bayes_risk.empty()) {
       const MeanCi d = PairedDifference(r, rows[reference]);
@@ -70,6 +83,7 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
     out << "\n";
   }
   out << rows.front().episodes << " episodes per policy, common random numbers; ± = 95% CI";
+  if (!wide) out << "; team error: P(some agent wrong); samples/agent: mean over agents; --wide: per agent";
   if (best >= 0) out << "; * = lowest Bayes risk";
   if (paired) {
     out << (by_best ? "; minus best: Bayes risk minus the best's" : "; minus " + rows[reference].policy + ": Bayes risk minus its")

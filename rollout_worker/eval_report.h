@@ -11,12 +11,18 @@
 
 namespace marla {
 
+// Which columns the table shows. kCompact fits a 100-column terminal for K = 2 and short policy
+// names: policy, Bayes risk ± CI, team error, mean samples per agent, bits per episode (and the
+// paired difference). kWide adds every agent's error and ASS with CIs, the horizon rate and the
+// bits per message.
+enum class TableColumns { kCompact, kWide };
+
 // One row per summary; `best` (or -1) is marked with '*'. With several rows, a last column gives
 // each row's Bayes risk minus that of row `reference` (default -1: the best), paired episode by
 // episode (PairedDifference). Restricted layouts get a column for the rate of episodes in
 // which no agent named the anomaly.
 std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best = -1,
-                            int reference = -1);
+                            int reference = -1, TableColumns columns = TableColumns::kCompact);
 
 // {"episodes", "bayes_risk", "bayes_risk_ci95", "agents": [{"error_rate", "error_rate_ci95",
 //  "avg_samples", "avg_samples_ci95"}...], plus policy, team and message fields}.

@@ -98,6 +98,32 @@ TEST(LrScheduleTest, IsPiecewiseConstant) {
   EXPECT_THROW(ValidatedPpoConfig(ppo), ConfigError);
 }
 
+// Without a schedule: lr until lr_decay_from of the budget, then linearly to lr_final_fraction
+// of it at the budget, which --steps sets (WithStepBudget).
+TEST(LrScheduleTest, DecaysLinearlyOverTheLastPartOfTheBudget) {
+  PpoConfig ppo = WithStepBudget(PpoConfig(), 1000);
+  EXPECT_EQ(ppo.total_agent_steps(), 1000u);
+  EXPECT_EQ(WithStepBudget(PpoConfig(), std::nullopt).total_agent_steps(), PpoConfig().total_agent_steps());
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 0), 1e-3);
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 500), 1e-3);
+  EXPECT_NEAR(ScheduledLr(ppo, 750), 0.55e-3, 1e-12);
+  EXPECT_NEAR(ScheduledLr(ppo, 1000), 1e-4, 1e-12);
+  EXPECT_NEAR(ScheduledLr(ppo, 5000), 1e-4, 1e-12);
+  ppo.set_lr_decay_from(1.0);
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 1000), 1e-3);
+  ppo.set_lr_decay_from(0.0);
+  ppo.set_lr_final_fraction(0.5);
+  EXPECT_NEAR(ScheduledLr(ppo, 500), 0.75e-3, 1e-12);
+  ppo.add_lr_schedule()->set_lr(2e-4);  // a schedule overrides the decay
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 1000), 2e-4);
+  ppo.clear_lr_schedule();
+  ppo.set_lr_final_fraction(0.0);
+  EXPECT_THROW(ValidatedPpoConfig(ppo), ConfigError);
+  ppo.set_lr_final_fraction(0.1);
+  ppo.set_lr_decay_from(1.5);
+  EXPECT_THROW(ValidatedPpoConfig(ppo), ConfigError);
+}
+
 TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
   for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
   for (const char* env : {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED",
