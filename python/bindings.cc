@@ -330,6 +330,65 @@ class VecEnvHandle {
   std::map<uint64_t, Acting> policies_;
 };
 
+// A Python callable as a TeamPolicy, for Evaluate: fn(observations, legal, active) returns the
+// actions (one per agent slot) or (actions, declarations). The arrays are written by the env
+// as VecEnv.step's are. Called with the GIL held; Evaluate itself runs without it.
+class CallbackPolicy : public TeamPolicy {
+ public:
+  CallbackPolicy(py::object fn, std::string name) : fn_(std::move(fn)), name_(std::move(name)) {}
+  std::string name() const override { return name_; }
+
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    py::gil_scoped_acquire gil;
+    const py::ssize_t slots = static_cast<py::ssize_t>(actions.size());
+    const EnvSpec& spec = env.spec();
+    if (obs_.size() != slots * spec.observation_size()) {
+      obs_ = py::array_t<float>({slots, static_cast<py::ssize_t>(spec.observation_size())});
+      legal_bytes_ = py::array_t<uint8_t>({slots, static_cast<py::ssize_t>(spec.num_actions())});
+      active_bytes_ = py::array_t<uint8_t>(slots);
+      legal_ = BoolView(legal_bytes_);
+      active_ = BoolView(active_bytes_);
+    }
+    env.WriteObservations(std::span<float>(obs_.mutable_data(), obs_.size()));
+    env.WriteLegalActions(std::span<uint8_t>(legal_bytes_.mutable_data(), legal_bytes_.size()));
+    for (py::ssize_t i = 0; i < slots; ++i) active_bytes_.mutable_data()[i] = env.active(static_cast<int>(i)) ? 1 : 0;
+    py::object out = fn_(obs_, legal_, active_);
+    py::object a = out, d = py::none();
+    if (py::isinstance<py::tuple>(out)) {
+      auto t = out.cast<py::tuple>();
+      if (t.size() != 2) throw py::type_error("policy '" + name_ + "': return actions or (actions, declarations)");
+      a = t[0];
+      d = t[1];
+    }
+    Copy(a, actions, "actions");
+    if (d.is_none()) {
+      std::fill(declarations.begin(), declarations.end(), kRuleDeclaration);
+    } else {
+      Copy(d, declarations, "declarations");
+    }
+  }
+
+ private:
+  void Copy(const py::object& values, std::span<int32_t> out, const char* what) const {
+    py::array arr = py::array::ensure(values);
+    if (!arr || (arr.dtype().kind() != 'i' && arr.dtype().kind() != 'u')) {
+      throw py::type_error("policy '" + name_ + "': " + what + " must be an array of integers");
+    }
+    if (static_cast<size_t>(arr.size()) != out.size()) {
+      throw std::invalid_argument("policy '" + name_ + "': " + what + ": " + std::to_string(arr.size()) +
+                                  " values, need one per agent slot (" + std::to_string(out.size()) + ")");
+    }
+    auto ints = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(arr);
+    std::copy_n(ints.data(), out.size(), out.begin());
+  }
+
+  py::object fn_;
+  std::string name_;
+  py::array_t<float> obs_;
+  py::array_t<uint8_t> legal_bytes_, active_bytes_;
+  py::array legal_, active_;
+};
+
 // `marla eval --json` for the given policies: one policy gives EvalSummaryToJson plus seed and
 // scenario; several give the sweep object (episodes, sweep, best, best_policy, paired_with).
 std::string EvaluateJson(ConfigPtr config, const std::vector<py::object>& policies, int64_t episodes, uint64_t seed,
@@ -343,9 +402,13 @@ std::string EvaluateJson(ConfigPtr config, const std::vector<py::object>& polici
   for (const auto& p : policies) {
     if (py::isinstance<py::str>(p)) {
       made.push_back(MakePolicy(p.cast<std::string>(), spec, seed, greedy));
+    } else if (!py::isinstance<PolicyHandle>(p) && PyCallable_Check(p.ptr())) {
+      const std::string name = py::hasattr(p, "name") ? py::str(p.attr("name")).cast<std::string>()
+                                                      : py::repr(p).cast<std::string>();
+      made.push_back(std::make_unique<CallbackPolicy>(p, name));
     } else {
       if (!py::isinstance<PolicyHandle>(p)) {
-        throw py::type_error("policies: expected spec strings or marla.Policy objects, got " +
+        throw py::type_error("policies: expected spec strings, marla.Policy objects or callables, got " +
                              py::repr(p).cast<std::string>());
       }
       auto& pp = p.cast<PolicyHandle&>();

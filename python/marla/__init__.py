@@ -113,8 +113,9 @@ def evaluate(config, policies, episodes=10000, seed=None, *, num_envs=256, greed
              paired_with=None):
     """What `marla eval --json` writes, as a dict.
 
-    policies: a spec string (a comma-separated list is a sweep, as --sweep), a Policy, or a list
-    of either. One policy gives {"policy", "episodes", "bayes_risk", "bayes_risk_ci95",
+    policies: a spec string (a comma-separated list is a sweep, as --sweep), a Policy, a
+    callable fn(observations, legal, active) -> actions or (actions, declarations) (arrays as
+    VecEnv.step gives them; its `name` attribute, if any, names it), or a list of these. One policy gives {"policy", "episodes", "bayes_risk", "bayes_risk_ci95",
     "agents": [...], ..., "seed", "scenario"}; several give {"episodes", "sweep": [...], "best",
     "best_policy", ("paired_with"), "seed", "scenario"}. seed (default: the config's) is the root
     of the episodes and of the spec strings' policies; Policy objects keep the seed they were
@@ -124,7 +125,7 @@ def evaluate(config, policies, episodes=10000, seed=None, *, num_envs=256, greed
     config = load_config(config)
     if sampling_cost is not None:
         config = config.with_sampling_cost(float(sampling_cost))
-    if isinstance(policies, (str, Policy)):
+    if isinstance(policies, (str, Policy)) or callable(policies):
         policies = [policies]
     expanded = []
     for p in policies:

@@ -75,7 +75,7 @@ class ParallelEnv:
     metadata = {"name": "marla_v0", "render_modes": []}
 
     def __init__(self, config, seed=None):
-        from . import VecEnv, load_config
+        from . import VecEnv, load_config  # here: marla/__init__.py imports this module
 
         self._VecEnv = VecEnv
         self.config = load_config(config)
@@ -111,11 +111,12 @@ class ParallelEnv:
             self._action_space.seed(seed)
         else:
             self._episode += 1
-        # One episode per VecEnv: its slot starts episode `first_episode` and then goes idle.
-        self.env = self._VecEnv(self.config, 1, self._seed, max_episodes=self._episode + 1,
-                                first_episode=self._episode)
+        # One slot plays episode `_episode` of the seed, then goes idle.
+        if self.env is None:
+            self.env = self._VecEnv(self.config, 1, self._seed, max_episodes=0)
+        self.env.max_episodes = self._episode + 1
+        res = self.env.reset(seed=self._seed, first_episode=self._episode)
         self.agents = list(self.possible_agents)
-        res = self.env.reset(first_episode=self._episode)
         return self._observations(res), self._infos(res, None)
 
     def step(self, actions):

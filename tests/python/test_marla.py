@@ -10,6 +10,7 @@ import json
 import math
 import os
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -282,3 +283,41 @@ def test_discrete_sample_keeps_to_the_mask():
     assert {space.sample(mask) for _ in range(200)} == {2, 5}
     with pytest.raises(ValueError):
         space.sample(np.zeros(6))
+
+
+def test_evaluate_a_python_callable():
+    cfg = marla.load_config(M5)
+    m = cfg.num_processes
+
+    def threshold(observations, legal, active):
+        # threshold:0.9 from the observation rows: sample the most likely process, stop at 0.9.
+        posterior = observations[:, :m]
+        actions = np.argmax(posterior, axis=1).astype(np.int32)
+        actions[posterior.max(axis=1) >= 0.9] = cfg.stop_action
+        return actions
+
+    threshold.name = "python-threshold"
+    got = marla.evaluate(cfg, [threshold, "threshold:0.9"], episodes=2000, seed=7)["sweep"]
+    assert got[0]["policy"] == "python-threshold"
+    # The observations are float32 posteriors and the C++ policy's are double, so a posterior
+    # within rounding of 0.9 could split them; elsewhere they act alike.
+    assert math.isclose(got[0]["bayes_risk"], got[1]["bayes_risk"], rel_tol=1e-3)
+    assert math.isclose(got[0]["agent_steps"], got[1]["agent_steps"], rel_tol=1e-3)
+    stop_now = marla.evaluate(cfg, lambda obs, legal, active: np.full(len(active), m), episodes=500, seed=7)
+    assert stop_now["agent_steps"] == 500 * cfg.num_agents and stop_now["agents"][0]["avg_samples"] == 0
+    with pytest.raises(ValueError, match=r"actions: 3 values"):
+        marla.evaluate(cfg, lambda obs, legal, active: np.zeros(3, dtype=np.int32), episodes=10)
+
+
+def test_ppo_example_trains_and_evaluates():
+    pytest.importorskip("torch")
+    example = os.path.join(SOURCE_DIR, "deploy", "examples", "ppo_torch.py")
+    out = subprocess.run([sys.executable, example, "--config", M5, "--steps",
+                          "6000", "--eval-episodes", "300"],
+                         check=True, capture_output=True, text=True, timeout=120).stdout
+    assert "trained" in out and "agent-steps/s" in out
+    rows = {line.split()[0]: float(line.split()[3]) for line in out.splitlines()
+            if line.startswith(("ppo_torch", "fusion:0.9"))}
+    assert set(rows) == {"ppo_torch", "fusion:0.9"}
+    # Bayes risk lies between 0 and the worst the scenario can charge: J(2) plus c per sample.
+    assert all(0 < r < 2 + 0.01 * 2 * 300 for r in rows.values())
