@@ -168,6 +168,8 @@ def main():
     elapsed = time.perf_counter() - start
     print(f"trained {steps} agent-steps in {elapsed:.1f} s: {steps / elapsed:.0f} agent-steps/s")
 
+    if args.eval_episodes == 0:
+        return
     result = marla.evaluate(cfg, [TorchPolicy(team, args.greedy), "fusion:0.9"], episodes=args.eval_episodes,
                             seed=args.eval_seed)
     for r in result["sweep"]:
