@@ -21,24 +21,28 @@
 namespace marla {
 namespace {
 
-// The final policy against the classical baselines, on held-out episodes (seed + 1000).
+// The trained team against the classical baselines, on held-out episodes (seed + 1000):
+// final.ckpt acting greedily (the deployed team) and sampling (as it trained), best.ckpt when
+// validation chose it, each paired with the best decentralized classical rule.
 void PrintComparison(const ExperimentConfig& config, const std::string& final_checkpoint, int64_t episodes) {
   const EnvSpec spec = MakeEnvSpec(config.env());
-  std::vector<EvalSummary> rows;
-  std::vector<std::string> policies = {"checkpoint:" + final_checkpoint};
+  struct Entry {
+    std::string policy;
+    bool greedy;
+  };
+  std::vector<Entry> policies = {{"checkpoint:" + final_checkpoint, true}, {"checkpoint:" + final_checkpoint, false}};
   // With validation on, best.ckpt was chosen on other episodes than these: show it too.
   const auto best = std::filesystem::path(final_checkpoint).parent_path() / "best.ckpt";
   if (config.runtime().validation_episodes() > 0 && std::filesystem::exists(best)) {
-    policies.push_back("checkpoint:" + best.string());
+    policies.push_back({"checkpoint:" + best.string(), config.runtime().validation_greedy()});
   }
-  for (const auto& p : ExpandSweep("threshold:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
-  if (spec.messages == LAST_ACTION) {
-    for (const auto& p : ExpandSweep("fusion:0.7,0.8,0.9,0.95,0.99")) policies.push_back(p);
-    for (const auto& p : ExpandSweep("aif:0.9,0.95,0.97,0.99")) policies.push_back(p);
-  }
-  for (const auto& p : ExpandSweep("pooled:0.8,0.9,0.95,0.99")) policies.push_back(p);
-  for (const auto& name : policies) {
-    auto policy = MakePolicy(name, spec, config.seed() + 1000);
+  const size_t trained = policies.size();
+  std::string classical = "threshold:0.7,0.8,0.9,0.95,0.99";
+  if (spec.messages == LAST_ACTION) classical += ",fusion:0.7,0.8,0.9,0.95,0.99,aif:0.9,0.95,0.97,0.99";
+  for (const auto& p : ExpandSweep(classical + ",pooled:0.8,0.9,0.95,0.99")) policies.push_back({p, false});
+  std::vector<EvalSummary> rows;
+  for (const auto& [name, greedy] : policies) {
+    auto policy = MakePolicy(name, spec, config.seed() + 1000, greedy);
     EvalOptions eval;
     eval.episodes = episodes;
     eval.seed = config.seed() + 1000;  // held-out episodes, not the training streams
@@ -46,16 +50,18 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   }
   // The paired column is against the best decentralized classical rule: the bar to beat.
   int reference = -1;
-  for (size_t i = 0; i < rows.size(); ++i) {
-    if (rows[i].centralized || rows[i].policy.rfind("checkpoint:", 0) == 0) continue;
+  for (size_t i = trained; i < rows.size(); ++i) {
+    if (rows[i].centralized) continue;
     if (reference < 0 || rows[i].bayes_risk.mean < rows[reference].bayes_risk.mean) reference = static_cast<int>(i);
   }
   std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows), reference);
   if (reference < 0) return;
-  const MeanCi d = PairedDifference(rows[0], rows[reference]);
-  const char* verdict = d.mean + d.ci95 < 0 ? "ahead of" : d.mean - d.ci95 > 0 ? "behind" : "level with";
-  std::printf("the trained team (final.ckpt) is %s %s: %+.4f ± %.4f Bayes risk, paired, 95%% CI\n", verdict,
-              rows[reference].policy.c_str(), d.mean, d.ci95);
+  for (size_t i = 0; i < trained; ++i) {
+    const MeanCi d = PairedDifference(rows[i], rows[reference]);
+    const char* verdict = d.mean + d.ci95 < 0 ? "ahead of" : d.mean - d.ci95 > 0 ? "behind" : "level with";
+    std::printf("%s is %s %s: %+.4f ± %.4f Bayes risk, paired, 95%% CI\n", rows[i].policy.c_str(), verdict,
+                rows[reference].policy.c_str(), d.mean, d.ci95);
+  }
 }
 
 }  // namespace
