@@ -4,6 +4,7 @@
 
 #include <vector>
 
+#include "common/classical_policies.h"
 #include "common/config.h"
 #include "common/policy.h"
 #include "common/vec_env.h"

@@ -10,7 +10,7 @@
 
 #include "common/config.h"
 #include "rollout_worker/eval_report.h"
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 
 namespace marla {
 

@@ -22,7 +22,7 @@
 #include "common/progress.h"
 #include "common/subprocess.h"
 #include "rollout_worker/eval_report.h"
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 
 #ifndef MARLA_SOURCE_DIR
 #define MARLA_SOURCE_DIR "."

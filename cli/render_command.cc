@@ -10,7 +10,7 @@
 #include "common/config.h"
 #include "common/subprocess.h"
 #include "common/vec_env.h"
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 
 #ifndef MARLA_SOURCE_DIR
 #define MARLA_SOURCE_DIR "."

@@ -16,7 +16,7 @@
 #include "common/stop_signal.h"
 #include "learner/run_directory.h"
 #include "rollout_worker/eval_report.h"
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 
 namespace marla {
 namespace {

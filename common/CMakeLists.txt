@@ -9,7 +9,6 @@ add_library(marla_common STATIC
   classical_policies.cc
   config.cc
   curve.cc
-  demonstrations.cc
   env_spec.cc
   eval_stats.cc
   progress.cc

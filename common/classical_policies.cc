@@ -1,3 +1,5 @@
+#include "common/classical_policies.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>

@@ -4,7 +4,7 @@
 // sample count and the messages it received (VecEnv::message_symbol of its peers). The
 // `pooled` reference is the one centralized policy here, and says so.
 //
-// Classical policies (see MakeClassicalPolicy):
+// Classical policies (common/classical_policies.h, MakeClassicalPolicy):
 //   threshold:P  sample the accessible process with the largest posterior; stop when the
 //                largest posterior of a declarable hypothesis reaches P; declare it.
 //   random:P     sample an accessible process uniformly; same stopping and declaration.
@@ -65,12 +65,6 @@ class PolicySpecError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
-
-// Parses "threshold:P", "random:P", "fusion:P", "aif:P", "pooled:P" with P in (0, 1).
-// `seed` feeds the random policy's per-episode streams. Throws PolicySpecError naming the
-// offending part. Returns nullptr for a kind it does not know (so callers can try others).
-std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& spec_string, const EnvSpec& spec,
-                                                uint64_t seed);
 
 }  // namespace marla
 

@@ -9,6 +9,7 @@
 #include <random>
 #include <sstream>
 
+#include "common/classical_policies.h"
 #include "common/actor.h"
 #include "common/config.h"
 #include "common/eval_stats.h"

@@ -14,7 +14,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "common/demonstrations.h"
+#include "learner/demonstrations.h"
 #include "common/env_spec.h"
 #include "common/trajectory.h"
 #include "marla/config.pb.h"

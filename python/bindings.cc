@@ -23,7 +23,7 @@
 #include "common/policy.h"
 #include "common/vec_env.h"
 #include "rollout_worker/eval_report.h"
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 
 namespace py = pybind11;
 

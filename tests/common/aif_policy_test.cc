@@ -5,7 +5,7 @@
 
 #include <gtest/gtest.h>
 
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
 
 namespace marla {

@@ -8,7 +8,7 @@
 #include <cmath>
 #include <vector>
 
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
 
 namespace marla {

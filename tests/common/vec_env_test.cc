@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "common/aif_policy.h"
+#include "common/classical_policies.h"
 #include "common/policy.h"
 #include "tests/test_util.h"
 

@@ -7,6 +7,7 @@
 #include <cstring>
 #include <random>
 
+#include "common/classical_policies.h"
 #include "common/actor.h"
 #include "common/actor_policy.h"
 #include "common/checkpoint_file.h"
@@ -15,8 +16,8 @@
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 #include "rollout_worker/collector.h"
-#include "rollout_worker/evaluate.h"
-#include "common/demonstrations.h"
+#include "rollout_worker/make_policy.h"
+#include "learner/demonstrations.h"
 #include "tests/test_util.h"
 
 namespace marla {

@@ -14,7 +14,7 @@
 #include "common/checkpoint_file.h"
 #include "common/config.h"
 #include "learner/validation.h"
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
 
 namespace marla {

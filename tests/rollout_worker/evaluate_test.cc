@@ -1,4 +1,4 @@
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 
 #include <gtest/gtest.h>
 

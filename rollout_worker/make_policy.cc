@@ -1,8 +1,9 @@
-#include "rollout_worker/evaluate.h"
+#include "rollout_worker/make_policy.h"
 
 #include <algorithm>
 #include <vector>
 
+#include "common/classical_policies.h"
 #include "common/actor_policy.h"
 #include "common/checkpoint_file.h"
 

@@ -1,7 +1,7 @@
 // MakePolicy: every policy `marla eval` can run, by its spec string. Evaluate itself lives in
 // common/eval_stats.h (the learner's warm start uses it too).
-#ifndef MARLA_ROLLOUT_WORKER_EVALUATE_H_
-#define MARLA_ROLLOUT_WORKER_EVALUATE_H_
+#ifndef MARLA_ROLLOUT_WORKER_MAKE_POLICY_H_
+#define MARLA_ROLLOUT_WORKER_MAKE_POLICY_H_
 
 #include <cstdint>
 #include <functional>
@@ -22,4 +22,4 @@ std::unique_ptr<TeamPolicy> MakePolicy(const std::string& spec_string, const Env
 
 }  // namespace marla
 
-#endif  // MARLA_ROLLOUT_WORKER_EVALUATE_H_
+#endif  // MARLA_ROLLOUT_WORKER_MAKE_POLICY_H_

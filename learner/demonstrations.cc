@@ -1,4 +1,4 @@
-#include "common/demonstrations.h"
+#include "learner/demonstrations.h"
 
 #include "common/vec_env.h"
 

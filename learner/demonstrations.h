@@ -3,8 +3,8 @@
 // agent's step: its own observation (decentralized: posterior + received messages), its legal
 // actions, and the action the teacher took in the actor's encoding (under LEARNED a stop
 // carries the teacher's declaration, M + d).
-#ifndef MARLA_COMMON_DEMONSTRATIONS_H_
-#define MARLA_COMMON_DEMONSTRATIONS_H_
+#ifndef MARLA_LEARNER_DEMONSTRATIONS_H_
+#define MARLA_LEARNER_DEMONSTRATIONS_H_
 
 #include <cstdint>
 #include <vector>
@@ -29,4 +29,4 @@ Demonstrations CollectDemonstrations(const EnvSpec& spec, TeamPolicy& teacher, i
 
 }  // namespace marla
 
-#endif  // MARLA_COMMON_DEMONSTRATIONS_H_
+#endif  // MARLA_LEARNER_DEMONSTRATIONS_H_
