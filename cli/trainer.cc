@@ -13,6 +13,7 @@
 #include "learner/ppo_learner.h"
 #include "learner/ppo_math.h"
 #include "learner/run_directory.h"
+#include "learner/run_metrics.h"
 #include "learner/validation.h"
 #include "rollout_worker/collector.h"
 
@@ -81,6 +82,26 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   double risk_avg = 0, error_avg = 0;
   bool have_avg = false;
   const uint64_t steps_at_start = report.agent_steps;
+  // <run_dir>/metrics.prom for node_exporter's textfile collector (learner/run_metrics.h): at
+  // the start, after an update when a few seconds have passed, and at the end.
+  RunMetricsFile metrics_file(options.run_dir);
+  std::optional<MetricsRow> last_row;
+  auto write_metrics_file = [&](bool finished) {
+    RunMetricsSnapshot snapshot;
+    snapshot.driver = "trainer";
+    snapshot.progress = {report.agent_steps, total, report.episodes, report.updates, learner.policy_version(),
+                         wall(), 0.0, risk_avg, error_avg, 1};
+    if (const auto& v = best_checkpoint.last_validation()) {
+      snapshot.progress.validation_risk = v->bayes_risk.mean;
+      snapshot.progress.best_validation_risk = best_checkpoint.best_risk();
+    }
+    snapshot.last_update = last_row;
+    snapshot.dropped_updates = report.dropped_updates;
+    snapshot.metrics_write_failures = run_dir.metrics_write_failures();
+    snapshot.finished = finished;
+    metrics_file.Write(snapshot);
+  };
+  write_metrics_file(false);
   while (report.agent_steps < total) {
     if (options.stop && options.stop->load()) {
       report.stopped_early = true;
@@ -108,6 +129,8 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     const double secs = wall();
     MetricsRow row{report.updates, report.agent_steps, report.episodes, secs, risk, error, ass, stats};
     run_dir.AppendMetrics(row);
+    last_row = row;
+    if (metrics_file.Due()) write_metrics_file(false);
     if (report.updates % static_cast<uint64_t>(runtime.checkpoint_every()) == 0) {
       best_checkpoint.SaveCheckpoints(learner.ExportActor(), risk_avg, snapshot(), runtime.keep_checkpoints(), run_dir);
     }
@@ -126,6 +149,7 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   report.wall_seconds = wall();
   report.final_bayes_risk_avg = risk_avg;
   report.final_checkpoint = run_dir.SaveFinal(snapshot());
+  write_metrics_file(true);
   return report;
 }
 

@@ -27,6 +27,7 @@
 #include "learner/ppo_learner.h"
 #include "learner/ppo_math.h"
 #include "learner/run_directory.h"
+#include "learner/run_metrics.h"
 #include "learner/validation.h"
 
 namespace marla {
@@ -197,6 +198,7 @@ class Learner {
         DrainMonitor();
         DropSilentSessions();
         if (Clock::now() - last_ingest_write_ > std::chrono::seconds(1)) WriteIngest();  // counters stay fresh
+        if (metrics_file_.Due()) WriteMetricsFile(false);  // metrics.prom: every few seconds
         if (!options_.ingest_only) MaybeUpdate();  // ingest-only still grants: batches answer grants
         GrantWork();
       } catch (const zmq::error_t& e) {
@@ -208,6 +210,7 @@ class Learner {
     const auto final_checkpoint = run_dir_->SaveFinal(Snapshot());
     ShutDownWorkers(report.stopped_early ? "learner stopped" : "training finished");
     WriteIngest();
+    WriteMetricsFile(true);
     report.agent_steps = agent_steps_;
     report.episodes = episodes_;
     report.updates = updates_;
@@ -288,6 +291,7 @@ class Learner {
     const std::string routing_id = routing.to_string();
     size_t bytes = 0;
     for (const auto& f : frames) bytes += f.size();
+    received_bytes_ += bytes;  // marla_received_bytes_total
     bool is_new = false;
     const bool admitted = peers_.Admit(routing_id, bytes, Clock::now(), &is_new);
     if (is_new && !frames.empty()) {
@@ -643,6 +647,7 @@ class Learner {
     row.policy_lag_max = lag_max;
     row.workers = static_cast<int>(sessions_.size());
     run_dir_->AppendMetrics(row);
+    last_row_ = row;  // for metrics.prom
     if (updates_ % static_cast<uint64_t>(runtime_.checkpoint_every()) == 0) {
       bool best = false;
       try {
@@ -725,6 +730,28 @@ class Learner {
     }
   }
 
+  // <run_dir>/metrics.prom for node_exporter's textfile collector (learner/run_metrics.h): the
+  // counters of ingest.json and the newest metrics.csv row, in the Prometheus text format.
+  void WriteMetricsFile(bool finished) {
+    RunMetricsSnapshot snapshot;
+    snapshot.driver = "learner";
+    snapshot.progress = {agent_steps_, total_, episodes_, updates_, learner_.policy_version(), Wall(), 0.0,
+                         risk_avg_, error_avg_, static_cast<int>(sessions_.size())};
+    if (const auto& v = best_checkpoint_->last_validation()) {
+      snapshot.progress.validation_risk = v->bayes_risk.mean;
+      snapshot.progress.best_validation_risk = best_checkpoint_->best_risk();
+    }
+    snapshot.last_update = last_row_;
+    snapshot.dropped_updates = counters_.dropped_updates;
+    snapshot.metrics_write_failures = run_dir_->metrics_write_failures();
+    snapshot.finished = finished;
+    snapshot.ingest = &counters_;
+    snapshot.received_bytes = received_bytes_;
+    snapshot.pending_steps = pending_steps_;
+    snapshot.peers_tracked = peers_.size();
+    metrics_file_.Write(snapshot);
+  }
+
   ExperimentConfig config_;
   LearnerOptions options_;
   EnvSpec spec_;
@@ -756,6 +783,9 @@ class Learner {
   IngestCounters counters_;
   WarningLimiter warnings_;
   PeerLedger peers_{static_cast<double>(runtime_.peer_rejects_per_s())};
+  RunMetricsFile metrics_file_{options_.run_dir};
+  std::optional<MetricsRow> last_row_;
+  uint64_t received_bytes_ = 0;
 };
 
 }  // namespace
