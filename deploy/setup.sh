@@ -15,6 +15,7 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev
   clang libclang-rt-14-dev
   slurm-wlm munge
+  prometheus prometheus-node-exporter
   python3 python3-yaml python3-matplotlib
   python3-dev python3-numpy python3-pybind11 pybind11-dev python3-pytest python3-torch
 )

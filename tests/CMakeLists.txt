@@ -99,3 +99,10 @@ else()
   add_test(NAME python_module COMMAND sh -c "echo 'marla Python module not built (see the configure output): skipped'; exit 77")
   set_tests_properties(python_module PROPERTIES TIMEOUT 10 LABELS python SKIP_RETURN_CODE 77)
 endif()
+
+# metrics.prom through Debian's prometheus-node-exporter (textfile collector) into a real
+# prometheus, queried over its HTTP API, for marla-learner and the in-process trainer; skipped
+# (exit 77) where the daemons are not installed or cannot start.
+add_test(NAME prometheus_metrics COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/prometheus/prometheus_test.py
+                                         ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+set_tests_properties(prometheus_metrics PROPERTIES TIMEOUT 300 LABELS integration SKIP_RETURN_CODE 77)
