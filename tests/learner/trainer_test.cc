@@ -39,17 +39,22 @@ ExperimentConfig TinyConfig() {
 
 TEST(TrainerTest, ResumeContinuesExactly) {
   const fs::path straight = TempDir("straight"), split = TempDir("split");
+  // The split below ends its first part by a smaller budget, and the learning-rate decay
+  // follows the budget (ScheduledLr: agent-steps and budget only), so the rate is held
+  // constant here; a run resumed with the budget it started with decays exactly as one would.
+  ExperimentConfig config = TinyConfig();
+  config.mutable_ppo()->set_lr_decay_from(1.0);
   TrainOptions options;
   options.run_dir = straight.string();
   options.total_steps = 1500;
-  const TrainReport whole = TrainInProcess(TinyConfig(), options);
+  const TrainReport whole = TrainInProcess(config, options);
 
   options.run_dir = split.string();
   options.total_steps = 700;
-  TrainInProcess(TinyConfig(), options);
+  TrainInProcess(config, options);
   options.resume = true;
   options.total_steps = 1500;
-  const TrainReport resumed = TrainInProcess(TinyConfig(), options);
+  const TrainReport resumed = TrainInProcess(config, options);
 
   EXPECT_EQ(whole.agent_steps, resumed.agent_steps);
   EXPECT_EQ(whole.updates, resumed.updates);
