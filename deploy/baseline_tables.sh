@@ -18,7 +18,7 @@ tmp="$out.tmp"
     for c in 0.01 0.001; do
       if [ "$c" = 0.01 ]; then ps="0.7,0.8,0.9,0.95,0.99"; else ps="0.99,0.995,0.998,0.999"; fi
       if [ "$cfg" = single-agent ]; then sweep="threshold:$ps"; else sweep="threshold:$ps,fusion:$ps,pooled:$ps"; fi
-      cmd="$MARLA eval --config deploy/configs/$cfg.textproto --sampling-cost $c --episodes $EPISODES --sweep $sweep"
+      cmd="$MARLA eval --config deploy/configs/$cfg.textproto --sampling-cost $c --episodes $EPISODES --sweep $sweep --wide"
       echo
       echo "## $cfg, c = $c"
       echo

@@ -4,12 +4,12 @@
 # and the training time until the 2-worker run's batches (5-update moving average) beat the
 # best threshold team. Prints markdown tables (README "Distributed training").
 # Usage: deploy/throughput.sh [STEPS [CONFIG [THRESHOLD_RISK]]]
-#   defaults: 1000000, deploy/configs/independent.textproto (M = 10, c = 0.01), 1.2044
+#   defaults: 1000000, deploy/configs/independent-argmax.textproto (M = 10, c = 0.01), 1.2044
 #   (threshold:0.8 on 10,000 held-out episodes, the table `marla train` prints for that config).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 STEPS=${1:-1000000}
-CONFIG=${2:-deploy/configs/independent.textproto}
+CONFIG=${2:-deploy/configs/independent-argmax.textproto}
 BEST=${3:-1.2044}
 MARLA=build/bin/marla
 OUT=$(mktemp -d)

@@ -23,7 +23,7 @@ marla_test(learner_test
 marla_test(trainer_test
   SOURCES learner/trainer_test.cc
   LIBS marla_cli TIMEOUT 900 LABEL learning)
-target_compile_definitions(trainer_test PRIVATE MARLA_LEARNING_TEST_STEPS=3000000
+target_compile_definitions(trainer_test PRIVATE MARLA_LEARNING_TEST_STEPS=1500000
                            MARLA_DEFAULT_SCENARIO_TEST_STEPS=1500000)
 # `marla experiment`: suite validation, and the smoke suite end to end (real processes).
 marla_test(experiment_test
