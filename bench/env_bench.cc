@@ -13,9 +13,8 @@ namespace marla {
 namespace {
 
 EnvSpec DefaultSpec(const char* messages) {
-  return MakeEnvSpec(ParseExperimentConfig(std::string("env { num_processes: 10 messages: ") + messages + " }",
-                                           "bench")
-                         .env());
+  return MakeEnvSpec(
+      ParseExperimentConfig(std::string("env { num_processes: 10 messages: ") + messages + " }", "bench").env());
 }
 
 void RunPolicy(benchmark::State& state, const std::string& policy_name, const char* messages) {

@@ -10,8 +10,8 @@
 
 #include <atomic>
 #include <chrono>
-#include <ctime>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <future>
@@ -144,17 +144,18 @@ int main(int argc, char** argv) {
   const EnvSpec spec = MakeEnvSpec(config.env());
   int64_t steps = 0;
   const std::string body = BatchWithoutSequence(config, spec, 4000, &steps);
-  std::printf("ingest_bench: M = %d, K = %d, %s actor, %lld agent-steps per batch, %.1f bytes per agent-step, %u cores\n",
-              spec.num_processes, spec.num_agents, ActorKind_Name(ValidatedPpoConfig(config.ppo()).actor()).c_str(), static_cast<long long>(steps),
-              static_cast<double>(body.size()) / steps, std::thread::hardware_concurrency());
+  std::printf(
+      "ingest_bench: M = %d, K = %d, %s actor, %lld agent-steps per batch, %.1f bytes per agent-step, %u cores\n",
+      spec.num_processes, spec.num_agents, ActorKind_Name(ValidatedPpoConfig(config.ppo()).actor()).c_str(),
+      static_cast<long long>(steps), static_cast<double>(body.size()) / steps, std::thread::hardware_concurrency());
   const Keys keys = MakeKeys();
   double plain_rate[3] = {0, 0, 0}, unchecked_rate[3] = {0, 0, 0};
   struct Setting {
     bool curve, verify;
     double audit;  // runtime.log_prob_audit_fraction
   };
-  for (const Setting setting : {Setting{false, false, 1.0}, Setting{false, true, 1.0}, Setting{false, true, 0.1},
-                                Setting{true, true, 1.0}}) {
+  for (const Setting setting :
+       {Setting{false, false, 1.0}, Setting{false, true, 1.0}, Setting{false, true, 0.1}, Setting{true, true, 1.0}}) {
     const bool curve = setting.curve;
     config.mutable_runtime()->set_log_prob_audit_fraction(setting.audit);
     for (int senders : {1, 2}) {
@@ -197,16 +198,18 @@ int main(int argc, char** argv) {
       // CPU of the whole process (senders, learner and both ends' ZeroMQ I/O threads) per
       // batch: what a message costs to send, encrypt, decrypt, check and decode.
       const double messages = static_cast<double>(b - a) / static_cast<double>(steps);
-      std::printf("CURVE %s, log-prob check %s (audit %.1f), senders %d: %.2f M agent-steps/s accepted and decoded (%.0f MB/s), "
-                  "%.0f us CPU per message (both ends; %.2f cores busy)%s%s\n",
-                  curve ? "on " : "off", setting.verify ? "on " : "off", setting.audit, senders, rate / 1e6, rate * static_cast<double>(body.size()) / steps / 1e6,
-                  messages > 0 ? 1e6 * cpu / messages : 0.0, cpu / dt,
-                  curve && plain_rate[senders] > 0
-                      ? (", " + std::to_string(rate / plain_rate[senders]).substr(0, 4) + " of plaintext").c_str()
-                      : "",
-                  !curve && setting.verify && unchecked_rate[senders] > 0
-                      ? (", " + std::to_string(rate / unchecked_rate[senders]).substr(0, 4) + " of unchecked").c_str()
-                      : "");
+      std::printf(
+          "CURVE %s, log-prob check %s (audit %.1f), senders %d: %.2f M agent-steps/s accepted and decoded (%.0f "
+          "MB/s), "
+          "%.0f us CPU per message (both ends; %.2f cores busy)%s%s\n",
+          curve ? "on " : "off", setting.verify ? "on " : "off", setting.audit, senders, rate / 1e6,
+          rate * static_cast<double>(body.size()) / steps / 1e6, messages > 0 ? 1e6 * cpu / messages : 0.0, cpu / dt,
+          curve && plain_rate[senders] > 0
+              ? (", " + std::to_string(rate / plain_rate[senders]).substr(0, 4) + " of plaintext").c_str()
+              : "",
+          !curve && setting.verify && unchecked_rate[senders] > 0
+              ? (", " + std::to_string(rate / unchecked_rate[senders]).substr(0, 4) + " of unchecked").c_str()
+              : "");
       std::filesystem::remove_all(run_dir);
     }
   }

@@ -31,9 +31,18 @@ void BM_PpoUpdate(benchmark::State& state) {
 }
 BENCHMARK(BM_PpoUpdate)
     ->ArgNames({"minibatch", "threads", "equivariant", "width"})
-    ->Args({128, 1, 0, 64})->Args({512, 1, 0, 64})->Args({1024, 1, 0, 64})->Args({4096, 1, 0, 64})
-    ->Args({128, 2, 0, 64})->Args({512, 2, 0, 64})->Args({1024, 2, 0, 64})->Args({4096, 2, 0, 64})
-    ->Args({512, 1, 1, 64})->Args({512, 1, 1, 32})->Args({512, 1, 1, 16})->Args({512, 2, 1, 64})
+    ->Args({128, 1, 0, 64})
+    ->Args({512, 1, 0, 64})
+    ->Args({1024, 1, 0, 64})
+    ->Args({4096, 1, 0, 64})
+    ->Args({128, 2, 0, 64})
+    ->Args({512, 2, 0, 64})
+    ->Args({1024, 2, 0, 64})
+    ->Args({4096, 2, 0, 64})
+    ->Args({512, 1, 1, 64})
+    ->Args({512, 1, 1, 32})
+    ->Args({512, 1, 1, 16})
+    ->Args({512, 2, 1, 64})
     ->Unit(benchmark::kMillisecond);
 
 // Rollout collection with the Eigen actor (inference for every active agent, every step).
@@ -52,8 +61,12 @@ void BM_Collect(benchmark::State& state) {
 }
 BENCHMARK(BM_Collect)
     ->ArgNames({"envs", "equivariant", "width"})
-    ->Args({16, 0, 64})->Args({64, 0, 64})->Args({256, 0, 64})
-    ->Args({64, 1, 64})->Args({64, 1, 32})->Args({64, 1, 16})
+    ->Args({16, 0, 64})
+    ->Args({64, 0, 64})
+    ->Args({256, 0, 64})
+    ->Args({64, 1, 64})
+    ->Args({64, 1, 32})
+    ->Args({64, 1, 16})
     ->Unit(benchmark::kMillisecond);
 
 }  // namespace

@@ -21,7 +21,8 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       "risk (c * total samples + J(wrong declarations)), each with a 95% confidence interval, and the "
       "message bits used. Episodes use common random numbers: the same seed gives the same episodes to "
       "every policy.");
-  cmd->add_option("--config", o.config_path, "Experiment config (protobuf text format), e.g. deploy/configs/independent.textproto")
+  cmd->add_option("--config", o.config_path,
+                  "Experiment config (protobuf text format), e.g. deploy/configs/independent.textproto")
       ->required()
       ->check(CLI::ExistingFile);
   cmd->add_option("--policy", o.policy,
@@ -31,7 +32,9 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
   cmd->add_option("--sweep", o.sweep,
                   "Comma-separated policies to compare, e.g. threshold:0.9,0.95,0.99 (a bare number keeps "
                   "the previous kind); marks the lowest Bayes risk. Overrides --policy.");
-  cmd->add_option("--episodes", o.episodes, "Episodes per policy")->capture_default_str()->check(CLI::Range(int64_t{1}, int64_t{100'000'000}));
+  cmd->add_option("--episodes", o.episodes, "Episodes per policy")
+      ->capture_default_str()
+      ->check(CLI::Range(int64_t{1}, int64_t{100'000'000}));
   cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
   cmd->add_option("--sampling-cost", o.sampling_cost, "Override env.sampling_cost (c)")->check(CLI::NonNegativeNumber);
   cmd->add_option("--envs", o.envs, "Episodes stepped together (speed only; results do not depend on it)")

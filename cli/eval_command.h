@@ -20,7 +20,7 @@ struct EvalCommandOptions {
   int envs = 256;
   std::string json_path;
   bool greedy = false;
-  bool wide = false;  // every column of the table
+  bool wide = false;        // every column of the table
   std::string paired_with;  // empty: paired differences against the best
 };
 

@@ -159,9 +159,11 @@ ExperimentSuite LoadExperimentSuite(const std::string& path) {
   for (double c : suite.sampling_cost()) {
     if (!std::isfinite(c) || c < 0) Fail(path, "sampling_cost", std::to_string(c), "must be finite and >= 0");
   }
-  if (suite.seeds() < 1 || suite.seeds() > 100) Fail(path, "seeds", std::to_string(suite.seeds()), "must be in [1, 100]");
+  if (suite.seeds() < 1 || suite.seeds() > 100)
+    Fail(path, "seeds", std::to_string(suite.seeds()), "must be in [1, 100]");
   if (suite.agent_steps() < 1) Fail(path, "agent_steps", std::to_string(suite.agent_steps()), "must be >= 1");
-  if (suite.workers() < 0 || suite.workers() > 256) Fail(path, "workers", std::to_string(suite.workers()), "must be in [0, 256]");
+  if (suite.workers() < 0 || suite.workers() > 256)
+    Fail(path, "workers", std::to_string(suite.workers()), "must be in [0, 256]");
   if (suite.eval_episodes() < 1 || suite.eval_episodes() > 10'000'000) {
     Fail(path, "eval_episodes", std::to_string(suite.eval_episodes()), "must be in [1, 10000000]");
   }
@@ -237,8 +239,7 @@ int RunExperiment(const ExperimentOptions& o) {
       } catch (const ConfigError&) {
       }
       if (previous.SerializeAsString() != suite.SerializeAsString()) {
-        std::fprintf(stderr,
-                     "marla experiment: %s holds a different suite (%s); use another --out or remove it\n",
+        std::fprintf(stderr, "marla experiment: %s holds a different suite (%s); use another --out or remove it\n",
                      o.out_dir.c_str(), previous.name().c_str());
         return 2;
       }
@@ -278,9 +279,9 @@ int RunExperiment(const ExperimentOptions& o) {
     for (const auto& variant : scenario.variant()) {
       for (double cost : suite.sampling_cost()) {
         for (int seed = 1; seed <= suite.seeds(); ++seed) {
-          cells.push_back({&scenario, &variant, cost, seed,
-                           out / "cells" / scenario.name() / variant.name() / CostTag(cost) /
-                               ("seed" + std::to_string(seed))});
+          cells.push_back(
+              {&scenario, &variant, cost, seed,
+               out / "cells" / scenario.name() / variant.name() / CostTag(cost) / ("seed" + std::to_string(seed))});
         }
       }
     }
@@ -332,7 +333,8 @@ int RunExperiment(const ExperimentOptions& o) {
       fs::remove_all(run_dir, ec);  // nothing usable: start the cell over
     }
     std::fprintf(stderr, "[%d/%zu] %s: %s%s ...\n", done + 1, cells.size(), cell.Label().c_str(),
-                 resume ? "resuming" : "training", config.ppo().has_warm_start() ? (" (warm start " + config.ppo().warm_start() + ")").c_str() : "");
+                 resume ? "resuming" : "training",
+                 config.ppo().has_warm_start() ? (" (warm start " + config.ppo().warm_start() + ")").c_str() : "");
     const auto t0 = Clock::now();
     bool stopped = false;
     if (suite.workers() > 0) {
@@ -425,8 +427,10 @@ int RunExperiment(const ExperimentOptions& o) {
       report.WaitFor(std::chrono::hours(1));
       if (!report.status() || !ExitedCleanly(*report.status())) throw std::runtime_error("it failed");
     } catch (const std::exception& e) {
-      std::fprintf(stderr, "marla experiment: the report script: %s (it needs python3-matplotlib); the results "
-                           "are in results.json, rerun the command above to draw them\n", e.what());
+      std::fprintf(stderr,
+                   "marla experiment: the report script: %s (it needs python3-matplotlib); the results "
+                   "are in results.json, rerun the command above to draw them\n",
+                   e.what());
       return 1;
     }
   }

@@ -5,8 +5,8 @@
 
 #include <algorithm>
 #include <chrono>
-#include <deque>
 #include <cstdio>
+#include <deque>
 #include <filesystem>
 #include <fstream>
 #include <thread>
@@ -54,8 +54,8 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
   const fs::path endpoint_file = run_dir / "endpoint";
   fs::remove(endpoint_file, ec);  // a stale one from an earlier learner must not be used
 
-  std::vector<std::string> learner_argv = {(bin / "marla-learner").string(), "--bind", "tcp://127.0.0.1:0",
-                                           "--run-dir", o.run_dir};
+  std::vector<std::string> learner_argv = {(bin / "marla-learner").string(), "--bind", "tcp://127.0.0.1:0", "--run-dir",
+                                           o.run_dir};
   if (o.resume) {
     learner_argv.insert(learner_argv.end(), {"--resume", o.run_dir});
   } else {

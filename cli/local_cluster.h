@@ -18,7 +18,7 @@ struct ClusterOptions {
   int workers = 2;
   std::string config_path;  // a new run ...
   std::string run_dir;
-  bool resume = false;      // ... or continue run_dir
+  bool resume = false;  // ... or continue run_dir
   std::optional<uint64_t> steps;
   int envs_per_worker = 0;  // 0: the config's ppo.rollout_envs
   const std::atomic<bool>* stop = nullptr;
@@ -26,10 +26,10 @@ struct ClusterOptions {
 };
 
 struct ClusterReport {
-  int exit_code = 0;        // 0 when the learner finished or stopped cleanly
+  int exit_code = 0;  // 0 when the learner finished or stopped cleanly
   bool stopped_early = false;
   int worker_restarts = 0;
-  std::string message;      // what went wrong, if anything
+  std::string message;  // what went wrong, if anything
 };
 
 ClusterReport RunLocalCluster(const ClusterOptions& options);

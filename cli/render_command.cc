@@ -30,7 +30,9 @@ CLI::App* AddRenderCommand(CLI::App& app, RenderCommandOptions& o) {
   cmd->add_option("--policy", o.policy, "threshold:P | fusion:P | aif:P | pooled:P | random:P | checkpoint:PATH")
       ->capture_default_str();
   cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
-  cmd->add_option("--episode", o.episode, "Which episode of that seed")->capture_default_str()->check(CLI::NonNegativeNumber);
+  cmd->add_option("--episode", o.episode, "Which episode of that seed")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--out", o.out_dir, "Output directory (created)")->required();
   cmd->add_flag("--greedy", o.greedy, "Learned policies: take the most likely action instead of sampling");
   cmd->add_flag("!--no-draw", o.draw, "Write the CSV and JSON only (no python3-matplotlib needed)");
@@ -132,9 +134,8 @@ int RunRenderCommand(const RenderCommandOptions& o) {
                static_cast<long long>(o.episode), static_cast<unsigned long long>(seed), anomaly,
                meta.value("bayes_risk", 0.0), o.out_dir.c_str());
   if (!o.draw) return 0;
-  const std::vector<std::string> argv = {"/usr/bin/python3",
-                                         (fs::path(MARLA_SOURCE_DIR) / "deploy" / "experiments" / "render.py").string(),
-                                         o.out_dir};
+  const std::vector<std::string> argv = {
+      "/usr/bin/python3", (fs::path(MARLA_SOURCE_DIR) / "deploy" / "experiments" / "render.py").string(), o.out_dir};
   try {
     ChildProcess draw = ChildProcess::Spawn(argv);
     draw.WaitFor(std::chrono::minutes(5));

@@ -74,8 +74,9 @@ CLI::App* AddTrainCommand(CLI::App& app, TrainCommandOptions& o) {
   auto* config = cmd->add_option("--config", o.config_path, "Experiment config (env and optional ppo sections)")
                      ->check(CLI::ExistingFile);
   cmd->add_option("--run-dir", o.run_dir, "Run directory (default runs/<config name>-<time>)");
-  auto* resume = cmd->add_option("--resume", o.resume_dir, "Continue the run in this directory from its last checkpoint")
-                     ->check(CLI::ExistingDirectory);
+  auto* resume =
+      cmd->add_option("--resume", o.resume_dir, "Continue the run in this directory from its last checkpoint")
+          ->check(CLI::ExistingDirectory);
   config->excludes(resume);
   cmd->add_option("--steps", o.steps, "Agent-steps to train in total (default: ppo.total_agent_steps)")
       ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 50));

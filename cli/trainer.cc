@@ -52,7 +52,8 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   if (!options.resume) {
     const auto warm_start = std::chrono::steady_clock::now();
     if (auto imitation = WarmStart(learner, spec, ppo, config.seed())) {
-      std::fprintf(stderr, "warm start: imitated %s in %.1f s (cross-entropy %.3f -> %.3f, %.1f%% of actions matched)\n",
+      std::fprintf(stderr,
+                   "warm start: imitated %s in %.1f s (cross-entropy %.3f -> %.3f, %.1f%% of actions matched)\n",
                    imitation->teacher.c_str(),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - warm_start).count(),
                    imitation->first_epoch_loss, imitation->last_epoch_loss, 100 * imitation->accuracy);
@@ -64,7 +65,9 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   RolloutCollector collector(spec, ppo.rollout_envs(), DeriveSeed(config.seed(), kRolloutStream),
                              static_cast<int64_t>(next_episode), ppo.reward_shaping());
   const auto start = std::chrono::steady_clock::now();
-  auto wall = [&] { return wall_offset + std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
+  auto wall = [&] {
+    return wall_offset + std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  };
 
   auto snapshot = [&] {
     Checkpoint checkpoint;
@@ -89,8 +92,9 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   auto write_metrics_file = [&](bool finished) {
     RunMetricsSnapshot snapshot;
     snapshot.driver = "trainer";
-    snapshot.progress = {report.agent_steps, total, report.episodes, report.updates, learner.policy_version(),
-                         wall(), 0.0, risk_avg, error_avg, 1};
+    snapshot.progress = {
+        report.agent_steps, total, report.episodes, report.updates, learner.policy_version(), wall(), 0.0, risk_avg,
+        error_avg,          1};
     if (const auto& v = best_checkpoint.last_validation()) {
       snapshot.progress.validation_risk = v->bayes_risk.mean;
       snapshot.progress.best_validation_risk = best_checkpoint.best_risk();
@@ -136,9 +140,16 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
     }
     if (options.on_update) {
       const double run_secs = secs - wall_offset;
-      TrainProgress progress{report.agent_steps, total, report.episodes, report.updates, learner.policy_version(),
-                             secs, run_secs > 0 ? (report.agent_steps - steps_at_start) / run_secs : 0.0, risk_avg,
-                             error_avg, 1};
+      TrainProgress progress{report.agent_steps,
+                             total,
+                             report.episodes,
+                             report.updates,
+                             learner.policy_version(),
+                             secs,
+                             run_secs > 0 ? (report.agent_steps - steps_at_start) / run_secs : 0.0,
+                             risk_avg,
+                             error_avg,
+                             1};
       if (best_checkpoint.last_validation()) {
         progress.validation_risk = best_checkpoint.last_validation()->bayes_risk.mean;
         progress.best_validation_risk = best_checkpoint.best_risk();

@@ -22,8 +22,8 @@ namespace marla {
 
 struct TrainOptions {
   std::string run_dir;
-  std::optional<uint64_t> total_steps;  // overrides ppo.total_agent_steps
-  bool resume = false;                  // continue from the run directory's last checkpoint
+  std::optional<uint64_t> total_steps;      // overrides ppo.total_agent_steps
+  bool resume = false;                      // continue from the run directory's last checkpoint
   const std::atomic<bool>* stop = nullptr;  // set by a signal handler: finish cleanly
   std::function<void(const TrainProgress&)> on_update;
 };

@@ -94,8 +94,8 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   if (net.layers_.back().tanh) throw WeightsError("actor weights: the output layer must be LINEAR (logits)");
   if (!net.equivariant_) {
     if (inputs != net.num_actions_) {
-      throw WeightsError("actor weights: last layer has " + std::to_string(inputs) +
-                         " outputs, expected num_actions " + std::to_string(net.num_actions_));
+      throw WeightsError("actor weights: last layer has " + std::to_string(inputs) + " outputs, expected num_actions " +
+                         std::to_string(net.num_actions_));
     }
     return net;
   }

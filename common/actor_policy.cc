@@ -26,7 +26,8 @@ void BehaviourLogProbs(const ActorNetwork& network, const float* observations, c
     network.Logits(observations + start * obs, rows, logits);
     for (int i = 0; i < rows; ++i) {
       const int64_t row = start + i;
-      out[row] = LegalLogProb(logits.data() + static_cast<size_t>(i) * a_size, legal + row * a_size, a_size, actions[row]);
+      out[row] =
+          LegalLogProb(logits.data() + static_cast<size_t>(i) * a_size, legal + row * a_size, a_size, actions[row]);
     }
   }
 }
@@ -35,13 +36,13 @@ void CheckActorFitsSpec(const ActorNetwork& network, const EnvSpec& spec) {
   if (network.observation_size() != spec.observation_size() || network.num_actions() != spec.num_actions()) {
     throw WeightsError("actor expects observations of " + std::to_string(network.observation_size()) + " and " +
                        std::to_string(network.num_actions()) + " actions, but the scenario has " +
-                       std::to_string(spec.observation_size()) + " and " + std::to_string(spec.num_actions()) +
-                       " (" + spec.Describe() + ")");
+                       std::to_string(spec.observation_size()) + " and " + std::to_string(spec.num_actions()) + " (" +
+                       spec.Describe() + ")");
   }
 }
 
-ActorPolicy::ActorPolicy(std::shared_ptr<const ActorNetwork> network, const EnvSpec& spec, bool greedy,
-                         uint64_t seed, std::string name)
+ActorPolicy::ActorPolicy(std::shared_ptr<const ActorNetwork> network, const EnvSpec& spec, bool greedy, uint64_t seed,
+                         std::string name)
     : network_(std::move(network)),
       spec_(spec),
       greedy_(greedy),

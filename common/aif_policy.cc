@@ -19,7 +19,9 @@ constexpr uint64_t kFitStream = 0xA1F5EED;
 struct EventCounts {
   std::vector<double> stay_anomalous, leave_anomalous, stay_normal, leave_normal;
   EventCounts()
-      : stay_anomalous(kAifMaxRun, 0), leave_anomalous(kAifMaxRun, 0), stay_normal(kAifMaxRun, 0),
+      : stay_anomalous(kAifMaxRun, 0),
+        leave_anomalous(kAifMaxRun, 0),
+        stay_normal(kAifMaxRun, 0),
         leave_normal(kAifMaxRun, 0) {}
 };
 
@@ -134,8 +136,8 @@ double ParseNumber(const std::string& text, const std::string& part, const char*
   const bool inside = open ? (v > lo && v < hi) : (v >= lo && v <= hi);
   if (part.empty() || end == part.c_str() || *end != '\0' || !std::isfinite(v) || !inside) {
     throw PolicySpecError("policy '" + text + "': " + what + " = '" + part + "' must be a number in " +
-                          (open ? "(" : "[") + std::to_string(lo).substr(0, 3) + ", " + std::to_string(hi).substr(0, 3) +
-                          (open ? ")" : "]"));
+                          (open ? "(" : "[") + std::to_string(lo).substr(0, 3) + ", " +
+                          std::to_string(hi).substr(0, 3) + (open ? ")" : "]"));
   }
   return v;
 }
@@ -184,10 +186,12 @@ const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec) {
   return it->second;
 }
 
-std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec,
-                                          const AifParameters& parameters, const AifIncrements& increments) {
-  if (static_cast<int>(increments.stay.size()) != kAifMaxRun || static_cast<int>(increments.leave.size()) != kAifMaxRun) {
-    throw PolicySpecError("policy '" + name + "': increments for " + std::to_string(kAifMaxRun) + " run lengths needed");
+std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec, const AifParameters& parameters,
+                                          const AifIncrements& increments) {
+  if (static_cast<int>(increments.stay.size()) != kAifMaxRun ||
+      static_cast<int>(increments.leave.size()) != kAifMaxRun) {
+    throw PolicySpecError("policy '" + name + "': increments for " + std::to_string(kAifMaxRun) +
+                          " run lengths needed");
   }
   return std::make_unique<AifPolicy>(name, spec, parameters, increments);
 }

@@ -34,9 +34,9 @@ inline constexpr int kAifFitRounds = 3;
 inline constexpr int kAifFitEpisodes = 20000;
 
 struct AifParameters {
-  double p = 0.9;        // stopping threshold on the combined belief
-  double lambda = -1;    // shrinkage of the fitted increments; < 0: DefaultAifLambda
-  double kappa = 0.6;    // weight of the peer evidence in the sampling choice
+  double p = 0.9;      // stopping threshold on the combined belief
+  double lambda = -1;  // shrinkage of the fitted increments; < 0: DefaultAifLambda
+  double kappa = 0.6;  // weight of the peer evidence in the sampling choice
 };
 
 // Increments in nats for run lengths 1 .. kAifMaxRun (index r - 1; the last pools longer runs).
@@ -79,8 +79,8 @@ inline double ReadPeerSample(const AifIncrements& increments, int symbol, int& p
 // increments. Throws PolicySpecError naming the bad part.
 std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& text, const EnvSpec& spec);
 // The policy with given increments (for tests, and the fitting rounds).
-std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec,
-                                          const AifParameters& parameters, const AifIncrements& increments);
+std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec, const AifParameters& parameters,
+                                          const AifIncrements& increments);
 
 }  // namespace marla
 

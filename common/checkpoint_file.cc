@@ -8,8 +8,8 @@
 #include <filesystem>
 #include <fstream>
 #include <optional>
-#include <vector>
 #include <sstream>
+#include <vector>
 
 namespace marla {
 namespace {
@@ -109,7 +109,8 @@ std::string ResolveCheckpointPath(const std::string& path) {
       }
     }
   }
-  if (newest.empty()) throw CheckpointError("run directory " + path + " has no checkpoint (final.ckpt or checkpoints/)");
+  if (newest.empty())
+    throw CheckpointError("run directory " + path + " has no checkpoint (final.ckpt or checkpoints/)");
   return newest;
 }
 
@@ -135,7 +136,8 @@ Checkpoint ReadLatestCheckpoint(const std::string& run_dir, std::string* path_ou
       if (skipped) *skipped += std::string(skipped->empty() ? "" : "; ") + e.what();
     }
   }
-  if (!best) throw CheckpointError("run directory " + run_dir + " has no readable checkpoint (final.ckpt or checkpoints/)");
+  if (!best)
+    throw CheckpointError("run directory " + run_dir + " has no readable checkpoint (final.ckpt or checkpoints/)");
   return *std::move(best);
 }
 

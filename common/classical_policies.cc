@@ -110,7 +110,7 @@ class FusionPolicy : public TeamPolicy {
         FoldDeclarations(env, e, k);
         if (!has_offset_[s]) {
           DecideThreshold(env, s, SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s)), p_, actions,
-                 declarations);
+                          declarations);
           continue;
         }
         const double* l = env.log_likelihood(s);
@@ -184,8 +184,10 @@ class PooledPolicy : public TeamPolicy {
         if (!env.active(s)) continue;
         BeliefSummary b = SummarizeBelief(env.spec(), k, weights_.data(), sum);
         // All stop together: on the shared maximum, whatever this agent may declare.
-        if (shared_max >= p_ || any_at_horizon) b.top_probability = 1.0;
-        else b.top_probability = 0.0;
+        if (shared_max >= p_ || any_at_horizon)
+          b.top_probability = 1.0;
+        else
+          b.top_probability = 0.0;
         DecideThreshold(env, s, b, p_, actions, declarations);
       }
     }
@@ -205,8 +207,7 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
   if (kind == "aif") return MakeAifPolicy(text, spec);
   if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "pooled") return nullptr;
   if (colon == std::string::npos || colon + 1 >= text.size()) {
-    throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind +
-                          ":0.99");
+    throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind + ":0.99");
   }
   const std::string p_text = text.substr(colon + 1);
   char* end = nullptr;

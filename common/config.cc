@@ -33,8 +33,8 @@ std::string Show(T value) {
   return out.str();
 }
 
-[[noreturn]] void Fail(const std::string& source, const std::string& field,
-                       const std::string& value, const std::string& why) {
+[[noreturn]] void Fail(const std::string& source, const std::string& field, const std::string& value,
+                       const std::string& why) {
   throw ConfigError(source + ": env." + field + " = " + value + ": " + why);
 }
 
@@ -47,8 +47,8 @@ void ParseTextMessage(const std::string& text, const std::string& source, google
   CollectingErrors errors;
   parser.RecordErrorsTo(&errors);
   if (!parser.ParseFromString(text, message)) {
-    throw ConfigError(source + ": cannot parse: " +
-                      (errors.first().empty() ? "malformed text format" : errors.first()));
+    throw ConfigError(source +
+                      ": cannot parse: " + (errors.first().empty() ? "malformed text format" : errors.first()));
   }
 }
 
@@ -111,22 +111,19 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   spec.peer_evidence = env.peer_evidence() && spec.messages == LAST_ACTION;
   spec.declaration = env.declaration();
   if (spec.declaration == DECLARATION_UNSPECIFIED) {
-    Fail(source, "declaration", "DECLARATION_UNSPECIFIED",
-         "choose ARGMAX_POSTERIOR, NOT_MINE or LEARNED");
+    Fail(source, "declaration", "DECLARATION_UNSPECIFIED", "choose ARGMAX_POSTERIOR, NOT_MINE or LEARNED");
   }
 
   if (env.agent_size() > 0) {
     if (env.agent_size() > kMaxAgents) {
-      Fail(source, "agent", Show(env.agent_size()) + " entries",
-           "at most " + Show(kMaxAgents) + " agents");
+      Fail(source, "agent", Show(env.agent_size()) + " entries", "at most " + Show(kMaxAgents) + " agents");
     }
     if (env.has_num_agents() && env.num_agents() != env.agent_size()) {
       Fail(source, "num_agents", Show(env.num_agents()),
            "disagrees with the " + Show(env.agent_size()) + " agent entries");
     }
     if (env.has_layout()) {
-      Fail(source, "layout", Layout_Name(env.layout()),
-           "give either `layout` or explicit `agent` entries, not both");
+      Fail(source, "layout", Layout_Name(env.layout()), "give either `layout` or explicit `agent` entries, not both");
     }
     for (int k = 0; k < env.agent_size(); ++k) {
       const auto& processes = env.agent(k).processes();
@@ -136,8 +133,7 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
       } else {
         for (int p : processes) {
           if (p < 0 || p >= m) {
-            Fail(source, "agent[" + Show(k) + "].processes", Show(p),
-                 "process id out of range 0.." + Show(m - 1));
+            Fail(source, "agent[" + Show(k) + "].processes", Show(p), "process id out of range 0.." + Show(m - 1));
           }
           if (std::find(set.begin(), set.end(), p) != set.end()) {
             Fail(source, "agent[" + Show(k) + "].processes", Show(p), "listed twice");
@@ -173,8 +169,7 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   } else {
     if (env.terminal_cost_size() != k_agents + 1) {
       Fail(source, "terminal_cost", Show(env.terminal_cost_size()) + " values",
-           "need K + 1 = " + Show(k_agents + 1) + " values, J(0 wrong) .. J(" + Show(k_agents) +
-               " wrong)");
+           "need K + 1 = " + Show(k_agents + 1) + " values, J(0 wrong) .. J(" + Show(k_agents) + " wrong)");
     }
     for (int w = 0; w <= k_agents; ++w) {
       const double j = env.terminal_cost(w);
@@ -189,8 +184,7 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
     spec.prior.assign(m, 1.0 / m);
   } else {
     if (env.prior_size() != m) {
-      Fail(source, "prior", Show(env.prior_size()) + " values",
-           "need one value per process (" + Show(m) + ")");
+      Fail(source, "prior", Show(env.prior_size()) + " values", "need one value per process (" + Show(m) + ")");
     }
     double sum = 0.0;
     for (int i = 0; i < m; ++i) {
@@ -310,8 +304,8 @@ RuntimeConfig ValidatedRuntimeConfig(const RuntimeConfig& runtime, const std::st
   check("peer_rejects_per_s", runtime.peer_rejects_per_s(), 1, 1'000'000);
   check("validation_episodes", runtime.validation_episodes(), 0, 100'000'000);
   if (!(runtime.log_prob_audit_fraction() > 0.0 && runtime.log_prob_audit_fraction() <= 1.0)) {
-    throw ConfigError(source + ": runtime.log_prob_audit_fraction = " + std::to_string(runtime.log_prob_audit_fraction()) +
-                      ": must be in (0, 1]");
+    throw ConfigError(source + ": runtime.log_prob_audit_fraction = " +
+                      std::to_string(runtime.log_prob_audit_fraction()) + ": must be in (0, 1]");
   }
   return runtime;
 }

@@ -6,13 +6,9 @@
 
 namespace marla {
 
-int EnvSpec::num_actions() const {
-  return declaration == LEARNED ? 2 * num_processes : num_processes + 1;
-}
+int EnvSpec::num_actions() const { return declaration == LEARNED ? 2 * num_processes : num_processes + 1; }
 
-int EnvSpec::message_width_per_peer() const {
-  return messages == LAST_ACTION ? num_processes + 1 : 0;
-}
+int EnvSpec::message_width_per_peer() const { return messages == LAST_ACTION ? num_processes + 1 : 0; }
 
 int EnvSpec::observation_width_per_peer() const {
   return message_width_per_peer() + (messages == LAST_ACTION && peer_sample_counts ? num_processes : 0);
@@ -48,12 +44,12 @@ bool EnvSpec::DeclarationCorrect(int agent, int32_t d, int anomaly) const {
 
 std::string EnvSpec::Describe() const {
   std::ostringstream out;
-  out << "M=" << num_processes << " K=" << num_agents << " mu=" << anomaly_mean
-      << " sigma=" << noise_std << " c=" << sampling_cost << " J=[";
+  out << "M=" << num_processes << " K=" << num_agents << " mu=" << anomaly_mean << " sigma=" << noise_std
+      << " c=" << sampling_cost << " J=[";
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
-      << (peer_sample_counts ? "+counts" : "") << (has_peer_evidence() ? "+evidence" : "") << " declaration=" << DeclarationRule_Name(declaration)
-      << " access=";
+      << (peer_sample_counts ? "+counts" : "") << (has_peer_evidence() ? "+evidence" : "")
+      << " declaration=" << DeclarationRule_Name(declaration) << " access=";
   for (size_t k = 0; k < access.size(); ++k) {
     out << (k ? "|" : "");
     if (static_cast<int>(access[k].size()) == num_processes) {

@@ -39,7 +39,7 @@ struct EnvSpec {
   // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
   std::vector<uint8_t> access_mask;
 
-  int num_actions() const;  // M + 1, or 2M under LEARNED
+  int num_actions() const;                           // M + 1, or 2M under LEARNED
   int stop_action() const { return num_processes; }  // ARGMAX_POSTERIOR / NOT_MINE
   bool can_sample(int agent, int process) const {
     return access_mask[static_cast<size_t>(agent) * num_processes + process] != 0;

@@ -69,8 +69,9 @@ void EvalStats::AddFinished(const VecEnv& env) {
 
 MeanCi PairedDifference(const EvalSummary& a, const EvalSummary& b) {
   if (a.episode_bayes_risk.size() != b.episode_bayes_risk.size() || a.episode_bayes_risk.empty()) {
-    throw std::invalid_argument("PairedDifference: " + a.policy + " has " + std::to_string(a.episode_bayes_risk.size()) +
-                                " episode costs, " + b.policy + " " + std::to_string(b.episode_bayes_risk.size()));
+    throw std::invalid_argument("PairedDifference: " + a.policy + " has " +
+                                std::to_string(a.episode_bayes_risk.size()) + " episode costs, " + b.policy + " " +
+                                std::to_string(b.episode_bayes_risk.size()));
   }
   std::vector<double> diff(a.episode_bayes_risk.size());
   for (size_t n = 0; n < diff.size(); ++n) diff[n] = a.episode_bayes_risk[n] - b.episode_bayes_risk[n];

@@ -42,7 +42,7 @@ struct EvalSummary {
   bool centralized = false;    // the policy pooled raw observations (no rate-limited channel)
   int message_bits = 0;        // bits per message of the env's scheme
   double message_bits_per_episode = 0.0;
-  double agent_steps = 0.0;    // total agent-steps (samples + stops) simulated
+  double agent_steps = 0.0;                // total agent-steps (samples + stops) simulated
   std::vector<double> episode_bayes_risk;  // team cost of each episode, in episode order
 };
 

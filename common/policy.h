@@ -26,7 +26,6 @@
 #include <span>
 #include <stdexcept>
 #include <string>
-
 #include <vector>
 
 #include "common/env_spec.h"

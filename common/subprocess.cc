@@ -14,6 +14,7 @@ namespace marla {
 ChildProcess ChildProcess::Spawn(const std::vector<std::string>& argv, const std::string& log_path) {
   if (argv.empty()) throw std::runtime_error("ChildProcess::Spawn: empty argv");
   std::vector<char*> args;
+  args.reserve(argv.size() + 1);
   for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
   args.push_back(nullptr);
   int log_fd = -1;

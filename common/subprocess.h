@@ -27,9 +27,9 @@ class ChildProcess {
   ~ChildProcess();  // a child still running is killed (SIGKILL) and reaped
 
   pid_t pid() const { return pid_; }
-  bool running();                 // false once it has exited (then status() is set)
+  bool running();                                        // false once it has exited (then status() is set)
   std::optional<int> status() const { return status_; }  // raw wait status
-  void Signal(int signal) const;  // no-op once it has exited
+  void Signal(int signal) const;                         // no-op once it has exited
   // Waits until it exits or `timeout` passes; returns whether it exited.
   bool WaitFor(std::chrono::milliseconds timeout);
   // SIGTERM, then SIGKILL if it has not exited within `grace`; always reaps.

@@ -14,7 +14,7 @@ namespace marla {
 
 struct TrajectoryBatch {
   int observation_size = 0;
-  int state_size = 0;   // global state: K observations, zeros for stopped agents
+  int state_size = 0;  // global state: K observations, zeros for stopped agents
   int num_actions = 0;
   int num_agents = 0;
   uint64_t policy_version = 0;
@@ -32,8 +32,8 @@ struct TrajectoryBatch {
   // Episodes in the batch and their outcomes.
   int64_t episodes = 0;
   double bayes_risk_sum = 0.0;
-  double wrong_sum = 0.0;     // wrong declarations, summed over agents and episodes
-  double samples_sum = 0.0;   // samples, summed over agents and episodes
+  double wrong_sum = 0.0;    // wrong declarations, summed over agents and episodes
+  double samples_sum = 0.0;  // samples, summed over agents and episodes
 
   int64_t steps() const { return static_cast<int64_t>(action.size()); }
 

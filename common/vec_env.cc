@@ -1,11 +1,11 @@
 #include "common/vec_env.h"
 
-#include "common/aif_policy.h"
-
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
+
+#include "common/aif_policy.h"
 
 namespace marla {
 namespace {
@@ -223,8 +223,8 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
                                 std::to_string(actions.size()));
   }
   if (!declarations.empty() && declarations.size() != slots) {
-    throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) +
-                                " declarations, got " + std::to_string(declarations.size()));
+    throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) + " declarations, got " +
+                                std::to_string(declarations.size()));
   }
   Validate(actions, declarations);
   finished_count_ = 0;

@@ -116,11 +116,11 @@ class VecEnv {
   struct Finished {
     int64_t episode;
     int anomaly;
-    int wrong;                // agents whose declaration was wrong
-    int horizon_stopped;      // agents stopped with `horizon` samples
+    int wrong;            // agents whose declaration was wrong
+    int horizon_stopped;  // agents stopped with `horizon` samples
     int total_samples;
-    double terminal_cost;     // J(wrong) + horizon penalties
-    double bayes_risk;        // c * total_samples + terminal_cost
+    double terminal_cost;  // J(wrong) + horizon penalties
+    double bayes_risk;     // c * total_samples + terminal_cost
   };
   int finished_count() const { return finished_count_; }
   const Finished& finished(int f) const { return finished_[f]; }
@@ -161,7 +161,7 @@ class VecEnv {
   // Per agent slot.
   std::vector<uint8_t> active_;
   std::vector<int> samples_, last_sampled_;
-  std::vector<int> sample_count_;  // [s * M + i]: samples of process i (peer_sample_counts only)
+  std::vector<int> sample_count_;     // [s * M + i]: samples of process i (peer_sample_counts only)
   std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon
   // has_peer_evidence only: [s * M + i] what slot s read from its peers' sampling about i (nats),
   // and [s * K + j] peer j's last sampled process and its run, as slot s received them.

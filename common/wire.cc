@@ -76,16 +76,16 @@ TrajectoryBatch FromWire(const TrajectoryData& data) {
 RewardBounds StepRewardBounds(const EnvSpec& spec, double reward_shaping) {
   const double max_j = *std::max_element(spec.terminal_cost.begin(), spec.terminal_cost.end());
   const int k = spec.num_agents;
-  return {-(spec.sampling_cost * (k - 1) * spec.horizon + max_j + k * spec.horizon_penalty +
-            spec.sampling_cost * k) - reward_shaping,
+  return {-(spec.sampling_cost * (k - 1) * spec.horizon + max_j + k * spec.horizon_penalty + spec.sampling_cost * k) -
+              reward_shaping,
           reward_shaping};
 }
 
 int64_t MaxTrajectoryFrameBytes(const EnvSpec& spec, int64_t steps) {
   // Per step: observation and state floats, the legal and last bytes, action, agent and anomaly
   // varints (at most 5 bytes each), log_prob and reward floats; plus the envelope's fixed fields.
-  const int64_t per_step = 4 * (spec.observation_size() + spec.global_state_size()) + spec.num_actions() + 1 +
-                           3 * 5 + 4 + 4;
+  const int64_t per_step =
+      4 * (spec.observation_size() + spec.global_state_size()) + spec.num_actions() + 1 + 3 * 5 + 4 + 4;
   return 4096 + steps * per_step;
 }
 
@@ -96,7 +96,7 @@ std::optional<uint64_t> PeekSession(const void* frame, size_t size) {
     const uint32_t tag = in.ReadTag();
     uint64_t value = 0;
     if (tag == 0) return std::nullopt;  // no tag can be read: not a protobuf message
-    if (tag == (1u << 3)) {  // protocol_version, varint
+    if (tag == (1u << 3)) {             // protocol_version, varint
       if (!in.ReadVarint64(&value)) return std::nullopt;
     } else if (tag == (2u << 3)) {  // session, varint
       if (!in.ReadVarint64(&value)) return std::nullopt;
@@ -128,20 +128,23 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
   for (int j = 0; j < spec.num_agents - 1; ++j) {
     int hot = 0;
     for (int i = 0; i <= m; ++i) {
-      if (peer[i] != 0.0f && peer[i] != 1.0f) return "peer " + std::to_string(j) + " message slot " + std::to_string(i) + " is " + std::to_string(peer[i]);
+      if (peer[i] != 0.0f && peer[i] != 1.0f)
+        return "peer " + std::to_string(j) + " message slot " + std::to_string(i) + " is " + std::to_string(peer[i]);
       hot += i < m && peer[i] == 1.0f;
     }
     if (hot > 1) return "peer " + std::to_string(j) + " message names " + std::to_string(hot) + " processes";
     peer += m + 1;
     if (!spec.peer_sample_counts) continue;
     for (int i = 0; i < m; ++i) {
-      if (!(peer[i] >= 0.0f && peer[i] <= 1.0f)) return "peer " + std::to_string(j) + " count " + std::to_string(i) + " is " + std::to_string(peer[i]);
+      if (!(peer[i] >= 0.0f && peer[i] <= 1.0f))
+        return "peer " + std::to_string(j) + " count " + std::to_string(i) + " is " + std::to_string(peer[i]);
     }
     peer += m;
   }
   if (!spec.has_peer_evidence()) return std::nullopt;
   for (int i = 0; i < m; ++i) {
-    if (!(peer[i] >= -5.0f && peer[i] <= 5.0f)) return "peer evidence " + std::to_string(i) + " is " + std::to_string(peer[i]);
+    if (!(peer[i] >= -5.0f && peer[i] <= 5.0f))
+      return "peer evidence " + std::to_string(i) + " is " + std::to_string(peer[i]);
   }
   return std::nullopt;
 }
@@ -165,7 +168,8 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
   const int m = spec.num_processes;
   auto invalid = [](std::string detail) { return Refuse("invalid_batch", std::move(detail)); };
   if (data.observation_width() != obs) {
-    return invalid("observation_width: " + std::to_string(data.observation_width()) + ", the spec has " + std::to_string(obs));
+    return invalid("observation_width: " + std::to_string(data.observation_width()) + ", the spec has " +
+                   std::to_string(obs));
   }
   if (data.num_actions() != actions) {
     return invalid("num_actions: " + std::to_string(data.num_actions()) + ", the spec has " + std::to_string(actions));
@@ -193,8 +197,7 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
                      size_error("state", data.state_size(), steps * obs * k_agents),
                      size_error("legal", static_cast<int64_t>(data.legal().size()), steps * actions),
                      size_error("agent", data.agent_size(), steps), size_error("log_prob", data.log_prob_size(), steps),
-                     size_error("reward", data.reward_size(), steps),
-                     size_error("anomaly", data.anomaly_size(), steps),
+                     size_error("reward", data.reward_size(), steps), size_error("anomaly", data.anomaly_size(), steps),
                      size_error("last", static_cast<int64_t>(data.last().size()), steps)}) {
     if (error) return error;
   }
@@ -226,8 +229,8 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
     }
     const float lp = data.log_prob(static_cast<int>(t));
     if (lp > 1e-4f || lp < kMinLogProb) {
-      return Refuse("log_prob_out_of_range", "log_prob: " + std::to_string(lp) + At(t) + " is outside [" +
-                                                 std::to_string(kMinLogProb) + ", 0]");
+      return Refuse("log_prob_out_of_range",
+                    "log_prob: " + std::to_string(lp) + At(t) + " is outside [" + std::to_string(kMinLogProb) + ", 0]");
     }
   }
   if (last[static_cast<size_t>(steps - 1)] != 1) return invalid("last: the final agent trajectory does not end");
@@ -236,19 +239,21 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
   const int state_width = obs * k_agents;
   for (int64_t t = 0; t < steps; ++t) {
     const float* o = data.observation().data() + t * obs;
-    if (auto error = CheckObservation(o, spec)) return Refuse("observation_out_of_range", "observation: " + *error + At(t));
+    if (auto error = CheckObservation(o, spec))
+      return Refuse("observation_out_of_range", "observation: " + *error + At(t));
     const float* state = data.state().data() + t * state_width;
     const int k = data.agent(static_cast<int>(t));
     for (int j = 0; j < k_agents; ++j) {
       const float* block = state + j * obs;
       if (j == k) {
         if (!std::equal(block, block + obs, o)) {
-          return Refuse("observation_out_of_range", "state: agent " + std::to_string(k) + "'s block" + At(t) +
-                                                        " differs from its observation");
+          return Refuse("observation_out_of_range",
+                        "state: agent " + std::to_string(k) + "'s block" + At(t) + " differs from its observation");
         }
       } else if (std::any_of(block, block + obs, [](float v) { return v != 0.0f; })) {
         if (auto error = CheckObservation(block, spec)) {
-          return Refuse("observation_out_of_range", "state: agent " + std::to_string(j) + "'s block: " + *error + At(t));
+          return Refuse("observation_out_of_range",
+                        "state: agent " + std::to_string(j) + "'s block: " + *error + At(t));
         }
       }
     }
@@ -258,9 +263,9 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
   // the env writes them, rewards that add up to one Bayes risk.
   const RewardBounds bounds = StepRewardBounds(spec, context.reward_shaping);
   const double c = spec.sampling_cost;
-  const double last_lowest = -(c * (k_agents - 1) * spec.horizon +
-                               *std::max_element(spec.terminal_cost.begin(), spec.terminal_cost.end()) +
-                               k_agents * spec.horizon_penalty);
+  const double last_lowest =
+      -(c * (k_agents - 1) * spec.horizon + *std::max_element(spec.terminal_cost.begin(), spec.terminal_cost.end()) +
+        k_agents * spec.horizon_penalty);
   int64_t episodes = 0;
   double risk_sum = 0, risk_tolerance = 0, samples_sum = 0, wrong_low = 0, wrong_high = 0;
   std::vector<uint8_t> want_legal(static_cast<size_t>(actions));
@@ -272,34 +277,40 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
     const int32_t anomaly = data.anomaly(static_cast<int>(t));
     int surely_wrong = 0, maybe_wrong = 0;  // declarations wrong for that anomaly (near-ties: maybe)
     for (int k = 0; k < k_agents; ++k) {
-      if (t >= steps) return invalid("agent: episode at step " + std::to_string(episode_start) + " has " + std::to_string(k) + " of " + std::to_string(k_agents) + " agent trajectories");
+      if (t >= steps)
+        return invalid("agent: episode at step " + std::to_string(episode_start) + " has " + std::to_string(k) +
+                       " of " + std::to_string(k_agents) + " agent trajectories");
       double total = 0, magnitude = 0;
       for (int64_t n = 0;; ++n, ++t) {
         if (t >= steps) return invalid("last: the final agent trajectory does not end");
         if (data.agent(static_cast<int>(t)) != k) {
-          return invalid("agent: " + std::to_string(data.agent(static_cast<int>(t))) + At(t) + ", the episode's trajectory " + std::to_string(k) + " is agent " + std::to_string(k));
+          return invalid("agent: " + std::to_string(data.agent(static_cast<int>(t))) + At(t) +
+                         ", the episode's trajectory " + std::to_string(k) + " is agent " + std::to_string(k));
         }
         if (n > spec.horizon) return invalid("action: agent trajectory" + At(t) + " longer than horizon + 1 steps");
         const bool is_last = last[static_cast<size_t>(t)] == 1;
         const int32_t a = data.action(static_cast<int>(t));
         if (is_last != (a >= m)) {
-          return invalid("action: " + std::to_string(a) + At(t) + (is_last ? " ends a trajectory without stopping" : " stops before the trajectory ends"));
+          return invalid("action: " + std::to_string(a) + At(t) +
+                         (is_last ? " ends a trajectory without stopping" : " stops before the trajectory ends"));
         }
         for (int i = 0; i < actions; ++i) want_legal[i] = i >= m || (n < spec.horizon && spec.can_sample(k, i));
         if (!std::equal(want_legal.begin(), want_legal.end(), legal.begin() + t * actions,
                         [](uint8_t w, char l) { return w == static_cast<uint8_t>(l); })) {
-          return invalid("legal: mask" + At(t) + " is not agent " + std::to_string(k) + "'s after " + std::to_string(n) + " samples");
+          return invalid("legal: mask" + At(t) + " is not agent " + std::to_string(k) + "'s after " +
+                         std::to_string(n) + " samples");
         }
         const float r = data.reward(static_cast<int>(t));
         if (r < bounds.lowest || r > bounds.highest) {
           return Refuse("reward_out_of_range", "reward: " + std::to_string(r) + At(t) + " is outside [" +
-                                                   std::to_string(bounds.lowest) + ", " + std::to_string(bounds.highest) + "]");
+                                                   std::to_string(bounds.lowest) + ", " +
+                                                   std::to_string(bounds.highest) + "]");
         }
         const double shape = ShapingTerm(data, spec, context.reward_shaping, t, is_last);
         const double base = r - shape;
         const double tol = 1e-5 + 1e-6 * (std::abs(r) + std::abs(shape));
-        const bool in_range = is_last ? base >= last_lowest - tol && base <= tol
-                                      : base >= -c * k_agents - tol && base <= -c + tol;
+        const bool in_range =
+            is_last ? base >= last_lowest - tol && base <= tol : base >= -c * k_agents - tol && base <= -c + tol;
         if (!in_range) {
           return Refuse("reward_out_of_range", "reward: " + std::to_string(r) + At(t) + " is not what a " +
                                                    (is_last ? "stop" : "sample") + " can pay");
@@ -335,8 +346,8 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
         episode_tolerance = magnitude;
       } else if (std::abs(-total - episode_risk) > episode_tolerance + magnitude) {
         return Refuse("inconsistent_episode", "reward: agent " + std::to_string(k) + " of the episode at step " +
-                                                 std::to_string(episode_start) + " sums to " + std::to_string(total) +
-                                                 ", agent 0 to " + std::to_string(-episode_risk));
+                                                  std::to_string(episode_start) + " sums to " + std::to_string(total) +
+                                                  ", agent 0 to " + std::to_string(-episode_risk));
       }
     }
     const double terminal = episode_risk - c * episode_samples - spec.horizon_penalty * horizon_stopped;
@@ -349,13 +360,15 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
     }
     if (low < 0) {
       return Refuse("inconsistent_episode", "reward: the episode at step " + std::to_string(episode_start) +
-                                               " has a terminal cost of " + std::to_string(terminal) + ", which is no J(w)");
+                                                " has a terminal cost of " + std::to_string(terminal) +
+                                                ", which is no J(w)");
     }
     if (spec.declaration != NOT_MINE && (surely_wrong > high || maybe_wrong < low)) {
       return Refuse("inconsistent_episode", "anomaly: " + std::to_string(anomaly) + " for the episode at step " +
-                                                std::to_string(episode_start) + " makes " + std::to_string(surely_wrong) +
-                                                " to " + std::to_string(maybe_wrong) + " declarations wrong; its terminal cost says " +
-                                                std::to_string(low) + " to " + std::to_string(high));
+                                                std::to_string(episode_start) + " makes " +
+                                                std::to_string(surely_wrong) + " to " + std::to_string(maybe_wrong) +
+                                                " declarations wrong; its terminal cost says " + std::to_string(low) +
+                                                " to " + std::to_string(high));
     }
     ++episodes;
     risk_sum += episode_risk;
@@ -365,20 +378,24 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
     wrong_high += high;
   }
   if (data.episodes() != episodes) {
-    return Refuse("forged_episode_sums", "episodes: " + std::to_string(data.episodes()) + ", the steps hold " + std::to_string(episodes));
+    return Refuse("forged_episode_sums",
+                  "episodes: " + std::to_string(data.episodes()) + ", the steps hold " + std::to_string(episodes));
   }
   for (double v : {data.bayes_risk_sum(), data.wrong_sum(), data.samples_sum()}) {
     if (!std::isfinite(v)) return invalid("episode sums: " + std::to_string(v) + " is not finite");
   }
   if (std::abs(data.bayes_risk_sum() - risk_sum) > risk_tolerance + 1e-9 * std::abs(risk_sum)) {
-    return Refuse("forged_episode_sums", "bayes_risk_sum: " + std::to_string(data.bayes_risk_sum()) + ", the rewards say " + std::to_string(risk_sum));
+    return Refuse("forged_episode_sums", "bayes_risk_sum: " + std::to_string(data.bayes_risk_sum()) +
+                                             ", the rewards say " + std::to_string(risk_sum));
   }
   if (std::abs(data.samples_sum() - samples_sum) > 0.5) {
-    return Refuse("forged_episode_sums", "samples_sum: " + std::to_string(data.samples_sum()) + ", the steps hold " + std::to_string(samples_sum));
+    return Refuse("forged_episode_sums", "samples_sum: " + std::to_string(data.samples_sum()) + ", the steps hold " +
+                                             std::to_string(samples_sum));
   }
   if (data.wrong_sum() < wrong_low - 0.5 || data.wrong_sum() > wrong_high + 0.5) {
-    return Refuse("forged_episode_sums", "wrong_sum: " + std::to_string(data.wrong_sum()) + ", the terminal costs allow " +
-                                             std::to_string(wrong_low) + " to " + std::to_string(wrong_high));
+    return Refuse("forged_episode_sums", "wrong_sum: " + std::to_string(data.wrong_sum()) +
+                                             ", the terminal costs allow " + std::to_string(wrong_low) + " to " +
+                                             std::to_string(wrong_high));
   }
 
   if (context.behaviour) return CheckBehaviourLogProbs(data, *context.behaviour);

@@ -13,7 +13,7 @@ PACKAGES=(
   libeigen3-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev
-  clang libclang-rt-14-dev
+  clang libclang-rt-14-dev clang-format clang-tidy
   slurm-wlm munge
   prometheus prometheus-node-exporter
   python3 python3-yaml python3-matplotlib

@@ -1,18 +1,18 @@
 // marla-learner: the learner process of the distributed runtime. Thin main over RunLearner.
+#include <spdlog/sinks/basic_file_sink.h>
+#include <spdlog/spdlog.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <filesystem>
 #include <iostream>
-#include <spdlog/sinks/basic_file_sink.h>
-#include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
-#include "common/stop_signal.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
 #include "common/curve.h"
+#include "common/stop_signal.h"
 #include "learner/learner_server.h"
 #include "learner/run_directory.h"
 
@@ -26,8 +26,9 @@ int main(int argc, char** argv) {
   std::optional<uint64_t> steps;
   auto* config_opt = app.add_option("--config", config_path, "Experiment config (env, ppo, runtime sections)")
                          ->check(CLI::ExistingFile);
-  auto* resume_opt = app.add_option("--resume", resume_dir, "Continue the run in this directory from its latest checkpoint")
-                         ->check(CLI::ExistingDirectory);
+  auto* resume_opt =
+      app.add_option("--resume", resume_dir, "Continue the run in this directory from its latest checkpoint")
+          ->check(CLI::ExistingDirectory);
   config_opt->excludes(resume_opt);
   app.add_option("--bind", bind,
                  "Endpoint to listen on; port 0 picks a free one. Loopback by default: tcp://*:PORT listens on "

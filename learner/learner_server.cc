@@ -55,7 +55,9 @@ std::string SafeName(const std::string& name) {
   std::string out;
   for (char c : name) {
     if (out.size() >= 64) break;
-    out += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.' || c == ':' || c == ' ') ? c : '?';
+    out += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.' || c == ':' || c == ' ')
+               ? c
+               : '?';
   }
   return out.empty() ? "unnamed" : out;
 }
@@ -101,10 +103,14 @@ struct Session {
   nlohmann::json ToJson(bool alive) const {
     char id_hex[20];
     std::snprintf(id_hex, sizeof id_hex, "%016llx", static_cast<unsigned long long>(id));
-    return {{"session", id_hex},          {"name", name},
-            {"incarnation", incarnation}, {"peer", peer},
-            {"alive", alive},             {"accepted_batches", accepted_batches},
-            {"accepted_steps", accepted_steps}, {"joined_version", joined_version}};
+    return {{"session", id_hex},
+            {"name", name},
+            {"incarnation", incarnation},
+            {"peer", peer},
+            {"alive", alive},
+            {"accepted_batches", accepted_batches},
+            {"accepted_steps", accepted_steps},
+            {"joined_version", joined_version}};
   }
 };
 
@@ -114,7 +120,8 @@ class Learner {
       : config_(config_in),
         options_(options),
         spec_(MakeEnvSpec(config_.env(), "config")),
-        ppo_((*config_.mutable_ppo() = WithStepBudget(ValidatedPpoConfig(config_.ppo(), "config"), options.total_steps))),
+        ppo_((*config_.mutable_ppo() =
+                  WithStepBudget(ValidatedPpoConfig(config_.ppo(), "config"), options.total_steps))),
         runtime_((*config_.mutable_runtime() = ValidatedRuntimeConfig(config_.runtime(), "config"))),
         learner_(spec_, ppo_, config_.seed()),
         socket_(context_, zmq::socket_type::router) {
@@ -161,9 +168,9 @@ class Learner {
                         "tcp://127.0.0.1:PORT, or pass --insecure-bind-all on a trusted network");
     }
     // Handshake failures (a plaintext client, a wrong server key, a refused key) are counted.
-    zmq_socket_monitor(socket_.handle(), "inproc://marla-learner-monitor",
-                       ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
-                           ZMQ_EVENT_HANDSHAKE_FAILED_AUTH);
+    zmq_socket_monitor(
+        socket_.handle(), "inproc://marla-learner-monitor",
+        ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL | ZMQ_EVENT_HANDSHAKE_FAILED_AUTH);
     monitor_.set(zmq::sockopt::linger, 0);
     monitor_.connect("inproc://marla-learner-monitor");
     try {
@@ -175,8 +182,10 @@ class Learner {
     spdlog::info("learner listening on {} ({} mode, batch {} agent-steps, budget {})", endpoint,
                  runtime_.mode() == RuntimeConfig::SYNC ? "sync" : "async", ppo_.batch_steps(), total_);
     if (!curve && !IsLocalEndpoint(endpoint)) {
-      spdlog::warn("listening on {} WITHOUT AUTHENTICATION: anyone who can reach this port can read the weights "
-                   "and inject trajectories. Use it only on a trusted network.", endpoint);
+      spdlog::warn(
+          "listening on {} WITHOUT AUTHENTICATION: anyone who can reach this port can read the weights "
+          "and inject trajectories. Use it only on a trusted network.",
+          endpoint);
     }
     if (options_.on_bound) options_.on_bound(endpoint);
     start_ = Clock::now();
@@ -199,7 +208,7 @@ class Learner {
         DropSilentSessions();
         if (Clock::now() - last_ingest_write_ > std::chrono::seconds(1)) WriteIngest();  // counters stay fresh
         if (metrics_file_.Due()) WriteMetricsFile(false);  // metrics.prom: every few seconds
-        if (!options_.ingest_only) MaybeUpdate();  // ingest-only still grants: batches answer grants
+        if (!options_.ingest_only) MaybeUpdate();          // ingest-only still grants: batches answer grants
         GrantWork();
       } catch (const zmq::error_t& e) {
         // A signal (SIGTERM) interrupted a send or receive: the loop looks at the stop flag. A
@@ -240,8 +249,9 @@ class Learner {
       if (event.size() >= sizeof id) std::memcpy(&id, event.data(), sizeof id);
       ++counters_.rejected[id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH ? "handshake_refused_key" : "handshake_failed"];
       warnings_.Warn("handshake", "peer " + address.to_string(),
-                     id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH ? "its key is not on the allow-list"
-                                                           : "the CURVE/ZMTP handshake failed (plaintext client or wrong server key?)");
+                     id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH
+                         ? "its key is not on the allow-list"
+                         : "the CURVE/ZMTP handshake failed (plaintext client or wrong server key?)");
     }
     if (zap_) {
       counters_.zap_admitted = zap_->admitted();
@@ -525,8 +535,8 @@ class Learner {
                "policy v" + std::to_string(version) + " is no longer held, so its log-probabilities cannot be checked");
         return;
       }
-      if (auto refusal = CheckBehaviourLogProbs(data, *behaviour->second, runtime_.log_prob_audit_fraction(),
-                                                audit_rng_())) {
+      if (auto refusal =
+              CheckBehaviourLogProbs(data, *behaviour->second, runtime_.log_prob_audit_fraction(), audit_rng_())) {
         Reject(refusal->reason, session.routing_id, refusal->detail);
         return;
       }
@@ -641,8 +651,9 @@ class Learner {
     risk_avg_ = have_avg_ ? 0.8 * risk_avg_ + 0.2 * risk : risk;
     error_avg_ = have_avg_ ? 0.8 * error_avg_ + 0.2 * error : error;
     have_avg_ = true;
-    MetricsRow row{updates_, agent_steps_, episodes_, Wall(), risk, error,
-                   batch.samples_sum / (episodes * spec_.num_agents), stats};
+    MetricsRow row{
+        updates_, agent_steps_, episodes_, Wall(), risk, error, batch.samples_sum / (episodes * spec_.num_agents),
+        stats};
     row.policy_lag_mean = lag_sum / static_cast<double>(batch.steps());
     row.policy_lag_max = lag_max;
     row.workers = static_cast<int>(sessions_.size());
@@ -651,7 +662,8 @@ class Learner {
     if (updates_ % static_cast<uint64_t>(runtime_.checkpoint_every()) == 0) {
       bool best = false;
       try {
-        best = best_checkpoint_->SaveCheckpoints(weights_, risk_avg_, Snapshot(), runtime_.keep_checkpoints(), *run_dir_);
+        best =
+            best_checkpoint_->SaveCheckpoints(weights_, risk_avg_, Snapshot(), runtime_.keep_checkpoints(), *run_dir_);
       } catch (const WeightsError& e) {  // cannot happen for the learner's own actor; never fatal
         spdlog::error("validation: {}", e.what());
       } catch (const CheckpointError& e) {  // e.g. a full disk: keep training, keep the old files
@@ -666,8 +678,15 @@ class Learner {
     WriteIngest();
     if (options_.on_update) {
       const double secs = std::chrono::duration<double>(Clock::now() - start_).count();
-      TrainProgress progress{agent_steps_, total_, episodes_, updates_, learner_.policy_version(), Wall(),
-                             secs > 0 ? (agent_steps_ - steps_at_start_) / secs : 0.0, risk_avg_, error_avg_,
+      TrainProgress progress{agent_steps_,
+                             total_,
+                             episodes_,
+                             updates_,
+                             learner_.policy_version(),
+                             Wall(),
+                             secs > 0 ? (agent_steps_ - steps_at_start_) / secs : 0.0,
+                             risk_avg_,
+                             error_avg_,
                              static_cast<int>(sessions_.size())};
       if (const auto& v = best_checkpoint_->last_validation()) {
         progress.validation_risk = v->bayes_risk.mean;
@@ -717,8 +736,12 @@ class Learner {
     j["peers_tracked"] = peers_.size();
     j["peers"] = nlohmann::json::array();  // the connections with the most rejected messages
     for (const PeerStats& p : peers_.Worst(16)) {
-      j["peers"].push_back({{"routing_id", Hex(p.routing_id)}, {"address", p.address}, {"messages", p.messages},
-                            {"bytes", p.bytes}, {"rejected", p.rejected}, {"rate_limited", p.rate_limited}});
+      j["peers"].push_back({{"routing_id", Hex(p.routing_id)},
+                            {"address", p.address},
+                            {"messages", p.messages},
+                            {"bytes", p.bytes},
+                            {"rejected", p.rejected},
+                            {"rate_limited", p.rate_limited}});
     }
     j["workers"] = nlohmann::json::array();
     for (const auto& [id, s] : sessions_) j["workers"].push_back(s.ToJson(true));
@@ -735,8 +758,8 @@ class Learner {
   void WriteMetricsFile(bool finished) {
     RunMetricsSnapshot snapshot;
     snapshot.driver = "learner";
-    snapshot.progress = {agent_steps_, total_, episodes_, updates_, learner_.policy_version(), Wall(), 0.0,
-                         risk_avg_, error_avg_, static_cast<int>(sessions_.size())};
+    snapshot.progress = {agent_steps_, total_, episodes_, updates_,   learner_.policy_version(),
+                         Wall(),       0.0,    risk_avg_, error_avg_, static_cast<int>(sessions_.size())};
     if (const auto& v = best_checkpoint_->last_validation()) {
       snapshot.progress.validation_risk = v->bayes_risk.mean;
       snapshot.progress.best_validation_risk = best_checkpoint_->best_risk();

@@ -57,15 +57,15 @@ struct LearnerOptions {
 
 struct IngestCounters {
   uint64_t accepted_batches = 0, accepted_steps = 0;
-  uint64_t trained_steps = 0;                   // steps that went into updates
-  uint64_t decoded_steps = 0;                   // ingest_only: steps decoded and dropped
-  uint64_t stale_batches = 0, stale_steps = 0;  // too old for the mode, dropped
-  uint64_t send_failures = 0;                   // grants/replies ZeroMQ could not queue
-  uint64_t checkpoint_failures = 0;             // periodic checkpoints that could not be written
+  uint64_t trained_steps = 0;                              // steps that went into updates
+  uint64_t decoded_steps = 0;                              // ingest_only: steps decoded and dropped
+  uint64_t stale_batches = 0, stale_steps = 0;             // too old for the mode, dropped
+  uint64_t send_failures = 0;                              // grants/replies ZeroMQ could not queue
+  uint64_t checkpoint_failures = 0;                        // periodic checkpoints that could not be written
   uint64_t dropped_updates = 0, dropped_update_steps = 0;  // updates that failed (UpdateError)
   uint64_t sessions_joined = 0, sessions_timed_out = 0;
-  uint64_t zap_admitted = 0, zap_refused = 0;   // CURVE handshakes by the allow-list
-  std::map<std::string, uint64_t> rejected;     // reason -> messages
+  uint64_t zap_admitted = 0, zap_refused = 0;  // CURVE handshakes by the allow-list
+  std::map<std::string, uint64_t> rejected;    // reason -> messages
 };
 
 struct LearnerReport {

@@ -9,8 +9,8 @@
 #include <random>
 #include <sstream>
 
-#include "common/classical_policies.h"
 #include "common/actor.h"
+#include "common/classical_policies.h"
 #include "common/config.h"
 #include "common/eval_stats.h"
 #include "common/policy.h"
@@ -118,8 +118,9 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
     // Uniform over all actions at a uniform posterior: b + ln(1 / M) = 0.
     impl_->actor->SetStopBias(std::log(static_cast<double>(declarations)));
   }
-  impl_->critic = MakeMlp(spec.global_state_size() + spec.num_agents + (ppo.critic_sees_anomaly() ? spec.num_processes : 0),
-                          ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
+  impl_->critic =
+      MakeMlp(spec.global_state_size() + spec.num_agents + (ppo.critic_sees_anomaly() ? spec.num_processes : 0),
+              ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
   impl_->optimizer = std::make_unique<torch::optim::Adam>(impl_->Parameters(), torch::optim::AdamOptions(ppo.lr()));
 }
 

@@ -14,9 +14,9 @@
 #include <stdexcept>
 #include <string>
 
-#include "learner/demonstrations.h"
 #include "common/env_spec.h"
 #include "common/trajectory.h"
+#include "learner/demonstrations.h"
 #include "marla/config.pb.h"
 #include "marla/policy.pb.h"
 

@@ -6,9 +6,8 @@ torch::Tensor MaskLogits(const torch::Tensor& logits, const torch::Tensor& legal
   return torch::where(legal, logits, torch::full_like(logits, -1e9));
 }
 
-PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& old_logits,
-                            const torch::Tensor& actions, const torch::Tensor& behaviour_log_prob,
-                            const torch::Tensor& advantages, double clip) {
+PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& old_logits, const torch::Tensor& actions,
+                            const torch::Tensor& behaviour_log_prob, const torch::Tensor& advantages, double clip) {
   PpoLossTerms out;
   const auto log_p = torch::log_softmax(logits, -1);
   const auto old_log_p = torch::log_softmax(old_logits, -1);

@@ -18,9 +18,8 @@ struct PpoLossTerms {
 };
 
 // logits / old_logits: masked [n, A]; actions [n] int64; behaviour_log_prob, advantages [n].
-PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& old_logits,
-                            const torch::Tensor& actions, const torch::Tensor& behaviour_log_prob,
-                            const torch::Tensor& advantages, double clip);
+PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& old_logits, const torch::Tensor& actions,
+                            const torch::Tensor& behaviour_log_prob, const torch::Tensor& advantages, double clip);
 
 }  // namespace marla
 

@@ -27,8 +27,8 @@
 namespace marla {
 
 struct RunMetricsSnapshot {
-  std::string driver;      // "learner" (marla-learner) or "trainer" (in-process marla train)
-  TrainProgress progress;  // the figures of the progress line (moving averages, validation)
+  std::string driver;                     // "learner" (marla-learner) or "trainer" (in-process marla train)
+  TrainProgress progress;                 // the figures of the progress line (moving averages, validation)
   std::optional<MetricsRow> last_update;  // the newest metrics.csv row; none before the first update
   uint64_t dropped_updates = 0;           // updates undone (UpdateError)
   uint64_t metrics_write_failures = 0;    // RunDirectory::metrics_write_failures()

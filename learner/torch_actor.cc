@@ -18,7 +18,8 @@ DenseLayer ExportLinear(const torch::nn::Linear& linear, DenseLayer::Activation 
 // linear([own_i, context]) for every process i of own [B, M, W] and context [B, C]: the
 // context term is computed once per sample, not once per process (same numbers, M times fewer
 // multiplications for it).
-torch::Tensor PerProcessLinear(const torch::nn::Linear& linear, const torch::Tensor& own, const torch::Tensor& context) {
+torch::Tensor PerProcessLinear(const torch::nn::Linear& linear, const torch::Tensor& own,
+                               const torch::Tensor& context) {
   const int64_t w = own.size(2);
   const auto& weight = linear->weight;
   const auto per_sample = torch::addmm(linear->bias, context, weight.slice(1, w).t());
@@ -51,8 +52,8 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
   const bool orthogonal = ppo.orthogonal_init();
   int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_, peer_evidence_) : observation_size_;
   auto add = [&](int outputs, double gain) {
-    const std::string name = equivariant_ ? "layer" + std::to_string(layers_.size())
-                                          : std::to_string(2 * layers_.size());
+    const std::string name =
+        equivariant_ ? "layer" + std::to_string(layers_.size()) : std::to_string(2 * layers_.size());
     layers_.push_back(register_module(name, MakeLinear(width, outputs, orthogonal, gain)));
   };
   for (int h : ppo.actor_hidden()) {
@@ -69,7 +70,8 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
   add(learned ? 2 : 1, 0.01);
   if (!learned) {
     stop_head_ = register_module(
-        "stop_head", MakeLinear(2 * last_hidden + EquivariantGlobalFeatures(peers_, peer_evidence_), 1, orthogonal, 0.01));
+        "stop_head",
+        MakeLinear(2 * last_hidden + EquivariantGlobalFeatures(peers_, peer_evidence_), 1, orthogonal, 0.01));
   }
 }
 

@@ -31,8 +31,8 @@ BestCheckpoint::BestCheckpoint(const EnvSpec& spec, const RuntimeConfig& runtime
                                double best_so_far)
     : validator_(spec, runtime, config_seed), best_risk_(best_so_far) {}
 
-bool BestCheckpoint::SaveCheckpoints(const ActorWeights& actor, double batch_risk_avg, Checkpoint checkpoint,
-                                     int keep, RunDirectory& run_dir) {
+bool BestCheckpoint::SaveCheckpoints(const ActorWeights& actor, double batch_risk_avg, Checkpoint checkpoint, int keep,
+                                     RunDirectory& run_dir) {
   double risk = batch_risk_avg;
   if (validator_.enabled()) {
     last_ = validator_.Run(actor);

@@ -77,7 +77,8 @@ uint64_t next_serial = 1;
 // collections.namedtuple StepResult, made at import.
 py::object* step_result_type = nullptr;
 
-std::shared_ptr<PolicyHandle> MakePolicyHandle(const std::string& spec_string, ConfigPtr config, uint64_t seed, bool greedy) {
+std::shared_ptr<PolicyHandle> MakePolicyHandle(const std::string& spec_string, ConfigPtr config, uint64_t seed,
+                                               bool greedy) {
   // Made once here so a bad spec or checkpoint raises now, not at the first act().
   auto first = std::make_shared<std::unique_ptr<TeamPolicy>>(MakePolicy(spec_string, config->spec, seed, greedy));
   auto p = std::make_shared<PolicyHandle>();
@@ -239,8 +240,8 @@ class VecEnvHandle {
     }
     if (static_cast<size_t>(arr.size()) != slots) {
       throw std::invalid_argument(std::string(what) + ": " + std::to_string(arr.size()) +
-                                  " values, need one per agent slot (num_envs * num_agents = " +
-                                  std::to_string(slots) + ")");
+                                  " values, need one per agent slot (num_envs * num_agents = " + std::to_string(slots) +
+                                  ")");
     }
     return py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(arr);
   }
@@ -403,8 +404,8 @@ std::string EvaluateJson(ConfigPtr config, const std::vector<py::object>& polici
     if (py::isinstance<py::str>(p)) {
       made.push_back(MakePolicy(p.cast<std::string>(), spec, seed, greedy));
     } else if (!py::isinstance<PolicyHandle>(p) && PyCallable_Check(p.ptr())) {
-      const std::string name = py::hasattr(p, "name") ? py::str(p.attr("name")).cast<std::string>()
-                                                      : py::repr(p).cast<std::string>();
+      const std::string name =
+          py::hasattr(p, "name") ? py::str(p.attr("name")).cast<std::string>() : py::repr(p).cast<std::string>();
       made.push_back(std::make_unique<CallbackPolicy>(p, name));
     } else {
       if (!py::isinstance<PolicyHandle>(p)) {
@@ -511,16 +512,19 @@ PYBIND11_MODULE(_marla, m) {
       .def_property_readonly("horizon", [](const ConfigHandle& c) { return c.spec.horizon; })
       .def_property_readonly("horizon_penalty", [](const ConfigHandle& c) { return c.spec.horizon_penalty; })
       .def_property_readonly("messages", [](const ConfigHandle& c) { return MessageScheme_Name(c.spec.messages); })
-      .def_property_readonly("declaration", [](const ConfigHandle& c) { return DeclarationRule_Name(c.spec.declaration); })
+      .def_property_readonly("declaration",
+                             [](const ConfigHandle& c) { return DeclarationRule_Name(c.spec.declaration); })
       .def_property_readonly("access", [](const ConfigHandle& c) { return c.spec.access; })
       .def_property_readonly("prior", [](const ConfigHandle& c) { return c.spec.prior; })
       .def_property_readonly("message_bits", [](const ConfigHandle& c) { return c.spec.message_bits(); })
-      .def_property_readonly("text", [](const ConfigHandle& c) { return ConfigToText(c.config); },
-                             "The effective config in protobuf text format (defaults filled in)")
+      .def_property_readonly(
+          "text", [](const ConfigHandle& c) { return ConfigToText(c.config); },
+          "The effective config in protobuf text format (defaults filled in)")
       .def("describe", [](const ConfigHandle& c) { return c.spec.Describe(); })
       .def("with_sampling_cost", &WithSamplingCost, py::arg("sampling_cost"),
            "The same config with env.sampling_cost replaced (as marla eval --sampling-cost)")
-      .def("__repr__", [](const ConfigHandle& c) { return "<marla.Config " + c.source + ": " + c.spec.Describe() + ">"; });
+      .def("__repr__",
+           [](const ConfigHandle& c) { return "<marla.Config " + c.source + ": " + c.spec.Describe() + ">"; });
 
   m.def("_load_config_text", &LoadConfigText, py::arg("text"), py::arg("source") = "<string>");
   m.def("_load_config_file", &LoadConfigFile, py::arg("path"));
@@ -569,10 +573,14 @@ PYBIND11_MODULE(_marla, m) {
       .def_property_readonly("live", &VecEnvHandle::live)
       .def("episode_indices",
            [](const VecEnvHandle& v) { return v.PerEnv<int64_t>([&](int e) { return v.env().episode_index(e); }); })
-      .def("episode_steps", [](const VecEnvHandle& v) { return v.PerEnv<int32_t>([&](int e) { return v.env().steps(e); }); })
-      .def("anomalies", [](const VecEnvHandle& v) { return v.PerEnv<int32_t>([&](int e) { return v.env().anomaly(e); }); },
-           "Ground truth of each env's episode (for tests and analysis; a policy must not read it)")
-      .def("samples", [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().samples(s); }); })
+      .def("episode_steps",
+           [](const VecEnvHandle& v) { return v.PerEnv<int32_t>([&](int e) { return v.env().steps(e); }); })
+      .def(
+          "anomalies",
+          [](const VecEnvHandle& v) { return v.PerEnv<int32_t>([&](int e) { return v.env().anomaly(e); }); },
+          "Ground truth of each env's episode (for tests and analysis; a policy must not read it)")
+      .def("samples",
+           [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().samples(s); }); })
       .def("message_symbols",
            [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().message_symbol(s); }); });
 

@@ -15,7 +15,7 @@ RolloutCollector::RolloutCollector(const EnvSpec& spec, int num_envs, uint64_t s
   legal_.resize(slots);
 }
 
-TrajectoryBatch RolloutCollector::Collect(std::shared_ptr<const ActorNetwork> actor, int64_t min_steps) {
+TrajectoryBatch RolloutCollector::Collect(const std::shared_ptr<const ActorNetwork>& actor, int64_t min_steps) {
   if (!policy_) {
     policy_ = std::make_unique<ActorPolicy>(actor, spec_, /*greedy=*/false, DeriveSeed(seed_, 0xB0B), "rollout");
   } else {

@@ -22,7 +22,7 @@ class RolloutCollector {
   RolloutCollector(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t first_episode = 0,
                    double reward_shaping = 0.0);
 
-  TrajectoryBatch Collect(std::shared_ptr<const ActorNetwork> actor, int64_t min_steps);
+  TrajectoryBatch Collect(const std::shared_ptr<const ActorNetwork>& actor, int64_t min_steps);
   int64_t next_episode() const { return env_.next_episode(); }
 
  private:

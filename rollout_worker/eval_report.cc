@@ -86,7 +86,8 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
   if (!wide) out << "; team error: P(some agent wrong); samples/agent: mean over agents; --wide: per agent";
   if (best >= 0) out << "; * = lowest Bayes risk";
   if (paired) {
-    out << (by_best ? "; minus best: Bayes risk minus the best's" : "; minus " + rows[reference].policy + ": Bayes risk minus its")
+    out << (by_best ? "; minus best: Bayes risk minus the best's"
+                    : "; minus " + rows[reference].policy + ": Bayes risk minus its")
         << ", episode by episode (negative: better)";
   }
   out << "\n";

@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <vector>
 
-#include "common/classical_policies.h"
 #include "common/actor_policy.h"
 #include "common/checkpoint_file.h"
+#include "common/classical_policies.h"
 
 namespace marla {
 
@@ -26,8 +26,9 @@ std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& s
     }
   }
   if (auto policy = MakeClassicalPolicy(text, spec, seed)) return policy;
-  throw PolicySpecError("unknown policy '" + text +
-                        "': expected threshold:P, random:P, fusion:P, aif:P or pooled:P with P in (0, 1), or checkpoint:PATH");
+  throw PolicySpecError(
+      "unknown policy '" + text +
+      "': expected threshold:P, random:P, fusion:P, aif:P or pooled:P with P in (0, 1), or checkpoint:PATH");
 }
 
 }  // namespace marla

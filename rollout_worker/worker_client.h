@@ -18,13 +18,13 @@
 namespace marla {
 
 struct WorkerOptions {
-  std::string learner;   // e.g. tcp://127.0.0.1:5555
-  int num_envs = 0;      // environments stepped together; 0: the config's ppo.rollout_envs
-  std::string name;      // shown in the learner's logs
+  std::string learner;  // e.g. tcp://127.0.0.1:5555
+  int num_envs = 0;     // environments stepped together; 0: the config's ppo.rollout_envs
+  std::string name;     // shown in the learner's logs
   const std::atomic<bool>* stop = nullptr;
-  int join_retry_ms = 500;        // first Hello retry; doubles up to max_backoff_ms
+  int join_retry_ms = 500;  // first Hello retry; doubles up to max_backoff_ms
   int max_backoff_ms = 5000;
-  int learner_timeout_ms = 10000; // silence after which the socket is rebuilt
+  int learner_timeout_ms = 10000;  // silence after which the socket is rebuilt
   // CURVE (common/curve.h): this worker's secret key and the learner's public key, both Z85.
   // Empty: plaintext.
   std::string curve_secret, server_public;

@@ -1,10 +1,10 @@
 // marla-worker: a rollout worker of the distributed runtime. Thin main over RunWorker.
+#include <spdlog/spdlog.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <iostream>
-#include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
 #include "common/curve.h"

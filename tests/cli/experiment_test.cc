@@ -64,8 +64,9 @@ TEST(ExperimentSuiteTest, BadSuitesAreRefusedNamingTheFieldAndValue) {
                        "variant { name: \"v\" warm_start_kind: \"magic\" } }")
                 .find("warm_start_kind = 'magic'"),
             std::string::npos);
-  EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 classical_p: 1.5 " + std::string(kScenario)).find("classical_p"),
-            std::string::npos);
+  EXPECT_NE(
+      SuiteError("name: \"ok\" sampling_cost: 0.01 classical_p: 1.5 " + std::string(kScenario)).find("classical_p"),
+      std::string::npos);
   EXPECT_NE(SuiteError("name: \"ok\" nonsense: 1").find("line 1"), std::string::npos);
 }
 
@@ -86,10 +87,10 @@ struct SmokeRun {
 };
 SmokeRun StartSmoke(const fs::path& out, const fs::path& log) {
   fs::remove(log);
-  return {ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/marla", "experiment", "--suite",
-                               std::string(MARLA_SOURCE_DIR) + "/deploy/experiments/smoke.textproto", "--out",
-                               out.string()},
-                              log.string()),
+  return {ChildProcess::Spawn(
+              {std::string(MARLA_BIN_DIR) + "/marla", "experiment", "--suite",
+               std::string(MARLA_SOURCE_DIR) + "/deploy/experiments/smoke.textproto", "--out", out.string()},
+              log.string()),
           log};
 }
 std::string Read(const fs::path& path) {
@@ -172,11 +173,11 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
 TEST(RenderTest, AnEpisodeIsWrittenStepByStepAndTheSameSeedGivesTheSameEpisode) {
   const fs::path dir = TempDir("render");
   auto render = [&](const std::string& out) {
-    ChildProcess child = ChildProcess::Spawn(
-        {std::string(MARLA_BIN_DIR) + "/marla", "render", "--config",
-         std::string(MARLA_SOURCE_DIR) + "/deploy/configs/independent.textproto", "--policy", "fusion:0.9", "--seed",
-         "3", "--episode", "5", "--out", (dir / out).string(), "--no-draw"},
-        (dir / (out + ".log")).string());
+    ChildProcess child =
+        ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/marla", "render", "--config",
+                             std::string(MARLA_SOURCE_DIR) + "/deploy/configs/independent.textproto", "--policy",
+                             "fusion:0.9", "--seed", "3", "--episode", "5", "--out", (dir / out).string(), "--no-draw"},
+                            (dir / (out + ".log")).string());
     EXPECT_TRUE(child.WaitFor(seconds(30)));
     EXPECT_TRUE(ExitedCleanly(child.status().value_or(-1))) << Read(dir / (out + ".log"));
   };

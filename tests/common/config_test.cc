@@ -58,12 +58,10 @@ TEST(ConfigTest, AnAgentWithoutProcessesSamplesAll) {
 }
 
 TEST(ConfigTest, LayoutPresetsMatchThePaper) {
-  EXPECT_EQ(LayoutAccessSets(OVERLAP, 10, 2),
-            (std::vector<std::vector<int>>{{0, 1, 2, 3, 4, 5}, {4, 5, 6, 7, 8, 9}}));
+  EXPECT_EQ(LayoutAccessSets(OVERLAP, 10, 2), (std::vector<std::vector<int>>{{0, 1, 2, 3, 4, 5}, {4, 5, 6, 7, 8, 9}}));
   EXPECT_EQ(LayoutAccessSets(NO_OVERLAP, 10, 2), (std::vector<std::vector<int>>{{0, 1, 2, 3, 4}, {5, 6, 7, 8, 9}}));
   EXPECT_EQ(LayoutAccessSets(INDEPENDENT, 3, 2), (std::vector<std::vector<int>>{{0, 1, 2}, {0, 1, 2}}));
-  EXPECT_EQ(SpecFromText("layout: NO_OVERLAP num_agents: 3 num_processes: 9").access[2],
-            (std::vector<int>{6, 7, 8}));
+  EXPECT_EQ(SpecFromText("layout: NO_OVERLAP num_agents: 3 num_processes: 9").access[2], (std::vector<int>{6, 7, 8}));
 }
 
 TEST(ConfigTest, DefaultTerminalCostCountsWrongAgents) {
@@ -94,30 +92,25 @@ TEST_P(BadConfigTest, NamesTheFieldAndTheValue) {
 
 INSTANTIATE_TEST_SUITE_P(
     Each, BadConfigTest,
-    ::testing::Values(BadConfig{"num_processes: 1", "num_processes", "1"},
-                      BadConfig{"num_processes: -3", "num_processes", "-3"},
-                      BadConfig{"noise_std: 0", "noise_std", "0"},
-                      BadConfig{"noise_std: -1.5", "noise_std", "-1.5"},
-                      BadConfig{"noise_std: nan", "noise_std", "nan"},
-                      BadConfig{"anomaly_mean: 0", "anomaly_mean", "0"},
-                      BadConfig{"sampling_cost: -0.01", "sampling_cost", "-0.01"},
-                      BadConfig{"sampling_cost: inf", "sampling_cost", "inf"},
-                      BadConfig{"terminal_cost: [0, 1]", "terminal_cost", "2 values"},
-                      BadConfig{"terminal_cost: [0, -1, 2]", "terminal_cost[1]", "-1"},
-                      BadConfig{"horizon: 0", "horizon", "0"},
-                      BadConfig{"horizon_penalty: -5", "horizon_penalty", "-5"},
-                      BadConfig{"num_processes: 4 agent { processes: [] } agent { processes: [4] }",
-                                "agent[1].processes", "4"},
-                      BadConfig{"agent { processes: [-1] }", "agent[0].processes", "-1"},
-                      BadConfig{"agent { processes: [2, 2] }", "agent[0].processes", "2"},
-                      BadConfig{"num_agents: 0", "num_agents", "0"},
-                      BadConfig{"num_agents: 3 agent {} agent {}", "num_agents", "3"},
-                      BadConfig{"layout: OVERLAP agent {}", "layout", "OVERLAP"},
-                      BadConfig{"messages: MESSAGES_UNSPECIFIED", "messages", "MESSAGES_UNSPECIFIED"},
-                      BadConfig{"num_processes: 3 prior: [0.5, 0.5]", "prior", "2 values"},
-                      BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
-                      BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"},
-                      BadConfig{"messages: NONE peer_sample_counts: true", "peer_sample_counts", "true"}),
+    ::testing::Values(
+        BadConfig{"num_processes: 1", "num_processes", "1"}, BadConfig{"num_processes: -3", "num_processes", "-3"},
+        BadConfig{"noise_std: 0", "noise_std", "0"}, BadConfig{"noise_std: -1.5", "noise_std", "-1.5"},
+        BadConfig{"noise_std: nan", "noise_std", "nan"}, BadConfig{"anomaly_mean: 0", "anomaly_mean", "0"},
+        BadConfig{"sampling_cost: -0.01", "sampling_cost", "-0.01"},
+        BadConfig{"sampling_cost: inf", "sampling_cost", "inf"},
+        BadConfig{"terminal_cost: [0, 1]", "terminal_cost", "2 values"},
+        BadConfig{"terminal_cost: [0, -1, 2]", "terminal_cost[1]", "-1"}, BadConfig{"horizon: 0", "horizon", "0"},
+        BadConfig{"horizon_penalty: -5", "horizon_penalty", "-5"},
+        BadConfig{"num_processes: 4 agent { processes: [] } agent { processes: [4] }", "agent[1].processes", "4"},
+        BadConfig{"agent { processes: [-1] }", "agent[0].processes", "-1"},
+        BadConfig{"agent { processes: [2, 2] }", "agent[0].processes", "2"},
+        BadConfig{"num_agents: 0", "num_agents", "0"}, BadConfig{"num_agents: 3 agent {} agent {}", "num_agents", "3"},
+        BadConfig{"layout: OVERLAP agent {}", "layout", "OVERLAP"},
+        BadConfig{"messages: MESSAGES_UNSPECIFIED", "messages", "MESSAGES_UNSPECIFIED"},
+        BadConfig{"num_processes: 3 prior: [0.5, 0.5]", "prior", "2 values"},
+        BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
+        BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"},
+        BadConfig{"messages: NONE peer_sample_counts: true", "peer_sample_counts", "true"}),
     [](const ::testing::TestParamInfo<BadConfig>& param_info) {
       std::string name = std::to_string(param_info.index) + "_" + param_info.param.field;
       for (char& c : name) {
@@ -200,9 +193,10 @@ TEST(ConfigTest, MissingFileIsAConfigError) {
 }
 
 TEST(ConfigTest, ShippedConfigsAreValid) {
-  for (const char* name : {"independent", "independent-m5", "independent-m7", "overlap", "no-overlap",
-                           "no-overlap-learned", "single-agent", "single-agent-m5", "single-agent-m7", "independent-none", "independent-m5-learning",
-                           "m10-warm-last-action", "m10-warm-none", "m10-warm-single"}) {
+  for (const char* name :
+       {"independent", "independent-m5", "independent-m7", "overlap", "no-overlap", "no-overlap-learned",
+        "single-agent", "single-agent-m5", "single-agent-m7", "independent-none", "independent-m5-learning",
+        "m10-warm-last-action", "m10-warm-none", "m10-warm-single"}) {
     const std::string path = std::string(MARLA_SOURCE_DIR) + "/deploy/configs/" + name + ".textproto";
     SCOPED_TRACE(path);
     EXPECT_NO_THROW(MakeEnvSpec(LoadExperimentConfig(path).env(), path));

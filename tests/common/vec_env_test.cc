@@ -23,8 +23,9 @@ double NormalPdf(double x, double mean, double sd) {
 }
 
 TEST(VecEnvTest, PosteriorMatchesBayesRuleInClosedForm) {
-  const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 1 messages: NONE anomaly_mean: 0.8 noise_std: 1.3 "
-                                    "prior: [0.1, 0.2, 0.3, 0.4]");
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 4 num_agents: 1 messages: NONE anomaly_mean: 0.8 noise_std: 1.3 "
+      "prior: [0.1, 0.2, 0.3, 0.4]");
   VecEnv env(spec, 1, 42);
   // The closed form, independently: P_j ∝ prior_j * Π_t density of o_t if j were the anomaly.
   std::vector<double> unnorm = spec.prior;
@@ -178,8 +179,8 @@ TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
         if (block[sampled] != 1.0f) continue;  // nothing received yet
         int judged = -1, r = 0;
         bool stay = false;
-        const double inc = ReadPeerSample(increments, sampled, previous[s * k_agents + p], run[s * k_agents + p],
-                                          &judged, &stay, &r);
+        const double inc =
+            ReadPeerSample(increments, sampled, previous[s * k_agents + p], run[s * k_agents + p], &judged, &stay, &r);
         if (judged >= 0) evidence[static_cast<size_t>(s) * m + judged] += inc;
       }
       for (int i = 0; i < m; ++i) {
@@ -256,21 +257,23 @@ TEST(VecEnvTest, HorizonStopsAgentsAndAddsThePenalty) {
 }
 
 TEST(VecEnvTest, RejectsIllegalActionsAndDeclarations) {
-  const EnvSpec spec = SpecFromText("num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
-                                    "declaration: NOT_MINE");
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
+      "declaration: NOT_MINE");
   VecEnv env(spec, 1, 1);
-  EXPECT_THROW(env.Step(std::vector<int32_t>{2, 2}), std::invalid_argument);   // agent 0 cannot sample 2
-  EXPECT_THROW(env.Step(std::vector<int32_t>{0, 7}), std::invalid_argument);   // out of range
+  EXPECT_THROW(env.Step(std::vector<int32_t>{2, 2}), std::invalid_argument);  // agent 0 cannot sample 2
+  EXPECT_THROW(env.Step(std::vector<int32_t>{0, 7}), std::invalid_argument);  // out of range
   EXPECT_EQ(env.samples(0), 0) << "a rejected step changes nothing";
   EXPECT_EQ(env.steps(0), 0);
-  EXPECT_THROW(env.Step(std::vector<int32_t>{0}), std::invalid_argument);      // wrong count
+  EXPECT_THROW(env.Step(std::vector<int32_t>{0}), std::invalid_argument);  // wrong count
   EXPECT_THROW(env.Step(std::vector<int32_t>{4, 2}, std::vector<int32_t>{3, 0}), std::invalid_argument);
   EXPECT_NO_THROW(env.Step(std::vector<int32_t>{4, 4}, std::vector<int32_t>{kNotMine, 3}));
 }
 
 TEST(VecEnvTest, NotMineIsCorrectExactlyWhenTheAnomalyIsElsewhere) {
-  const EnvSpec spec = SpecFromText("num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
-                                    "declaration: NOT_MINE");
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
+      "declaration: NOT_MINE");
   for (int h = 0; h < 4; ++h) {
     EXPECT_EQ(spec.DeclarationCorrect(0, kNotMine, h), h >= 2);
     EXPECT_EQ(spec.DeclarationCorrect(1, kNotMine, h), h < 2);
@@ -278,8 +281,9 @@ TEST(VecEnvTest, NotMineIsCorrectExactlyWhenTheAnomalyIsElsewhere) {
 }
 
 TEST(VecEnvTest, LearnedDeclarationsMayNameAnyProcess) {
-  const EnvSpec spec = SpecFromText("num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
-                                    "declaration: LEARNED");
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 4 agent { processes: [0, 1] } agent { processes: [2, 3] } "
+      "declaration: LEARNED");
   ASSERT_EQ(spec.num_actions(), 8);
   VecEnv env(spec, 1, 9, 1);
   env.Step(std::vector<int32_t>{4 + 3, 4 + 0});  // agent 0 names 3 (not its own), agent 1 names 0

@@ -97,7 +97,8 @@ TEST_F(WireTest, RefusesWhatCannotBeTrainedOnNamingTheField) {
     std::function<void(TrajectoryData&)> mutate;
   };
   const std::vector<Case> cases = {
-      {"invalid_batch", "observation_width", [](TrajectoryData& d) { d.set_observation_width(d.observation_width() + 1); }},
+      {"invalid_batch", "observation_width",
+       [](TrajectoryData& d) { d.set_observation_width(d.observation_width() + 1); }},
       {"invalid_batch", "num_actions", [](TrajectoryData& d) { d.set_num_actions(3); }},
       {"invalid_batch", "num_agents", [](TrajectoryData& d) { d.set_num_agents(3); }},
       {"invalid_batch", "policy_version", [](TrajectoryData& d) { d.set_policy_version(8); }},
@@ -119,19 +120,24 @@ TEST_F(WireTest, RefusesWhatCannotBeTrainedOnNamingTheField) {
       // A sampling step marked as the end of its trajectory.
       {"invalid_batch", "action", [&](TrajectoryData& d) { (*d.mutable_last())[sample_step] = 1; }},
       // A mask the env would not write: a process the agent may sample marked illegal.
-      {"invalid_batch", "legal", [&](TrajectoryData& d) {
+      {"invalid_batch", "legal",
+       [&](TrajectoryData& d) {
          const int other = (d.action(sample_step) + 1) % 5;
          (*d.mutable_legal())[static_cast<size_t>(sample_step) * 6 + other] = 0;
        }},
       {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(0, 1e30f); }},
-      {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(0, d.observation(0) + 0.1f); }},
-      {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(5, 0.5f); }},  // a message slot
-      {"observation_out_of_range", "observation", [](TrajectoryData& d) { d.set_observation(5, 1.0f), d.set_observation(6, 1.0f); }},
+      {"observation_out_of_range", "observation",
+       [](TrajectoryData& d) { d.set_observation(0, d.observation(0) + 0.1f); }},
+      {"observation_out_of_range", "observation",
+       [](TrajectoryData& d) { d.set_observation(5, 0.5f); }},  // a message slot
+      {"observation_out_of_range", "observation",
+       [](TrajectoryData& d) { d.set_observation(5, 1.0f), d.set_observation(6, 1.0f); }},
       {"observation_out_of_range", "state", [](TrajectoryData& d) { d.set_state(0, 0.5f); }},  // agent 0's own block
       {"reward_out_of_range", "reward", [](TrajectoryData& d) { d.set_reward(0, 3e38f); }},
       {"reward_out_of_range", "reward", [](TrajectoryData& d) { d.set_reward(0, -3e38f); }},
       {"reward_out_of_range", "reward", [](TrajectoryData& d) { d.set_reward(0, 1e18f); }},
-      {"inconsistent_episode", "reward", [&](TrajectoryData& d) { d.set_reward(stop_step, d.reward(stop_step) - 0.3f); }},
+      {"inconsistent_episode", "reward",
+       [&](TrajectoryData& d) { d.set_reward(stop_step, d.reward(stop_step) - 0.3f); }},
       {"forged_episode_sums", "episodes", [](TrajectoryData& d) { d.set_episodes(1); }},
       {"invalid_batch", "episode sums", [](TrajectoryData& d) { d.set_bayes_risk_sum(std::nan("")); }},
       {"forged_episode_sums", "bayes_risk_sum", [](TrajectoryData& d) { d.set_bayes_risk_sum(-1e308); }},
@@ -142,7 +148,8 @@ TEST_F(WireTest, RefusesWhatCannotBeTrainedOnNamingTheField) {
       {"invalid_batch", "anomaly", [](TrajectoryData& d) { d.set_anomaly(1, (d.anomaly(1) + 1) % 5); }},
       // Another anomaly, one that no agent declared, for an episode where an agent was right:
       // its declarations are then wrong in a way the terminal cost does not say.
-      {"inconsistent_episode", "anomaly", [](TrajectoryData& d) {
+      {"inconsistent_episode", "anomaly",
+       [](TrajectoryData& d) {
          const int obs = d.observation_width();
          auto declared = [&](int t) {
            const float* p = d.observation().data() + t * obs;
@@ -163,7 +170,8 @@ TEST_F(WireTest, RefusesWhatCannotBeTrainedOnNamingTheField) {
            start = ends[1] + 1;
          }
        }},
-      {"not_behaviour_policy", "log_prob", [](TrajectoryData& d) {
+      {"not_behaviour_policy", "log_prob",
+       [](TrajectoryData& d) {
          for (int t = 0; t < d.log_prob_size(); ++t) d.set_log_prob(t, 0.0f);
        }},
       {"not_behaviour_policy", "log_prob", [](TrajectoryData& d) { d.set_log_prob(3, d.log_prob(3) - 0.05f); }},
@@ -171,12 +179,12 @@ TEST_F(WireTest, RefusesWhatCannotBeTrainedOnNamingTheField) {
   for (const auto& c : cases) {
     const BatchRefusal why = Refusal(c.mutate);
     EXPECT_EQ(why.reason, c.reason) << why.detail;
-    EXPECT_EQ(why.detail.rfind(c.field, 0), 0u) << "want a refusal naming " << c.field << ", got '" << why.detail << "'";
+    EXPECT_EQ(why.detail.rfind(c.field, 0), 0u)
+        << "want a refusal naming " << c.field << ", got '" << why.detail << "'";
   }
   // An action the legal mask forbids.
-  const BatchRefusal why = Refusal([&](TrajectoryData& d) {
-    (*d.mutable_legal())[static_cast<size_t>(d.action(0))] = 0;
-  });
+  const BatchRefusal why =
+      Refusal([&](TrajectoryData& d) { (*d.mutable_legal())[static_cast<size_t>(d.action(0))] = 0; });
   EXPECT_NE(why.detail.find("was not legal"), std::string::npos) << why.detail;
 }
 

@@ -28,9 +28,10 @@ int main(int argc, char** argv) {
   marla::ActorWeights weights;
   weights.set_observation_size(spec.observation_size());
   weights.set_num_actions(spec.num_actions());
-  std::vector<float> w(static_cast<size_t>(spec.observation_size()) * spec.num_actions(), 0.1f), b(spec.num_actions(), 0.0f);
-  *weights.add_layer() = marla::MakeDenseLayer(spec.observation_size(), spec.num_actions(), w.data(), b.data(),
-                                               marla::DenseLayer::LINEAR);
+  std::vector<float> w(static_cast<size_t>(spec.observation_size()) * spec.num_actions(), 0.1f),
+      b(spec.num_actions(), 0.0f);
+  *weights.add_layer() =
+      marla::MakeDenseLayer(spec.observation_size(), spec.num_actions(), w.data(), b.data(), marla::DenseLayer::LINEAR);
   auto actor = std::make_shared<const marla::ActorNetwork>(marla::ActorNetwork::FromProto(weights));
   marla::RolloutCollector collector(spec, 2, 1);
   marla::WorkerEnvelope batch;

@@ -2,6 +2,8 @@
 // policy version and the next sequence number, and sends batches of the right shape whose
 // values lie, one kind of lie at a time. The learner must refuse each with its reason and keep
 // training as if the attacker were not there.
+#include "tests/integration/hostile_worker.h"
+
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -20,7 +22,6 @@
 #include "common/subprocess.h"
 #include "common/wire.h"
 #include "learner/ppo_learner.h"
-#include "tests/integration/hostile_worker.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -75,9 +76,9 @@ class HostileWorkerTest : public ::testing::Test {
     EXPECT_TRUE(WaitUntil([&] { return fs::exists(endpoint_file) || !learner_.running(); }, seconds(30)));
     std::string endpoint;
     std::ifstream(endpoint_file) >> endpoint;
-    worker_ = ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner", endpoint, "--id",
-                                   "honest", "--envs", "16"},
-                                  (dir_ / (run + "-worker.log")).string());
+    worker_ = ChildProcess::Spawn(
+        {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner", endpoint, "--id", "honest", "--envs", "16"},
+        (dir_ / (run + "-worker.log")).string());
     return endpoint;
   }
   bool Finish() {
@@ -138,7 +139,9 @@ TEST_F(HostileWorkerTest, EveryPoisonedBatchIsRefusedWithItsReasonAndTrainingGoe
       {"reward +3e38", "reward_out_of_range", [&](TrajectoryBatch& b) { on_8_steps(b.reward, 3e38f); }},
       {"reward -3e38", "reward_out_of_range", [&](TrajectoryBatch& b) { on_8_steps(b.reward, -3e38f); }},
       {"observation 1e30", "observation_out_of_range",
-       [&](TrajectoryBatch& b) { for (int t = 0; t < 8; ++t) b.observation[t * obs] = 1e30f; }},
+       [&](TrajectoryBatch& b) {
+         for (int t = 0; t < 8; ++t) b.observation[t * obs] = 1e30f;
+       }},
       {"reward +1e18", "reward_out_of_range", [&](TrajectoryBatch& b) { on_8_steps(b.reward, 1e18f); }},
       {"reward -1e18", "reward_out_of_range", [&](TrajectoryBatch& b) { on_8_steps(b.reward, -1e18f); }},
       {"log_prob 0 everywhere", "not_behaviour_policy",
@@ -147,10 +150,12 @@ TEST_F(HostileWorkerTest, EveryPoisonedBatchIsRefusedWithItsReasonAndTrainingGoe
       {"wrong_sum -1e308", "forged_episode_sums", [](TrajectoryBatch& b) { b.wrong_sum = -1e308; }},
       {"samples_sum -1e308", "forged_episode_sums", [](TrajectoryBatch& b) { b.samples_sum = -1e308; }},
       {"episodes 1", "forged_episode_sums", [](TrajectoryBatch& b) { b.episodes = 1; }},
-      {"another anomaly for every episode", "inconsistent_episode", [](TrajectoryBatch& b) {
+      {"another anomaly for every episode", "inconsistent_episode",
+       [](TrajectoryBatch& b) {
          for (int32_t& h : b.anomaly) h = (h + 1) % 5;
        }},
-      {"200,000 steps for a small grant", "oversized", [](TrajectoryBatch& b) {
+      {"200,000 steps for a small grant", "oversized",
+       [](TrajectoryBatch& b) {
          const TrajectoryBatch one = b;
          while (b.steps() < 200'000) b.Append(one);
        }},

@@ -3,17 +3,17 @@
 // Every wait is a condition polled against a deadline.
 #include <gtest/gtest.h>
 #include <signal.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
-#include <cstdlib>
 #include <random>
-#include <sys/wait.h>
 #include <sstream>
 #include <thread>
 #include <zmq.hpp>
@@ -61,9 +61,8 @@ double CpuSeconds(pid_t pid) {
 class RuntimeTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("marla-runtime-" + std::to_string(getpid()) + "-" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    dir_ = fs::temp_directory_path() / ("marla-runtime-" + std::to_string(getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(dir_);
     fs::create_directories(dir_);
     run_dir_ = (dir_ / "run").string();
@@ -76,7 +75,8 @@ class RuntimeTest : public ::testing::Test {
         if (entry.path().extension() != ".log") continue;
         std::ifstream in(entry.path());
         std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-        std::cerr << "==== " << entry.path() << " (last 3000 bytes)\n" << text.substr(text.size() > 3000 ? text.size() - 3000 : 0);
+        std::cerr << "==== " << entry.path() << " (last 3000 bytes)\n"
+                  << text.substr(text.size() > 3000 ? text.size() - 3000 : 0);
       }
     }
     workers_.clear();
@@ -88,8 +88,13 @@ class RuntimeTest : public ::testing::Test {
   void StartLearner(uint64_t steps, const std::string& bind = "tcp://127.0.0.1:0", bool resume = false,
                     const std::vector<std::string>& extra = {}) {
     fs::remove(fs::path(run_dir_) / "endpoint");
-    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-learner", "--bind", bind, "--run-dir",
-                                     run_dir_, "--steps", std::to_string(steps)};
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-learner",
+                                     "--bind",
+                                     bind,
+                                     "--run-dir",
+                                     run_dir_,
+                                     "--steps",
+                                     std::to_string(steps)};
     argv.insert(argv.end(), extra.begin(), extra.end());
     if (resume) {
       argv.insert(argv.end(), {"--resume", run_dir_});
@@ -98,7 +103,8 @@ class RuntimeTest : public ::testing::Test {
     }
     argv.insert(argv.begin(), learner_prefix_.begin(), learner_prefix_.end());
     learner_ = ChildProcess::Spawn(argv, (dir_ / "learner.log").string());
-    ASSERT_TRUE(WaitUntil([&] { return fs::exists(fs::path(run_dir_) / "endpoint") || !learner_.running(); }, seconds(30)));
+    ASSERT_TRUE(
+        WaitUntil([&] { return fs::exists(fs::path(run_dir_) / "endpoint") || !learner_.running(); }, seconds(30)));
     ASSERT_TRUE(learner_.running()) << "learner exited: " << DescribeWaitStatus(*learner_.status());
     std::ifstream in(fs::path(run_dir_) / "endpoint");
     std::getline(in, endpoint_);
@@ -107,8 +113,13 @@ class RuntimeTest : public ::testing::Test {
 
   ChildProcess& StartWorker(const std::string& name, const std::vector<std::string>& extra = {},
                             const std::vector<std::string>& prefix = {}, const std::string& endpoint = "") {
-    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner",
-                                     endpoint.empty() ? endpoint_ : endpoint, "--id", name, "--envs", "16"};
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-worker",
+                                     "--learner",
+                                     endpoint.empty() ? endpoint_ : endpoint,
+                                     "--id",
+                                     name,
+                                     "--envs",
+                                     "16"};
     argv.insert(argv.end(), extra.begin(), extra.end());
     argv.insert(argv.begin(), prefix.begin(), prefix.end());
     workers_[name] = ChildProcess::Spawn(argv, (dir_ / (name + ".log")).string());
@@ -277,8 +288,9 @@ TEST_F(RuntimeTest, KilledLearnerResumesAndWorkersCarryOnWithoutCountingTwice) {
 
   StartLearner(50'000'000, endpoint, /*resume=*/true);
   // Both workers rejoin the new learner by themselves, and training continues from the checkpoint.
-  ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_joined") >= 2 && IngestValue("updates") >= checkpoint.updates() + 4; },
-                        seconds(60)))
+  ASSERT_TRUE(WaitUntil(
+      [&] { return IngestValue("sessions_joined") >= 2 && IngestValue("updates") >= checkpoint.updates() + 4; },
+      seconds(60)))
       << Ingest().dump();
   learner_.Signal(SIGTERM);
   ASSERT_TRUE(learner_.WaitFor(seconds(15)));
@@ -440,8 +452,7 @@ TEST_F(RuntimeTest, CurveAdmitsOnlyAllowListedWorkers) {
   EXPECT_FALSE(ExitedCleanly(RunMarla({"keygen", keys + "/good"})));  // never overwrites a key
   fs::copy_file(keys + "/good.public", allow + "/good.public");
 
-  StartLearner(50'000'000, "tcp://127.0.0.1:0", false,
-               {"--curve-secret", keys + "/learner.secret", "--allow", allow});
+  StartLearner(50'000'000, "tcp://127.0.0.1:0", false, {"--curve-secret", keys + "/learner.secret", "--allow", allow});
   StartWorker("good", {"--curve-secret", keys + "/good.secret", "--server-public", keys + "/learner.public"});
   StartWorker("stranger", {"--curve-secret", keys + "/stranger.secret", "--server-public", keys + "/learner.public"});
   StartWorker("plaintext");
@@ -476,11 +487,16 @@ TEST_F(RuntimeTest, KeysAndBindsThatWouldBeUnsafeAreRefusedAtStart) {
   const std::string keys = (dir_ / "keys").string();
   fs::create_directories(keys);
   ASSERT_TRUE(ExitedCleanly(RunMarla({"keygen", keys + "/learner"})));
-  fs::permissions(keys + "/learner.secret", fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read |
-                                                fs::perms::others_read);
+  fs::permissions(keys + "/learner.secret",
+                  fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read | fs::perms::others_read);
   auto learner_status = [&](const std::vector<std::string>& args, std::string* log_text) {
-    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-learner", "--config", config_path_,
-                                     "--run-dir", run_dir_, "--steps", "1000"};
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-learner",
+                                     "--config",
+                                     config_path_,
+                                     "--run-dir",
+                                     run_dir_,
+                                     "--steps",
+                                     "1000"};
     argv.insert(argv.end(), args.begin(), args.end());
     const std::string log = (dir_ / "refused.out").string();
     fs::remove(log);
@@ -491,7 +507,8 @@ TEST_F(RuntimeTest, KeysAndBindsThatWouldBeUnsafeAreRefusedAtStart) {
     return child.status().value_or(-1);
   };
   std::string text;
-  int status = learner_status({"--bind", "tcp://127.0.0.1:0", "--curve-secret", keys + "/learner.secret", "--allow", keys}, &text);
+  int status = learner_status(
+      {"--bind", "tcp://127.0.0.1:0", "--curve-secret", keys + "/learner.secret", "--allow", keys}, &text);
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << DescribeWaitStatus(status);
   EXPECT_NE(text.find("readable by others"), std::string::npos) << text;
   status = learner_status({"--bind", "tcp://0.0.0.0:0"}, &text);
@@ -583,8 +600,8 @@ TEST_F(RuntimeTest, WorkerChurnNeverStallsTrainingAndEveryRestartRejoins) {
   EXPECT_GT(churn_rate, 0.5 * calm_rate) << "churn " << churn_rate << " vs calm " << calm_rate;
   EXPECT_EQ(Ingest()["rejected"].value("duplicate", 0u), 0u);
   std::cerr << "churn: throughput " << churn_rate << " vs " << calm_rate << " agent-steps/s without faults ("
-            << 100 * churn_rate / calm_rate << "%), longest gap between updates " << worst_gap
-            << " s, slowest rejoin " << worst_rejoin_s << " s\n";
+            << 100 * churn_rate / calm_rate << "%), longest gap between updates " << worst_gap << " s, slowest rejoin "
+            << worst_rejoin_s << " s\n";
   learner_.Signal(SIGTERM);
   ASSERT_TRUE(learner_.WaitFor(seconds(15)));
 }
@@ -715,7 +732,8 @@ TEST_F(RuntimeTest, ALinkThatDelaysBlackholesResetsAndCorruptsNeverHurtsTraining
 
   const nlohmann::json ingest = Ingest();
   for (const char* reason : {"parse", "framing", "invalid_batch", "duplicate", "protocol_version"}) {
-    EXPECT_EQ(ingest["rejected"].value(reason, 0u), 0u) << reason << ": corrupted bytes reached a decoder: " << ingest.dump();
+    EXPECT_EQ(ingest["rejected"].value(reason, 0u), 0u)
+        << reason << ": corrupted bytes reached a decoder: " << ingest.dump();
   }
   std::cerr << "fault proxy: trained again " << delay_s << " s into a 150 ms delay, " << blackhole_s
             << " s after a blackhole healed, " << reset_s << " s after a reset, " << corrupt_s
@@ -730,7 +748,8 @@ TEST_F(RuntimeTest, AFullDiskFailsCheckpointsButNotTrainingAndOldCheckpointsSurv
   // The run directory on a small tmpfs of its own; a filler file takes all its free space.
   const fs::path mount_point = dir_ / "small-disk";
   fs::create_directories(mount_point);
-  if (getuid() != 0 || std::system(("mount -t tmpfs -o size=8m tmpfs " + mount_point.string() + " 2>/dev/null").c_str()) != 0) {
+  if (getuid() != 0 ||
+      std::system(("mount -t tmpfs -o size=8m tmpfs " + mount_point.string() + " 2>/dev/null").c_str()) != 0) {
     GTEST_SKIP() << "cannot mount a tmpfs here (needs root): disk-full test skipped";
   }
   struct Unmount {
@@ -744,8 +763,8 @@ TEST_F(RuntimeTest, AFullDiskFailsCheckpointsButNotTrainingAndOldCheckpointsSurv
   std::string before_path;
   const uint64_t before = ReadLatestCheckpoint(run_dir_, &before_path).updates();
   // Fill the disk: a file as large as the free space allows.
-  [[maybe_unused]] const int dd = std::system(("dd if=/dev/zero of=" + (mount_point / "filler").string() +
-                                               " bs=4k 2>/dev/null").c_str());  // stops at ENOSPC
+  [[maybe_unused]] const int dd = std::system(
+      ("dd if=/dev/zero of=" + (mount_point / "filler").string() + " bs=4k 2>/dev/null").c_str());  // stops at ENOSPC
   ASSERT_LT(fs::space(mount_point).available, 64u * 1024) << "the disk is not full";
   // Checkpoints now fail; training goes on (the counters in ingest.json cannot be written
   // either, so progress is read from the learner's log line count of failures after the disk
@@ -762,13 +781,17 @@ TEST_F(RuntimeTest, AFullDiskFailsCheckpointsButNotTrainingAndOldCheckpointsSurv
   const uint64_t updates_after = IngestValue("updates");
   EXPECT_GT(updates_after, before + 4) << "training stalled while the disk was full";
   // With space again, checkpoints resume, and the newest readable one is newer than before.
-  ASSERT_TRUE(WaitUntil([&] { return ReadLatestCheckpoint(run_dir_).updates() > updates_after - 2 &&
-                                     ReadLatestCheckpoint(run_dir_).updates() > before; },
-                        seconds(30)));
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        return ReadLatestCheckpoint(run_dir_).updates() > updates_after - 2 &&
+               ReadLatestCheckpoint(run_dir_).updates() > before;
+      },
+      seconds(30)));
   // metrics.csv lost the rows of the full stretch but is written again afterwards.
   ASSERT_TRUE(WaitUntil([&] { return !Metrics().empty() && Metrics().back().update > updates_after; }, seconds(30)));
-  std::cerr << "disk full: " << IngestValue("checkpoint_failures") << " checkpoint writes failed, training went from update "
-            << before << " to " << updates_after << "; newest readable while full: " << latest_path_full << "\n";
+  std::cerr << "disk full: " << IngestValue("checkpoint_failures")
+            << " checkpoint writes failed, training went from update " << before << " to " << updates_after
+            << "; newest readable while full: " << latest_path_full << "\n";
   learner_.Signal(SIGTERM);
   ASSERT_TRUE(learner_.WaitFor(seconds(15)));
   EXPECT_TRUE(ExitedCleanly(*learner_.status()));

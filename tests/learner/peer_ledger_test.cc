@@ -30,8 +30,8 @@ TEST(PeerLedgerTest, APeerOverItsRejectionBudgetIsQuarantinedUntilATokenRefills)
   }
   EXPECT_FALSE(ledger.Admit("bad", 1, t0));
   EXPECT_FALSE(ledger.Admit("bad", 1, t0 + milliseconds(50)));  // half a token
-  EXPECT_TRUE(ledger.Admit("good", 1, t0 + milliseconds(50)));   // others are unaffected
-  EXPECT_TRUE(ledger.Admit("bad", 1, t0 + milliseconds(110)));   // one token refilled
+  EXPECT_TRUE(ledger.Admit("good", 1, t0 + milliseconds(50)));  // others are unaffected
+  EXPECT_TRUE(ledger.Admit("bad", 1, t0 + milliseconds(110)));  // one token refilled
   ledger.CountRejected("bad");
   EXPECT_FALSE(ledger.Admit("bad", 1, t0 + milliseconds(120)));
   EXPECT_EQ(ledger.rate_limited(), 3u);

@@ -2,22 +2,22 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numeric>
-#include <filesystem>
 #include <cstring>
+#include <filesystem>
+#include <numeric>
 #include <random>
 
-#include "common/classical_policies.h"
 #include "common/actor.h"
 #include "common/actor_policy.h"
 #include "common/checkpoint_file.h"
+#include "common/classical_policies.h"
 #include "common/config.h"
+#include "learner/demonstrations.h"
 #include "learner/ppo_learner.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 #include "rollout_worker/collector.h"
 #include "rollout_worker/make_policy.h"
-#include "learner/demonstrations.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -127,52 +127,53 @@ TEST(LrScheduleTest, DecaysLinearlyOverTheLastPartOfTheBudget) {
 
 TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
   for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
-  for (const char* env : {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED",
-                          "num_processes: 5 messages: NONE", "num_processes: 7 num_agents: 3 peer_sample_counts: true",
-                          "num_processes: 6 declaration: LEARNED peer_sample_counts: true",
-                          "num_processes: 6 num_agents: 3 peer_evidence: true",
-                          "num_processes: 5 declaration: LEARNED peer_evidence: true peer_sample_counts: true"}) {
-    SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
-    const EnvSpec spec = SpecFromText(env);
-    PpoConfig config;
-    config.set_actor(kind);
-    config.add_actor_hidden(64);
-    config.add_actor_hidden(32);
-    config.set_orthogonal_init(false);  // LibTorch's default init: larger weights, a harder test
-    PpoLearner learner(spec, ValidatedPpoConfig(config), 5);
-    const ActorNetwork eigen = ActorNetwork::FromProto(learner.ExportActor());
-    std::mt19937 rng(3);
-    std::normal_distribution<float> normal(0.0f, 2.0f);
-    const int batch = 257;
-    std::vector<float> obs(static_cast<size_t>(batch) * spec.observation_size());
-    for (float& x : obs) x = normal(rng);
-    const std::vector<float> torch_logits = learner.ActorLogits(obs, batch);
-    ActorNetwork::RowMatrix logits;
-    eigen.Logits(obs.data(), batch, logits);
-    ASSERT_EQ(static_cast<size_t>(logits.size()), torch_logits.size());
-    for (size_t i = 0; i < torch_logits.size(); ++i) ASSERT_NEAR(logits.data()[i], torch_logits[i], 1e-5) << i;
-  }
+    for (const char* env :
+         {"num_processes: 10", "num_processes: 7 num_agents: 3 declaration: LEARNED", "num_processes: 5 messages: NONE",
+          "num_processes: 7 num_agents: 3 peer_sample_counts: true",
+          "num_processes: 6 declaration: LEARNED peer_sample_counts: true",
+          "num_processes: 6 num_agents: 3 peer_evidence: true",
+          "num_processes: 5 declaration: LEARNED peer_evidence: true peer_sample_counts: true"}) {
+      SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
+      const EnvSpec spec = SpecFromText(env);
+      PpoConfig config;
+      config.set_actor(kind);
+      config.add_actor_hidden(64);
+      config.add_actor_hidden(32);
+      config.set_orthogonal_init(false);  // LibTorch's default init: larger weights, a harder test
+      PpoLearner learner(spec, ValidatedPpoConfig(config), 5);
+      const ActorNetwork eigen = ActorNetwork::FromProto(learner.ExportActor());
+      std::mt19937 rng(3);
+      std::normal_distribution<float> normal(0.0f, 2.0f);
+      const int batch = 257;
+      std::vector<float> obs(static_cast<size_t>(batch) * spec.observation_size());
+      for (float& x : obs) x = normal(rng);
+      const std::vector<float> torch_logits = learner.ActorLogits(obs, batch);
+      ActorNetwork::RowMatrix logits;
+      eigen.Logits(obs.data(), batch, logits);
+      ASSERT_EQ(static_cast<size_t>(logits.size()), torch_logits.size());
+      for (size_t i = 0; i < torch_logits.size(); ++i) ASSERT_NEAR(logits.data()[i], torch_logits[i], 1e-5) << i;
+    }
 }
 
 TEST(ActorTest, UntrainedActorStopsWithTheConfiguredProbability) {
   for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
-  for (const char* env : {"num_processes: 10", "num_processes: 6 declaration: LEARNED"}) {
-    const EnvSpec spec = SpecFromText(env);
-    PpoConfig ppo;
-    ppo.set_actor(kind);
-    ppo.set_initial_stop_probability(0.02);
-    PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
-    const int batch = 64;
-    std::vector<float> obs(static_cast<size_t>(batch) * spec.observation_size(), 1.0f / spec.num_processes);
-    const std::vector<float> logits = learner.ActorLogits(obs, batch);
-    const int a = spec.num_actions(), m = spec.num_processes;
-    double sum = 0, stop = 0;
-    for (int i = 0; i < a; ++i) {
-      sum += std::exp(logits[i]);
-      if (i >= m) stop += std::exp(logits[i]);
+    for (const char* env : {"num_processes: 10", "num_processes: 6 declaration: LEARNED"}) {
+      const EnvSpec spec = SpecFromText(env);
+      PpoConfig ppo;
+      ppo.set_actor(kind);
+      ppo.set_initial_stop_probability(0.02);
+      PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
+      const int batch = 64;
+      std::vector<float> obs(static_cast<size_t>(batch) * spec.observation_size(), 1.0f / spec.num_processes);
+      const std::vector<float> logits = learner.ActorLogits(obs, batch);
+      const int a = spec.num_actions(), m = spec.num_processes;
+      double sum = 0, stop = 0;
+      for (int i = 0; i < a; ++i) {
+        sum += std::exp(logits[i]);
+        if (i >= m) stop += std::exp(logits[i]);
+      }
+      EXPECT_NEAR(stop / sum, 0.02, 0.005) << env;
     }
-    EXPECT_NEAR(stop / sum, 0.02, 0.005) << env;
-  }
 }
 
 // The default (0) stops as the authors' uniform start over M samples + one stop, whatever the
@@ -180,25 +181,25 @@ TEST(ActorTest, UntrainedActorStopsWithTheConfiguredProbability) {
 // LEARNED).
 TEST(ActorTest, UntrainedActorStopsLikeOneActionByDefault) {
   for (const ActorKind kind : {MLP, PERMUTATION_EQUIVARIANT})
-  for (const char* env : {"num_processes: 10", "num_processes: 6 declaration: LEARNED"})
-  for (const double setting : {0.0, -1.0}) {
-    SCOPED_TRACE(std::string(env) + " initial_stop_probability " + std::to_string(setting));
-    const EnvSpec spec = SpecFromText(env);
-    PpoConfig ppo;
-    ppo.set_actor(kind);
-    ppo.set_initial_stop_probability(setting);
-    PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
-    std::vector<float> obs(static_cast<size_t>(spec.observation_size()), 1.0f / spec.num_processes);
-    const std::vector<float> logits = learner.ActorLogits(obs, 1);
-    const int a = spec.num_actions(), m = spec.num_processes;
-    double sum = 0, stop = 0;
-    for (int i = 0; i < a; ++i) {
-      sum += std::exp(logits[i]);
-      if (i >= m) stop += std::exp(logits[i]);
-    }
-    const double expected = setting == 0 ? 1.0 / (m + 1) : static_cast<double>(a - m) / a;
-    EXPECT_NEAR(stop / sum, expected, 0.01);  // the untrained output layer's logits are ~0.01
-  }
+    for (const char* env : {"num_processes: 10", "num_processes: 6 declaration: LEARNED"})
+      for (const double setting : {0.0, -1.0}) {
+        SCOPED_TRACE(std::string(env) + " initial_stop_probability " + std::to_string(setting));
+        const EnvSpec spec = SpecFromText(env);
+        PpoConfig ppo;
+        ppo.set_actor(kind);
+        ppo.set_initial_stop_probability(setting);
+        PpoLearner learner(spec, ValidatedPpoConfig(ppo), 5);
+        std::vector<float> obs(static_cast<size_t>(spec.observation_size()), 1.0f / spec.num_processes);
+        const std::vector<float> logits = learner.ActorLogits(obs, 1);
+        const int a = spec.num_actions(), m = spec.num_processes;
+        double sum = 0, stop = 0;
+        for (int i = 0; i < a; ++i) {
+          sum += std::exp(logits[i]);
+          if (i >= m) stop += std::exp(logits[i]);
+        }
+        const double expected = setting == 0 ? 1.0 / (m + 1) : static_cast<double>(a - m) / a;
+        EXPECT_NEAR(stop / sum, expected, 0.01);  // the untrained output layer's logits are ~0.01
+      }
 }
 
 // Relabelling the processes (posterior, message and count slots alike) relabels the sampling
@@ -463,7 +464,8 @@ TEST(ImitationTest, AutoPicksTheBestPOfTheRuleTheActorCanCopy) {
   ppo.set_warm_start("auto");
   const std::string learned = ResolveWarmStart(ppo, SpecFromText("num_processes: 5 declaration: LEARNED"), 1);
   const std::string argmax = ResolveWarmStart(ppo, SpecFromText("num_processes: 5"), 1);
-  const std::string silent = ResolveWarmStart(ppo, SpecFromText("num_processes: 5 messages: NONE declaration: LEARNED"), 1);
+  const std::string silent =
+      ResolveWarmStart(ppo, SpecFromText("num_processes: 5 messages: NONE declaration: LEARNED"), 1);
   EXPECT_EQ(learned.rfind("fusion:", 0), 0u) << learned;
   EXPECT_EQ(argmax.rfind("threshold:", 0), 0u) << argmax;
   EXPECT_EQ(silent.rfind("threshold:", 0), 0u) << silent;

@@ -68,7 +68,9 @@ TEST(PrometheusTextTest, NamesFollowTheAllowedAlphabets) {
 }
 
 TEST(PrometheusTextTest, LabelValuesAndHelpAreEscapedAsTheFormatSays) {
-  EXPECT_EQ(EscapePromLabelValue(R"(a\b"c)" "\nd"), R"(a\\b\"c\nd)");
+  EXPECT_EQ(EscapePromLabelValue(R"(a\b"c)"
+                                 "\nd"),
+            R"(a\\b\"c\nd)");
   EXPECT_EQ(EscapePromLabelValue("plain run-1 ü"), "plain run-1 ü");
   EXPECT_EQ(EscapePromHelp("say \"hi\"\\\nbye"), R"(say "hi"\\\nbye)");
 }
@@ -90,7 +92,9 @@ TEST(PrometheusTextTest, ValuesAreIntegersWhereExactElseShortestRoundTrip) {
 TEST(PrometheusTextTest, RendersHelpTypeAndSamplesWithTheCommonLabelsFirst) {
   const std::vector<PromFamily> families = {
       {"marla_agent_steps_total", "Agent-steps trained on", PromFamily::kCounter, {{{}, 1200}}},
-      {"marla_rejected_messages_total", "Refused, by reason", PromFamily::kCounter,
+      {"marla_rejected_messages_total",
+       "Refused, by reason",
+       PromFamily::kCounter,
        {{{{"reason", "parse"}}, 2}, {{{"reason", "dup\"licate"}}, 1}}},
       {"marla_unused", "Never measured", PromFamily::kGauge, {}},
       {"marla_bayes_risk_moving_average", "Risk", PromFamily::kGauge, {{{}, 0.125}}},
@@ -123,9 +127,9 @@ TEST(PrometheusTextTest, RefusesWhatWouldMakeAScraperDropTheFile) {
   EXPECT_THROW(RenderPromText({{"a_total", "h", PromFamily::kCounter, {{{}, -1}}}}), std::invalid_argument);
   EXPECT_THROW(RenderPromText({{"a_total", "h", PromFamily::kCounter, {{{}, std::nan("")}}}}), std::invalid_argument);
   // The same label set twice, in another order, is one series given twice.
-  EXPECT_THROW(RenderPromText({{"a", "h", PromFamily::kGauge,
-                                {{{{"x", "1"}, {"y", "2"}}, 1}, {{{"y", "2"}, {"x", "1"}}, 2}}}}),
-               std::invalid_argument);
+  EXPECT_THROW(
+      RenderPromText({{"a", "h", PromFamily::kGauge, {{{{"x", "1"}, {"y", "2"}}, 1}, {{{"y", "2"}, {"x", "1"}}, 2}}}}),
+      std::invalid_argument);
   EXPECT_NO_THROW(RenderPromText({{"a", "h", PromFamily::kGauge, {{{{"x", "1"}}, 1}, {{{"x", "2"}}, 2}}}}));
 }
 

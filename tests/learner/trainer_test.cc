@@ -35,7 +35,8 @@ ExperimentConfig TinyConfig() {
     env { num_processes: 3 sampling_cost: 0.05 }
     ppo { batch_steps: 300 minibatch: 64 epochs: 2 rollout_envs: 8 }
     runtime { checkpoint_every: 1 }
-  )", "tiny");
+  )",
+                               "tiny");
 }
 
 TEST(TrainerTest, ResumeContinuesExactly) {
@@ -125,7 +126,8 @@ TEST(TrainerTest, CheckpointsAreReadableByEval) {
   eval.episodes = 200;
   EXPECT_EQ(Evaluate(spec, *policy, eval).episodes, 200);
   // A checkpoint for another scenario is refused with a reason, not a crash.
-  EXPECT_THROW(MakePolicy("checkpoint:" + dir.string(), MakeEnvSpec(ParseExperimentConfig("env { num_processes: 4 }", "t").env()), 1),
+  EXPECT_THROW(MakePolicy("checkpoint:" + dir.string(),
+                          MakeEnvSpec(ParseExperimentConfig("env { num_processes: 4 }", "t").env()), 1),
                PolicySpecError);
   EXPECT_THROW(MakePolicy("checkpoint:/nonexistent", spec, 1), PolicySpecError);
   const std::string garbage = (dir / "garbage.ckpt").string();
@@ -272,7 +274,8 @@ TEST(LearningTest, LearnedTeamBeatsTheBestFusionTeam) {
   ExpectLearnedTeamBeats(R"(
     seed: 1
     env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION declaration: LEARNED }
-  )", MARLA_LEARNING_TEST_STEPS, "fusion", {0.8, 0.85, 0.9, 0.93, 0.95});
+  )",
+                         MARLA_LEARNING_TEST_STEPS, "fusion", {0.8, 0.85, 0.9, 0.93, 0.95});
 }
 
 TEST(LearningTest, AnEnvOnlyConfigLearnsTheDefaultScenario) {

@@ -1,5 +1,3 @@
-#include "rollout_worker/make_policy.h"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -7,6 +5,7 @@
 
 #include "cli/eval_command.h"
 #include "rollout_worker/eval_report.h"
+#include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
 
 namespace marla {
