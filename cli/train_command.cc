@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <utility>
 
 #include "cli/eval_command.h"
 #include "cli/local_cluster.h"
@@ -97,25 +98,17 @@ int RunTrainCommand(const TrainCommandOptions& o) {
   ExperimentConfig config;
   TrainOptions options;
   try {
-    if (!o.resume_dir.empty()) {
-      config = ReadLatestCheckpoint(o.resume_dir).config();
-      options.run_dir = o.resume_dir;
-      options.resume = true;
-    } else if (!o.config_path.empty()) {
-      config = LoadExperimentConfig(o.config_path);
-      MakeEnvSpec(config.env(), o.config_path);
-      ValidatedPpoConfig(config.ppo(), o.config_path);
-      ValidatedRuntimeConfig(config.runtime(), o.config_path);
-      options.run_dir = o.run_dir;
-      if (options.run_dir.empty()) options.run_dir = DefaultRunDir(config);
-    } else {
-      std::cerr << "marla train: give --config FILE or --resume DIR\n";
-      return 2;
-    }
+    RunConfig run = LoadRunConfig(o.config_path, o.resume_dir, o.run_dir);
+    config = std::move(run.config);
+    options.run_dir = run.run_dir;
+    options.resume = run.resume;
   } catch (const ConfigError& e) {
     std::cerr << "marla train: " << e.what() << "\n";
     return 2;
   } catch (const CheckpointError& e) {
+    std::cerr << "marla train: " << e.what() << "\n";
+    return 2;
+  } catch (const std::invalid_argument& e) {
     std::cerr << "marla train: " << e.what() << "\n";
     return 2;
   }

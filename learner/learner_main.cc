@@ -7,6 +7,7 @@
 #include <atomic>
 #include <filesystem>
 #include <iostream>
+#include <utility>
 #include <zmq.hpp>
 
 #include "common/checkpoint_file.h"
@@ -58,20 +59,10 @@ int main(int argc, char** argv) {
   marla::ExperimentConfig config;
   marla::LearnerOptions options;
   try {
-    if (!resume_dir.empty()) {
-      config = marla::ReadLatestCheckpoint(resume_dir).config();
-      options.run_dir = resume_dir;
-      options.resume = true;
-    } else if (!config_path.empty()) {
-      config = marla::LoadExperimentConfig(config_path);
-      marla::MakeEnvSpec(config.env(), config_path);
-      marla::ValidatedPpoConfig(config.ppo(), config_path);
-      marla::ValidatedRuntimeConfig(config.runtime(), config_path);
-      options.run_dir = run_dir.empty() ? marla::DefaultRunDir(config) : run_dir;
-    } else {
-      std::cerr << "marla-learner: give --config FILE or --resume DIR (see --help)\n";
-      return 2;
-    }
+    marla::RunConfig run = marla::LoadRunConfig(config_path, resume_dir, run_dir);
+    config = std::move(run.config);
+    options.run_dir = run.run_dir;
+    options.resume = run.resume;
   } catch (const std::exception& e) {
     std::cerr << "marla-learner: " << e.what() << "\n";
     return 2;

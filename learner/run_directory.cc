@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <ctime>
 #include <filesystem>
+#include <stdexcept>
 #include <vector>
 
 #include "common/checkpoint_file.h"
@@ -28,6 +29,23 @@ std::string DefaultRunDir(const ExperimentConfig& config) {
   const std::time_t now = std::time(nullptr);
   std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", std::localtime(&now));
   return "runs/" + (config.name().empty() ? std::string("run") : config.name()) + "-" + stamp;
+}
+
+RunConfig LoadRunConfig(const std::string& config_path, const std::string& resume_dir, const std::string& run_dir) {
+  RunConfig out;
+  if (!resume_dir.empty()) {
+    out.config = ReadLatestCheckpoint(resume_dir).config();
+    out.run_dir = resume_dir;
+    out.resume = true;
+    return out;
+  }
+  if (config_path.empty()) throw std::invalid_argument("give --config FILE or --resume DIR (see --help)");
+  out.config = LoadExperimentConfig(config_path);
+  MakeEnvSpec(out.config.env(), config_path);
+  ValidatedPpoConfig(out.config.ppo(), config_path);
+  ValidatedRuntimeConfig(out.config.runtime(), config_path);
+  out.run_dir = run_dir.empty() ? DefaultRunDir(out.config) : run_dir;
+  return out;
 }
 
 namespace {

@@ -41,6 +41,19 @@ struct ValidationRow {
 // runs/<config name>-<local time>, the default when the user names no run directory.
 std::string DefaultRunDir(const ExperimentConfig& config);
 
+// What a training command starts from, as both drivers (marla train, marla-learner) read it.
+struct RunConfig {
+  ExperimentConfig config;
+  std::string run_dir;
+  bool resume = false;
+};
+
+// With `resume_dir`: the config of its latest readable checkpoint, that directory, resume.
+// Else the config file at `config_path`, its env, ppo and runtime sections validated (errors
+// name the file), and `run_dir` or DefaultRunDir. Throws ConfigError or CheckpointError, and
+// std::invalid_argument when neither a config nor a resume directory is given.
+RunConfig LoadRunConfig(const std::string& config_path, const std::string& resume_dir, const std::string& run_dir);
+
 class RunDirectory {
  public:
   // Creates the directory; a new run writes config.textproto and a fresh metrics.csv. A run

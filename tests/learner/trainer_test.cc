@@ -14,6 +14,7 @@
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "learner/run_directory.h"
 #include "learner/validation.h"
 #include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
@@ -85,6 +86,41 @@ TEST(TrainerTest, ResumeContinuesExactly) {
   EXPECT_TRUE(fs::exists(split / "config.textproto"));
   fs::remove_all(straight);
   fs::remove_all(split);
+}
+
+// Both training commands start from LoadRunConfig: a config file validated with its name in
+// the error, or a run directory's latest checkpoint.
+TEST(TrainerTest, LoadRunConfigReadsAConfigOrTheRunToResume) {
+  EXPECT_THROW(LoadRunConfig("", "", ""), std::invalid_argument);
+  const fs::path dir = TempDir("load-run-config");
+  fs::create_directories(dir);
+  const fs::path bad = dir / "bad.textproto", good = dir / "good.textproto";
+  std::ofstream(bad) << "env { noise_std: -1 }\n";
+  std::ofstream(good) << "name: \"tiny\" env { num_processes: 3 }\n";
+  try {
+    LoadRunConfig(bad.string(), "", "");
+    ADD_FAILURE() << "a bad config was accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.textproto"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("noise_std"), std::string::npos) << e.what();
+  }
+  const RunConfig fresh = LoadRunConfig(good.string(), "", "");
+  EXPECT_FALSE(fresh.resume);
+  EXPECT_EQ(fresh.config.env().num_processes(), 3);
+  EXPECT_EQ(fresh.run_dir.rfind("runs/tiny-", 0), 0u) << fresh.run_dir;
+  EXPECT_EQ(LoadRunConfig(good.string(), "", "somewhere").run_dir, "somewhere");
+
+  TrainOptions options;
+  options.run_dir = (dir / "run").string();
+  options.total_steps = 300;
+  TrainInProcess(TinyConfig(), options);
+  const RunConfig resumed = LoadRunConfig("", options.run_dir, "ignored");
+  EXPECT_TRUE(resumed.resume);
+  EXPECT_EQ(resumed.run_dir, options.run_dir);
+  EXPECT_EQ(resumed.config.seed(), TinyConfig().seed());
+  EXPECT_EQ(resumed.config.env().num_processes(), TinyConfig().env().num_processes());
+  EXPECT_THROW(LoadRunConfig("", (dir / "nothing-here").string(), ""), CheckpointError);
+  fs::remove_all(dir);
 }
 
 // A run trained before ppo.actor existed has an MLP in its checkpoints and no actor field in
