@@ -90,20 +90,20 @@ TrainReport TrainInProcess(const ExperimentConfig& config_in, const TrainOptions
   RunMetricsFile metrics_file(options.run_dir);
   std::optional<MetricsRow> last_row;
   auto write_metrics_file = [&](bool finished) {
-    RunMetricsSnapshot snapshot;
-    snapshot.driver = "trainer";
-    snapshot.progress = {
+    RunMetricsSnapshot prom;
+    prom.driver = "trainer";
+    prom.progress = {
         report.agent_steps, total, report.episodes, report.updates, learner.policy_version(), wall(), 0.0, risk_avg,
         error_avg,          1};
     if (const auto& v = best_checkpoint.last_validation()) {
-      snapshot.progress.validation_risk = v->bayes_risk.mean;
-      snapshot.progress.best_validation_risk = best_checkpoint.best_risk();
+      prom.progress.validation_risk = v->bayes_risk.mean;
+      prom.progress.best_validation_risk = best_checkpoint.best_risk();
     }
-    snapshot.last_update = last_row;
-    snapshot.dropped_updates = report.dropped_updates;
-    snapshot.metrics_write_failures = run_dir.metrics_write_failures();
-    snapshot.finished = finished;
-    metrics_file.Write(snapshot);
+    prom.last_update = last_row;
+    prom.dropped_updates = report.dropped_updates;
+    prom.metrics_write_failures = run_dir.metrics_write_failures();
+    prom.finished = finished;
+    metrics_file.Write(prom);
   };
   write_metrics_file(false);
   while (report.agent_steps < total) {

@@ -69,7 +69,9 @@ TEST(PeerLedgerTest, MemoryIsBoundedAndTheLeastRecentlySeenPeerIsForgotten) {
   ledger.Admit("a", 1, t0 + milliseconds(6), &is_new);
   EXPECT_FALSE(is_new);
   for (const auto& p : ledger.Worst(10)) {
-    if (p.routing_id == "a") EXPECT_EQ(p.address, "10.0.0.1");
+    if (p.routing_id == "a") {
+      EXPECT_EQ(p.address, "10.0.0.1");
+    }
   }
 }
 
