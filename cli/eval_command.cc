@@ -135,26 +135,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
   std::cout << FormatEvalTable(spec, rows, best, reference, o.wide ? TableColumns::kWide : TableColumns::kCompact);
 
   if (!o.json_path.empty()) {
-    nlohmann::json j;
-    if (rows.size() == 1) {
-      j = EvalSummaryToJson(rows[0]);
-    } else {
-      j["episodes"] = o.episodes;
-      j["sweep"] = nlohmann::json::array();
-      for (const auto& r : rows) j["sweep"].push_back(EvalSummaryToJson(r));
-      j["best"] = best;
-      j["best_policy"] = rows[best].policy;
-      if (reference >= 0) {
-        j["paired_with"] = rows[reference].policy;
-        for (size_t i = 0; i < rows.size(); ++i) {
-          const MeanCi d = PairedDifference(rows[i], rows[reference]);
-          j["sweep"][i]["minus_paired_with"] = d.mean;
-          j["sweep"][i]["minus_paired_with_ci95"] = d.ci95;
-        }
-      }
-    }
-    j["seed"] = seed;
-    j["scenario"] = spec.Describe();
+    const nlohmann::json j = EvalResultsToJson(spec, rows, o.episodes, seed, reference);
     const std::string tmp = o.json_path + ".tmp";
     {
       std::ofstream out(tmp);

@@ -359,7 +359,7 @@ class Learner {
     }
   }
 
-  // Agent-steps a batch answering this session's grant may hold: the grant, plus the episodes
+  // Agent-steps a batch answering session s's grant may hold: the grant, plus the episodes
   // that were in flight when it was met (each of its environments finishes one).
   int64_t MaxSteps(const Session& s) const {
     return s.granted + static_cast<int64_t>(s.num_envs) * spec_.num_agents * (spec_.horizon + 1);

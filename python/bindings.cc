@@ -443,28 +443,7 @@ std::string EvaluateJson(ConfigPtr config, const std::vector<py::object>& polici
     py::gil_scoped_release release;
     rows.push_back(Evaluate(spec, *policy, options));
   }
-  nlohmann::json j;
-  if (rows.size() == 1) {
-    j = EvalSummaryToJson(rows[0]);
-  } else {
-    const int best = BestByBayesRisk(rows);
-    j["episodes"] = episodes;
-    j["sweep"] = nlohmann::json::array();
-    for (const auto& r : rows) j["sweep"].push_back(EvalSummaryToJson(r));
-    j["best"] = best;
-    j["best_policy"] = rows[best].policy;
-    if (reference >= 0) {
-      j["paired_with"] = rows[reference].policy;
-      for (size_t i = 0; i < rows.size(); ++i) {
-        const MeanCi d = PairedDifference(rows[i], rows[reference]);
-        j["sweep"][i]["minus_paired_with"] = d.mean;
-        j["sweep"][i]["minus_paired_with_ci95"] = d.ci95;
-      }
-    }
-  }
-  j["seed"] = seed;
-  j["scenario"] = spec.Describe();
-  return j.dump();
+  return EvalResultsToJson(spec, rows, episodes, seed, reference).dump();
 }
 
 }  // namespace

@@ -94,6 +94,32 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
   return out.str();
 }
 
+nlohmann::json EvalResultsToJson(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int64_t episodes,
+                                 uint64_t seed, int reference) {
+  nlohmann::json j;
+  if (rows.size() == 1) {
+    j = EvalSummaryToJson(rows[0]);
+  } else {
+    const int best = BestByBayesRisk(rows);
+    j["episodes"] = episodes;
+    j["sweep"] = nlohmann::json::array();
+    for (const auto& r : rows) j["sweep"].push_back(EvalSummaryToJson(r));
+    j["best"] = best;
+    if (best >= 0) j["best_policy"] = rows[best].policy;
+    if (reference >= 0) {
+      j["paired_with"] = rows[reference].policy;
+      for (size_t i = 0; i < rows.size(); ++i) {
+        const MeanCi d = PairedDifference(rows[i], rows[reference]);
+        j["sweep"][i]["minus_paired_with"] = d.mean;
+        j["sweep"][i]["minus_paired_with_ci95"] = d.ci95;
+      }
+    }
+  }
+  j["seed"] = seed;
+  j["scenario"] = spec.Describe();
+  return j;
+}
+
 nlohmann::json EvalSummaryToJson(const EvalSummary& r) {
   nlohmann::json j;
   j["policy"] = r.policy;

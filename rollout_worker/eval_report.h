@@ -28,6 +28,13 @@ std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>&
 //  "avg_samples", "avg_samples_ci95"}...], plus policy, team and message fields}.
 nlohmann::json EvalSummaryToJson(const EvalSummary& summary);
 
+// What `marla eval --json` writes (and marla.evaluate returns): one policy's
+// EvalSummaryToJson, or for several {"episodes", "sweep": [...], "best", "best_policy"} plus,
+// with `reference` >= 0, "paired_with" and each row's "minus_paired_with" (and _ci95); always
+// "seed" and "scenario".
+nlohmann::json EvalResultsToJson(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int64_t episodes,
+                                 uint64_t seed, int reference);
+
 // Index of the summary with the lowest Bayes risk (-1 if empty).
 int BestByBayesRisk(const std::vector<EvalSummary>& rows);
 

@@ -31,7 +31,7 @@ class HostileWorker {
 
   // Complete episodes collected with the granted weights: what an honest worker would send.
   TrajectoryBatch CollectHonestly();
-  // Sends `data` with the next sequence number on this session.
+  // Sends `data` with the worker session's next sequence number.
   void Send(TrajectoryData data);
 
  private:
