@@ -15,11 +15,29 @@ marla_test(common_test
           common/aif_policy_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 marla_test(rollout_worker_test
-  SOURCES rollout_worker/evaluate_test.cc
-  LIBS marla_cli TIMEOUT 120 LABEL unit)
+  SOURCES rollout_worker/evaluate_test.cc rollout_worker/collector_test.cc
+  LIBS marla_rollout TIMEOUT 120 LABEL unit)
+
+# The seed corpora's generator (run by hand: build/bin/make_fuzz_seeds tests/fuzz/corpus).
+add_executable(make_fuzz_seeds fuzz/make_seeds.cc)
+target_link_libraries(make_fuzz_seeds PRIVATE marla_rollout marla_warnings)
+
+# The container and Kubernetes recipes, as far as they can be checked without a cluster.
+add_test(NAME deploy_manifests COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/check_manifests.py
+                                       ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy_manifests PROPERTIES TIMEOUT 60 LABELS unit)
+
+# The worker-only build (MARLA_BUILD_LEARNER=OFF) stops here: the rest needs the learner.
+if(NOT MARLA_BUILD_LEARNER)
+  return()
+endif()
+
 marla_test(learner_test
   SOURCES learner/ppo_test.cc learner/peer_ledger_test.cc learner/prometheus_text_test.cc
   LIBS marla_learner marla_rollout marla_torch TIMEOUT 120 LABEL unit)
+marla_test(cli_test
+  SOURCES cli/eval_command_test.cc
+  LIBS marla_cli TIMEOUT 120 LABEL unit)
 marla_test(trainer_test
   SOURCES learner/trainer_test.cc
   LIBS marla_cli TIMEOUT 900 LABEL learning)
@@ -47,10 +65,6 @@ add_executable(checkpoint_writer integration/checkpoint_writer.cc)
 target_link_libraries(checkpoint_writer PRIVATE marla_learner marla_warnings)
 add_dependencies(runtime_test checkpoint_writer)
 
-# The seed corpora's generator (run by hand: build/bin/make_fuzz_seeds tests/fuzz/corpus).
-add_executable(make_fuzz_seeds fuzz/make_seeds.cc)
-target_link_libraries(make_fuzz_seeds PRIVATE marla_rollout marla_warnings)
-
 # Each fuzz target for a fixed number of inputs (10-20 s each here); new inputs go to
 # build/fuzz/corpus-*, never into the source tree. Longer runs: README "Fuzzing".
 if(TARGET marla_fuzz)
@@ -77,11 +91,6 @@ endif()
 add_test(NAME slurm_recipe COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_test.sh ${PROJECT_SOURCE_DIR}
                                    ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
 set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 300 LABELS slurm SKIP_RETURN_CODE 77)
-
-# The container and Kubernetes recipes, as far as they can be checked without a cluster.
-add_test(NAME deploy_manifests COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/check_manifests.py
-                                       ${PROJECT_SOURCE_DIR})
-set_tests_properties(deploy_manifests PROPERTIES TIMEOUT 60 LABELS unit)
 
 # Training several seeds and selecting on held-out episodes (deploy/experiments/best_of_seeds.py).
 add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/best_of_seeds_test.py

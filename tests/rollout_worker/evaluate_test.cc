@@ -3,7 +3,6 @@
 #include <cmath>
 #include <cstdio>
 
-#include "cli/eval_command.h"
 #include "rollout_worker/eval_report.h"
 #include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
@@ -56,16 +55,6 @@ TEST(EvaluateTest, JsonHasTheDocumentedFields) {
   }
   const std::string table = FormatEvalTable(spec, {s});
   EXPECT_NE(table.find("none named"), std::string::npos) << "restricted layouts report missed anomalies";
-}
-
-TEST(EvaluateTest, BestOfASweepHasTheLowestRisk) {
-  const EnvSpec spec = SpecFromText("num_processes: 5");
-  std::vector<EvalSummary> rows;
-  for (const auto& p : ExpandSweep("threshold:0.6,0.9,0.999")) rows.push_back(EvalRun(spec, p, 64, 3));
-  const int best = BestByBayesRisk(rows);
-  for (const auto& r : rows) EXPECT_LE(rows[best].bayes_risk.mean, r.bayes_risk.mean);
-  EXPECT_EQ(ExpandSweep("threshold:0.9,0.99,fusion:0.9,0.95"),
-            (std::vector<std::string>{"threshold:0.9", "threshold:0.99", "fusion:0.9", "fusion:0.95"}));
 }
 
 TEST(EvaluateTest, PairedDifferencesUseTheSharedEpisodes) {
