@@ -52,27 +52,51 @@ find_package(benchmark REQUIRED)
 find_package(PkgConfig REQUIRED)
 # libzmq ships only a pkg-config file on Debian; cppzmq (zmq.hpp) is header-only on top of it.
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
-# LibTorch: its imported targets are directory-scoped, so found here for learner/ and tests/.
-find_package(Torch REQUIRED)
+# MARLA_BUILD_LEARNER=OFF: a rollout host without LibTorch builds marla-worker, the libraries
+# it needs (proto/, common/, rollout_worker/), their tests and env_bench; no learner/, cli/.
+option(MARLA_BUILD_LEARNER "Build the LibTorch learner and the marla command (OFF: worker-only)" ON)
+if(MARLA_BUILD_LEARNER)
+  # LibTorch: its imported targets are directory-scoped, so found here for learner/ and tests/.
+  find_package(Torch REQUIRED)
+else()
+  message(STATUS "marla: worker-only build (MARLA_BUILD_LEARNER=OFF): no learner/, cli/, LibTorch")
+endif()
+
+# MARLA_WERROR=ON (CI): every warning of marla_warnings fails the build.
+option(MARLA_WERROR "Treat compiler warnings in MARLA's own code as errors" OFF)
 
 # Warnings and the standard live on an interface target, not in global flags.
 add_library(marla_warnings INTERFACE)
 target_compile_options(marla_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
+if(MARLA_WERROR)
+  target_compile_options(marla_warnings INTERFACE -Werror)
+  # GCC 12's -Wrestrict misfires on inlined std::string copies (GCC bug 105329): it stays a
+  # warning there, so a false positive cannot fail the build.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    target_compile_options(marla_warnings INTERFACE -Wno-error=restrict)
+  endif()
+endif()
 target_compile_features(marla_warnings INTERFACE cxx_std_20)
 
 add_subdirectory(proto)
 add_subdirectory(common)
 add_subdirectory(rollout_worker)
-add_subdirectory(learner)
-add_subdirectory(cli)
+if(MARLA_BUILD_LEARNER)
+  add_subdirectory(learner)
+  add_subdirectory(cli)
+endif()
 add_subdirectory(bench)
-# The Python module (optional: skipped with a configure message where pybind11 is missing).
-add_subdirectory(python)
+# The Python module (skipped with a configure message where pybind11 is missing).
+option(MARLA_BUILD_PYTHON "Build the marla Python module (python/)" ON)
+if(MARLA_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
 
 # The fuzz targets, when clang is there (deploy/setup.sh installs it): an instrumented
 # sub-build in build/fuzz, rebuilt incrementally with the main build.
 find_program(MARLA_CLANGXX NAMES clang++ clang++-14)
-if(MARLA_CLANGXX AND NOT MARLA_SANITIZE)  # the sanitized build skips the fuzz sub-build
+# The sanitized and the worker-only builds skip the fuzz sub-build.
+if(MARLA_CLANGXX AND NOT MARLA_SANITIZE AND MARLA_BUILD_LEARNER)
   include(ExternalProject)
   ExternalProject_Add(marla_fuzz
     SOURCE_DIR ${PROJECT_SOURCE_DIR}

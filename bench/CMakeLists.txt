@@ -1,6 +1,9 @@
 # Benchmarks (Google Benchmark). Speed is measured here, never in unit tests.
 add_executable(env_bench env_bench.cc)
 target_link_libraries(env_bench PRIVATE marla_common benchmark::benchmark marla_warnings)
+if(NOT MARLA_BUILD_LEARNER)
+  return()  # the other benchmarks measure the learner
+endif()
 add_executable(ppo_bench ppo_bench.cc)
 target_link_libraries(ppo_bench PRIVATE marla_learner marla_rollout benchmark::benchmark marla_warnings)
 # A bench executable (a system throughput over sockets and threads, not a microbenchmark).

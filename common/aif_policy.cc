@@ -175,7 +175,10 @@ const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec) {
   static std::mutex mutex;
   static std::map<std::string, AifIncrements> cache;
   std::string key = spec.Describe();
-  for (double q : spec.prior) key += " " + std::to_string(q);
+  for (double q : spec.prior) {
+    key += ' ';
+    key += std::to_string(q);
+  }
   std::lock_guard<std::mutex> lock(mutex);
   auto it = cache.find(key);
   if (it == cache.end()) {

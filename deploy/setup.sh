@@ -36,7 +36,9 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 JOBS="${MARLA_BUILD_JOBS:-$(nproc)}"
-if [ ! -f build/CMakeCache.txt ]; then
-  cmake -S . -B build -DCMAKE_BUILD_TYPE=Release
+# MARLA_CMAKE_ARGS: extra configure options, e.g. "-DMARLA_WERROR=ON" (.ci/run).
+read -r -a CMAKE_ARGS <<< "${MARLA_CMAKE_ARGS:-}"
+if [ ! -f build/CMakeCache.txt ] || [ ${#CMAKE_ARGS[@]} -gt 0 ]; then
+  cmake -S . -B build -DCMAKE_BUILD_TYPE=Release "${CMAKE_ARGS[@]}"
 fi
 cmake --build build -j "$JOBS"

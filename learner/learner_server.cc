@@ -470,7 +470,7 @@ class Learner {
     try {
       session.peer = frame.gets("Peer-Address");
     } catch (const zmq::error_t&) {
-      session.peer = "?";
+      session.peer.assign(1, '?');  // not = "?": GCC 12 -Wrestrict false positive
     }
     session.incarnation = hello.incarnation();
     session.num_envs = hello.num_envs() > 0 ? hello.num_envs() : ppo_.rollout_envs();
