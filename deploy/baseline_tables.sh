@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates docs/baselines.md: the classical policies on every shipped scenario, at two
-# sampling costs, each a sweep of thresholds, and a summary: the best threshold of each kind.
+# sampling costs, each a sweep of thresholds (threshold, fusion, aif, pooled), and a summary: the
+# best threshold of each kind.
 # Usage: deploy/baseline_tables.sh [EPISODES]   (default 100000; about a minute on one core)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,7 +18,7 @@ tmp="$out.tmp"
   for cfg in independent overlap no-overlap no-overlap-learned independent-m5 independent-m7 single-agent; do
     for c in 0.01 0.001; do
       if [ "$c" = 0.01 ]; then ps="0.7,0.8,0.9,0.95,0.99"; else ps="0.99,0.995,0.998,0.999"; fi
-      if [ "$cfg" = single-agent ]; then sweep="threshold:$ps"; else sweep="threshold:$ps,fusion:$ps,pooled:$ps"; fi
+      if [ "$cfg" = single-agent ]; then sweep="threshold:$ps"; else sweep="threshold:$ps,fusion:$ps,aif:$ps,pooled:$ps"; fi
       cmd="$MARLA eval --config deploy/configs/$cfg.textproto --sampling-cost $c --episodes $EPISODES --sweep $sweep --wide"
       echo
       echo "## $cfg, c = $c"
@@ -32,7 +33,7 @@ tmp="$out.tmp"
 # Summary: per scenario and cost, the row with the lowest Bayes risk of each policy kind.
 summary=$(awk '
   /^## / { split($0, h, ", c = "); scen = substr(h[1], 4); cost = h[2] }
-  /^[ *](threshold|fusion|pooled):/ {
+  /^[ *](threshold|fusion|aif|pooled):/ {
     line = substr($0, 2); split(line, f, " "); split(f[1], kp, ":"); kind = kp[1]
     key = scen "|" cost "|" kind
     if (!(key in best) || f[2] + 0 < best[key] + 0) {
