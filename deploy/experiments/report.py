@@ -4,10 +4,16 @@
 Usage: report.py OUT [OUT ...] [--doc FILE]
 
 For each OUT (written by `marla experiment --suite SUITE --out OUT`) this reads OUT/results.json
-and the cells' metrics.csv and writes OUT/results.md and OUT/figures/<scenario>-*.{png,svg}:
+and the cells' training curves and writes OUT/results.md and OUT/figures/<scenario>-*.{png,svg}:
 error rate vs average sample size, Bayes risk vs sampling cost, training curves. With --doc,
 one document with every OUT's results (figure paths relative to it), e.g. docs/results.md.
-Nothing here is typed in by hand: every number comes from results.json.
+Nothing here is typed in by hand: every number comes from results.json and OUT/curves.json.
+
+OUT/curves.json holds what the report reads from the cells' run directories (each cell's
+metrics.csv columns below, and its actor), written here whenever a run directory is there. A
+suite directory of results.json, suite.textproto, curves.json, results.md and figures/ is thus
+complete: this script regenerates the same report from it alone (deploy/experiments/publish.sh
+copies just those).
 """
 import csv
 import json
@@ -70,6 +76,53 @@ def read_metrics(path):
     except OSError:
         pass
     return rows
+
+
+# The metrics.csv columns the report reads, in the order curves.json keeps them.
+CURVE_COLUMNS = ["agent_steps", "wall_seconds", "bayes_risk"]
+
+
+def read_run_curve(out, run_dir):
+    """The curves.json entry of one cell from its run directory, or None without a metrics.csv."""
+    run = os.path.join(out, run_dir)
+    rows = read_metrics(os.path.join(run, "metrics.csv"))
+    if not rows and not os.path.exists(os.path.join(run, "metrics.csv")):
+        return None
+    actor = None  # runs from before the ppo.actor field have none in their config (an MLP)
+    try:
+        with open(os.path.join(run, "config.textproto")) as f:
+            if "actor: PERMUTATION_EQUIVARIANT" in f.read():
+                actor = "PERMUTATION_EQUIVARIANT"
+    except OSError:
+        pass
+    # Whole numbers without ".0" keep the file small; load_curves reads every value back as float.
+    compact = [[int(v) if v.is_integer() else v for v in (r[c] for c in CURVE_COLUMNS)] for r in rows]
+    return {"actor": actor, "rows": compact}
+
+
+def load_curves(out, cells):
+    """{run_dir: {"actor": ..., "rows": [{column: value}...]}} for the cells, from their run
+    directories where they are there, else from OUT/curves.json; rewrites curves.json when a run
+    directory was read, one line per cell in the cells' order (the same data, the same bytes)."""
+    path = os.path.join(out, "curves.json")
+    kept = {}
+    if os.path.exists(path):
+        with open(path) as f:
+            kept = json.load(f)["cells"]
+    curves, read_any = {}, False
+    for c in cells:
+        fresh = read_run_curve(out, c["run_dir"])
+        if fresh is not None:
+            read_any = True
+            curves[c["run_dir"]] = fresh
+        elif c["run_dir"] in kept:
+            curves[c["run_dir"]] = kept[c["run_dir"]]
+    if read_any:
+        body = ",\n".join(f"  {json.dumps(k)}: {json.dumps(v)}" for k, v in curves.items())
+        with open(path, "w") as f:
+            f.write(f'{{"columns": {json.dumps(CURVE_COLUMNS)},\n "cells": {{\n{body}\n}}}}\n')
+    return {k: {"actor": v["actor"], "rows": [dict(zip(CURVE_COLUMNS, map(float, r))) for r in v["rows"]]}
+            for k, v in curves.items()}
 
 
 def rolling(values, n=10):
@@ -142,7 +195,7 @@ def delay_reason(fusion_rows, single_curve, marla_reduction):
             f"declarations as fusion does.")
 
 
-def gap_reason(out, marla_cells, none_cells, best_row, best_kind, cost):
+def gap_reason(training_curves, marla_cells, none_cells, best_row, best_kind, cost):
     """A data-backed reason why MARLA did not beat the best decentralized classical policy: does it
     lose by stopping too early (more errors) or too late (more samples), and did it learn to use
     the channel at all (vs MARLA without messages)?"""
@@ -165,9 +218,8 @@ def gap_reason(out, marla_cells, none_cells, best_row, best_kind, cost):
         text += f"It does use the channel (MARLA without messages: {nr:.4f} vs {mr:.4f}). " if mr < nr - 0.01 else (
             f"It gains nothing from the channel (MARLA without messages: {nr:.4f} vs {mr:.4f}): the actor did not "
             f"learn to use the messages. ")
-    # Runs from before the ppo.actor field have none in their config and trained an MLP.
-    config = os.path.join(out, marla_cells[0]["run_dir"], "config.textproto")
-    equivariant = os.path.exists(config) and "actor: PERMUTATION_EQUIVARIANT" in open(config).read()
+    first = training_curves.get(marla_cells[0]["run_dir"], {})
+    equivariant = first.get("actor") == "PERMUTATION_EQUIVARIANT"
     actor = "the permutation-equivariant actor" if equivariant else "the authors' MLP actor"
     text += (f"These cells trained {actor} for {steps:,} agent-steps from a warm start ({warm}); the M = 10 "
              f"learning runs in README (\"Learning\": 3M agent-steps, the permutation-equivariant actor, warm start "
@@ -180,6 +232,7 @@ def report(out):
     with open(os.path.join(out, "results.json")) as f:
         res = json.load(f)
     cells = res["cells"]
+    training_curves = load_curves(out, cells)
     scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
     lines = []
     w = lines.append
@@ -341,7 +394,7 @@ def report(out):
                 summary.append((res["suite"], sc, f"gap closed at c = {c:g}: from threshold / from {best_kind}",
                                 f"{100 * gap:.0f}% / {100 * gap_best:.0f}%"))
                 if ma > best_cl + noise:
-                    w("  - Why: " + gap_reason(out, by[("marla-last-action", c)], by.get(("marla-none", c), []),
+                    w("  - Why: " + gap_reason(training_curves, by[("marla-last-action", c)], by.get(("marla-none", c), []),
                                                best_row_c, best_kind, c))
         w("")
 
@@ -355,7 +408,7 @@ def report(out):
         for i, v in enumerate(variants):
             hits = []
             for x in by[(v, c_mid)]:
-                rows = read_metrics(os.path.join(out, x["run_dir"], "metrics.csv"))
+                rows = training_curves.get(x["run_dir"], {}).get("rows", [])
                 if not rows:
                     continue
                 sm = rolling([r["bayes_risk"] for r in rows])
