@@ -9,24 +9,17 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <map>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <sstream>
 #include <thread>
 
-#include "cli/local_cluster.h"
-#include "cli/trainer.h"
+#include "cli/experiment_cells.h"
+#include "cli/find_script.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
 #include "common/progress.h"
 #include "common/subprocess.h"
-#include "rollout_worker/eval_report.h"
 #include "rollout_worker/make_policy.h"
-
-#ifndef MARLA_SOURCE_DIR
-#define MARLA_SOURCE_DIR "."
-#endif
 
 namespace marla {
 namespace {
@@ -48,89 +41,7 @@ bool SafeName(const std::string& name) {
   return name != "." && name != "..";
 }
 
-// "0.01" → "c0.01": a directory name for a cost that reads back as the same number.
-std::string CostTag(double cost) {
-  char buffer[32];
-  std::snprintf(buffer, sizeof buffer, "c%g", cost);
-  return buffer;
-}
-
-json ReadJson(const fs::path& path) {
-  std::ifstream in(path);
-  return json::parse(in);  // throws json::exception for a missing or broken file
-}
-
 std::string Quote(const std::string& s) { return "'" + s + "'"; }
-
-struct CellKey {
-  const SuiteScenario* scenario;
-  const SuiteVariant* variant;
-  double cost;
-  int seed;
-  fs::path dir;
-  std::string Label() const {
-    return scenario->name() + " / " + variant->name() + " / c=" + CostTag(cost).substr(1) + " / seed " +
-           std::to_string(seed);
-  }
-};
-
-// The config a cell trains with: the scenario's, at the cell's cost and seed, changed as the
-// variant says. The warm start's P is filled in later (it depends on evaluations).
-ExperimentConfig CellConfig(const CellKey& cell) {
-  ExperimentConfig config = cell.scenario->config();
-  config.set_name(cell.scenario->name() + "-" + cell.variant->name() + "-" + CostTag(cell.cost) + "-s" +
-                  std::to_string(cell.seed));
-  config.set_seed(static_cast<uint64_t>(cell.seed));
-  EnvConfig& env = *config.mutable_env();
-  env.set_sampling_cost(cell.cost);
-  if (cell.variant->has_messages()) env.set_messages(cell.variant->messages());
-  if (cell.variant->agents() > 0 && env.agent_size() > cell.variant->agents()) {
-    while (env.agent_size() > cell.variant->agents()) env.mutable_agent()->RemoveLast();
-    // J has K + 1 entries; keep the first ones (J(w) for w up to the new K).
-    while (env.terminal_cost_size() > cell.variant->agents() + 1) env.mutable_terminal_cost()->RemoveLast();
-  }
-  if (cell.variant->full_access()) {
-    for (auto& agent : *env.mutable_agent()) agent.clear_processes();
-  }
-  config.mutable_ppo()->MergeFrom(cell.variant->ppo());
-  return config;
-}
-
-// Evaluates kind:P for every P of the suite; kinds the spec cannot run (fusion without a
-// channel) are skipped. Returns {"kind": [summary json...]}.
-json EvaluateClassical(const EnvSpec& spec, const ExperimentSuite& suite, const std::vector<std::string>& kinds,
-                       int64_t episodes) {
-  json out = json::object();
-  for (const auto& kind : kinds) {
-    json rows = json::array();
-    for (double p : suite.classical_p()) {
-      char name[64];
-      std::snprintf(name, sizeof name, "%s:%g", kind.c_str(), p);
-      std::unique_ptr<TeamPolicy> policy;
-      try {
-        policy = MakePolicy(name, spec, suite.eval_seed());
-      } catch (const PolicySpecError&) {
-        break;  // this kind does not apply here
-      }
-      EvalOptions eval;
-      eval.episodes = episodes;
-      eval.seed = suite.eval_seed();
-      json row = EvalSummaryToJson(Evaluate(spec, *policy, eval));
-      row["p"] = p;
-      rows.push_back(row);
-    }
-    if (!rows.empty()) out[kind] = rows;
-  }
-  return out;
-}
-
-// The policy string ("kind:P") of the row with the lowest Bayes risk.
-std::string BestSpec(const json& rows) {
-  const auto best = std::min_element(rows.begin(), rows.end(), [](const json& a, const json& b) {
-    return a["bayes_risk"].get<double>() < b["bayes_risk"].get<double>();
-  });
-  return best == rows.end() ? "" : (*best)["policy"].get<std::string>();
-}
 
 json Machine() {
   json m;
@@ -146,6 +57,114 @@ json Machine() {
   gethostname(host, sizeof host - 1);
   m["host"] = host;
   return m;
+}
+
+// Creates the output directory and writes the suite as run to OUT/suite.textproto, refusing a
+// directory that holds another suite (its cells would be mixed with this one's). False, with
+// the reason on stderr, when it cannot.
+bool ClaimOutputDirectory(const ExperimentSuite& suite, const std::string& out_dir) {
+  const fs::path out(out_dir);
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) {
+    std::fprintf(stderr, "marla experiment: cannot create %s: %s\n", out_dir.c_str(), ec.message().c_str());
+    return false;
+  }
+  const fs::path copy = out / "suite.textproto";
+  if (fs::exists(copy)) {
+    ExperimentSuite previous;
+    try {
+      ParseTextMessage(ReadConfigFile(copy.string()), copy.string(), &previous);
+    } catch (const ConfigError&) {
+    }
+    if (previous.SerializeAsString() != suite.SerializeAsString()) {
+      std::fprintf(stderr, "marla experiment: %s holds a different suite (%s); use another --out or remove it\n",
+                   out_dir.c_str(), previous.name().c_str());
+      return false;
+    }
+  }
+  std::string text;
+  google::protobuf::TextFormat::PrintToString(suite, &text);
+  WriteFileAtomically(copy.string(), text);
+  return true;
+}
+
+struct CellsRun {
+  json results = json::array();  // result.json of every finished cell, in the cells' order
+  int done = 0, from_earlier_run = 0;
+  bool failed = false;
+};
+
+// Runs the cells in order until all are done, one is stopped or one fails, printing each
+// trained cell's result with the suite's elapsed time and an ETA.
+CellsRun RunCells(const std::vector<CellKey>& cells, const ExperimentSuite& suite, const fs::path& out,
+                  const std::atomic<bool>* stop, Clock::time_point started) {
+  CellsRun run;
+  int trained = 0;
+  double training_seconds = 0;
+  // The ETA counts only cells still to train: finished ones anywhere in the order are skipped.
+  const auto to_train = static_cast<int>(std::count_if(
+      cells.begin(), cells.end(), [](const CellKey& cell) { return !fs::exists(cell.dir / "result.json"); }));
+  for (const CellKey& cell : cells) {
+    const std::string progress = "[" + std::to_string(run.done + 1) + "/" + std::to_string(cells.size()) + "]";
+    const CellOutcome outcome = RunCell(cell, suite, out, stop, progress);
+    if (outcome.status == CellOutcome::kFailed) run.failed = true;
+    if (outcome.status != CellOutcome::kDone) break;
+    run.results.push_back(outcome.result);
+    ++run.done;
+    if (outcome.from_earlier_run) {
+      ++run.from_earlier_run;
+      continue;
+    }
+    training_seconds += outcome.train_seconds;
+    ++trained;
+    const json& result = outcome.result;
+    std::fprintf(stderr, "[%d/%zu] %s: Bayes risk %.4f ± %.4f, %llu agent-steps in %s | suite %s elapsed, ETA %s\n",
+                 run.done, cells.size(), cell.Label().c_str(), result["eval"]["bayes_risk"].get<double>(),
+                 result["eval"]["bayes_risk_ci95"].get<double>(),
+                 static_cast<unsigned long long>(result["agent_steps"].get<uint64_t>()),
+                 FormatDuration(outcome.train_seconds).c_str(),
+                 FormatDuration(std::chrono::duration<double>(Clock::now() - started).count()).c_str(),
+                 FormatDuration(training_seconds / trained * std::max(0, to_train - trained)).c_str());
+  }
+  return run;
+}
+
+// OUT/results.json: the suite's settings, the machine, the classical grid and every finished cell.
+json SuiteSummary(const ExperimentSuite& suite, const ExperimentOptions& o, const json& classical, const CellsRun& run,
+                  size_t cells) {
+  json all;
+  all["suite"] = suite.name();
+  all["suite_file"] = o.suite_path;
+  all["command"] = "marla experiment --suite " + o.suite_path + " --out " + o.out_dir;
+  all["machine"] = Machine();
+  all["agent_steps"] = suite.agent_steps();
+  all["seeds"] = suite.seeds();
+  all["workers"] = suite.workers();
+  all["eval_episodes"] = suite.eval_episodes();
+  all["eval_seed"] = suite.eval_seed();
+  all["classical"] = classical;
+  all["cells"] = run.results;
+  all["complete"] = run.done == static_cast<int>(cells);
+  return all;
+}
+
+// Runs the report script on OUT (results.md, figures/, curves.json); 0, or 1 when it failed.
+int RunReportScript(const std::string& script, const fs::path& out) {
+  const std::vector<std::string> argv = {"/usr/bin/python3", script, out.string()};
+  std::fprintf(stderr, "marla experiment: %s %s %s\n", argv[0].c_str(), argv[1].c_str(), argv[2].c_str());
+  try {
+    ChildProcess report = ChildProcess::Spawn(argv);
+    report.WaitFor(std::chrono::hours(1));
+    if (!report.status() || !ExitedCleanly(*report.status())) throw std::runtime_error("it failed");
+  } catch (const std::exception& e) {
+    std::fprintf(stderr,
+                 "marla experiment: the report script: %s (it needs python3-matplotlib); the results "
+                 "are in results.json, rerun the command above to draw them\n",
+                 e.what());
+    return 1;
+  }
+  return 0;
 }
 
 }  // namespace
@@ -221,220 +240,35 @@ int RunExperiment(const ExperimentOptions& o) {
     std::fprintf(stderr, "marla experiment: %s\n", e.what());
     return 2;
   }
+  // Found before any training, so a missing script costs nothing but this message.
+  std::string report_script;
+  if (o.report) {
+    try {
+      report_script = FindScript("report.py", o.report_script);
+    } catch (const ScriptNotFound& e) {
+      std::fprintf(stderr,
+                   "marla experiment: %s; give its path with --report-script (deploy/experiments/report.py in "
+                   "the sources), or --no-report\n",
+                   e.what());
+      return 2;
+    }
+  }
+  if (!ClaimOutputDirectory(suite, o.out_dir)) return 2;
   const fs::path out(o.out_dir);
-  std::error_code ec;
-  fs::create_directories(out, ec);
-  if (ec) {
-    std::fprintf(stderr, "marla experiment: cannot create %s: %s\n", o.out_dir.c_str(), ec.message().c_str());
-    return 2;
-  }
-  {
-    std::string text;
-    google::protobuf::TextFormat::PrintToString(suite, &text);
-    const fs::path copy = out / "suite.textproto";
-    if (fs::exists(copy)) {
-      ExperimentSuite previous;
-      try {
-        ParseTextMessage(ReadConfigFile(copy.string()), copy.string(), &previous);
-      } catch (const ConfigError&) {
-      }
-      if (previous.SerializeAsString() != suite.SerializeAsString()) {
-        std::fprintf(stderr, "marla experiment: %s holds a different suite (%s); use another --out or remove it\n",
-                     o.out_dir.c_str(), previous.name().c_str());
-        return 2;
-      }
-    }
-    WriteFileAtomically(copy.string(), text);
-  }
-  const std::vector<std::string> kinds(suite.classical().begin(), suite.classical().end());
   const auto started = Clock::now();
-
-  // 1. The classical policies of every scenario and cost, on the evaluation episodes.
-  json classical = json::object();
-  for (const auto& scenario : suite.scenario()) {
-    for (double cost : suite.sampling_cost()) {
-      const fs::path file = out / "classical" / scenario.name() / (CostTag(cost) + ".json");
-      json rows;
-      try {
-        rows = ReadJson(file);
-      } catch (const json::exception&) {
-        ExperimentConfig config = scenario.config();
-        config.mutable_env()->set_sampling_cost(cost);
-        const EnvSpec spec = MakeEnvSpec(config.env(), scenario.name());
-        const auto t0 = Clock::now();
-        rows = EvaluateClassical(spec, suite, kinds, suite.eval_episodes());
-        fs::create_directories(file.parent_path());
-        WriteFileAtomically(file.string(), rows.dump(1) + "\n");
-        std::fprintf(stderr, "classical %s c=%g: %zu kinds x %d P in %s\n", scenario.name().c_str(), cost, rows.size(),
-                     suite.classical_p_size(),
-                     FormatDuration(std::chrono::duration<double>(Clock::now() - t0).count()).c_str());
-      }
-      classical[scenario.name()][CostTag(cost)] = rows;
-    }
-  }
-
-  // 2. The cells.
-  std::vector<CellKey> cells;
-  for (const auto& scenario : suite.scenario()) {
-    for (const auto& variant : scenario.variant()) {
-      for (double cost : suite.sampling_cost()) {
-        for (int seed = 1; seed <= suite.seeds(); ++seed) {
-          cells.push_back(
-              {&scenario, &variant, cost, seed,
-               out / "cells" / scenario.name() / variant.name() / CostTag(cost) / ("seed" + std::to_string(seed))});
-        }
-      }
-    }
-  }
-  json results = json::array();
-  int done = 0, skipped = 0, trained = 0;
-  double training_seconds = 0;
-  // The ETA counts only cells still to train: finished ones anywhere in the order are skipped.
-  const auto to_train = static_cast<int>(std::count_if(
-      cells.begin(), cells.end(), [](const CellKey& cell) { return !fs::exists(cell.dir / "result.json"); }));
-  for (const CellKey& cell : cells) {
-    const fs::path result_file = cell.dir / "result.json";
-    try {
-      results.push_back(ReadJson(result_file));
-      ++done;
-      ++skipped;
-      continue;
-    } catch (const json::exception&) {
-    }
-    if (o.stop && o.stop->load()) break;
-    ExperimentConfig config = CellConfig(cell);
-    const EnvSpec spec = MakeEnvSpec(config.env(), cell.Label());
-    if (cell.variant->has_warm_start_kind()) {
-      // The best P of that kind for this cell's own team (a single agent's best P is not the
-      // pair's), on episodes apart from the evaluation ones.
-      const fs::path warm_file = cell.dir.parent_path() / "warm_start.json";
-      json rows;
-      try {
-        rows = ReadJson(warm_file);
-      } catch (const json::exception&) {
-        ExperimentSuite probe = suite;
-        probe.set_eval_seed(suite.eval_seed() + 1);
-        rows = EvaluateClassical(spec, probe, {cell.variant->warm_start_kind()},
-                                 std::min<int64_t>(suite.eval_episodes(), 5000))[cell.variant->warm_start_kind()];
-        fs::create_directories(warm_file.parent_path());
-        WriteFileAtomically(warm_file.string(), rows.dump(1) + "\n");
-      }
-      config.mutable_ppo()->set_warm_start(BestSpec(rows));
-    }
-    const fs::path run_dir = cell.dir / "run";
-    const fs::path config_file = cell.dir / "config.textproto";
-    fs::create_directories(cell.dir);
-    WriteFileAtomically(config_file.string(), ConfigToText(config));
-    bool resume = false;
-    try {
-      ReadLatestCheckpoint(run_dir.string());
-      resume = true;
-    } catch (const CheckpointError&) {
-      fs::remove_all(run_dir, ec);  // nothing usable: start the cell over
-    }
-    std::fprintf(stderr, "[%d/%zu] %s: %s%s ...\n", done + 1, cells.size(), cell.Label().c_str(),
-                 resume ? "resuming" : "training",
-                 config.ppo().has_warm_start() ? (" (warm start " + config.ppo().warm_start() + ")").c_str() : "");
-    const auto t0 = Clock::now();
-    bool stopped = false;
-    if (suite.workers() > 0) {
-      ClusterOptions cluster;
-      cluster.workers = suite.workers();
-      cluster.config_path = config_file.string();
-      cluster.run_dir = run_dir.string();
-      cluster.resume = resume;
-      cluster.steps = static_cast<uint64_t>(suite.agent_steps());
-      cluster.stop = o.stop;
-      fs::create_directories(run_dir / "logs");
-      cluster.learner_output = (run_dir / "logs" / "learner.out").string();
-      const ClusterReport report = RunLocalCluster(cluster);
-      if (report.exit_code != 0) {
-        std::fprintf(stderr, "marla experiment: %s failed: %s (logs in %s)\n", cell.Label().c_str(),
-                     report.message.c_str(), (run_dir / "logs").c_str());
-        return 1;
-      }
-      stopped = report.stopped_early;
-    } else {
-      TrainOptions train;
-      train.run_dir = run_dir.string();
-      train.resume = resume;
-      train.total_steps = static_cast<uint64_t>(suite.agent_steps());
-      train.stop = o.stop;
-      stopped = TrainInProcess(config, train).stopped_early;
-    }
-    if (stopped) break;
-    const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
-    training_seconds += seconds;
-    ++trained;
-    const Checkpoint final_checkpoint = ReadLatestCheckpoint(run_dir.string());
-    auto policy = MakePolicy("checkpoint:" + run_dir.string(), spec, suite.eval_seed());
-    EvalOptions eval;
-    eval.episodes = suite.eval_episodes();
-    eval.seed = suite.eval_seed();
-    json result;
-    result["scenario"] = cell.scenario->name();
-    result["variant"] = cell.variant->name();
-    result["sampling_cost"] = cell.cost;
-    result["seed"] = cell.seed;
-    result["warm_start"] = config.ppo().warm_start();
-    result["agent_steps"] = final_checkpoint.agent_steps();
-    result["updates"] = final_checkpoint.updates();
-    result["train_wall_seconds"] = final_checkpoint.wall_seconds();
-    const std::string run_dir_in_suite = fs::relative(run_dir, out).string();
-    result["run_dir"] = run_dir_in_suite;
-    result["eval"] = EvalSummaryToJson(Evaluate(spec, *policy, eval));
-    result["eval"]["scenario"] = spec.Describe();
-    // Named relative to the suite's directory, so results stay true when it is moved or copied.
-    result["eval"]["policy"] = "checkpoint:" + run_dir_in_suite;
-    WriteFileAtomically(result_file.string(), result.dump(1) + "\n");
-    results.push_back(result);
-    ++done;
-    const double per_cell = training_seconds / trained;
-    std::fprintf(stderr, "[%d/%zu] %s: Bayes risk %.4f ± %.4f, %llu agent-steps in %s | suite %s elapsed, ETA %s\n",
-                 done, cells.size(), cell.Label().c_str(), result["eval"]["bayes_risk"].get<double>(),
-                 result["eval"]["bayes_risk_ci95"].get<double>(),
-                 static_cast<unsigned long long>(final_checkpoint.agent_steps()), FormatDuration(seconds).c_str(),
-                 FormatDuration(std::chrono::duration<double>(Clock::now() - started).count()).c_str(),
-                 FormatDuration(per_cell * std::max(0, to_train - trained)).c_str());
-  }
-
-  json all;
-  all["suite"] = suite.name();
-  all["suite_file"] = o.suite_path;
-  all["command"] = "marla experiment --suite " + o.suite_path + " --out " + o.out_dir;
-  all["machine"] = Machine();
-  all["agent_steps"] = suite.agent_steps();
-  all["seeds"] = suite.seeds();
-  all["workers"] = suite.workers();
-  all["eval_episodes"] = suite.eval_episodes();
-  all["eval_seed"] = suite.eval_seed();
-  all["classical"] = classical;
-  all["cells"] = results;
-  all["complete"] = done == static_cast<int>(cells.size());
-  WriteFileAtomically((out / "results.json").string(), all.dump(1) + "\n");
-  std::fprintf(stderr, "marla experiment: %d/%zu cells done (%d from an earlier run), results in %s\n", done,
-               cells.size(), skipped, (out / "results.json").c_str());
-  if (done != static_cast<int>(cells.size())) {
+  const json classical = ClassicalGrid(suite, out);
+  const std::vector<CellKey> cells = ExpandCells(suite, out);
+  const CellsRun run = RunCells(cells, suite, out, o.stop, started);
+  if (run.failed) return 1;
+  WriteFileAtomically((out / "results.json").string(),
+                      SuiteSummary(suite, o, classical, run, cells.size()).dump(1) + "\n");
+  std::fprintf(stderr, "marla experiment: %d/%zu cells done (%d from an earlier run), results in %s\n", run.done,
+               cells.size(), run.from_earlier_run, (out / "results.json").c_str());
+  if (run.done != static_cast<int>(cells.size())) {
     std::fprintf(stderr, "marla experiment: stopped; run the same command again to continue\n");
     return 130;
   }
-  if (o.report) {
-    const fs::path script = fs::path(MARLA_SOURCE_DIR) / "deploy" / "experiments" / "report.py";
-    const std::vector<std::string> argv = {"/usr/bin/python3", script.string(), out.string()};
-    std::fprintf(stderr, "marla experiment: %s %s %s\n", argv[0].c_str(), argv[1].c_str(), argv[2].c_str());
-    try {
-      ChildProcess report = ChildProcess::Spawn(argv);
-      report.WaitFor(std::chrono::hours(1));
-      if (!report.status() || !ExitedCleanly(*report.status())) throw std::runtime_error("it failed");
-    } catch (const std::exception& e) {
-      std::fprintf(stderr,
-                   "marla experiment: the report script: %s (it needs python3-matplotlib); the results "
-                   "are in results.json, rerun the command above to draw them\n",
-                   e.what());
-      return 1;
-    }
-  }
-  return 0;
+  return o.report ? RunReportScript(report_script, out) : 0;
 }
 
 }  // namespace marla

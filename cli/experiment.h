@@ -9,8 +9,11 @@
 //   OUT/results.json                          everything above in one file, plus the machine
 //
 // Resumable: a cell with a result.json is skipped; a cell whose run has a checkpoint but no
-// result resumes its training. Then deploy/experiments/report.py makes OUT/results.md and
-// OUT/figures/ (PNG and SVG) when python3 with matplotlib is there.
+// result resumes its training. Then report.py (deploy/experiments/, found by FindScript in
+// cli/find_script.h) makes OUT/results.md, OUT/figures/ (PNG and SVG) and OUT/curves.json (the
+// cells' training curves) when python3 with matplotlib is there; a missing script is refused
+// before anything runs. deploy/experiments/publish.sh copies the files that regenerate the
+// report, without the per-cell directories, e.g. to docs/results/.
 #ifndef MARLA_CLI_EXPERIMENT_H_
 #define MARLA_CLI_EXPERIMENT_H_
 
@@ -27,12 +30,13 @@ ExperimentSuite LoadExperimentSuite(const std::string& path);
 
 struct ExperimentOptions {
   std::string suite_path, out_dir;
-  bool report = true;  // run the report script at the end
+  bool report = true;         // run the report script at the end
+  std::string report_script;  // its path; empty: FindScript's default (next to the executable)
   const std::atomic<bool>* stop = nullptr;
 };
 
 // Returns the process exit code: 0 when every cell is done, 130 when stopped (rerun to resume),
-// 1 when a cell failed, 2 for a bad suite.
+// 1 when a cell or the report failed, 2 for a bad suite, output directory or report script.
 int RunExperiment(const ExperimentOptions& options);
 
 }  // namespace marla

@@ -15,6 +15,9 @@ CLI::App* AddExperimentCommand(CLI::App& app, ExperimentOptions& o) {
       ->check(CLI::ExistingFile);
   cmd->add_option("--out", o.out_dir, "Output directory (created; reuse it to resume)")->required();
   cmd->add_flag("!--no-report", o.report, "Skip results.md and the figures (deploy/experiments/report.py)");
+  cmd->add_option("--report-script", o.report_script,
+                  "The report script (default: share/marla/report.py beside the directory of this executable, "
+                  "where the build and the install put it)");
   return cmd;
 }
 

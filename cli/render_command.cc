@@ -7,14 +7,11 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
+#include "cli/find_script.h"
 #include "common/config.h"
 #include "common/subprocess.h"
 #include "common/vec_env.h"
 #include "rollout_worker/make_policy.h"
-
-#ifndef MARLA_SOURCE_DIR
-#define MARLA_SOURCE_DIR "."
-#endif
 
 namespace marla {
 
@@ -134,12 +131,15 @@ int RunRenderCommand(const RenderCommandOptions& o) {
                static_cast<long long>(o.episode), static_cast<unsigned long long>(seed), anomaly,
                meta.value("bayes_risk", 0.0), o.out_dir.c_str());
   if (!o.draw) return 0;
-  const std::vector<std::string> argv = {
-      "/usr/bin/python3", (fs::path(MARLA_SOURCE_DIR) / "deploy" / "experiments" / "render.py").string(), o.out_dir};
+  std::vector<std::string> argv = {"/usr/bin/python3", "render.py", o.out_dir};
   try {
+    argv[1] = FindScript("render.py");
     ChildProcess draw = ChildProcess::Spawn(argv);
     draw.WaitFor(std::chrono::minutes(5));
     if (!draw.status() || !ExitedCleanly(*draw.status())) throw std::runtime_error("it failed");
+  } catch (const ScriptNotFound& e) {
+    std::cerr << "marla render: " << e.what() << "; the data is written\n";
+    return 1;
   } catch (const std::exception& e) {
     std::cerr << "marla render: " << argv[0] << " " << argv[1] << ": " << e.what()
               << " (needs python3-matplotlib); the data is written\n";

@@ -80,6 +80,40 @@ TEST(ExperimentSuiteTest, EveryShippedSuiteIsValid) {
   EXPECT_GE(suites, 5);
 }
 
+std::string Read(const fs::path& path);
+
+// The report script is found before any cell runs; a missing one is refused with exit code 2,
+// naming the path tried: the one given, or share/marla/report.py beside the directory of a
+// marla binary that has none there.
+TEST(ExperimentReportScriptTest, AMissingScriptIsRefusedNamingThePathTriedBeforeAnythingRuns) {
+  const fs::path dir = TempDir("report-script");
+  const std::string suite = std::string(MARLA_SOURCE_DIR) + "/deploy/experiments/smoke.textproto";
+  auto refusal = [&](const std::string& marla, std::vector<std::string> extra, const std::string& name) {
+    std::vector<std::string> argv = {marla, "experiment", "--suite", suite, "--out", (dir / name).string()};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    const fs::path log = dir / (name + ".log");
+    ChildProcess child = ChildProcess::Spawn(argv, log.string());
+    EXPECT_TRUE(child.WaitFor(seconds(30))) << "it ran instead of refusing: " << Read(log);
+    const int status = child.status().value_or(-1);
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << DescribeWaitStatus(status) << "\n" << Read(log);
+    EXPECT_FALSE(fs::exists(dir / name)) << "the output directory was made: " << Read(log);
+    return Read(log);
+  };
+  const fs::path missing = dir / "nowhere" / "report.py";
+  const std::string given =
+      refusal(std::string(MARLA_BIN_DIR) + "/marla", {"--report-script", missing.string()}, "given");
+  EXPECT_NE(given.find("report.py not found: tried " + missing.string()), std::string::npos) << given;
+  EXPECT_NE(given.find("--report-script"), std::string::npos) << given;
+
+  fs::create_directories(dir / "bin");
+  fs::copy_file(std::string(MARLA_BIN_DIR) + "/marla", dir / "bin" / "marla");
+  const std::string fallback = refusal((dir / "bin" / "marla").string(), {}, "default");
+  // The executable's path as the kernel gives it (/proc/self/exe), symlinks resolved.
+  const fs::path beside = fs::canonical(dir) / "share" / "marla" / "report.py";
+  EXPECT_NE(fallback.find("report.py not found: tried " + beside.string()), std::string::npos) << fallback;
+  fs::remove_all(dir);
+}
+
 // Runs `marla experiment` on the smoke suite; returns the wait status and the output.
 struct SmokeRun {
   ChildProcess child;
@@ -161,6 +195,8 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
   const std::string md = Read(out / "results.md");
   EXPECT_NE(md.find("Bayes risk vs sampling cost"), std::string::npos);
   EXPECT_NE(md.find("marla experiment --suite"), std::string::npos) << "the command belongs next to the numbers";
+  // What deploy/experiments/publish.sh copies besides results.json and the suite.
+  EXPECT_NE(Read(out / "curves.json").find("\"cells\""), std::string::npos) << "no training curves for publishing";
   for (const char* figure : {"risk_vs_cost", "error_vs_ass", "training"}) {
     for (const char* ext : {"png", "svg"}) {
       const fs::path f = out / "figures" / (std::string("independent-m5-") + figure + "." + ext);
