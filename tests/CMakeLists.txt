@@ -83,6 +83,11 @@ add_test(NAME deploy_manifests COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/te
                                        ${PROJECT_SOURCE_DIR})
 set_tests_properties(deploy_manifests PROPERTIES TIMEOUT 60 LABELS unit)
 
+# docs/results: every kept suite's report regenerates byte for byte from its kept files.
+add_test(NAME deploy_results_report COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/report_test.py
+                                            ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy_results_report PROPERTIES TIMEOUT 120 LABELS deploy SKIP_RETURN_CODE 77)
+
 # Training several seeds and selecting on held-out episodes (deploy/experiments/best_of_seeds.py).
 add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/best_of_seeds_test.py
                                            ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
