@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -106,7 +107,8 @@ CellsRun RunCells(const std::vector<CellKey>& cells, const ExperimentSuite& suit
   const auto to_train = static_cast<int>(std::count_if(
       cells.begin(), cells.end(), [](const CellKey& cell) { return !fs::exists(cell.dir / "result.json"); }));
   for (const CellKey& cell : cells) {
-    const std::string progress = "[" + std::to_string(run.done + 1) + "/" + std::to_string(cells.size()) + "]";
+    char progress[48];
+    std::snprintf(progress, sizeof progress, "[%d/%zu]", run.done + 1, cells.size());
     const CellOutcome outcome = RunCell(cell, suite, out, stop, progress);
     if (outcome.status == CellOutcome::kFailed) run.failed = true;
     if (outcome.status != CellOutcome::kDone) break;

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <memory>
 
 #include "cli/local_cluster.h"
 #include "cli/trainer.h"
