@@ -92,6 +92,11 @@ add_test(NAME slurm_recipe COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_test.
                                    ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
 set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 300 LABELS slurm SKIP_RETURN_CODE 77)
 
+# docs/results: every kept suite's report regenerates byte for byte from its kept files.
+add_test(NAME deploy_results_report COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/report_test.py
+                                            ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy_results_report PROPERTIES TIMEOUT 120 LABELS deploy SKIP_RETURN_CODE 77)
+
 # Training several seeds and selecting on held-out episodes (deploy/experiments/best_of_seeds.py).
 add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/best_of_seeds_test.py
                                            ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
