@@ -1,7 +1,8 @@
-// TrainInProcess: the MARLA training loop in one process (rollout library + learner library
-// called directly): collect complete episodes with the current actor → one PPO update → a
-// metrics row → a checkpoint now and then. The distributed runtime runs the same loop with the
-// rollouts on worker processes.
+// TrainInProcess: the MARLA training loop in one process: collect complete episodes with the
+// current actor (rollout_worker/collector.h) and hand them to the TrainingDriver
+// (learner/training_driver.h), which updates, writes the metrics row and the checkpoints, and
+// decides what a failed update or checkpoint means. marla-learner drives the same class with
+// the rollouts on worker processes.
 //
 // Run directory: config.textproto (the effective config), metrics.csv (one row per update),
 // checkpoints/ckpt-NNNNNNNN.ckpt (the last few), final.ckpt (at the end or on stop).
@@ -34,10 +35,12 @@ struct TrainReport {
   double final_bayes_risk_avg = 0;
   std::string final_checkpoint;
   bool stopped_early = false;
-  uint64_t dropped_updates = 0;  // updates that failed and were undone (UpdateError)
+  uint64_t dropped_updates = 0;      // updates that failed and were undone (UpdateError)
+  uint64_t checkpoint_failures = 0;  // periodic checkpoints not written (logged; training went on)
 };
 
-// Throws ConfigError for a bad config, CheckpointError for I/O problems with the run directory.
+// Throws ConfigError for a bad config, CheckpointError when the run directory cannot be read or
+// created or final.ckpt cannot be written.
 TrainReport TrainInProcess(const ExperimentConfig& config, const TrainOptions& options);
 
 }  // namespace marla

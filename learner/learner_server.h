@@ -15,19 +15,24 @@
 //    learner-issued and die with the learner process, so pre-crash data is refused after a
 //    restart.
 // Counters and per-session figures are written to <run_dir>/ingest.json after every update.
+//
+// The parts: learner/learner_socket.h (the ROUTER socket), learner/session_table.h (sessions and
+// the grant policy), learner/training_driver.h (the updates, metrics and checkpoints, shared with
+// the in-process trainer), learner/ingest_report.h (ingest.json); learner_server.cc is the loop
+// that checks each message and wires them together.
 #ifndef MARLA_LEARNER_LEARNER_SERVER_H_
 #define MARLA_LEARNER_LEARNER_SERVER_H_
 
 #include <atomic>
 #include <cstdint>
 #include <functional>
-#include <map>
 #include <optional>
 #include <set>
 #include <stdexcept>
 #include <string>
 
 #include "common/progress.h"
+#include "learner/ingest_report.h"
 #include "marla/config.pb.h"
 
 namespace marla {
@@ -53,19 +58,6 @@ struct LearnerOptions {
   std::string curve_secret;
   std::set<std::string> allowed_keys;
   bool insecure_bind_all = false;
-};
-
-struct IngestCounters {
-  uint64_t accepted_batches = 0, accepted_steps = 0;
-  uint64_t trained_steps = 0;                              // steps that went into updates
-  uint64_t decoded_steps = 0;                              // ingest_only: steps decoded and dropped
-  uint64_t stale_batches = 0, stale_steps = 0;             // too old for the mode, dropped
-  uint64_t send_failures = 0;                              // grants/replies ZeroMQ could not queue
-  uint64_t checkpoint_failures = 0;                        // periodic checkpoints that could not be written
-  uint64_t dropped_updates = 0, dropped_update_steps = 0;  // updates that failed (UpdateError)
-  uint64_t sessions_joined = 0, sessions_timed_out = 0;
-  uint64_t zap_admitted = 0, zap_refused = 0;  // CURVE handshakes by the allow-list
-  std::map<std::string, uint64_t> rejected;    // reason -> messages
 };
 
 struct LearnerReport {

@@ -10,6 +10,7 @@
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "learner/training_driver.h"
 
 namespace marla {
 namespace fs = std::filesystem;
@@ -41,9 +42,7 @@ RunConfig LoadRunConfig(const std::string& config_path, const std::string& resum
   }
   if (config_path.empty()) throw std::invalid_argument("give --config FILE or --resume DIR (see --help)");
   out.config = LoadExperimentConfig(config_path);
-  MakeEnvSpec(out.config.env(), config_path);
-  ValidatedPpoConfig(out.config.ppo(), config_path);
-  ValidatedRuntimeConfig(out.config.runtime(), config_path);
+  ValidateTrainingConfig(out.config, config_path);  // errors name the file, before a run starts
   out.run_dir = run_dir.empty() ? DefaultRunDir(out.config) : run_dir;
   return out;
 }

@@ -20,7 +20,7 @@
 #include <vector>
 
 #include "common/progress.h"
-#include "learner/learner_server.h"
+#include "learner/ingest_report.h"
 #include "learner/prometheus_text.h"
 #include "learner/run_directory.h"
 

@@ -19,7 +19,7 @@ marla_test(rollout_worker_test
   LIBS marla_cli TIMEOUT 120 LABEL unit)
 marla_test(learner_test
   SOURCES learner/ppo_test.cc learner/peer_ledger_test.cc learner/prometheus_text_test.cc
-          learner/session_table_test.cc
+          learner/session_table_test.cc learner/training_driver_test.cc
   LIBS marla_learner marla_rollout marla_torch TIMEOUT 120 LABEL unit)
 marla_test(trainer_test
   SOURCES learner/trainer_test.cc
