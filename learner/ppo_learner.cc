@@ -1,3 +1,6 @@
+// PpoLearner's LibTorch side (learner/ppo_learner.h). Over 400 lines because the update, its
+// guards against non-finite minibatches and the undo of a failed update share the modules and
+// the optimizer state; splitting them would put that state behind another interface.
 #include "learner/ppo_learner.h"
 
 #include <torch/torch.h>
