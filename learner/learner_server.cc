@@ -265,6 +265,7 @@ class Learner {
     try {
       peer = frame.gets("Peer-Address");
     } catch (const zmq::error_t&) {
+      // No peer address on this transport: the session is named "?".
     }
     Session session = sessions_.Open(routing_id, SafeName(hello.worker_name()), peer, hello.incarnation(),
                                      hello.num_envs(), driver_.policy_version(), Clock::now());
