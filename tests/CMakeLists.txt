@@ -37,12 +37,13 @@ marla_test(learner_test
           learner/session_table_test.cc learner/training_driver_test.cc
   LIBS marla_learner marla_rollout marla_torch TIMEOUT 120 LABEL unit)
 marla_test(cli_test
-  SOURCES cli/eval_command_test.cc
+  SOURCES cli/eval_command_test.cc cli/trainer_test.cc
   LIBS marla_cli TIMEOUT 120 LABEL unit)
-marla_test(trainer_test
-  SOURCES learner/trainer_test.cc
+# Training from scratch and comparing with the classical rules (minutes each).
+marla_test(learning_test
+  SOURCES cli/learning_test.cc
   LIBS marla_cli TIMEOUT 900 LABEL learning)
-target_compile_definitions(trainer_test PRIVATE MARLA_LEARNING_TEST_STEPS=1500000
+target_compile_definitions(learning_test PRIVATE MARLA_LEARNING_TEST_STEPS=1500000
                            MARLA_DEFAULT_SCENARIO_TEST_STEPS=1500000)
 # `marla experiment`: suite validation, and the smoke suite end to end (real processes).
 marla_test(experiment_test

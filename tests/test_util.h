@@ -2,6 +2,8 @@
 #ifndef MARLA_TESTS_TEST_UTIL_H_
 #define MARLA_TESTS_TEST_UTIL_H_
 
+#include <unistd.h>
+
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -32,6 +34,15 @@ inline std::vector<std::vector<std::string>> ReadCsvRows(const std::filesystem::
     for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
   }
   return rows;
+}
+
+// An empty directory path in the system's temp directory, unique to this process and `name`
+// (removed first if a crashed run left it behind; the caller creates and removes it).
+inline std::filesystem::path TempDir(const std::string& name) {
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("marla-" + name + "-" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  return dir;
 }
 
 // Polls `condition` until it holds or `timeout` passes; returns whether it held.

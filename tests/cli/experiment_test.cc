@@ -16,19 +16,14 @@
 
 #include "common/config.h"
 #include "common/subprocess.h"
+#include "tests/test_util.h"
 
 namespace marla {
 namespace {
 
 namespace fs = std::filesystem;
+using marla::testing::TempDir;
 using std::chrono::seconds;
-
-fs::path TempDir(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / ("marla-" + name + "-" + std::to_string(::getpid()));
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir;
-}
 
 std::string SuiteError(const std::string& text) {
   const fs::path file = TempDir("suite") / "suite.textproto";

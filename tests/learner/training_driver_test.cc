@@ -14,17 +14,13 @@
 #include "common/checkpoint_file.h"
 #include "common/config.h"
 #include "rollout_worker/collector.h"
+#include "tests/test_util.h"
 
 namespace marla {
 namespace {
 
 namespace fs = std::filesystem;
-
-fs::path TempDir(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / ("marla-driver-" + name + "-" + std::to_string(::getpid()));
-  fs::remove_all(dir);
-  return dir;
-}
+using marla::testing::TempDir;
 
 ExperimentConfig TinyConfig() {
   return ParseExperimentConfig(R"(
@@ -49,7 +45,7 @@ std::vector<std::string> Lines(const fs::path& path) {
 }
 
 TEST(TrainingDriverTest, AnUpdateWritesItsRowAndCheckpointAndAdvancesThePolicy) {
-  const fs::path dir = TempDir("row");
+  const fs::path dir = TempDir("driver-row");
   TrainingDriver driver(TinyConfig(),
                         {dir.string(), false, std::nullopt, "trainer", [](LogLevel, const std::string&) {}});
   RolloutCollector collector(driver.spec(), driver.ppo().rollout_envs(), 11);
@@ -75,7 +71,7 @@ TEST(TrainingDriverTest, AnUpdateWritesItsRowAndCheckpointAndAdvancesThePolicy) 
 }
 
 TEST(TrainingDriverTest, ACheckpointThatCannotBeWrittenIsCountedAndTrainingGoesOn) {
-  const fs::path dir = TempDir("full-disk");
+  const fs::path dir = TempDir("driver-full-disk");
   std::vector<std::string> errors;
   TrainingDriver driver(TinyConfig(),
                         {dir.string(), false, std::nullopt, "trainer", [&](LogLevel level, const std::string& message) {
