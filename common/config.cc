@@ -109,6 +109,22 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   }
   spec.peer_sample_counts = env.peer_sample_counts();
   spec.peer_evidence = env.peer_evidence() && spec.messages == LAST_ACTION;
+  if (env.has_channel()) {
+    const ChannelConfig& channel = env.channel();
+    // Loss 1 would be no channel at all, which messages: NONE says without the dead inputs.
+    if (!Finite(channel.loss()) || channel.loss() < 0.0 || channel.loss() >= 1.0) {
+      Fail(source, "channel.loss", Show(channel.loss()), "must be in [0, 1) (for no messages at all: messages: NONE)");
+    }
+    if (channel.delay() < 0 || channel.delay() > kMaxChannelDelay) {
+      Fail(source, "channel.delay", Show(channel.delay()), "must be 0 to " + Show(kMaxChannelDelay) + " rounds");
+    }
+    if ((channel.loss() > 0.0 || channel.delay() > 0) && spec.messages != LAST_ACTION) {
+      Fail(source, "channel", "{ loss: " + Show(channel.loss()) + " delay: " + Show(channel.delay()) + " }",
+           "loses or delays messages: needs messages: LAST_ACTION");
+    }
+    spec.channel_loss = channel.loss();
+    spec.channel_delay = channel.delay();
+  }
   spec.declaration = env.declaration();
   if (spec.declaration == DECLARATION_UNSPECIFIED) {
     Fail(source, "declaration", "DECLARATION_UNSPECIFIED", "choose ARGMAX_POSTERIOR, NOT_MINE or LEARNED");

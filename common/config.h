@@ -28,6 +28,7 @@ class ConfigError : public std::runtime_error {
 inline constexpr int kMaxProcesses = 4096;
 inline constexpr int kMaxAgents = 64;
 inline constexpr int kMaxHorizon = 10'000'000;
+inline constexpr int kMaxChannelDelay = 16;  // env.channel.delay, in rounds
 
 // Parses protobuf text format into *message; throws ConfigError naming `source` and the first
 // error's line and column.

@@ -35,6 +35,10 @@ struct EnvSpec {
   std::vector<double> prior;             // M values, sum 1
   bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
   bool peer_evidence = false;            // LAST_ACTION only (EnvConfig.peer_evidence); see has_peer_evidence
+  // EnvConfig.channel (LAST_ACTION only): probability that one round's message on one link is
+  // lost, and the rounds a delivered message is late.
+  double channel_loss = 0.0;
+  int channel_delay = 0;
 
   // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
   std::vector<uint8_t> access_mask;
@@ -53,6 +57,8 @@ struct EnvSpec {
   // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers,
   // then (has_peer_evidence) M peer-evidence values.
   int observation_size() const;
+  // Does the channel lose or delay anything? (Without, every message arrives the next step.)
+  bool imperfect_channel() const { return channel_loss > 0.0 || channel_delay > 0; }
   bool has_peer_evidence() const { return peer_evidence && messages == LAST_ACTION && num_agents > 1; }
   // Centralised critic input: every agent's observation, zeros for stopped agents.
   int global_state_size() const { return num_agents * observation_size(); }

@@ -110,7 +110,13 @@ INSTANTIATE_TEST_SUITE_P(
         BadConfig{"num_processes: 3 prior: [0.5, 0.5]", "prior", "2 values"},
         BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
         BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"},
-        BadConfig{"messages: NONE peer_sample_counts: true", "peer_sample_counts", "true"}),
+        BadConfig{"messages: NONE peer_sample_counts: true", "peer_sample_counts", "true"},
+        BadConfig{"channel { loss: 1 }", "channel.loss", "1"},
+        BadConfig{"channel { loss: -0.1 }", "channel.loss", "-0.1"},
+        BadConfig{"channel { loss: nan }", "channel.loss", "nan"},
+        BadConfig{"channel { delay: -1 }", "channel.delay", "-1"},
+        BadConfig{"channel { delay: 17 }", "channel.delay", "17"},
+        BadConfig{"messages: NONE channel { loss: 0.1 }", "channel", "loss: 0.1"}),
     [](const ::testing::TestParamInfo<BadConfig>& param_info) {
       std::string name = std::to_string(param_info.index) + "_" + param_info.param.field;
       for (char& c : name) {
@@ -118,6 +124,20 @@ INSTANTIATE_TEST_SUITE_P(
       }
       return name;
     });
+
+TEST(ConfigTest, ChannelIsReadIntoTheSpecAndDescribed) {
+  const EnvSpec lossy = SpecFromText("channel { loss: 0.25 delay: 3 }");
+  EXPECT_DOUBLE_EQ(lossy.channel_loss, 0.25);
+  EXPECT_EQ(lossy.channel_delay, 3);
+  EXPECT_TRUE(lossy.imperfect_channel());
+  EXPECT_NE(lossy.Describe().find("channel=loss:0.25,delay:3"), std::string::npos) << lossy.Describe();
+  EXPECT_TRUE(SpecFromText("channel { delay: 1 }").imperfect_channel());
+  for (const char* perfect : {"", "channel { }", "channel { loss: 0 delay: 0 }", "messages: NONE channel { }"}) {
+    const EnvSpec spec = SpecFromText(perfect);
+    EXPECT_FALSE(spec.imperfect_channel()) << perfect;
+    EXPECT_EQ(spec.Describe().find("channel"), std::string::npos) << spec.Describe();
+  }
+}
 
 TEST(ConfigTest, SyntaxErrorsNameTheLine) {
   try {
@@ -196,7 +216,7 @@ TEST(ConfigTest, ShippedConfigsAreValid) {
   for (const char* name :
        {"independent", "independent-m5", "independent-m7", "overlap", "no-overlap", "no-overlap-learned",
         "single-agent", "single-agent-m5", "single-agent-m7", "independent-none", "independent-m5-learning",
-        "m10-warm-last-action", "m10-warm-none", "m10-warm-single"}) {
+        "m10-warm-last-action", "m10-warm-none", "m10-warm-single", "lossy-channel"}) {
     const std::string path = std::string(MARLA_SOURCE_DIR) + "/deploy/configs/" + name + ".textproto";
     SCOPED_TRACE(path);
     EXPECT_NO_THROW(MakeEnvSpec(LoadExperimentConfig(path).env(), path));
