@@ -71,16 +71,20 @@ class AifPolicy : public TeamPolicy {
 
  private:
   // Folds what agent k of env e received this step into its peer evidence. While a peer is
-  // active its message is new every step (what it did at the previous step).
+  // active its message is new every round (what it did at one earlier step). Events (stay or
+  // leave) are read between consecutive sampling messages that arrived: a round with nothing
+  // received changes nothing, and the next sample that arrives is compared with the last one.
   void Read(const VecEnv& env, int e, int k) {
     const int k_agents = env.num_agents(), m = env.num_processes();
     const size_t s = static_cast<size_t>(e) * k_agents + k;
     double* evidence = &evidence_[s * m];
     for (int j = 0; j < k_agents; ++j) {
       if (j == k) continue;
-      const int32_t symbol = env.message_symbol(e * k_agents + j);
+      const int32_t symbol = env.received_symbol(static_cast<int>(s), j);
       const size_t sj = s * k_agents + j;
-      if (symbol >= 0 && symbol < m) {
+      if (symbol == kNoMessage) {
+        continue;  // lost or late: the event is read at the next sample that arrives
+      } else if (symbol < m) {
         int judged = -1, r = 0;
         bool stay = false;
         const double increment = ReadPeerSample(increments_, symbol, previous_[sj], run_[sj], &judged, &stay, &r);

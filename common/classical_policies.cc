@@ -131,8 +131,10 @@ class FusionPolicy : public TeamPolicy {
     if (env.spec().messages != LAST_ACTION) return;
     for (int j = 0; j < k_agents; ++j) {
       if (j == k || folded_[static_cast<size_t>(s) * k_agents + j]) continue;
-      const int32_t symbol = env.message_symbol(e * k_agents + j);
-      if (symbol < m) continue;  // nothing yet, or a sampling action
+      const int32_t symbol = env.received_symbol(s, j);
+      // Nothing received this round, or a sampling action. A declaration is resent every round,
+      // so one lost on the channel is folded in at the first round it gets through.
+      if (symbol < m) continue;
       const int d = symbol - m;  // 0..M-1 a process, M "not mine"
       const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m];
       double* off = &offset_[static_cast<size_t>(s) * m];

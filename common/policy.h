@@ -1,7 +1,8 @@
 // TeamPolicy: chooses the actions of every active agent of every environment of a VecEnv.
 //
 // A decentralized policy computes agent k's action only from agent k's own posterior, its
-// sample count and the messages it received (VecEnv::message_symbol of its peers). The
+// sample count and the messages it received (VecEnv::received_symbol from each peer; on a lossy
+// channel some rounds bring nothing, which it must treat as unknown). The
 // `pooled` reference is the one centralized policy here, and says so.
 //
 // Classical policies (common/classical_policies.h, MakeClassicalPolicy):

@@ -16,6 +16,7 @@ constexpr double kRebaseLog = 200.0;
 const double kRebaseHigh = std::exp(kRebaseLog);
 const double kRebaseLow = std::exp(-kRebaseLog);
 constexpr uint64_t kAnomalyStream = 0xA11A;
+constexpr uint64_t kChannelStream = 0xC4A7;  // above any agent id, so never an agent's noise stream
 
 }  // namespace
 
@@ -57,8 +58,12 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
   weight_sum_.assign(s, 1.0);
   loglik_.assign(s * m_, 0.0);
   weight_.assign(s * m_, 0.0);
+  const size_t links = s * k_;
+  received_.assign(links, kNoMessage);
+  in_flight_.assign(links * spec.channel_delay, kNoMessage);
+  if (spec.channel_loss > 0.0) link_rng_.assign(links, Rng());
   if (spec.peer_sample_counts) {
-    sample_count_.assign(s * m_, 0);  // an agent samples at most `horizon` times
+    received_count_.assign(links * m_, 0);  // a peer sends at most `horizon` samples
     for (int n = 0; n <= spec.horizon; ++n) {
       count_feature_.push_back(static_cast<float>(std::log1p(n) / std::log1p(spec.horizon)));
     }
@@ -119,7 +124,17 @@ void VecEnv::StartEpisode(int e) {
     declaration_[s] = kRuleDeclaration;
     message_[s] = kNoMessage;
     confidence_[s] = 0.0;
-    if (spec_.peer_sample_counts) std::fill_n(sample_count_.begin() + static_cast<size_t>(s) * m_, m_, 0);
+    const size_t links = static_cast<size_t>(s) * k_;
+    std::fill_n(received_.begin() + links, k_, kNoMessage);
+    const int delay = spec_.channel_delay;
+    std::fill_n(in_flight_.begin() + links * delay, static_cast<size_t>(k_) * delay, kNoMessage);
+    if (!link_rng_.empty()) {
+      for (int j = 0; j < k_; ++j) {
+        link_rng_[links + j].Seed(
+            DeriveSeed(seed_, static_cast<uint64_t>(n), kChannelStream, static_cast<uint64_t>(k) * k_ + j));
+      }
+    }
+    if (spec_.peer_sample_counts) std::fill_n(received_count_.begin() + links * m_, static_cast<size_t>(k_) * m_, 0);
     if (evidence_increments_) {
       std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
       std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
@@ -161,7 +176,6 @@ void VecEnv::Sample(int s, int process) {
   weight_sum_[s] = sum;
   if (top > kRebaseHigh || top < kRebaseLow) Rebase(s);
   ++samples_[s];
-  if (spec_.peer_sample_counts) ++sample_count_[base + process];
   last_sampled_[s] = process;
   last_obs_[s] = o;
   message_[s] = process;
@@ -253,6 +267,7 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       Stop(s, d);
     }
     reward_[e] = -spec_.sampling_cost * sampled;
+    if (spec_.messages == LAST_ACTION) Transmit(e);
     if (evidence_increments_) ReadPeerSamples(e);
     if (active_count_[e] == 0) {
       FinishEpisode(e);
@@ -261,19 +276,48 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
   }
 }
 
-// Each agent of env e reads what its peers sampled this step (the message it sees next step).
-// An active peer's action this step was a sample of message_[peer] (a stop makes it inactive).
+// Sends every agent's message of this round (message_, its action this step or its declaration)
+// over each link of env e, and delivers what arrives this round into received_.
+void VecEnv::Transmit(int e) {
+  const int delay = spec_.channel_delay;
+  const double loss = spec_.channel_loss;
+  const int ring = delay > 0 ? steps_[e] % delay : 0;
+  for (int k = 0; k < k_; ++k) {
+    const size_t links = static_cast<size_t>(e * k_ + k) * k_;
+    for (int j = 0; j < k_; ++j) {
+      if (j == k) continue;
+      const size_t link = links + j;
+      int32_t sent = message_[e * k_ + j];
+      // One draw per link and round whatever is sent, so round n's loss is the same draw for
+      // every policy.
+      if (loss > 0.0 && link_rng_[link].Uniform() < loss) sent = kNoMessage;
+      int32_t arrived = sent;
+      if (delay > 0) {
+        int32_t& slot = in_flight_[link * delay + ring];  // holds the message sent `delay` steps ago
+        arrived = slot;
+        slot = sent;
+      }
+      received_[link] = arrived;
+      if (spec_.peer_sample_counts && arrived >= 0 && arrived < m_) ++received_count_[link * m_ + arrived];
+    }
+  }
+}
+
+// Each active agent of env e reads the sampling messages its peers' links delivered this round,
+// as aif does: a round with nothing from a peer reads nothing, and the next sample that arrives
+// is read against the last one that did. A declaration ends the peer's sampling.
 void VecEnv::ReadPeerSamples(int e) {
   for (int k = 0; k < k_; ++k) {
     const int s = e * k_ + k;
     if (!active_[s]) continue;
     for (int j = 0; j < k_; ++j) {
-      const int sj = e * k_ + j;
-      if (j == k || !active_[sj]) continue;
+      if (j == k) continue;
+      const size_t tracker = static_cast<size_t>(s) * k_ + j;
+      const int32_t symbol = received_[tracker];
+      if (symbol == kNoMessage || symbol >= m_) continue;
       int judged = -1, run_index = 0;
       bool stay = false;
-      const size_t tracker = static_cast<size_t>(s) * k_ + j;
-      const double increment = ReadPeerSample(*evidence_increments_, message_[sj], peer_previous_[tracker],
+      const double increment = ReadPeerSample(*evidence_increments_, symbol, peer_previous_[tracker],
                                               peer_run_[tracker], &judged, &stay, &run_index);
       if (judged >= 0) evidence_[static_cast<size_t>(s) * m_ + judged] += increment;
     }
@@ -315,7 +359,7 @@ void VecEnv::Validate(std::span<const int32_t> actions, std::span<const int32_t>
 }
 
 void VecEnv::WriteObservation(int s, float* out) const {
-  const int e = s / k_, k = s % k_;
+  const int k = s % k_;
   const double* w = weights(s);
   const double inv = 1.0 / weight_sum_[s];
   for (int i = 0; i < m_; ++i) out[i] = static_cast<float>(w[i] * inv);
@@ -325,7 +369,7 @@ void VecEnv::WriteObservation(int s, float* out) const {
   for (int j = 0; j < k_; ++j) {
     if (j == k) continue;
     std::fill(msg, msg + width, 0.0f);
-    const int32_t symbol = message_[e * k_ + j];
+    const int32_t symbol = received_[static_cast<size_t>(s) * k_ + j];
     if (symbol >= 0 && symbol < m_) {
       msg[symbol] = 1.0f;
     } else if (symbol >= m_ && symbol < 2 * m_) {
@@ -336,7 +380,7 @@ void VecEnv::WriteObservation(int s, float* out) const {
     }
     msg += width;
     if (!spec_.peer_sample_counts) continue;
-    const int* counts = &sample_count_[static_cast<size_t>(e * k_ + j) * m_];
+    const int* counts = &received_count_[(static_cast<size_t>(s) * k_ + j) * m_];
     for (int i = 0; i < m_; ++i) msg[i] = count_feature_[counts[i]];
     msg += m_;
   }

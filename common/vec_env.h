@@ -16,8 +16,17 @@
 //   so after Step() the per-slot state refers to the new episode.
 // - Team reward of a step, identical for every agent: -c per agent that sampled, and at the end
 //   -(J(wrong) + horizon_penalty * agents stopped by the horizon).
-// - Messages (LAST_ACTION): what agent j did at step n-1 (sampled i / declared d) is what the
-//   others receive at step n; after j stopped they keep receiving its declaration.
+// - Messages (LAST_ACTION): what agent j did at step n (sampled i / declared d) is its message of
+//   round n, sent to every peer k over the link (k, j); after j stopped it resends its
+//   declaration every round. Each link delivers its round-n message with probability
+//   1 - channel_loss, channel_delay rounds late: k reads it after step n + channel_delay (before
+//   acting at step n + 1 + channel_delay). Loss draws come from a stream of (seed, n, k, j) only,
+//   one draw per link and round, never from the observation noise, so an episode's samples do
+//   not depend on the channel. received_symbol(s, j) is what slot s got from peer j this round:
+//   kNoMessage when nothing arrived (not yet, lost, or still late), never the last symbol again.
+//   Everything an agent reads of its peers (observation, counts, peer evidence, the classical
+//   rules) is what it received. With loss 0 and delay 0, k receives j's round n-1 message at
+//   step n, every round.
 // - The posterior is kept as log-likelihoods plus weights exp(L - ref) with a per-agent
 //   reference that is re-based when needed, so it stays finite and normalised for any number of
 //   steps while a sample touches one entry.
@@ -94,15 +103,20 @@ class VecEnv {
   int last_sampled(int s) const { return last_sampled_[s]; }
   double last_observation(int s) const { return last_obs_[s]; }
   // What agent slot s broadcast last: kNoMessage, i (sampled i), M + d (declared d),
-  // 2M (declared "not mine").
+  // 2M (declared "not mine"). What a peer got of it is received_symbol.
   int32_t message_symbol(int s) const { return message_[s]; }
+  // What agent slot s = e * K + k received from peer j (0 <= j < K, j != k) this round, in
+  // message_symbol's alphabet; kNoMessage when nothing arrived on that link this round.
+  int32_t received_symbol(int s, int j) const { return received_[static_cast<size_t>(s) * k_ + j]; }
 
   // Writes E*K observations of observation_size() floats: the normalised posterior, then for
-  // each peer j != k in order, one-hot of what it sampled or declared plus a "stopped" flag,
-  // then (peer_sample_counts) ln(1 + n_ji) / ln(1 + horizon) for j's n_ji samples of each
-  // process i, counted up to the step its message is from; then (has_peer_evidence) for each
-  // process the peers' evidence about it read from the sampling messages received so far
-  // (ReadPeerSample with PeerEvidenceIncrements), in nats / 10, clipped to [-5, 5].
+  // each peer j != k in order, one-hot of what was received from it this round (sampled or
+  // declared) plus a "stopped" flag, all zero when nothing was received, then
+  // (peer_sample_counts) ln(1 + n_ji) / ln(1 + horizon) for the n_ji messages "j sampled i"
+  // received so far; then (has_peer_evidence) for each process the peers' evidence about it
+  // read from the sampling messages received so far (ReadPeerSample with
+  // PeerEvidenceIncrements), in nats / 10, clipped to [-5, 5]; a round with nothing received
+  // from j reads nothing, and j's next sample that arrives is read against its last one that did.
   void WriteObservations(std::span<float> out) const;
   void WriteObservation(int s, float* out) const;
   // Writes E global states of global_state_size() floats: each agent's observation, zeros for
@@ -161,7 +175,14 @@ class VecEnv {
   // Per agent slot.
   std::vector<uint8_t> active_;
   std::vector<int> samples_, last_sampled_;
-  std::vector<int> sample_count_;     // [s * M + i]: samples of process i (peer_sample_counts only)
+  // Per link (receiver slot s, peer j), index s * K + j: what arrived this round, the loss
+  // stream (lossy channels only), and the messages on their way, channel_delay per link
+  // (kNoMessage for a lost one), the one sent at step n at [link * delay + n % delay].
+  std::vector<int32_t> received_, in_flight_;
+  std::vector<Rng> link_rng_;
+  void Transmit(int e);
+  // [(s * K + j) * M + i]: messages "j sampled i" slot s received (peer_sample_counts only).
+  std::vector<int> received_count_;
   std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon
   // has_peer_evidence only: [s * M + i] what slot s read from its peers' sampling about i (nats),
   // and [s * K + j] peer j's last sampled process and its run, as slot s received them.

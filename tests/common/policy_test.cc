@@ -147,6 +147,38 @@ TEST(PolicyTest, NotMineLetsRestrictedAgentsStop) {
   for (const auto& a : fusion.agents) EXPECT_LT(a.error_rate.mean, 0.03);
 }
 
+// With the channel at its defaults (nothing lost, nothing late) the rules play exactly as they
+// did before the channel existed: these numbers were measured without it, to the last bit.
+TEST(PolicyTest, PerfectChannelChangesNothing) {
+  for (const char* channel : {"", "channel { loss: 0 delay: 0 }"}) {
+    SCOPED_TRACE(channel);
+    const EnvSpec spec = SpecFromText(std::string("num_processes: 10 ") + channel);
+    const EvalSummary fusion = EvalRun(spec, "fusion:0.9", 4000, 23);
+    std::printf("fusion:0.9 risk %.17g samples %.17g error %.17g\n", fusion.bayes_risk.mean,
+                fusion.agents[0].avg_samples.mean, fusion.agents[1].error_rate.mean);
+    EXPECT_EQ(fusion.bayes_risk.mean, 0.80223249999999779);
+    EXPECT_EQ(fusion.agents[0].avg_samples.mean, 34.667250000000003);
+    EXPECT_EQ(fusion.agents[1].error_rate.mean, 0.0545);
+  }
+}
+
+// Losses delay when a follower hears its leader's declaration (it is resent every round until
+// it gets through), so fusion's risk rises with the loss, paired on the same episodes (the loss
+// draws never touch the samples), and stays below that of hearing nothing at all.
+TEST(PolicyTest, FusionDegradesWithChannelLossButBeatsNoMessages) {
+  std::vector<EvalSummary> runs;
+  for (const char* env : {"", "channel { loss: 0.5 }", "channel { loss: 0.9 }", "messages: NONE"}) {
+    runs.push_back(EvalRun(SpecFromText(std::string("num_processes: 10 ") + env), "fusion:0.9", 20000, 29));
+  }
+  for (size_t i = 1; i < runs.size(); ++i) {
+    SCOPED_TRACE(i);
+    const MeanCi worse = PairedDifference(runs[i], runs[i - 1]);
+    std::printf("fusion:0.9 risk %.4f +- %.4f; minus the previous %+.4f +- %.4f\n", runs[i].bayes_risk.mean,
+                runs[i].bayes_risk.ci95, worse.mean, worse.ci95);
+    EXPECT_GT(worse.mean - worse.ci95, 0.0);
+  }
+}
+
 TEST(PolicyTest, BadPolicySpecsAreRejected) {
   const EnvSpec spec = SpecFromText("");
   for (const char* bad : {"threshold", "threshold:", "threshold:1", "threshold:0", "threshold:abc", "fusion:-0.5",

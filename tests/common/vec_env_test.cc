@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <string>
 #include <vector>
 
 #include "common/aif_policy.h"
@@ -154,9 +155,10 @@ TEST(VecEnvTest, PeerSampleCountsAreTheRunningTallyOfThePeersMessages) {
 
 // The peer evidence in an agent's observation is what the agent itself can compute from the
 // messages its observations held: replayed from the observations alone with ReadPeerSample, it
-// comes out the same, step after step, across episode boundaries.
-TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
-  const EnvSpec spec = SpecFromText("num_processes: 5 num_agents: 3 peer_evidence: true");
+// comes out the same, step after step, across episode boundaries. A peer block with nothing
+// received reads nothing, as the contract says.
+void ExpectPeerEvidenceReplaysFromObservations(const std::string& env_text) {
+  const EnvSpec spec = SpecFromText(env_text);
   ASSERT_EQ(spec.observation_size(), 5 + 2 * 6 + 5);
   const AifIncrements& increments = PeerEvidenceIncrements(spec);
   const int envs = 4, k_agents = 3, m = 5, o = spec.observation_size(), slots = envs * k_agents;
@@ -176,7 +178,7 @@ TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
         const float* block = row + m + p * (m + 1);
         if (block[m] != 0.0f) continue;
         const int sampled = static_cast<int>(std::max_element(block, block + m) - block);
-        if (block[sampled] != 1.0f) continue;  // nothing received yet
+        if (block[sampled] != 1.0f) continue;  // nothing received this round
         int judged = -1, r = 0;
         bool stay = false;
         const double inc =
@@ -204,6 +206,160 @@ TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
   }
   EXPECT_GT(episodes, 10);
   EXPECT_GT(nonzero, checked / 10);  // the feature is not all zeros
+}
+
+TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
+  ExpectPeerEvidenceReplaysFromObservations("num_processes: 5 num_agents: 3 peer_evidence: true");
+}
+
+TEST(VecEnvTest, PeerEvidenceOnALossyChannelIsReadFromWhatArrived) {
+  ExpectPeerEvidenceReplaysFromObservations(
+      "num_processes: 5 num_agents: 3 peer_evidence: true channel { loss: 0.3 delay: 2 }");
+}
+
+// Every agent samples a process that shows where the message came from and when: slot s
+// samples (t + s) % M at step t.
+void SweepStep(VecEnv& env, int t, std::vector<int32_t>& actions) {
+  for (size_t s = 0; s < actions.size(); ++s) actions[s] = static_cast<int32_t>((t + s) % env.num_processes());
+  env.Step(actions);
+}
+
+TEST(VecEnvTest, ChannelLosesMessagesAtItsRateReproducibly) {
+  const double loss = 0.3;
+  const EnvSpec lossy = SpecFromText("num_processes: 5 num_agents: 3 horizon: 100000 channel { loss: 0.3 }");
+  const EnvSpec perfect = SpecFromText("num_processes: 5 num_agents: 3 horizon: 100000");
+  const int envs = 4, k_agents = 3, slots = envs * k_agents;
+  VecEnv a(lossy, envs, 31), b(lossy, envs, 31), other_seed(lossy, envs, 32), clean(perfect, envs, 31);
+  std::vector<int32_t> actions(slots);
+  int64_t sent = 0, lost = 0, differs = 0;
+  std::vector<int64_t> lost_per_link(static_cast<size_t>(slots) * k_agents, 0);
+  for (int t = 0; t < 2000; ++t) {
+    for (VecEnv* env : {&a, &b, &other_seed, &clean}) SweepStep(*env, t, actions);
+    for (int s = 0; s < slots; ++s) {
+      ASSERT_EQ(a.last_observation(s), clean.last_observation(s)) << "losses must leave the samples as they were";
+      for (int j = 0; j < k_agents; ++j) {
+        if (j == s % k_agents) continue;
+        const int32_t got = a.received_symbol(s, j), message = (t + s / k_agents * k_agents + j) % 5;
+        ASSERT_EQ(clean.received_symbol(s, j), message);
+        ASSERT_EQ(got, b.received_symbol(s, j)) << "same seed, same losses";
+        ASSERT_TRUE(got == kNoMessage || got == message) << "a message arrives whole or not at all";
+        ++sent;
+        lost += got == kNoMessage;
+        lost_per_link[static_cast<size_t>(s) * k_agents + j] += got == kNoMessage;
+        differs += got != other_seed.received_symbol(s, j);
+      }
+    }
+  }
+  EXPECT_NEAR(static_cast<double>(lost) / sent, loss, 4 * std::sqrt(loss * (1 - loss) / sent));
+  // Each link loses at the rate too (a shared draw per receiver or per round would still pass
+  // the total), and another seed loses other messages: 2 p (1 - p) of them.
+  for (int64_t l : lost_per_link) {
+    if (l > 0) {
+      EXPECT_NEAR(l / 2000.0, loss, 4 * std::sqrt(loss * (1 - loss) / 2000));
+    }
+  }
+  EXPECT_NEAR(static_cast<double>(differs) / sent, 2 * loss * (1 - loss), 0.03);
+}
+
+TEST(VecEnvTest, ChannelDelayShiftsWhatArrivesByExactlyItsRounds) {
+  // The same losses (drawn when sent), delivered 3 rounds later.
+  const EnvSpec now = SpecFromText("num_processes: 5 num_agents: 3 horizon: 100000 channel { loss: 0.2 }");
+  const EnvSpec late = SpecFromText("num_processes: 5 num_agents: 3 horizon: 100000 channel { loss: 0.2 delay: 3 }");
+  const int envs = 2, k_agents = 3, slots = envs * k_agents, delay = 3, steps = 300;
+  VecEnv prompt(now, envs, 9), delayed(late, envs, 9);
+  std::vector<int32_t> actions(slots);
+  std::vector<std::vector<int32_t>> history;  // what `prompt` delivered after each step
+  for (int t = 0; t < steps; ++t) {
+    SweepStep(prompt, t, actions);
+    SweepStep(delayed, t, actions);
+    std::vector<int32_t>& got = history.emplace_back();
+    for (int s = 0; s < slots; ++s) {
+      for (int j = 0; j < k_agents; ++j) got.push_back(j == s % k_agents ? kNoMessage : prompt.received_symbol(s, j));
+    }
+    for (int s = 0; s < slots; ++s) {
+      for (int j = 0; j < k_agents; ++j) {
+        if (j == s % k_agents) continue;
+        const int32_t want = t < delay ? kNoMessage : history[t - delay][s * k_agents + j];
+        ASSERT_EQ(delayed.received_symbol(s, j), want) << "step " << t << " slot " << s << " peer " << j;
+      }
+    }
+  }
+}
+
+// What one agent sees of a peer over a channel that loses half the messages: the message when
+// it arrives, nothing (not the last symbol again) when it does not, counts of what arrived;
+// after the peer stops, its declaration whenever a resend gets through.
+TEST(VecEnvTest, LostRoundsShowNothingReceivedAndDeclarationsArriveWhenResent) {
+  const EnvSpec spec =
+      SpecFromText("num_processes: 4 num_agents: 2 horizon: 1000 peer_sample_counts: true channel { loss: 0.5 }");
+  const int o = spec.observation_size(), m = 4;
+  ASSERT_EQ(o, 4 + 5 + 4);
+  VecEnv env(spec, 1, 4);
+  std::vector<float> obs(2 * o);
+  std::vector<int> tally(m, 0);
+  auto feature = [](int n) { return static_cast<float>(std::log1p(n) / std::log1p(1000.0)); };
+  int lost = 0, arrived = 0;
+  for (int t = 0; t < 40; ++t) {
+    env.Step(std::vector<int32_t>{0, t % m});
+    env.WriteObservations(obs);
+    const std::vector<float> block(obs.begin() + m, obs.begin() + m + 5);
+    const int32_t got = env.received_symbol(0, 1);
+    std::vector<float> want(5, 0.0f);
+    if (got == kNoMessage) {
+      ++lost;
+    } else {
+      ASSERT_EQ(got, t % m);
+      want[got] = 1.0f;
+      ++tally[got];
+      ++arrived;
+    }
+    ASSERT_EQ(block, want) << "step " << t;
+    for (int i = 0; i < m; ++i) ASSERT_FLOAT_EQ(obs[m + 5 + i], feature(tally[i])) << "step " << t;
+  }
+  EXPECT_GT(lost, 5);
+  EXPECT_GT(arrived, 5);
+  // Agent 1 declares 2; each round agent 0 gets the declaration or nothing.
+  env.Step(std::vector<int32_t>{0, m}, std::vector<int32_t>{kRuleDeclaration, 2});
+  bool missed = false, heard_after_missing = false;
+  for (int t = 0; t < 40; ++t) {
+    env.WriteObservations(obs);
+    const std::vector<float> block(obs.begin() + m, obs.begin() + m + 5);
+    if (env.received_symbol(0, 1) == kNoMessage) {
+      EXPECT_EQ(block, std::vector<float>(5, 0.0f));
+      missed = true;
+    } else {
+      EXPECT_EQ(env.received_symbol(0, 1), m + 2);
+      EXPECT_EQ(block, (std::vector<float>{0, 0, 1, 0, 1}));
+      heard_after_missing |= missed;
+    }
+    env.Step(std::vector<int32_t>{0, 0});
+  }
+  EXPECT_TRUE(heard_after_missing) << "a lost declaration is heard at a later round";
+}
+
+// Observations (messages, counts and peer evidence) with the channel at its defaults are those
+// measured before the channel existed: a weighted sum over every value of 400 steps of four
+// envs driven by fusion, to the last bit.
+TEST(VecEnvTest, PerfectChannelLeavesObservationsAsTheyWere) {
+  for (const char* channel : {"", "channel { loss: 0 delay: 0 }"}) {
+    SCOPED_TRACE(channel);
+    const EnvSpec spec = SpecFromText(
+        std::string("num_processes: 5 num_agents: 3 peer_sample_counts: true peer_evidence: true ") + channel);
+    const int envs = 4, slots = envs * 3;
+    VecEnv env(spec, envs, 12);
+    auto policy = MakeClassicalPolicy("fusion:0.99", spec, 1);
+    std::vector<float> obs(static_cast<size_t>(slots) * spec.observation_size());
+    std::vector<int32_t> actions(slots), declarations(slots);
+    double checksum = 0.0;
+    for (int step = 0; step < 400; ++step) {
+      env.WriteObservations(obs);
+      for (size_t i = 0; i < obs.size(); ++i) checksum += static_cast<double>(obs[i]) * static_cast<double>(i % 97 + 1);
+      policy->Act(env, actions, declarations);
+      env.Step(actions, declarations);
+    }
+    std::printf("observation checksum %.17g\n", checksum);
+    EXPECT_EQ(checksum, 989448.43726182962);
+  }
 }
 
 TEST(VecEnvTest, NoMessagesMeansPosteriorOnly) {
