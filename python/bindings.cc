@@ -561,7 +561,24 @@ PYBIND11_MODULE(_marla, m) {
       .def("samples",
            [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().samples(s); }); })
       .def("message_symbols",
-           [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().message_symbol(s); }); });
+           [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().message_symbol(s); }); })
+      .def(
+          "received_symbols",
+          [](const VecEnvHandle& v) {
+            const VecEnv& env = v.env();
+            const int k_agents = env.num_agents();
+            py::array_t<int32_t> out(
+                {static_cast<py::ssize_t>(env.num_envs()) * k_agents, static_cast<py::ssize_t>(k_agents)});
+            int32_t* data = out.mutable_data();
+            for (int s = 0; s < env.num_envs() * k_agents; ++s) {
+              for (int j = 0; j < k_agents; ++j) {
+                data[static_cast<size_t>(s) * k_agents + j] =
+                    j == s % k_agents ? kNoMessage : env.received_symbol(s, j);
+              }
+            }
+            return out;
+          },
+          "[slot, peer]: what each agent slot received from each peer this round (-1: nothing, and on the diagonal)");
 
   m.def("_evaluate", &EvaluateJson, py::arg("config"), py::arg("policies"), py::arg("episodes"), py::arg("seed"),
         py::arg("num_envs"), py::arg("greedy"), py::arg("paired_with"));
