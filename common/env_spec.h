@@ -52,7 +52,7 @@ struct EnvSpec {
   // declared, plus a "has stopped" flag. Zero under NONE.
   int message_width_per_peer() const;
   // Observation slots of one peer: its message, then (peer_sample_counts) M counts
-  // ln(1 + n_i) / ln(1 + horizon) of its samples of each process so far.
+  // ln(1 + n_i) / ln(1 + horizon) of its messages "sampled i" received so far.
   int observation_width_per_peer() const;
   // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers,
   // then (has_peer_evidence) M peer-evidence values.
