@@ -129,6 +129,25 @@ def test_step_returns_the_envs_own_arrays():
     np.testing.assert_array_equal(res1.states.reshape(6, -1), res1.observations)
 
 
+def test_received_symbols_are_what_each_link_delivered():
+    cfg = marla.load_config("env { num_processes: 4 num_agents: 3 channel { loss: 0.5 } }")
+    env = marla.VecEnv(cfg, 2, seed=3)
+    env.reset()
+    assert env.received_symbols().shape == (6, 3) and (env.received_symbols() == -1).all()
+    lost = 0
+    for t in range(20):
+        env.step(np.full(6, t % 4, dtype=np.int64))
+        got, sent = env.received_symbols(), env.message_symbols()
+        for s in range(6):
+            e, k = divmod(s, 3)
+            assert got[s, k] == -1
+            for j in range(3):
+                if j != k:
+                    assert got[s, j] in (-1, sent[e * 3 + j])  # lost, or the message itself
+                    lost += int(got[s, j] == -1)
+    assert 0 < lost < 20 * 12
+
+
 def test_horizon_leaves_only_stop_legal():
     cfg = marla.load_config("env { num_processes: 3 horizon: 2 messages: NONE }")
     env = marla.VecEnv(cfg, 1, seed=1)
