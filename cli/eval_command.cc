@@ -37,6 +37,9 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->check(CLI::Range(int64_t{1}, int64_t{100'000'000}));
   cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
   cmd->add_option("--sampling-cost", o.sampling_cost, "Override env.sampling_cost (c)")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--channel-loss", o.channel_loss,
+                  "Override env.channel.loss: each message lost on each link with this probability, in [0, 1) "
+                  "(a checkpoint trained on another channel plays on this one)");
   cmd->add_option("--envs", o.envs, "Episodes stepped together (speed only; results do not depend on it)")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
@@ -90,6 +93,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
   try {
     ExperimentConfig config = LoadExperimentConfig(o.config_path);
     if (o.sampling_cost) config.mutable_env()->set_sampling_cost(*o.sampling_cost);
+    if (o.channel_loss) config.mutable_env()->mutable_channel()->set_loss(*o.channel_loss);
     spec = MakeEnvSpec(config.env(), o.config_path);
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");

@@ -17,6 +17,7 @@ struct EvalCommandOptions {
   int64_t episodes = 10000;
   std::optional<uint64_t> seed;
   std::optional<double> sampling_cost;
+  std::optional<double> channel_loss;  // overrides env.channel.loss
   int envs = 256;
   std::string json_path;
   bool greedy = false;

@@ -38,7 +38,7 @@ marla_test(learner_test
   LIBS marla_learner marla_rollout marla_torch TIMEOUT 120 LABEL unit)
 marla_test(cli_test
   SOURCES cli/eval_command_test.cc cli/trainer_test.cc
-  LIBS marla_cli TIMEOUT 120 LABEL unit)
+  LIBS marla_cli nlohmann_json::nlohmann_json TIMEOUT 120 LABEL unit)
 # Training from scratch and comparing with the classical rules (minutes each).
 marla_test(learning_test
   SOURCES cli/learning_test.cc
