@@ -5,7 +5,8 @@
 #   clang-tidy: the bug and needless-copy checks of .clang-tidy on the LibTorch-free libraries
 #     and commands (common/, rollout_worker/, cli/), against build/compile_commands.json.
 #     learner/ is left out: each of its translation units parses LibTorch's headers, which
-#     would add about ten minutes on two cores.
+#     would add about ten minutes on two cores. GCC-only flags in the compile commands (the
+#     -Wno-error=restrict of MARLA_WERROR) are unknown to clang: -Wno-unknown-warning-option.
 # Exit status 1 on any finding. Needs a configured build/ (deploy/setup.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,7 +18,7 @@ if ! clang-format --dry-run -Werror "${sources[@]}"; then
 fi
 [ -f build/compile_commands.json ] || { echo "lint: build/compile_commands.json missing: run deploy/setup.sh" >&2; exit 2; }
 mapfile -t tidy < <(git ls-files 'common/*.cc' 'rollout_worker/*.cc' 'cli/*.cc')
-if ! printf '%s\n' "${tidy[@]}" | xargs -P "$(nproc)" -n 4 clang-tidy -p build --quiet 2>/dev/null; then
+if ! printf '%s\n' "${tidy[@]}" | xargs -P "$(nproc)" -n 4 clang-tidy -p build --quiet --extra-arg=-Wno-unknown-warning-option 2>/dev/null; then
   echo "lint: clang-tidy found the problems above" >&2
   status=1
 fi
