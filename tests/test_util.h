@@ -36,12 +36,13 @@ inline std::vector<std::vector<std::string>> ReadCsvRows(const std::filesystem::
   return rows;
 }
 
-// An empty directory path in the system's temp directory, unique to this process and `name`
-// (removed first if a crashed run left it behind; the caller creates and removes it).
-inline std::filesystem::path TempDir(const std::string& name) {
+// A path in the system's temp directory, unique to this process and `name`, with nothing there
+// (what a crashed run left behind is removed); created empty when `create`. The caller removes it.
+inline std::filesystem::path TempDir(const std::string& name, bool create = false) {
   const std::filesystem::path dir =
       std::filesystem::temp_directory_path() / ("marla-" + name + "-" + std::to_string(::getpid()));
   std::filesystem::remove_all(dir);
+  if (create) std::filesystem::create_directories(dir);
   return dir;
 }
 

@@ -26,7 +26,7 @@ using marla::testing::TempDir;
 using std::chrono::seconds;
 
 std::string SuiteError(const std::string& text) {
-  const fs::path file = TempDir("suite") / "suite.textproto";
+  const fs::path file = TempDir("suite", /*create=*/true) / "suite.textproto";
   std::ofstream(file) << text;
   try {
     LoadExperimentSuite(file.string());
@@ -81,7 +81,7 @@ std::string Read(const fs::path& path);
 // naming the path tried: the one given, or share/marla/report.py beside the directory of a
 // marla binary that has none there.
 TEST(ExperimentReportScriptTest, AMissingScriptIsRefusedNamingThePathTriedBeforeAnythingRuns) {
-  const fs::path dir = TempDir("report-script");
+  const fs::path dir = TempDir("report-script", /*create=*/true);
   const std::string suite = std::string(MARLA_SOURCE_DIR) + "/deploy/experiments/smoke.textproto";
   auto refusal = [&](const std::string& marla, std::vector<std::string> extra, const std::string& name) {
     std::vector<std::string> argv = {marla, "experiment", "--suite", suite, "--out", (dir / name).string()};
@@ -136,7 +136,7 @@ std::vector<fs::path> Results(const fs::path& out) {
 }
 
 TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCells) {
-  const fs::path dir = TempDir("experiment-smoke"), out = dir / "out";
+  const fs::path dir = TempDir("experiment-smoke", /*create=*/true), out = dir / "out";
   // First run: stopped with SIGTERM once the first cell is done.
   SmokeRun first = StartSmoke(out, dir / "first.log");
   const auto deadline = std::chrono::steady_clock::now() + seconds(120);
@@ -202,7 +202,7 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
 }
 
 TEST(RenderTest, AnEpisodeIsWrittenStepByStepAndTheSameSeedGivesTheSameEpisode) {
-  const fs::path dir = TempDir("render");
+  const fs::path dir = TempDir("render", /*create=*/true);
   auto render = [&](const std::string& out) {
     ChildProcess child =
         ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/marla", "render", "--config",
