@@ -2,7 +2,7 @@
 # Regenerates docs/baselines.md: the classical policies on every shipped scenario, at two
 # sampling costs, each a sweep of thresholds (threshold, fusion, aif, pooled), and a summary: the
 # best threshold of each kind.
-# Usage: deploy/baseline_tables.sh [EPISODES]   (default 100000; about a minute on one core)
+# Usage: deploy/baseline_tables.sh [EPISODES]   (default 100000; about 4 minutes on one core)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODES="${1:-100000}"
