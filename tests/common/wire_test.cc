@@ -266,7 +266,8 @@ TEST_F(WireTest, FrameSizeAndSessionAreReadBeforeParsing) {
   EXPECT_FALSE(PeekSession(bytes.data(), 3).has_value());  // cut inside the session varint
 }
 
-// Honest batches pass every check in every kind of scenario the spec allows.
+// Honest batches pass every check in every kind of scenario the spec allows, so training on
+// any of them (a lossy channel included) is possible through the distributed runtime.
 TEST(WireScenarios, HonestBatchesAreAccepted) {
   struct Scenario {
     const char* env;
@@ -280,6 +281,9 @@ TEST(WireScenarios, HonestBatchesAreAccepted) {
       {"num_processes: 4 messages: NONE", 0.0},
       {"num_processes: 3 horizon: 4 horizon_penalty: 0.7 terminal_cost: [0, 1, 1]", 1.0},
       {"num_processes: 3 num_agents: 1 sampling_cost: 0.001", 0.0},
+      // Lossy, late channels: "nothing received" rounds, counts and evidence of what arrived.
+      {"num_processes: 4 num_agents: 3 peer_sample_counts: true channel { loss: 0.3 delay: 2 }", 0.0},
+      {"num_processes: 5 peer_evidence: true declaration: LEARNED channel { loss: 0.5 }", 0.2},
   };
   for (const Scenario& scenario : scenarios) {
     const EnvSpec spec = SpecFromText(scenario.env);
