@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "rollout_worker/make_policy.h"
+#include "tests/eval_util.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -15,13 +16,7 @@ namespace {
 
 using marla::testing::SpecFromText;
 
-EvalSummary EvalRun(const EnvSpec& spec, const std::string& policy, int64_t episodes, uint64_t seed) {
-  auto p = MakePolicy(policy, spec, seed);
-  EvalOptions options;
-  options.episodes = episodes;
-  options.seed = seed;
-  return Evaluate(spec, *p, options);
-}
+using marla::testing::EvalPolicy;
 
 TEST(AifPolicyTest, FittedIncrementsSayStayingIsForAndLeavingAgainst) {
   const EnvSpec spec = SpecFromText("num_processes: 10 terminal_cost: [0, 1, 2]");
@@ -41,8 +36,8 @@ TEST(AifPolicyTest, FittedIncrementsSayStayingIsForAndLeavingAgainst) {
 
 TEST(AifPolicyTest, WithoutMessagesItIsTheThresholdRule) {
   const EnvSpec spec = SpecFromText("num_processes: 6 messages: NONE");
-  const EvalSummary aif = EvalRun(spec, "aif:0.95", 5000, 3);
-  const EvalSummary threshold = EvalRun(spec, "threshold:0.95", 5000, 3);
+  const EvalSummary aif = EvalPolicy(spec, "aif:0.95", 5000, 3);
+  const EvalSummary threshold = EvalPolicy(spec, "threshold:0.95", 5000, 3);
   EXPECT_EQ(aif.bayes_risk.mean, threshold.bayes_risk.mean);
   EXPECT_EQ(aif.agents[0].avg_samples.mean, threshold.agents[0].avg_samples.mean);
 }
@@ -50,8 +45,8 @@ TEST(AifPolicyTest, WithoutMessagesItIsTheThresholdRule) {
 TEST(AifPolicyTest, BeatsTheBestFusionOnThePapersScenario) {
   const EnvSpec spec = SpecFromText("num_processes: 10 sampling_cost: 0.01 terminal_cost: [0, 1, 2]");
   // fusion:0.9 is fusion's best P here (0.8, 0.85, 0.9, 0.95 measured).
-  const EvalSummary fusion = EvalRun(spec, "fusion:0.9", 20000, 41);
-  const EvalSummary aif = EvalRun(spec, "aif:0.95", 20000, 41);
+  const EvalSummary fusion = EvalPolicy(spec, "fusion:0.9", 20000, 41);
+  const EvalSummary aif = EvalPolicy(spec, "aif:0.95", 20000, 41);
   const MeanCi paired = PairedDifference(aif, fusion);
   EXPECT_LT(paired.mean + paired.ci95, 0.0) << "aif - fusion = " << paired.mean << " +- " << paired.ci95;
   EXPECT_TRUE(MakePolicy("aif:0.9", spec, 1)->decentralized());
@@ -63,7 +58,7 @@ TEST(AifPolicyTest, PerfectChannelChangesNothing) {
   for (const char* channel : {"", "channel { loss: 0 delay: 0 }"}) {
     SCOPED_TRACE(channel);
     const EnvSpec spec = SpecFromText(std::string("num_processes: 10 terminal_cost: [0, 1, 2] ") + channel);
-    const EvalSummary aif = EvalRun(spec, "aif:0.95", 4000, 23);
+    const EvalSummary aif = EvalPolicy(spec, "aif:0.95", 4000, 23);
     std::printf("aif:0.95 risk %.17g samples %.17g error %.17g\n", aif.bayes_risk.mean, aif.agents[0].avg_samples.mean,
                 aif.agents[1].error_rate.mean);
     EXPECT_EQ(aif.bayes_risk.mean, 0.76047499999999768);
@@ -78,8 +73,8 @@ TEST(AifPolicyTest, PerfectChannelChangesNothing) {
 TEST(AifPolicyTest, DegradesWithChannelLossButBeatsNoMessages) {
   std::vector<EvalSummary> runs;
   for (const char* env : {"", "channel { loss: 0.5 }", "messages: NONE"}) {
-    runs.push_back(
-        EvalRun(SpecFromText(std::string("num_processes: 10 terminal_cost: [0, 1, 2] ") + env), "aif:0.95", 20000, 43));
+    runs.push_back(EvalPolicy(SpecFromText(std::string("num_processes: 10 terminal_cost: [0, 1, 2] ") + env),
+                              "aif:0.95", 20000, 43));
   }
   for (size_t i = 1; i < runs.size(); ++i) {
     SCOPED_TRACE(i);

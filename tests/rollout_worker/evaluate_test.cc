@@ -5,6 +5,7 @@
 
 #include "rollout_worker/eval_report.h"
 #include "rollout_worker/make_policy.h"
+#include "tests/eval_util.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -12,13 +13,9 @@ namespace {
 
 using marla::testing::SpecFromText;
 
+// 3,000 episodes of `seed` with `envs` environments stepped together.
 EvalSummary EvalRun(const EnvSpec& spec, const std::string& policy, int envs, uint64_t seed) {
-  auto p = MakePolicy(policy, spec, seed);
-  EvalOptions options;
-  options.episodes = 3000;
-  options.seed = seed;
-  options.num_envs = envs;
-  return Evaluate(spec, *p, options);
+  return marla::testing::EvalPolicy(spec, policy, 3000, seed, envs);
 }
 
 void ExpectSame(const EvalSummary& a, const EvalSummary& b) {
