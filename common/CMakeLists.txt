@@ -14,7 +14,9 @@ add_library(marla_common STATIC
   progress.cc
   stop_signal.cc
   subprocess.cc
+  episode_draws.cc
   vec_env.cc
+  vec_env_agent.cc
   wire.cc)
 target_include_directories(marla_common PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(marla_common PUBLIC marla_proto Eigen3::Eigen PkgConfig::ZMQ PRIVATE marla_warnings)

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "common/aif_policy.h"
+#include "common/episode_draws.h"
 
 namespace marla {
 namespace {
@@ -15,7 +16,6 @@ namespace {
 constexpr double kRebaseLog = 200.0;
 const double kRebaseHigh = std::exp(kRebaseLog);
 const double kRebaseLow = std::exp(-kRebaseLog);
-constexpr uint64_t kAnomalyStream = 0xA11A;
 constexpr uint64_t kChannelStream = 0xC4A7;  // above any agent id, so never an agent's noise stream
 
 }  // namespace
@@ -31,13 +31,8 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
   const double var = spec.noise_std * spec.noise_std;
   llr_scale_ = spec.anomaly_mean / var;
   llr_offset_ = spec.anomaly_mean * spec.anomaly_mean / (2.0 * var);
-  double cum = 0.0;
-  for (double p : spec.prior) {
-    log_prior_.push_back(std::log(p));
-    cum += p;
-    prior_cdf_.push_back(cum);
-  }
-  prior_cdf_.back() = 1.0;
+  for (double p : spec.prior) log_prior_.push_back(std::log(p));
+  prior_cdf_ = PriorCdf(spec);
 
   const size_t e = num_envs, s = static_cast<size_t>(num_envs) * k_;
   live_.assign(e, 0);
@@ -110,10 +105,7 @@ void VecEnv::StartEpisode(int e) {
   episode_[e] = n;
   live_[e] = 1;
   ++live_count_;
-  Rng anomaly_rng(DeriveSeed(seed_, static_cast<uint64_t>(n), kAnomalyStream));
-  const double u = anomaly_rng.Uniform();
-  anomaly_[e] = static_cast<int>(std::upper_bound(prior_cdf_.begin(), prior_cdf_.end(), u) - prior_cdf_.begin());
-  if (anomaly_[e] >= m_) anomaly_[e] = m_ - 1;
+  anomaly_[e] = DrawAnomaly(prior_cdf_, seed_, n);
   active_count_[e] = k_;
   for (int k = 0; k < k_; ++k) {
     const int s = e * k_ + k;
@@ -140,7 +132,7 @@ void VecEnv::StartEpisode(int e) {
       std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
       std::fill_n(peer_run_.begin() + static_cast<size_t>(s) * k_, k_, 0);
     }
-    noise_rng_[s].Seed(DeriveSeed(seed_, static_cast<uint64_t>(n), static_cast<uint64_t>(k)));
+    noise_rng_[s] = NoiseStream(seed_, n, k);
     std::copy(log_prior_.begin(), log_prior_.end(), loglik_.begin() + static_cast<size_t>(s) * m_);
     Rebase(s);
   }
@@ -159,10 +151,7 @@ void VecEnv::Rebase(int s) {
   weight_sum_[s] = sum;
 }
 
-void VecEnv::Sample(int s, int process) {
-  const int e = s / k_;
-  const double mean = process == anomaly_[e] ? spec_.anomaly_mean : 0.0;
-  const double o = mean + spec_.noise_std * noise_rng_[s].Normal();
+void VecEnv::Sample(int s, int process, double o) {
   const size_t base = static_cast<size_t>(s) * m_;
   loglik_[base + process] += llr_scale_ * o - llr_offset_;
   const double w = std::exp(loglik_[base + process] - ref_[s]);
@@ -210,21 +199,21 @@ void VecEnv::FinishEpisode(int e) {
   Finished& f = finished_[finished_count_];
   f.episode = episode_[e];
   f.anomaly = anomaly_[e];
-  f.wrong = 0;
-  f.horizon_stopped = 0;
-  f.total_samples = 0;
+  int* samples = &fin_samples_[static_cast<size_t>(finished_count_) * k_];
+  int32_t* declarations = &fin_decl_[static_cast<size_t>(finished_count_) * k_];
   for (int k = 0; k < k_; ++k) {
     const int s = e * k_ + k;
-    const bool correct = spec_.DeclarationCorrect(k, declaration_[s], anomaly_[e]);
-    f.wrong += correct ? 0 : 1;
-    f.horizon_stopped += samples_[s] >= spec_.horizon ? 1 : 0;
-    f.total_samples += samples_[s];
-    fin_samples_[finished_count_ * k_ + k] = samples_[s];
-    fin_decl_[finished_count_ * k_ + k] = declaration_[s];
+    samples[k] = samples_[s];
+    declarations[k] = declaration_[s];
     fin_conf_[finished_count_ * k_ + k] = confidence_[s];
   }
-  f.terminal_cost = spec_.terminal_cost[f.wrong] + spec_.horizon_penalty * f.horizon_stopped;
-  f.bayes_risk = spec_.sampling_cost * f.total_samples + f.terminal_cost;
+  const EpisodeScore score =
+      ScoreEpisode(spec_, anomaly_[e], std::span<const int>(samples, k_), std::span<const int32_t>(declarations, k_));
+  f.wrong = score.wrong;
+  f.horizon_stopped = score.horizon_stopped;
+  f.total_samples = score.total_samples;
+  f.terminal_cost = score.terminal_cost;
+  f.bayes_risk = score.bayes_risk;
   reward_[e] -= f.terminal_cost;
   done_[e] = 1;
   ++finished_count_;
@@ -255,7 +244,7 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       const int32_t a = actions[s];
       if (a < m_) {
         if (samples_[s] < spec_.horizon) {
-          Sample(s, a);
+          Sample(s, a, DrawObservation(spec_, a == anomaly_[e], noise_rng_[s]));
           ++sampled;
         } else {
           Stop(s, RuleDeclaration(s));
@@ -297,10 +286,14 @@ void VecEnv::Transmit(int e) {
         arrived = slot;
         slot = sent;
       }
-      received_[link] = arrived;
-      if (spec_.peer_sample_counts && arrived >= 0 && arrived < m_) ++received_count_[link * m_ + arrived];
+      Arrive(link, arrived);
     }
   }
+}
+
+void VecEnv::Arrive(size_t link, int32_t symbol) {
+  received_[link] = symbol;
+  if (spec_.peer_sample_counts && symbol >= 0 && symbol < m_) ++received_count_[link * m_ + symbol];
 }
 
 // Each active agent of env e reads the sampling messages its peers' links delivered this round,

@@ -109,6 +109,29 @@ class VecEnv {
   // message_symbol's alphabet; kNoMessage when nothing arrived on that link this round.
   int32_t received_symbol(int s, int j) const { return received_[static_cast<size_t>(s) * k_ + j]; }
 
+  // Deployed agent (field/agent.h): a VecEnv of one environment can hold one agent of a team
+  // whose other members are other processes. Nothing here acts for the peers (their slots stay
+  // inactive), the field supplies the samples, and the network is the channel: the spec's loss
+  // and delay are not applied, and the anomaly is not drawn (anomaly() is -1).
+  // - BeginAgentEpisode starts episode `episode` for agent `agent` alone.
+  // - ResolveAgentAction says what an action means now (a sample of `process`, or a stop with
+  //   `declaration`: a sample action past the horizon is a stop by the rule, as in Step) and the
+  //   symbol the agent broadcasts for it this round; it throws std::invalid_argument for an
+  //   illegal action or declaration, as Step does.
+  // - PlayAgentAction plays it, with the observation the field returned for a sample.
+  // - ReceiveFromPeers hands the agent what arrived from each peer this round (K entries,
+  //   kNoMessage for nothing; its own entry is ignored) before it acts again.
+  struct AgentAction {
+    bool sample;
+    int32_t process_or_declaration;
+    int32_t symbol;
+  };
+  void BeginAgentEpisode(int agent, int64_t episode);
+  AgentAction ResolveAgentAction(int32_t action, int32_t declaration) const;
+  void PlayAgentAction(const AgentAction& action, double observation);
+  void ReceiveFromPeers(std::span<const int32_t> symbols);
+  int agent() const { return agent_; }
+
   // Writes E*K observations of observation_size() floats: the normalised posterior, then for
   // each peer j != k in order, one-hot of what was received from it this round (sampled or
   // declared) plus a "stopped" flag, all zero when nothing was received, then
@@ -152,7 +175,7 @@ class VecEnv {
  private:
   void Validate(std::span<const int32_t> actions, std::span<const int32_t> declarations) const;
   void StartEpisode(int e);
-  void Sample(int s, int process);
+  void Sample(int s, int process, double observation);
   void Stop(int s, int32_t declaration);
   void FinishEpisode(int e);
   void Rebase(int s);
@@ -162,6 +185,7 @@ class VecEnv {
   uint64_t seed_;
   int64_t max_episodes_;
   int64_t next_episode_ = 0;
+  int agent_ = -1;  // the deployed agent this env holds, -1 for a whole team
   int live_count_ = 0;
   double llr_scale_, llr_offset_;  // delta = llr_scale * o - llr_offset
   std::vector<double> log_prior_;
@@ -181,6 +205,7 @@ class VecEnv {
   std::vector<int32_t> received_, in_flight_;
   std::vector<Rng> link_rng_;
   void Transmit(int e);
+  void Arrive(size_t link, int32_t symbol);
   // [(s * K + j) * M + i]: messages "j sampled i" slot s received (peer_sample_counts only).
   std::vector<int> received_count_;
   std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon

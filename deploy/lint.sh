@@ -17,7 +17,7 @@ if ! clang-format --dry-run -Werror "${sources[@]}"; then
   status=1
 fi
 [ -f build/compile_commands.json ] || { echo "lint: build/compile_commands.json missing: run deploy/setup.sh" >&2; exit 2; }
-mapfile -t tidy < <(git ls-files 'common/*.cc' 'rollout_worker/*.cc' 'cli/*.cc')
+mapfile -t tidy < <(git ls-files 'common/*.cc' 'rollout_worker/*.cc' 'field/*.cc' 'cli/*.cc')
 if ! printf '%s\n' "${tidy[@]}" | xargs -P "$(nproc)" -n 4 clang-tidy -p build --quiet --extra-arg=-Wno-unknown-warning-option 2>/dev/null; then
   echo "lint: clang-tidy found the problems above" >&2
   status=1

@@ -1,5 +1,5 @@
 # The wire and config schema. Generated code is compiled once into marla_proto.
-set(MARLA_PROTOS marla/config.proto marla/policy.proto marla/suite.proto marla/wire.proto)
+set(MARLA_PROTOS marla/config.proto marla/field.proto marla/policy.proto marla/suite.proto marla/wire.proto)
 set(generated_srcs)
 set(generated_hdrs)
 foreach(proto ${MARLA_PROTOS})

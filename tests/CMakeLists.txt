@@ -18,6 +18,16 @@ marla_test(rollout_worker_test
   SOURCES rollout_worker/evaluate_test.cc rollout_worker/collector_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 
+marla_test(field_test
+  SOURCES field/peer_frame_test.cc
+  LIBS marla_field TIMEOUT 60 LABEL unit)
+# The deployed team: marla-agent processes and the field on loopback, against the simulator.
+marla_test(deployed_test
+  SOURCES field/deployed_test.cc
+  LIBS marla_field marla_rollout TIMEOUT 300 LABEL integration)
+target_compile_definitions(deployed_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+add_dependencies(deployed_test marla-agent)
+
 # The seed corpora's generator (run by hand: build/bin/make_fuzz_seeds tests/fuzz/corpus).
 add_executable(make_fuzz_seeds fuzz/make_seeds.cc)
 target_link_libraries(make_fuzz_seeds PRIVATE marla_rollout marla_warnings)

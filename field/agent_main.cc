@@ -1,0 +1,88 @@
+// marla-agent: one agent of a deployed team. Thin main over RunAgent.
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
+#include <iostream>
+#include <zmq.hpp>
+
+#include "common/config.h"
+#include "common/stop_signal.h"
+#include "field/agent.h"
+#include "rollout_worker/make_policy.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "marla-agent: one agent of a deployed team, a process of its own. Keeps its own posterior from the samples "
+      "marla-field returns to it, hears its peers only through their messages (the scheme's symbols, 16-byte "
+      "frames), and acts with --policy as `marla eval` would. Exits 0 when the field ends the run or on "
+      "SIGINT/SIGTERM, 2 when the field refuses it for good or the config or policy is bad."};
+  std::string config_path, policy_spec = "fusion:0.9";
+  std::optional<uint64_t> seed;
+  bool greedy = false;
+  int64_t peer_deadline_ms = 200, field_silence_s = 30;
+  marla::AgentOptions options;
+  app.add_option("--config", config_path, "Experiment config (its env section is the scenario)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  app.add_option("--agent", options.agent, "This agent's index k, 0 .. K-1")->required();
+  app.add_option("--field", options.field, "The field's endpoint, e.g. tcp://HOST:5560")->required();
+  app.add_option("--policy", policy_spec,
+                 "checkpoint:PATH (a learned actor, through Eigen) or a decentralized classical rule "
+                 "(threshold:P, random:P, fusion:P, aif:P)")
+      ->capture_default_str();
+  app.add_option("--greedy", greedy, "With checkpoint:PATH, take the most likely action instead of sampling");
+  app.add_option("--seed", seed, "Root seed of the policy's random streams (default: the config's seed)");
+  app.add_option("--bind", options.bind, "Where this agent's peers send it their messages")->capture_default_str();
+  app.add_option("--advertise", options.advertise,
+                 "The endpoint peers are told to use, when --bind's is not reachable from them (default: --bind's)");
+  app.add_option("--peer-deadline-ms", peer_deadline_ms,
+                 "How long a round waits for each peer's message before counting it lost")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 600000));
+  app.add_option("--drop-incoming", options.drop_incoming,
+                 "Drop injection: discard each arriving peer message with this probability (seeded)")
+      ->check(CLI::Range(0.0, 1.0));
+  app.add_option("--field-silence-s", field_silence_s, "Join the field again after this long without a word from it")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 86400));
+  CLI11_PARSE(app, argc, argv);
+  std::unique_ptr<marla::TeamPolicy> policy;
+  try {
+    const marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
+    options.spec = marla::MakeEnvSpec(config.env(), config_path);
+    options.seed = seed.value_or(config.seed());
+    if (options.agent < 0 || options.agent >= options.spec.num_agents) {
+      throw marla::ConfigError("--agent " + std::to_string(options.agent) + " out of range 0.." +
+                               std::to_string(options.spec.num_agents - 1) + " (" + config_path +
+                               " has K = " + std::to_string(options.spec.num_agents) + ")");
+    }
+    policy = marla::MakePolicy(policy_spec, options.spec, options.seed, greedy);
+    if (!policy->decentralized()) throw marla::PolicySpecError(policy_spec + " is centralized: it cannot be deployed");
+  } catch (const std::exception& e) {
+    std::cerr << "marla-agent: " << e.what() << "\n";
+    return 2;
+  }
+  options.peer_deadline = std::chrono::milliseconds(peer_deadline_ms);
+  options.field_silence = std::chrono::seconds(field_silence_s);
+  options.stop = &marla::InstallStopOnSignals();
+  try {
+    const marla::AgentReport report = marla::RunAgent(options, *policy);
+    std::string refused;
+    for (const auto& [reason, count] : report.refused) refused += " " + reason + "=" + std::to_string(count);
+    spdlog::info(
+        "agent {}: {} episodes, {} rounds; sent {} messages ({} bytes, {} bits each in the scheme); received {}, "
+        "lost {}, dropped by injection {}, late {}; refused:{}; {} joins; {:.1f} us per decision: {}",
+        options.agent, report.episodes, report.rounds, report.messages_sent, report.bytes_sent,
+        options.spec.message_bits(), report.messages_received, report.lost, report.dropped_injected, report.late,
+        refused.empty() ? " none" : refused, report.joins,
+        report.decisions ? 1e6 * report.decision_seconds / report.decisions : 0.0, report.reason);
+    if (report.exit_code != 0) std::cerr << "marla-agent: " << report.reason << "\n";
+    return report.exit_code;
+  } catch (const zmq::error_t& e) {
+    std::cerr << "marla-agent: cannot connect or bind: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "marla-agent: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,74 @@
+// marla-field: the environment's side of a deployed team. Thin main over RunField.
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
+#include <iostream>
+#include <zmq.hpp>
+
+#include "common/config.h"
+#include "common/stop_signal.h"
+#include "field/field_server.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "marla-field: serves the samples of the M processes to a deployed team of marla-agent processes, "
+      "from the simulator's episode streams (episode n of --seed is the episode `marla eval --seed` plays), "
+      "paces the rounds, and scores every episode into --results. Exits 0 when every episode is played, "
+      "2 when the team cannot be formed or the config is bad."};
+  std::string config_path, results;
+  std::optional<uint64_t> seed;
+  marla::FieldOptions options;
+  int64_t act_deadline_ms = 2000, join_timeout_s = 60, rejoin_wait_ms = 2000;
+  app.add_option("--config", config_path, "Experiment config (its env section is the scenario)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  app.add_option("--seed", seed, "Root seed of the episodes (default: the config's seed)");
+  app.add_option("--episodes", options.episodes, "Episodes to play")->check(CLI::Range(int64_t{1}, int64_t{1} << 31));
+  app.add_option("--bind", options.bind, "Endpoint the agents connect to (tcp://127.0.0.1:* picks a free port)")
+      ->capture_default_str();
+  app.add_option("--results", options.results_path,
+                 "CSV with one row per episode: episode, anomaly, rounds, total_samples, wrong, bayes_risk, then "
+                 "per agent samples_k, declaration_k (-3: none), out_k (left before the end)");
+  app.add_option("--act-deadline-ms", act_deadline_ms,
+                 "An active agent that has not acted this long after a round began is out of the episode")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 600000));
+  app.add_option("--join-timeout-s", join_timeout_s, "How long to wait for all agents before the first episode")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 86400));
+  app.add_option("--rejoin-wait-ms", rejoin_wait_ms,
+                 "Before each later episode, how long to wait for an agent whose seat is empty")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 600000));
+  CLI11_PARSE(app, argc, argv);
+  try {
+    const marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
+    options.spec = marla::MakeEnvSpec(config.env(), config_path);
+    options.seed = seed.value_or(config.seed());
+  } catch (const marla::ConfigError& e) {
+    std::cerr << "marla-field: " << e.what() << "\n";
+    return 2;
+  }
+  options.act_deadline = std::chrono::milliseconds(act_deadline_ms);
+  options.join_timeout = std::chrono::seconds(join_timeout_s);
+  options.rejoin_wait = std::chrono::milliseconds(rejoin_wait_ms);
+  options.stop = &marla::InstallStopOnSignals();
+  options.on_bound = [](const std::string& endpoint) { std::cout << "field endpoint " << endpoint << std::endl; };
+  try {
+    const marla::FieldReport report = marla::RunField(options);
+    const double rounds_per_s = report.seconds > 0 ? report.rounds / report.seconds : 0.0;
+    spdlog::info(
+        "field: {} episodes, Bayes risk {:.4f} ± {:.4f}; {} rounds in {:.1f} s ({:.0f} rounds/s); {} agent timeouts, "
+        "{} refused, {} stale, {} joins: {}",
+        report.episodes, report.bayes_risk.mean, report.bayes_risk.ci95, report.rounds, report.seconds, rounds_per_s,
+        report.agent_timeouts, report.refused, report.stale, report.joins, report.reason);
+    if (report.exit_code != 0) std::cerr << "marla-field: " << report.reason << "\n";
+    return report.exit_code;
+  } catch (const zmq::error_t& e) {
+    std::cerr << "marla-field: cannot bind " << options.bind << ": " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "marla-field: " << e.what() << "\n";
+    return 1;
+  }
+}

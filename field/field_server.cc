@@ -1,0 +1,358 @@
+#include "field/field_server.h"
+
+#include <spdlog/spdlog.h>
+
+#include <fstream>
+#include <random>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+#include <zmq.hpp>
+
+#include "common/rng.h"
+#include "field/field_wire.h"
+
+namespace marla {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+enum class Status { kActive, kStopped, kOut };
+
+struct Seat {
+  std::string routing;   // ZeroMQ routing id of the process holding the seat, "" for none
+  std::string endpoint;  // where its peers reach it
+  bool joined = false;   // holds the seat (plays from the next episode it is there at)
+};
+
+class Field {
+ public:
+  explicit Field(const FieldOptions& options)
+      : o_(options),
+        k_(options.spec.num_agents),
+        scenario_(options.spec.Describe()),
+        prior_cdf_(PriorCdf(options.spec)),
+        socket_(context_, zmq::socket_type::router),
+        seats_(k_),
+        status_(k_, Status::kOut) {
+    ConfigureFieldSocket(socket_);
+    socket_.set(zmq::sockopt::router_mandatory, 1);
+    socket_.bind(o_.bind);
+    endpoint_ = socket_.get(zmq::sockopt::last_endpoint);
+    std::random_device device;
+    token_ = (static_cast<uint32_t>(device()) & 0x7FFFFFFFu) | 1u;
+    if (o_.on_bound) o_.on_bound(endpoint_);
+  }
+
+  FieldReport Run() {
+    const Clock::time_point start = Clock::now();
+    std::ofstream results;
+    if (!o_.results_path.empty()) {
+      results.open(o_.results_path, std::ios::trunc);
+      if (!results) throw std::runtime_error("cannot write the results file " + o_.results_path);
+      results << FieldResultsHeader(k_) << "\n" << std::flush;
+    }
+    spdlog::info("field on {}: {} episodes of {}, seed {}; waiting for {} agents", endpoint_, o_.episodes, scenario_,
+                 o_.seed, k_);
+    if (!WaitForSeats(o_.join_timeout)) {
+      report_.exit_code = 2;
+      report_.reason =
+          "agents " + MissingSeats() + " did not join within " + std::to_string(o_.join_timeout.count()) + " ms";
+      Finish(start);
+      return report_;
+    }
+    std::vector<double> risks;
+    Clock::time_point last_progress = Clock::now();
+    for (int64_t n = 0; n < o_.episodes; ++n) {
+      if (Stopped()) break;
+      if (fresh_vacancy_) {  // once per vacancy: a dead agent's seat does not slow every episode
+        fresh_vacancy_ = false;
+        WaitForSeats(o_.rejoin_wait);
+      }
+      FieldEpisode episode = PlayEpisode(n);
+      if (Stopped()) break;
+      risks.push_back(episode.score.bayes_risk);
+      if (results) results << FieldResultsRow(episode) << "\n" << std::flush;
+      if (o_.on_episode) o_.on_episode(episode);
+      report_.records.push_back(std::move(episode));
+      if (Clock::now() - last_progress > std::chrono::seconds(10)) {
+        last_progress = Clock::now();
+        const MeanCi risk = MeanWithCi(risks);
+        spdlog::info("field: {}/{} episodes, Bayes risk {:.4f} ± {:.4f}", n + 1, o_.episodes, risk.mean, risk.ci95);
+      }
+    }
+    FieldEnvelope shutdown;
+    shutdown.mutable_shutdown();
+    for (int k = 0; k < k_; ++k) {
+      if (!seats_[k].routing.empty()) Send(seats_[k].routing, shutdown);
+    }
+    report_.episodes = static_cast<int64_t>(risks.size());
+    report_.bayes_risk = MeanWithCi(risks);
+    report_.reason = Stopped() ? "stopped" : "all episodes played";
+    Finish(start);
+    return report_;
+  }
+
+ private:
+  bool Stopped() const { return o_.stop && o_.stop->load(); }
+
+  void Finish(Clock::time_point start) {
+    report_.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  }
+
+  std::string MissingSeats() const {
+    std::string missing;
+    for (int k = 0; k < k_; ++k) {
+      if (!seats_[k].joined) missing += (missing.empty() ? "" : ", ") + std::to_string(k);
+    }
+    return missing;
+  }
+
+  bool WaitForSeats(std::chrono::milliseconds timeout) {
+    const Clock::time_point deadline = Clock::now() + timeout;
+    while (!MissingSeats().empty()) {
+      if (Stopped() || Clock::now() >= deadline) return false;
+      Pump(deadline);
+    }
+    return true;
+  }
+
+  FieldEpisode PlayEpisode(int64_t n) {
+    FieldEpisode episode;
+    episode.episode = n;
+    episode.anomaly = DrawAnomaly(prior_cdf_, o_.seed, n);
+    episode.samples.assign(k_, 0);
+    episode.declarations.assign(k_, kNoDeclaration);
+    episode.out.assign(k_, 0);
+    current_ = &episode;
+    noise_.clear();
+    for (int k = 0; k < k_; ++k) {
+      noise_.push_back(NoiseStream(o_.seed, n, k));
+      status_[k] = seats_[k].joined ? Status::kActive : Status::kOut;
+      episode.out[k] = status_[k] == Status::kOut ? 1 : 0;
+    }
+    round_ = 0;
+    while (AnyActive() && !Stopped()) {
+      ++round_;
+      ++report_.rounds;
+      FieldEnvelope envelope;
+      FieldRound& round = *envelope.mutable_round();
+      round.set_episode(static_cast<uint32_t>(n));
+      round.set_round(static_cast<uint32_t>(round_));
+      round.set_team_token(token_);
+      for (int k = 0; k < k_; ++k) {
+        round.add_alive(status_[k] != Status::kOut);
+        round.add_peer_endpoint(seats_[k].endpoint);
+      }
+      waiting_.clear();
+      for (int k = 0; k < k_; ++k) {
+        if (status_[k] == Status::kOut) continue;
+        if (status_[k] == Status::kActive) waiting_.insert(k);
+        Send(seats_[k].routing, envelope);
+      }
+      const Clock::time_point deadline = Clock::now() + o_.act_deadline;
+      while (!waiting_.empty() && Clock::now() < deadline && !Stopped()) Pump(deadline);
+      for (int k : std::set<int>(waiting_)) {
+        ++report_.agent_timeouts;
+        Drop(k, "no action for round " + std::to_string(round_) + " of episode " + std::to_string(n) + " within " +
+                    std::to_string(o_.act_deadline.count()) + " ms");
+      }
+    }
+    episode.rounds = round_;
+    episode.score = ScoreEpisode(o_.spec, episode.anomaly, episode.samples, episode.declarations);
+    FieldEnvelope end;
+    end.mutable_episode_end()->set_episode(static_cast<uint32_t>(n));
+    for (int k = 0; k < k_; ++k) {
+      if (status_[k] != Status::kOut) Send(seats_[k].routing, end);
+    }
+    current_ = nullptr;
+    return episode;
+  }
+
+  bool AnyActive() const {
+    for (Status s : status_) {
+      if (s == Status::kActive) return true;
+    }
+    return false;
+  }
+
+  // Handles what arrives until `deadline` or until a message was handled.
+  void Pump(Clock::time_point deadline) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
+    zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+    PollOrInterrupted(&item, 1, std::chrono::milliseconds(std::max<int64_t>(0, std::min<int64_t>(left.count(), 100))));
+    if (!(item.revents & ZMQ_POLLIN)) return;
+    zmq::message_t routing, payload;
+    if (!socket_.recv(routing, zmq::recv_flags::dontwait)) return;
+    bool well_formed = routing.more();
+    if (well_formed) {
+      (void)socket_.recv(payload, zmq::recv_flags::dontwait);
+      while (payload.more()) {  // more frames than the protocol has: drain and refuse
+        well_formed = false;
+        (void)socket_.recv(payload, zmq::recv_flags::dontwait);
+      }
+    }
+    const std::optional<AgentEnvelope> envelope =
+        well_formed ? ParseAgentEnvelope(payload) : std::optional<AgentEnvelope>();
+    if (!envelope) {
+      ++report_.refused;
+      return;
+    }
+    const std::string id = routing.to_string();
+    if (envelope->has_hello()) {
+      HandleHello(id, envelope->hello());
+    } else if (envelope->has_act()) {
+      HandleAct(id, envelope->act());
+    } else {
+      ++report_.refused;
+    }
+  }
+
+  void HandleHello(const std::string& id, const AgentHello& hello) {
+    const int k = hello.agent();
+    FieldEnvelope refusal;
+    FieldDropped& dropped = *refusal.mutable_dropped();
+    dropped.set_final(true);
+    if (!hello.has_agent() || k < 0 || k >= k_) {
+      dropped.set_reason("agent " + std::to_string(k) + " out of range 0.." + std::to_string(k_ - 1));
+    } else if (hello.scenario() != scenario_) {
+      dropped.set_reason("scenario differs: the field plays " + scenario_ + ", the agent " + hello.scenario());
+    } else if (hello.peer_endpoint().empty() || hello.peer_endpoint().size() > 256 ||
+               (hello.peer_endpoint().rfind("tcp://", 0) != 0 && hello.peer_endpoint().rfind("ipc://", 0) != 0)) {
+      dropped.set_reason("peer_endpoint \"" + hello.peer_endpoint().substr(0, 64) + "\" is not tcp:// or ipc://");
+    } else {
+      Seat& seat = seats_[k];
+      if (seat.joined && seat.routing != id) {
+        // A new process for the seat: the old one is gone or an impostor; the new one plays from
+        // the next episode, and the old one leaves the current episode now.
+        if (current_ && status_[k] != Status::kOut) Drop(k, "agent " + std::to_string(k) + " joined again");
+      }
+      seat.routing = id;
+      seat.endpoint = hello.peer_endpoint();
+      seat.joined = true;
+      ++report_.joins;
+      spdlog::info("field: agent {} joined, peers reach it at {}", k, seat.endpoint);
+      if (o_.on_join) o_.on_join(k, seat.endpoint);
+      return;
+    }
+    ++report_.refused;
+    spdlog::warn("field: refused an agent: {}", dropped.reason());
+    Send(id, refusal);
+  }
+
+  void HandleAct(const std::string& id, const AgentAct& act) {
+    int k = -1;
+    for (int j = 0; j < k_; ++j) {
+      if (seats_[j].joined && seats_[j].routing == id) k = j;
+    }
+    if (k < 0) {
+      ++report_.refused;
+      return;
+    }
+    if (!current_ || act.episode() != current_->episode || act.round() != static_cast<uint32_t>(round_) ||
+        !waiting_.count(k)) {
+      ++report_.stale;
+      return;
+    }
+    const int m = o_.spec.num_processes;
+    if (act.has_sample()) {
+      const int32_t p = act.sample();
+      if (p < 0 || p >= m || !o_.spec.can_sample(k, p) || current_->samples[k] >= o_.spec.horizon) {
+        ++report_.refused;
+        Drop(k, "agent " + std::to_string(k) + " asked for process " + std::to_string(p) + ", which it cannot sample");
+        return;
+      }
+      FieldEnvelope reply;
+      FieldObservation& observation = *reply.mutable_observation();
+      observation.set_episode(act.episode());
+      observation.set_round(act.round());
+      observation.set_value(DrawObservation(o_.spec, p == current_->anomaly, noise_[k]));
+      ++current_->samples[k];
+      waiting_.erase(k);
+      Send(id, reply);
+      return;
+    }
+    const int32_t d = act.declaration();
+    const bool valid =
+        act.has_declaration() &&
+        (d == kNotMine ? o_.spec.declaration == NOT_MINE
+                       : d >= 0 && d < m && (o_.spec.declaration != NOT_MINE || o_.spec.can_sample(k, d)));
+    if (!valid) {
+      ++report_.refused;
+      Drop(k, "agent " + std::to_string(k) + " declared " + std::to_string(d) + ", which the scenario does not allow");
+      return;
+    }
+    current_->declarations[k] = d;
+    status_[k] = Status::kStopped;
+    waiting_.erase(k);
+  }
+
+  // Puts agent k out of the current episode and tells it so; it may join again.
+  void Drop(int k, const std::string& reason) {
+    spdlog::warn("field: agent {} is out of the episode: {}", k, reason);
+    status_[k] = Status::kOut;
+    waiting_.erase(k);
+    if (current_) current_->out[k] = 1;
+    Seat& seat = seats_[k];
+    seat.joined = false;
+    fresh_vacancy_ = true;
+    FieldEnvelope envelope;
+    envelope.mutable_dropped()->set_reason(reason);
+    envelope.mutable_dropped()->set_final(false);
+    Send(seat.routing, envelope);
+  }
+
+  void Send(const std::string& routing, const FieldEnvelope& envelope) {
+    if (routing.empty()) return;
+    const std::string bytes = Serialize(envelope);
+    try {
+      socket_.send(zmq::buffer(routing), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+      socket_.send(zmq::buffer(bytes), zmq::send_flags::dontwait);
+    } catch (const zmq::error_t&) {
+      // EHOSTUNREACH (router_mandatory): the process is gone; its deadline will say so.
+    }
+  }
+
+  const FieldOptions& o_;
+  int k_;
+  std::string scenario_;
+  std::vector<double> prior_cdf_;
+  zmq::context_t context_;
+  zmq::socket_t socket_;
+  std::string endpoint_;
+  uint32_t token_ = 1;
+  std::vector<Seat> seats_;
+  std::vector<Status> status_;
+  std::vector<Rng> noise_;
+  std::set<int> waiting_;
+  FieldEpisode* current_ = nullptr;
+  int round_ = 0;
+  bool fresh_vacancy_ = false;  // a seat emptied since the last wait for it
+  FieldReport report_;
+};
+
+}  // namespace
+
+FieldReport RunField(const FieldOptions& options) { return Field(options).Run(); }
+
+std::string FieldResultsHeader(int num_agents) {
+  std::string header = "episode,anomaly,rounds,total_samples,wrong,bayes_risk";
+  for (int k = 0; k < num_agents; ++k) {
+    const std::string a = std::to_string(k);
+    header += ",samples_" + a + ",declaration_" + a + ",out_" + a;
+  }
+  return header;
+}
+
+std::string FieldResultsRow(const FieldEpisode& e) {
+  std::ostringstream row;
+  row.precision(17);
+  row << e.episode << ',' << e.anomaly << ',' << e.rounds << ',' << e.score.total_samples << ',' << e.score.wrong << ','
+      << e.score.bayes_risk;
+  for (size_t k = 0; k < e.samples.size(); ++k) {
+    row << ',' << e.samples[k] << ',' << e.declarations[k] << ',' << static_cast<int>(e.out[k]);
+  }
+  return row.str();
+}
+
+}  // namespace marla

@@ -1,0 +1,323 @@
+// The deployed team: real marla-agent processes (or RunAgent on threads, where the test needs
+// an agent's counters) with the field on loopback, against the simulator on the same seeds.
+#include <gtest/gtest.h>
+#include <signal.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <future>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+#include <zmq.hpp>
+
+#include "common/checkpoint_file.h"
+#include "common/config.h"
+#include "common/subprocess.h"
+#include "common/vec_env.h"
+#include "field/agent.h"
+#include "field/field_server.h"
+#include "field/field_wire.h"
+#include "field/peer_frame.h"
+#include "rollout_worker/make_policy.h"
+#include "tests/test_util.h"
+
+namespace marla {
+namespace {
+
+using testing::TempDir;
+using testing::WaitUntil;
+using namespace std::chrono_literals;
+
+const std::string kBin = MARLA_BIN_DIR;
+
+struct Played {
+  std::vector<int> samples;
+  std::vector<int32_t> declarations;
+  double bayes_risk = 0.0;
+};
+
+// Episodes 0 .. n-1 of `seed` as the simulator plays them (what `marla eval` does).
+std::vector<Played> Simulate(const EnvSpec& spec, const std::string& policy_spec, uint64_t seed, int64_t n) {
+  auto policy = MakePolicy(policy_spec, spec, seed);
+  VecEnv env(spec, 8, seed, n);
+  const size_t slots = static_cast<size_t>(8) * spec.num_agents;
+  std::vector<int32_t> actions(slots), declarations(slots);
+  std::vector<Played> out(n);
+  while (env.any_live()) {
+    policy->Act(env, actions, declarations);
+    env.Step(actions, declarations);
+    for (int f = 0; f < env.finished_count(); ++f) {
+      Played& p = out[env.finished(f).episode];
+      p.bayes_risk = env.finished(f).bayes_risk;
+      for (int k = 0; k < spec.num_agents; ++k) {
+        p.samples.push_back(env.finished_samples(f, k));
+        p.declarations.push_back(env.finished_declaration(f, k));
+      }
+    }
+  }
+  return out;
+}
+
+std::string ConfigText(int agents) {
+  std::string text =
+      "seed: 5 env { num_processes: 6 anomaly_mean: 1.0 noise_std: 1.5 sampling_cost: 0.01 horizon: 300 "
+      "messages: LAST_ACTION declaration: LEARNED";
+  for (int k = 0; k < agents; ++k) text += " agent { }";
+  return text + " }";
+}
+
+// A checkpoint holding a one-layer MLP actor with seeded random weights (sampled actions): the
+// Eigen actor's path through `checkpoint:PATH`, without a learner in this binary.
+void WriteRandomActorCheckpoint(const EnvSpec& spec, const std::string& config_text, const std::string& path) {
+  Checkpoint checkpoint;
+  *checkpoint.mutable_config() = ParseExperimentConfig(config_text, "<test>");
+  ActorWeights& w = *checkpoint.mutable_actor();
+  w.set_observation_size(spec.observation_size());
+  w.set_num_actions(spec.num_actions());
+  w.set_kind(MLP);
+  DenseLayer* layer = w.add_layer();
+  layer->set_inputs(spec.observation_size());
+  layer->set_outputs(spec.num_actions());
+  layer->set_activation(DenseLayer::LINEAR);
+  Rng rng(17);
+  std::vector<float> weight(static_cast<size_t>(spec.observation_size()) * spec.num_actions());
+  for (float& x : weight) x = static_cast<float>(4.0 * (rng.Uniform() - 0.5));
+  std::vector<float> bias(spec.num_actions(), 0.0f);
+  bias[spec.stop_action()] = -3.0f;
+  layer->set_weight(weight.data(), weight.size() * sizeof(float));
+  layer->set_bias(bias.data(), bias.size() * sizeof(float));
+  WriteCheckpoint(path, checkpoint);
+}
+
+// The field on a thread of this process; its endpoint is known once the constructor returns.
+class FieldThread {
+ public:
+  explicit FieldThread(FieldOptions options) : options_(std::move(options)) {
+    std::promise<std::string> bound;
+    auto endpoint = bound.get_future();
+    options_.stop = &stop_;
+    options_.on_bound = [&bound](const std::string& e) { bound.set_value(e); };
+    options_.on_join = [this](int k, const std::string& e) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      endpoints_[k] = e;
+    };
+    options_.on_episode = [this](const FieldEpisode&) { ++episodes_; };
+    thread_ = std::thread([this] { report_ = RunField(options_); });
+    endpoint_ = endpoint.get();
+  }
+  ~FieldThread() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+  }
+  const std::string& endpoint() const { return endpoint_; }
+  int64_t episodes() const { return episodes_; }
+  std::string peer_endpoint(int k) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return endpoints_.count(k) ? endpoints_[k] : "";
+  }
+  // Waits (bounded) for the run to end and returns its report.
+  FieldReport Join(std::chrono::seconds timeout) {
+    const bool ended = WaitUntil([this] { return done(); }, timeout);
+    EXPECT_TRUE(ended) << "the field did not finish within " << timeout.count() << " s";
+    stop_ = true;
+    thread_.join();
+    return report_;
+  }
+  bool done() const { return episodes_ >= options_.episodes; }
+
+ private:
+  FieldOptions options_;
+  std::atomic<bool> stop_{false};
+  std::atomic<int64_t> episodes_{0};
+  std::mutex mutex_;
+  std::map<int, std::string> endpoints_;
+  std::thread thread_;
+  std::string endpoint_;
+  FieldReport report_;
+};
+
+FieldOptions Options(const EnvSpec& spec, uint64_t seed, int64_t episodes) {
+  FieldOptions options;
+  options.spec = spec;
+  options.seed = seed;
+  options.episodes = episodes;
+  options.join_timeout = 60s;
+  return options;
+}
+
+ChildProcess SpawnAgent(const std::string& config, int k, const std::string& field, const std::string& policy,
+                        uint64_t seed, const std::string& log) {
+  return ChildProcess::Spawn({kBin + "/marla-agent", "--config", config, "--agent", std::to_string(k), "--field", field,
+                              "--policy", policy, "--seed", std::to_string(seed), "--peer-deadline-ms", "2000"},
+                             log);
+}
+
+void ExpectSameEpisodes(const std::vector<Played>& simulated, const FieldReport& report) {
+  ASSERT_EQ(report.records.size(), simulated.size()) << report.reason;
+  for (size_t n = 0; n < simulated.size(); ++n) {
+    const FieldEpisode& e = report.records[n];
+    ASSERT_EQ(e.samples, simulated[n].samples) << "episode " << n;
+    ASSERT_EQ(e.declarations, simulated[n].declarations) << "episode " << n;
+    ASSERT_EQ(e.score.bayes_risk, simulated[n].bayes_risk) << "episode " << n;  // the same sums, bit for bit
+  }
+}
+
+struct Team {
+  int agents;
+  std::string policy;  // "checkpoint" for a random-actor checkpoint
+};
+
+class DeployedEqualsSimulated : public ::testing::TestWithParam<Team> {};
+
+TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
+  const Team team = GetParam();
+  const auto dir = TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5), true);
+  const std::string config_text = ConfigText(team.agents), config = (dir / "config.textproto").string();
+  std::ofstream(config) << config_text;
+  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
+  std::string policy = team.policy;
+  if (policy == "checkpoint") {
+    WriteRandomActorCheckpoint(spec, config_text, (dir / "actor.ckpt").string());
+    policy = "checkpoint:" + (dir / "actor.ckpt").string();
+  }
+  constexpr uint64_t kSeed = 2024;
+  constexpr int64_t kEpisodes = 120;
+  const std::vector<Played> simulated = Simulate(spec, policy, kSeed, kEpisodes);
+  FieldThread field(Options(spec, kSeed, kEpisodes));
+  std::vector<ChildProcess> agents;
+  for (int k = 0; k < team.agents; ++k) {
+    agents.push_back(SpawnAgent(config, k, field.endpoint(), policy, kSeed,
+                                (dir / ("agent" + std::to_string(k) + ".log")).string()));
+  }
+  const FieldReport report = field.Join(120s);
+  EXPECT_EQ(report.agent_timeouts, 0);
+  EXPECT_EQ(report.refused, 0);
+  ExpectSameEpisodes(simulated, report);
+  for (ChildProcess& agent : agents) {
+    ASSERT_TRUE(agent.WaitFor(10s)) << "an agent did not exit after the field's shutdown";
+    EXPECT_TRUE(ExitedCleanly(*agent.status())) << DescribeWaitStatus(*agent.status());
+  }
+  std::filesystem::remove_all(dir);
+}
+
+INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
+                         ::testing::Values(Team{2, "fusion:0.9"}, Team{3, "fusion:0.9"}, Team{2, "checkpoint"},
+                                           Team{3, "checkpoint"}),
+                         [](const ::testing::TestParamInfo<Team>& team) {
+                           std::string name = std::to_string(team.param.agents);
+                           name.append(team.param.policy == "checkpoint" ? "AgentsCheckpoint" : "AgentsFusion");
+                           return name;
+                         });
+
+TEST(DeployedFaults, KilledAgentIsScoredItsPeersFinishAndARestartedOneRejoins) {
+  const auto dir = TempDir("deployed-kill", true);
+  const std::string config_text = ConfigText(3), config = (dir / "config.textproto").string();
+  std::ofstream(config) << config_text;
+  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
+  FieldOptions options = Options(spec, 9, 400);
+  options.act_deadline = 500ms;
+  FieldThread field(options);
+  std::vector<ChildProcess> agents;
+  for (int k = 0; k < 3; ++k) {
+    agents.push_back(SpawnAgent(config, k, field.endpoint(), "fusion:0.9", 9,
+                                (dir / ("agent" + std::to_string(k) + ".log")).string()));
+  }
+  ASSERT_TRUE(WaitUntil([&] { return field.episodes() >= 20; }, 60s));
+  agents[1].Signal(SIGKILL);
+  ASSERT_TRUE(agents[1].WaitFor(5s));
+  const int64_t killed_at = field.episodes();
+  // Its peers go on without it: episodes keep being scored.
+  ASSERT_TRUE(WaitUntil([&] { return field.episodes() >= killed_at + 5; }, 60s)) << "the team hung without agent 1";
+  agents[1] = SpawnAgent(config, 1, field.endpoint(), "fusion:0.9", 9, (dir / "agent1-restarted.log").string());
+  const FieldReport report = field.Join(120s);
+  ASSERT_EQ(report.records.size(), 400u);
+  EXPECT_GE(report.agent_timeouts, 1);
+  int64_t out_episodes = 0, back_after = -1;
+  for (const FieldEpisode& e : report.records) {
+    if (e.out[1]) ++out_episodes;
+    if (e.episode > killed_at && !e.out[1] && e.samples[1] > 0 && back_after < 0) back_after = e.episode;
+    if (e.out[1] && e.samples[1] == 0) {
+      EXPECT_EQ(e.declarations[1], kNoDeclaration);
+    }
+    EXPECT_FALSE(e.out[0] || e.out[2]) << "a live agent was put out in episode " << e.episode;
+  }
+  EXPECT_GE(out_episodes, 5);
+  EXPECT_GT(back_after, killed_at) << "the restarted agent never played again";
+  // An episode agent 1 left without declaring is scored with that declaration wrong.
+  for (const FieldEpisode& e : report.records) {
+    if (e.out[1] && e.declarations[1] == kNoDeclaration) {
+      EXPECT_GE(e.score.wrong, 1);
+    }
+  }
+  for (ChildProcess& agent : agents) {
+    ASSERT_TRUE(agent.WaitFor(10s));
+    EXPECT_TRUE(ExitedCleanly(*agent.status())) << DescribeWaitStatus(*agent.status());
+  }
+  std::filesystem::remove_all(dir);
+}
+
+TEST(DeployedFaults, GarbageAndStrangersAreRefusedCountedAndChangeNothing) {
+  const std::string config_text = ConfigText(2);
+  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
+  constexpr uint64_t kSeed = 31;
+  constexpr int64_t kEpisodes = 150;
+  const std::vector<Played> simulated = Simulate(spec, "fusion:0.9", kSeed, kEpisodes);
+  FieldThread field(Options(spec, kSeed, kEpisodes));
+  std::atomic<bool> stop{false};
+  std::vector<AgentReport> reports(2);
+  std::vector<std::unique_ptr<TeamPolicy>> policies;
+  std::vector<std::thread> threads;
+  std::vector<AgentOptions> agent_options(2);
+  for (int k = 0; k < 2; ++k) {
+    AgentOptions& o = agent_options[k];
+    o.spec = spec;
+    o.agent = k;
+    o.seed = kSeed;
+    o.field = field.endpoint();
+    o.peer_deadline = 2000ms;
+    o.stop = &stop;
+    policies.push_back(MakePolicy("fusion:0.9", spec, kSeed));
+  }
+  // Frames that must be refused go to agent 0 before the run starts: the field waits for both
+  // agents, so agent 0 is up (and joined) while agent 1 is not yet.
+  threads.emplace_back([&] { reports[0] = RunAgent(agent_options[0], *policies[0]); });
+  ASSERT_TRUE(WaitUntil([&] { return !field.peer_endpoint(0).empty(); }, 30s));
+  zmq::context_t context;
+  zmq::socket_t stranger(context, zmq::socket_type::push);
+  stranger.set(zmq::sockopt::linger, 1000);
+  stranger.connect(field.peer_endpoint(0));
+  const std::string junk = "not a frame";
+  stranger.send(zmq::buffer(junk));
+  PeerFrame impostor{0, 1, 1, 0, 0};  // claims to be agent 0 itself
+  stranger.send(zmq::buffer(EncodePeerFrame(impostor)));
+  zmq::socket_t field_junk(context, zmq::socket_type::dealer);
+  field_junk.set(zmq::sockopt::linger, 1000);
+  field_junk.connect(field.endpoint());
+  field_junk.send(zmq::buffer(junk));
+  AgentEnvelope wrong_agent;
+  wrong_agent.mutable_hello()->set_agent(7);
+  wrong_agent.mutable_hello()->set_peer_endpoint("tcp://127.0.0.1:1");
+  wrong_agent.mutable_hello()->set_scenario(spec.Describe());
+  field_junk.send(zmq::buffer(Serialize(wrong_agent)));
+  threads.emplace_back([&] { reports[1] = RunAgent(agent_options[1], *policies[1]); });
+  // And while it plays: a frame of another team (wrong token) from a stranger.
+  ASSERT_TRUE(WaitUntil([&] { return field.episodes() >= 10; }, 60s));
+  PeerFrame other_team{1, 1, 1, 11, 12345};
+  stranger.send(zmq::buffer(EncodePeerFrame(other_team)));
+  const FieldReport report = field.Join(120s);
+  for (std::thread& t : threads) t.join();
+  ExpectSameEpisodes(simulated, report);
+  EXPECT_GE(report.refused, 2) << "the field's junk and the out-of-range agent";
+  // The stranger's frames wait unverified until agent 0 knows the team token, then are refused.
+  EXPECT_EQ(reports[0].refused["size"], 1);
+  EXPECT_GE(reports[0].refused["team"], 1);
+  EXPECT_EQ(reports[0].exit_code, 0);
+  EXPECT_EQ(reports[1].exit_code, 0);
+  EXPECT_EQ(reports[0].lost + reports[1].lost, 0);
+}
+
+}  // namespace
+}  // namespace marla
