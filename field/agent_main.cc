@@ -3,6 +3,7 @@
 
 #include <CLI/CLI.hpp>
 #include <iostream>
+#include <optional>
 #include <zmq.hpp>
 
 #include "common/config.h"
@@ -45,10 +46,16 @@ int main(int argc, char** argv) {
   app.add_option("--field-silence-s", field_silence_s, "Join the field again after this long without a word from it")
       ->capture_default_str()
       ->check(CLI::Range(1, 86400));
+  std::optional<double> channel_loss;
+  app.add_option("--channel-loss", channel_loss,
+                 "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
+                 "the deployed team's channel is the network (see marla-agent --drop-incoming)")
+      ->check(CLI::Range(0.0, 1.0));
   CLI11_PARSE(app, argc, argv);
   std::unique_ptr<marla::TeamPolicy> policy;
   try {
-    const marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
+    marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
+    if (channel_loss) config.mutable_env()->mutable_channel()->set_loss(*channel_loss);
     options.spec = marla::MakeEnvSpec(config.env(), config_path);
     options.seed = seed.value_or(config.seed());
     if (options.agent < 0 || options.agent >= options.spec.num_agents) {

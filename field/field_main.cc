@@ -3,11 +3,13 @@
 
 #include <CLI/CLI.hpp>
 #include <iostream>
+#include <optional>
 #include <zmq.hpp>
 
 #include "common/config.h"
 #include "common/stop_signal.h"
 #include "field/field_server.h"
+#include "field/replay.h"
 
 int main(int argc, char** argv) {
   CLI::App app{
@@ -23,7 +25,8 @@ int main(int argc, char** argv) {
       ->required()
       ->check(CLI::ExistingFile);
   app.add_option("--seed", seed, "Root seed of the episodes (default: the config's seed)");
-  app.add_option("--episodes", options.episodes, "Episodes to play")->check(CLI::Range(int64_t{1}, int64_t{1} << 31));
+  app.add_option("--episodes", options.episodes, "Episodes to play (default 1000; with --replay, all of the file's)")
+      ->check(CLI::Range(int64_t{1}, int64_t{1} << 31));
   app.add_option("--bind", options.bind, "Endpoint the agents connect to (tcp://127.0.0.1:* picks a free port)")
       ->capture_default_str();
   app.add_option("--results", options.results_path,
@@ -40,14 +43,37 @@ int main(int argc, char** argv) {
                  "Before each later episode, how long to wait for an agent whose seat is empty")
       ->capture_default_str()
       ->check(CLI::Range(0, 600000));
+  std::optional<double> channel_loss;
+  app.add_option("--channel-loss", channel_loss,
+                 "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
+                 "the deployed team's channel is the network (see marla-agent --drop-incoming)")
+      ->check(CLI::Range(0.0, 1.0));
+  std::string replay_path;
+  app.add_option("--replay", replay_path,
+                 "Serve recorded observations instead of the simulator's: CSV with the header "
+                 "episode,anomaly,agent,step,process,value (the step-th sample of agent in episode, if it samples "
+                 "process); plays the file's episodes (at most --episodes)")
+      ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
   try {
-    const marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
+    marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
+    if (channel_loss) config.mutable_env()->mutable_channel()->set_loss(*channel_loss);
     options.spec = marla::MakeEnvSpec(config.env(), config_path);
     options.seed = seed.value_or(config.seed());
   } catch (const marla::ConfigError& e) {
     std::cerr << "marla-field: " << e.what() << "\n";
     return 2;
+  }
+  std::optional<marla::ReplaySource> replay;
+  if (!replay_path.empty()) {
+    try {
+      replay = marla::ReplaySource::Load(replay_path, options.spec);
+    } catch (const marla::ReplayError& e) {
+      std::cerr << "marla-field: " << e.what() << "\n";
+      return 2;
+    }
+    options.replay = &*replay;
+    if (app.count("--episodes") == 0) options.episodes = static_cast<int64_t>(replay->episodes().size());
   }
   options.act_deadline = std::chrono::milliseconds(act_deadline_ms);
   options.join_timeout = std::chrono::seconds(join_timeout_s);
@@ -59,9 +85,9 @@ int main(int argc, char** argv) {
     const double rounds_per_s = report.seconds > 0 ? report.rounds / report.seconds : 0.0;
     spdlog::info(
         "field: {} episodes, Bayes risk {:.4f} ± {:.4f}; {} rounds in {:.1f} s ({:.0f} rounds/s); {} agent timeouts, "
-        "{} refused, {} stale, {} joins: {}",
+        "{} refused, {} stale, {} joins, {} samples missing from the replay: {}",
         report.episodes, report.bayes_risk.mean, report.bayes_risk.ci95, report.rounds, report.seconds, rounds_per_s,
-        report.agent_timeouts, report.refused, report.stale, report.joins, report.reason);
+        report.agent_timeouts, report.refused, report.stale, report.joins, report.replay_missing, report.reason);
     if (report.exit_code != 0) std::cerr << "marla-field: " << report.reason << "\n";
     return report.exit_code;
   } catch (const zmq::error_t& e) {

@@ -11,6 +11,7 @@
 
 #include "common/rng.h"
 #include "field/field_wire.h"
+#include "field/replay.h"
 
 namespace marla {
 namespace {
@@ -63,7 +64,15 @@ class Field {
     }
     std::vector<double> risks;
     Clock::time_point last_progress = Clock::now();
-    for (int64_t n = 0; n < o_.episodes; ++n) {
+    std::vector<int64_t> schedule;
+    if (o_.replay) {
+      for (int64_t n : o_.replay->episodes()) {
+        if (static_cast<int64_t>(schedule.size()) < o_.episodes) schedule.push_back(n);
+      }
+    } else {
+      for (int64_t n = 0; n < o_.episodes; ++n) schedule.push_back(n);
+    }
+    for (int64_t n : schedule) {
       if (Stopped()) break;
       if (fresh_vacancy_) {  // once per vacancy: a dead agent's seat does not slow every episode
         fresh_vacancy_ = false;
@@ -78,7 +87,8 @@ class Field {
       if (Clock::now() - last_progress > std::chrono::seconds(10)) {
         last_progress = Clock::now();
         const MeanCi risk = MeanWithCi(risks);
-        spdlog::info("field: {}/{} episodes, Bayes risk {:.4f} ± {:.4f}", n + 1, o_.episodes, risk.mean, risk.ci95);
+        spdlog::info("field: {}/{} episodes, Bayes risk {:.4f} ± {:.4f}", risks.size(), schedule.size(), risk.mean,
+                     risk.ci95);
       }
     }
     FieldEnvelope shutdown;
@@ -120,7 +130,7 @@ class Field {
   FieldEpisode PlayEpisode(int64_t n) {
     FieldEpisode episode;
     episode.episode = n;
-    episode.anomaly = DrawAnomaly(prior_cdf_, o_.seed, n);
+    episode.anomaly = o_.replay ? o_.replay->anomaly(n) : DrawAnomaly(prior_cdf_, o_.seed, n);
     episode.samples.assign(k_, 0);
     episode.declarations.assign(k_, kNoDeclaration);
     episode.out.assign(k_, 0);
@@ -262,11 +272,25 @@ class Field {
         Drop(k, "agent " + std::to_string(k) + " asked for process " + std::to_string(p) + ", which it cannot sample");
         return;
       }
+      double value = 0.0;
+      if (o_.replay) {
+        const std::optional<double> recorded = o_.replay->Value(current_->episode, k, current_->samples[k], p);
+        if (!recorded) {
+          ++report_.replay_missing;
+          Drop(k, "the replay has no value of process " + std::to_string(p) + " for sample " +
+                      std::to_string(current_->samples[k]) + " of agent " + std::to_string(k) + " in episode " +
+                      std::to_string(current_->episode));
+          return;
+        }
+        value = *recorded;
+      } else {
+        value = DrawObservation(o_.spec, p == current_->anomaly, noise_[k]);
+      }
       FieldEnvelope reply;
       FieldObservation& observation = *reply.mutable_observation();
       observation.set_episode(act.episode());
       observation.set_round(act.round());
-      observation.set_value(DrawObservation(o_.spec, p == current_->anomaly, noise_[k]));
+      observation.set_value(value);
       ++current_->samples[k];
       waiting_.erase(k);
       Send(id, reply);

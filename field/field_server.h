@@ -3,6 +3,8 @@
 // (common/episode_draws.h: episode n of seed S is the episode `marla eval --seed S` plays), and
 // scores every episode (samples, declarations, Bayes risk) into a results file.
 //
+// With a replay file (FieldOptions::replay) it serves recorded observations instead.
+//
 // It paces the rounds (ARCHITECTURE.md, "The deployed team"): round r of episode n begins with
 // a FieldRound to every agent still in the episode; each active agent answers with one AgentAct
 // (a sample, answered at once with its value, or a stop with its declaration) before
@@ -29,6 +31,7 @@
 namespace marla {
 
 struct FieldEpisode;
+class ReplaySource;
 
 struct FieldOptions {
   EnvSpec spec;
@@ -42,6 +45,9 @@ struct FieldOptions {
   // it; later episodes do not wait, and the agent joins at the episode after its AgentHello.
   std::chrono::milliseconds join_timeout{60000};
   std::chrono::milliseconds rejoin_wait{2000};
+  // Recorded observations instead of the simulator's (field/replay.h): the field plays the
+  // file's episodes in ascending order, at most `episodes` of them.
+  const ReplaySource* replay = nullptr;
   const std::atomic<bool>* stop = nullptr;
   std::function<void(const std::string&)> on_bound;                          // the endpoint bound (port resolved)
   std::function<void(int agent, const std::string& peer_endpoint)> on_join;  // an AgentHello accepted
@@ -69,6 +75,7 @@ struct FieldReport {
   int64_t refused = 0;         // frames refused (unparsable, unknown sender, protocol breach)
   int64_t stale = 0;           // well-formed acts for another round (late), ignored
   int64_t joins = 0;           // AgentHello accepted
+  int64_t replay_missing = 0;  // samples asked for that the replay file does not have
   double seconds = 0.0;
   std::vector<FieldEpisode> records;  // every episode, in order
 };

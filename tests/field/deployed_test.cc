@@ -15,12 +15,14 @@
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/episode_draws.h"
 #include "common/subprocess.h"
 #include "common/vec_env.h"
 #include "field/agent.h"
 #include "field/field_server.h"
 #include "field/field_wire.h"
 #include "field/peer_frame.h"
+#include "field/replay.h"
 #include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
 
@@ -211,6 +213,51 @@ INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
                            name.append(team.param.policy == "checkpoint" ? "AgentsCheckpoint" : "AgentsFusion");
                            return name;
                          });
+
+// A replay file recorded from the simulator's own draws (every process at every step: agent k's
+// step-s noise draw is shared by all processes, as in VecEnv) plays the simulated episodes.
+TEST(DeployedReplay, ARecordingOfTheSimulatorPlaysTheSimulatedEpisodes) {
+  const auto dir = TempDir("deployed-replay", true);
+  const std::string config_text = ConfigText(2), config = (dir / "config.textproto").string();
+  std::ofstream(config) << config_text;
+  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
+  constexpr uint64_t kSeed = 77;
+  constexpr int64_t kEpisodes = 40;
+  const std::vector<Played> simulated = Simulate(spec, "fusion:0.9", kSeed, kEpisodes);
+  const std::string replay_path = (dir / "replay.csv").string();
+  {
+    std::ofstream out(replay_path);
+    out << "episode,anomaly,agent,step,process,value\n";
+    const std::vector<double> cdf = PriorCdf(spec);
+    for (int64_t n = 0; n < kEpisodes; ++n) {
+      const int anomaly = DrawAnomaly(cdf, kSeed, n);
+      for (int k = 0; k < 2; ++k) {
+        Rng noise = NoiseStream(kSeed, n, k);
+        for (int step = 0; step < simulated[n].samples[k]; ++step) {
+          const double z = noise.Normal();
+          for (int i = 0; i < spec.num_processes; ++i) {
+            char value[64];
+            std::snprintf(value, sizeof value, "%.17g", (i == anomaly ? spec.anomaly_mean : 0.0) + spec.noise_std * z);
+            out << n << ',' << anomaly << ',' << k << ',' << step << ',' << i << ',' << value << "\n";
+          }
+        }
+      }
+    }
+  }
+  const ReplaySource replay = ReplaySource::Load(replay_path, spec);
+  FieldOptions options = Options(spec, /*seed=*/0, kEpisodes);  // the seed is not used for samples
+  options.replay = &replay;
+  FieldThread field(options);
+  std::vector<ChildProcess> agents;
+  for (int k = 0; k < 2; ++k) {
+    agents.push_back(SpawnAgent(config, k, field.endpoint(), "fusion:0.9", kSeed,
+                                (dir / ("agent" + std::to_string(k) + ".log")).string()));
+  }
+  const FieldReport report = field.Join(120s);
+  EXPECT_EQ(report.replay_missing, 0);
+  ExpectSameEpisodes(simulated, report);
+  std::filesystem::remove_all(dir);
+}
 
 TEST(DeployedFaults, KilledAgentIsScoredItsPeersFinishAndARestartedOneRejoins) {
   const auto dir = TempDir("deployed-kill", true);
