@@ -28,7 +28,7 @@ ReplaySource ReplaySource::Load(const std::string& path, const EnvSpec& spec) {
   if (!in) throw ReplayError("cannot read the replay file " + path);
   std::string line;
   if (!std::getline(in, line) ||
-      line.substr(0, line.find_last_not_of("\r") + 1) != "episode,anomaly,agent,step,process,value") {
+      line.substr(0, line.find_last_not_of('\r') + 1) != "episode,anomaly,agent,step,process,value") {
     throw ReplayError(path + ":1: expected the header episode,anomaly,agent,step,process,value");
   }
   ReplaySource source;
