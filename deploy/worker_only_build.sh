@@ -10,11 +10,11 @@ JOBS="${MARLA_BUILD_JOBS:-$(nproc)}"
 cmake -S . -B build-worker -DCMAKE_BUILD_TYPE=Release -DMARLA_BUILD_LEARNER=OFF \
   -DCMAKE_DISABLE_FIND_PACKAGE_Torch=ON -DMARLA_BUILD_PYTHON=OFF ${MARLA_CMAKE_ARGS:-}
 cmake --build build-worker -j "$JOBS"
-test -x build-worker/bin/marla-worker
+test -x build-worker/bin/marla-worker && test -x build-worker/bin/marla-agent && test -x build-worker/bin/marla-field
 if [ -e build-worker/bin/marla ] || [ -e build-worker/bin/marla-learner ]; then
   echo "worker_only_build: the worker-only build made learner binaries" >&2
   exit 1
 fi
 build-worker/bin/marla-worker --help > /dev/null
 ctest --test-dir build-worker --output-on-failure -j "$JOBS"
-echo "worker_only_build: marla-worker and its tests built and passed without LibTorch"
+echo "worker_only_build: marla-worker, marla-agent, marla-field and their tests built and passed without LibTorch"
