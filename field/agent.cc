@@ -5,10 +5,12 @@
 #include <memory>
 #include <optional>
 #include <random>
+#include <set>
 #include <utility>
 #include <vector>
 #include <zmq.hpp>
 
+#include "common/curve.h"
 #include "common/rng.h"
 #include "common/vec_env.h"
 #include "field/field_wire.h"
@@ -20,6 +22,19 @@ namespace {
 using Clock = std::chrono::steady_clock;
 constexpr uint64_t kDropStream = 0xD409;
 
+std::unique_ptr<ZapHandler> MakeZap(const AgentOptions& o, zmq::context_t& context) {
+  if (o.curve_secret.empty()) return nullptr;
+  if (o.field_public.empty() || static_cast<int>(o.agent_public.size()) != o.spec.num_agents) {
+    throw std::invalid_argument("CURVE needs the field's public key and all " + std::to_string(o.spec.num_agents) +
+                                " agents' public keys");
+  }
+  std::set<std::string> peers;
+  for (int j = 0; j < o.spec.num_agents; ++j) {
+    if (j != o.agent) peers.insert(o.agent_public[j]);
+  }
+  return std::make_unique<ZapHandler>(context, std::move(peers));
+}
+
 class Agent {
  public:
   Agent(const AgentOptions& options, TeamPolicy& policy)
@@ -28,6 +43,7 @@ class Agent {
         k_(options.spec.num_agents),
         m_(options.spec.num_processes),
         env_(options.spec, 1, options.seed),
+        zap_(MakeZap(options, context_)),
         field_(context_, zmq::socket_type::dealer),
         inbox_socket_(context_, zmq::socket_type::pull),
         peers_(k_),
@@ -42,8 +58,10 @@ class Agent {
     if (!policy_.decentralized())
       throw std::invalid_argument(policy_.name() + " is centralized: it cannot be deployed");
     ConfigureFieldSocket(field_);
+    if (zap_) MakeCurveClient(field_, o_.curve_secret, o_.field_public);
     field_.connect(o_.field);
     ConfigureFieldSocket(inbox_socket_);
+    if (zap_) MakeCurveServer(inbox_socket_, o_.curve_secret);
     // Small, but not the frame size: the limit applies to ZMTP handshake frames too, and below a
     // few hundred bytes it breaks the handshake (ZEROMQ-NOTES). DecodePeerFrame checks the size.
     inbox_socket_.set(zmq::sockopt::maxmsgsize, int64_t{1024});
@@ -304,6 +322,7 @@ class Agent {
     if (endpoint.empty()) return;
     peers_[j] = std::make_unique<zmq::socket_t>(context_, zmq::socket_type::push);
     ConfigureFieldSocket(*peers_[j]);
+    if (zap_) MakeCurveClient(*peers_[j], o_.curve_secret, o_.agent_public[j]);
     peers_[j]->set(zmq::sockopt::sndhwm, 64);
     peers_[j]->connect(endpoint);
   }
@@ -313,6 +332,7 @@ class Agent {
   int k_, m_;
   VecEnv env_;
   zmq::context_t context_;
+  std::unique_ptr<ZapHandler> zap_;  // CURVE only; before the sockets whose handshakes it answers
   zmq::socket_t field_, inbox_socket_;
   std::vector<std::unique_ptr<zmq::socket_t>> peers_;
   std::vector<std::string> peer_endpoint_;

@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <map>
 #include <string>
+#include <vector>
 
 #include "common/env_spec.h"
 #include "common/policy.h"
@@ -39,6 +40,12 @@ struct AgentOptions {
   // No word from the field for this long: say AgentHello again (the field may have restarted).
   std::chrono::milliseconds field_silence{30000};
   const std::atomic<bool>* stop = nullptr;
+  // CURVE (common/curve.h), all or nothing: this agent's secret key, the field's public key,
+  // and every agent's public key (index k; this agent's own entry unused). The agent's inbox
+  // is a CURVE server admitting only its peers' keys; it reaches the field and each peer as a
+  // CURVE client. Empty curve_secret: plaintext.
+  std::string curve_secret, field_public;
+  std::vector<std::string> agent_public;
 };
 
 struct AgentReport {

@@ -7,6 +7,7 @@
 #include <zmq.hpp>
 
 #include "common/config.h"
+#include "common/curve.h"
 #include "common/stop_signal.h"
 #include "field/agent.h"
 #include "rollout_worker/make_policy.h"
@@ -46,6 +47,15 @@ int main(int argc, char** argv) {
   app.add_option("--field-silence-s", field_silence_s, "Join the field again after this long without a word from it")
       ->capture_default_str()
       ->check(CLI::Range(1, 86400));
+  std::string secret_path, team_keys;
+  auto* secret_opt =
+      app.add_option("--curve-secret", secret_path, "CURVE: this agent's secret key file (marla keygen DIR/agent-K)")
+          ->check(CLI::ExistingFile);
+  auto* keys_opt = app.add_option("--team-keys", team_keys,
+                                  "CURVE: directory with field.public and agent-0.public .. agent-(K-1).public")
+                       ->check(CLI::ExistingDirectory);
+  secret_opt->needs(keys_opt);
+  keys_opt->needs(secret_opt);
   std::optional<double> channel_loss;
   app.add_option("--channel-loss", channel_loss,
                  "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
@@ -62,6 +72,13 @@ int main(int argc, char** argv) {
       throw marla::ConfigError("--agent " + std::to_string(options.agent) + " out of range 0.." +
                                std::to_string(options.spec.num_agents - 1) + " (" + config_path +
                                " has K = " + std::to_string(options.spec.num_agents) + ")");
+    }
+    if (!secret_path.empty()) {
+      options.curve_secret = marla::ReadSecretKey(secret_path);
+      options.field_public = marla::ReadPublicKey(team_keys + "/field.public");
+      for (int k = 0; k < options.spec.num_agents; ++k) {
+        options.agent_public.push_back(marla::ReadPublicKey(team_keys + "/agent-" + std::to_string(k) + ".public"));
+      }
     }
     policy = marla::MakePolicy(policy_spec, options.spec, options.seed, greedy);
     if (!policy->decentralized()) throw marla::PolicySpecError(policy_spec + " is centralized: it cannot be deployed");

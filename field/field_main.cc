@@ -7,6 +7,7 @@
 #include <zmq.hpp>
 
 #include "common/config.h"
+#include "common/curve.h"
 #include "common/stop_signal.h"
 #include "field/field_server.h"
 #include "field/replay.h"
@@ -48,6 +49,16 @@ int main(int argc, char** argv) {
                  "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
                  "the deployed team's channel is the network (see marla-agent --drop-incoming)")
       ->check(CLI::Range(0.0, 1.0));
+  std::string secret_path, team_keys;
+  auto* secret_opt =
+      app.add_option("--curve-secret", secret_path, "CURVE: the field's secret key file (marla keygen DIR/field)")
+          ->check(CLI::ExistingFile);
+  auto* keys_opt = app.add_option("--team-keys", team_keys,
+                                  "CURVE: directory with agent-0.public .. agent-(K-1).public; only those agents "
+                                  "are admitted")
+                       ->check(CLI::ExistingDirectory);
+  secret_opt->needs(keys_opt);
+  keys_opt->needs(secret_opt);
   std::string replay_path;
   app.add_option("--replay", replay_path,
                  "Serve recorded observations instead of the simulator's: CSV with the header "
@@ -60,6 +71,15 @@ int main(int argc, char** argv) {
     if (channel_loss) config.mutable_env()->mutable_channel()->set_loss(*channel_loss);
     options.spec = marla::MakeEnvSpec(config.env(), config_path);
     options.seed = seed.value_or(config.seed());
+    if (!secret_path.empty()) {
+      options.curve_secret = marla::ReadSecretKey(secret_path);
+      for (int k = 0; k < options.spec.num_agents; ++k) {
+        options.allowed.insert(marla::ReadPublicKey(team_keys + "/agent-" + std::to_string(k) + ".public"));
+      }
+    }
+  } catch (const marla::KeyError& e) {
+    std::cerr << "marla-field: " << e.what() << "\n";
+    return 2;
   } catch (const marla::ConfigError& e) {
     std::cerr << "marla-field: " << e.what() << "\n";
     return 2;

@@ -3,12 +3,14 @@
 #include <spdlog/spdlog.h>
 
 #include <fstream>
+#include <memory>
 #include <random>
 #include <set>
 #include <sstream>
 #include <stdexcept>
 #include <zmq.hpp>
 
+#include "common/curve.h"
 #include "common/rng.h"
 #include "field/field_wire.h"
 #include "field/replay.h"
@@ -33,10 +35,12 @@ class Field {
         k_(options.spec.num_agents),
         scenario_(options.spec.Describe()),
         prior_cdf_(PriorCdf(options.spec)),
+        zap_(options.curve_secret.empty() ? nullptr : std::make_unique<ZapHandler>(context_, options.allowed)),
         socket_(context_, zmq::socket_type::router),
         seats_(k_),
         status_(k_, Status::kOut) {
     ConfigureFieldSocket(socket_);
+    if (zap_) MakeCurveServer(socket_, o_.curve_secret);
     socket_.set(zmq::sockopt::router_mandatory, 1);
     socket_.bind(o_.bind);
     endpoint_ = socket_.get(zmq::sockopt::last_endpoint);
@@ -342,6 +346,7 @@ class Field {
   std::string scenario_;
   std::vector<double> prior_cdf_;
   zmq::context_t context_;
+  std::unique_ptr<ZapHandler> zap_;  // before the socket: it answers the socket's handshakes
   zmq::socket_t socket_;
   std::string endpoint_;
   uint32_t token_ = 1;

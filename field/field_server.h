@@ -21,6 +21,7 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -48,6 +49,10 @@ struct FieldOptions {
   // Recorded observations instead of the simulator's (field/replay.h): the field plays the
   // file's episodes in ascending order, at most `episodes` of them.
   const ReplaySource* replay = nullptr;
+  // CURVE (common/curve.h): with a secret key the field is a CURVE server that admits only the
+  // agents' public keys in `allowed`; empty: plaintext.
+  std::string curve_secret;
+  std::set<std::string> allowed;
   const std::atomic<bool>* stop = nullptr;
   std::function<void(const std::string&)> on_bound;                          // the endpoint bound (port resolved)
   std::function<void(int agent, const std::string& peer_endpoint)> on_join;  // an AgentHello accepted

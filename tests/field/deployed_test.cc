@@ -15,6 +15,7 @@
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/curve.h"
 #include "common/episode_draws.h"
 #include "common/subprocess.h"
 #include "common/vec_env.h"
@@ -364,6 +365,58 @@ TEST(DeployedFaults, GarbageAndStrangersAreRefusedCountedAndChangeNothing) {
   EXPECT_EQ(reports[0].exit_code, 0);
   EXPECT_EQ(reports[1].exit_code, 0);
   EXPECT_EQ(reports[0].lost + reports[1].lost, 0);
+}
+
+// With keys, every link is CurveZMQ: the team plays the simulated episodes, and a stranger (a
+// key not on the list, or no key) gets nothing into an agent: its frames never reach the agent's
+// code (refused at the handshake), so nothing is even counted there.
+TEST(DeployedCurve, AnEncryptedTeamPlaysTheSimulatedEpisodesAndStrangersGetNothingIn) {
+  const auto dir = TempDir("deployed-curve", true);
+  for (const char* name : {"field", "agent-0", "agent-1", "stranger"}) WriteKeyPair((dir / name).string());
+  auto secret = [&](const std::string& name) { return ReadSecretKey((dir / (name + ".secret")).string()); };
+  auto pub = [&](const std::string& name) { return ReadPublicKey((dir / (name + ".public")).string()); };
+  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(ConfigText(2), "<test>").env());
+  constexpr uint64_t kSeed = 12;
+  constexpr int64_t kEpisodes = 100;
+  const std::vector<Played> simulated = Simulate(spec, "fusion:0.9", kSeed, kEpisodes);
+  FieldOptions field_options = Options(spec, kSeed, kEpisodes);
+  field_options.curve_secret = secret("field");
+  field_options.allowed = {pub("agent-0"), pub("agent-1")};
+  FieldThread field(field_options);
+  std::atomic<bool> stop{false};
+  std::vector<AgentOptions> options(2);
+  std::vector<AgentReport> reports(2);
+  std::vector<std::unique_ptr<TeamPolicy>> policies;
+  for (int k = 0; k < 2; ++k) {
+    options[k].spec = spec;
+    options[k].agent = k;
+    options[k].seed = kSeed;
+    options[k].field = field.endpoint();
+    options[k].peer_deadline = 2000ms;
+    options[k].stop = &stop;
+    options[k].curve_secret = secret("agent-" + std::to_string(k));
+    options[k].field_public = pub("field");
+    options[k].agent_public = {pub("agent-0"), pub("agent-1")};
+    policies.push_back(MakePolicy("fusion:0.9", spec, kSeed));
+  }
+  std::vector<std::thread> threads;
+  threads.emplace_back([&] { reports[0] = RunAgent(options[0], *policies[0]); });
+  ASSERT_TRUE(WaitUntil([&] { return !field.peer_endpoint(0).empty(); }, 30s));
+  zmq::context_t context;
+  zmq::socket_t keyed_stranger(context, zmq::socket_type::push), plain_stranger(context, zmq::socket_type::push);
+  MakeCurveClient(keyed_stranger, secret("stranger"), pub("agent-0"));
+  for (zmq::socket_t* s : {&keyed_stranger, &plain_stranger}) {
+    s->set(zmq::sockopt::linger, 0);
+    s->connect(field.peer_endpoint(0));
+    (void)s->send(zmq::buffer(std::string("not a frame")), zmq::send_flags::dontwait);
+  }
+  threads.emplace_back([&] { reports[1] = RunAgent(options[1], *policies[1]); });
+  const FieldReport report = field.Join(120s);
+  for (std::thread& t : threads) t.join();
+  ExpectSameEpisodes(simulated, report);
+  EXPECT_TRUE(reports[0].refused.empty()) << "a stranger's frame reached the agent";
+  EXPECT_EQ(reports[0].lost + reports[1].lost, 0);
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
