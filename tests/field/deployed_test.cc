@@ -266,7 +266,7 @@ TEST(DeployedFaults, KilledAgentIsScoredItsPeersFinishAndARestartedOneRejoins) {
   std::ofstream(config) << config_text;
   const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
   FieldOptions options = Options(spec, 9, 400);
-  options.act_deadline = 500ms;
+  options.act_deadline = 1000ms;  // generous: only the killed agent may miss it
   FieldThread field(options);
   std::vector<ChildProcess> agents;
   for (int k = 0; k < 3; ++k) {
