@@ -163,4 +163,9 @@ void ZapHandler::Serve() {
   }
 }
 
+bool IsLocalEndpoint(const std::string& endpoint) {
+  return endpoint.rfind("tcp://127.", 0) == 0 || endpoint.rfind("tcp://localhost:", 0) == 0 ||
+         endpoint.rfind("ipc://", 0) == 0 || endpoint.rfind("inproc://", 0) == 0;
+}
+
 }  // namespace marla

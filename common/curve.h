@@ -39,6 +39,10 @@ std::set<std::string> ReadAllowList(const std::string& dir);
 
 inline constexpr char kZapDomain[] = "marla";
 
+// Loopback, ipc:// or inproc://: an endpoint only this host can reach. Servers without CURVE
+// keys refuse any other unless told otherwise (--insecure-bind-all).
+bool IsLocalEndpoint(const std::string& endpoint);
+
 // Socket settings; call before bind / connect.
 void MakeCurveServer(zmq::socket_t& socket, const std::string& secret_z85);
 void MakeCurveClient(zmq::socket_t& socket, const std::string& secret_z85, const std::string& server_public_z85);

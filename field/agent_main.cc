@@ -56,12 +56,22 @@ int main(int argc, char** argv) {
                        ->check(CLI::ExistingDirectory);
   secret_opt->needs(keys_opt);
   keys_opt->needs(secret_opt);
+  bool insecure_bind_all = false;
+  app.add_flag("--insecure-bind-all", insecure_bind_all,
+               "Allow a non-loopback --bind without CURVE (anyone who reaches the port can read and send the "
+               "team's messages)");
   std::optional<double> channel_loss;
   app.add_option("--channel-loss", channel_loss,
                  "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
                  "the deployed team's channel is the network (see marla-agent --drop-incoming)")
       ->check(CLI::Range(0.0, 1.0));
   CLI11_PARSE(app, argc, argv);
+  if (secret_path.empty() && !insecure_bind_all && !marla::IsLocalEndpoint(options.bind)) {
+    std::cerr << "marla-agent: refusing to listen on " << options.bind
+              << " without CURVE keys: give --curve-secret and --team-keys (see marla keygen), bind "
+                 "tcp://127.0.0.1:PORT, or pass --insecure-bind-all on a trusted network\n";
+    return 2;
+  }
   std::unique_ptr<marla::TeamPolicy> policy;
   try {
     marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);

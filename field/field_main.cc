@@ -59,6 +59,10 @@ int main(int argc, char** argv) {
                        ->check(CLI::ExistingDirectory);
   secret_opt->needs(keys_opt);
   keys_opt->needs(secret_opt);
+  bool insecure_bind_all = false;
+  app.add_flag("--insecure-bind-all", insecure_bind_all,
+               "Allow a non-loopback --bind without CURVE (anyone who reaches the port can read and send the "
+               "team's messages)");
   std::string replay_path;
   app.add_option("--replay", replay_path,
                  "Serve recorded observations instead of the simulator's: CSV with the header "
@@ -66,6 +70,12 @@ int main(int argc, char** argv) {
                  "process); plays the file's episodes (at most --episodes)")
       ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
+  if (secret_path.empty() && !insecure_bind_all && !marla::IsLocalEndpoint(options.bind)) {
+    std::cerr << "marla-field: refusing to listen on " << options.bind
+              << " without CURVE keys: give --curve-secret and --team-keys (see marla keygen), bind "
+                 "tcp://127.0.0.1:PORT, or pass --insecure-bind-all on a trusted network\n";
+    return 2;
+  }
   try {
     marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
     if (channel_loss) config.mutable_env()->mutable_channel()->set_loss(*channel_loss);

@@ -10,11 +10,6 @@
 
 namespace marla {
 
-bool IsLocalEndpoint(const std::string& endpoint) {
-  return endpoint.rfind("tcp://127.", 0) == 0 || endpoint.rfind("tcp://localhost:", 0) == 0 ||
-         endpoint.rfind("ipc://", 0) == 0 || endpoint.rfind("inproc://", 0) == 0;
-}
-
 LearnerSocket::LearnerSocket(std::string bind, std::string curve_secret, std::set<std::string> allowed_keys,
                              bool insecure_bind_all)
     : bind_(std::move(bind)),

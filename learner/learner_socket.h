@@ -19,8 +19,6 @@
 
 namespace marla {
 
-bool IsLocalEndpoint(const std::string& endpoint);
-
 struct ReceivedMessage {
   std::string routing_id;
   std::vector<zmq::message_t> frames;  // the body frames (one for a well-formed message)
