@@ -3,11 +3,13 @@
 // the optimizer state; splitting them would put that state behind another interface.
 #include "learner/ppo_learner.h"
 
+#include <malloc.h>
 #include <torch/torch.h>
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <mutex>
 #include <numeric>
 #include <random>
 #include <sstream>
@@ -18,6 +20,7 @@
 #include "common/eval_stats.h"
 #include "common/policy.h"
 #include "common/rng.h"
+#include "learner/fused_ops.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 #include "learner/torch_actor.h"
@@ -35,10 +38,22 @@ torch::nn::Sequential MakeMlp(int inputs, const google::protobuf::RepeatedField<
   };
   for (int h : hidden) {
     add_linear(h, std::sqrt(2.0));
-    net->push_back(torch::nn::Tanh());
+    net->push_back(torch::nn::Functional(Tanh));  // no parameters: the checkpoint's names are unchanged
   }
   add_linear(outputs, output_gain);
   return net;
+}
+
+// An update allocates and frees tensors of a few hundred KiB thousands of times a second. Past
+// glibc's default threshold (128 KiB, then adapting) each is a fresh mmap whose pages fault in
+// on first touch and are unmapped again on free: a tenth of the default actor's update time
+// (ppo_bench). Keeping them on the heap costs at most the largest update's working set.
+void KeepUpdateBuffersOnTheHeap() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    mallopt(M_MMAP_THRESHOLD, 256 << 20);
+    mallopt(M_TRIM_THRESHOLD, 512 << 20);
+  });
 }
 
 std::string SaveToBytes(const std::function<void(std::ostream&)>& save) {
@@ -99,6 +114,7 @@ struct PpoLearner::Impl {
 
 PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) : impl_(std::make_unique<Impl>()) {
   torch::set_num_threads(ppo.num_threads());
+  KeepUpdateBuffersOnTheHeap();
   impl_->spec = spec;
   impl_->ppo = ppo;
   impl_->seed = seed;

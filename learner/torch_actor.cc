@@ -2,8 +2,10 @@
 
 #include <cmath>
 #include <string>
+#include <utility>
 
 #include "common/actor.h"
+#include "learner/fused_ops.h"
 
 namespace marla {
 namespace {
@@ -14,19 +16,6 @@ DenseLayer ExportLinear(const torch::nn::Linear& linear, DenseLayer::Activation 
   return MakeDenseLayer(static_cast<int>(weight.size(1)), static_cast<int>(weight.size(0)), weight.data_ptr<float>(),
                         bias.data_ptr<float>(), activation);
 }
-
-// linear([own_i, context]) for every process i of own [B, M, W] and context [B, C]: the
-// context term is computed once per sample, not once per process (same numbers, M times fewer
-// multiplications for it).
-torch::Tensor PerProcessLinear(const torch::nn::Linear& linear, const torch::Tensor& own,
-                               const torch::Tensor& context) {
-  const int64_t w = own.size(2);
-  const auto& weight = linear->weight;
-  const auto per_sample = torch::addmm(linear->bias, context, weight.slice(1, w).t());
-  return torch::matmul(own, weight.slice(1, 0, w).t()) + per_sample.unsqueeze(1);
-}
-
-torch::Tensor Pool(const torch::Tensor& h) { return torch::cat({h.mean(1), h.amax(1)}, 1); }
 
 }  // namespace
 
@@ -80,7 +69,7 @@ torch::Tensor TorchActorImpl::forward(const torch::Tensor& obs) {
   torch::Tensor x = obs;
   for (size_t l = 0; l < layers_.size(); ++l) {
     x = layers_[l]->forward(x);
-    if (l + 1 < layers_.size()) x = torch::tanh(x);
+    if (l + 1 < layers_.size()) x = Tanh(x);
   }
   return x;
 }
@@ -117,10 +106,11 @@ torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
   const auto g = torch::cat(global, 1);      // [B, G]
   torch::Tensor own = f, context = torch::cat({f.mean(1), g}, 1);
   for (size_t l = 0; l + 1 < layers_.size(); ++l) {
-    own = torch::tanh(PerProcessLinear(layers_[l], own, context));
-    context = Pool(own);
+    PerProcessLayerOutput out = PerProcessTanhLayer(own, context, layers_[l]->weight, layers_[l]->bias);
+    own = std::move(out.hidden);
+    context = std::move(out.pooled);
   }
-  const auto head = PerProcessLinear(layers_.back(), own, context);  // [B, M, 1 or 2]
+  const auto head = PerProcessLinear(own, context, layers_.back()->weight, layers_.back()->bias);  // [B, M, 1 or 2]
   if (!stop_head_) {
     const auto declare = head.select(2, 1);
     return torch::cat({head.select(2, 0), declare_from_posterior_ ? declare + p.clamp_min(1e-12).log() : declare}, 1);
