@@ -5,7 +5,7 @@ if(NOT MARLA_BUILD_LEARNER)
   return()  # the other benchmarks measure the learner
 endif()
 add_executable(ppo_bench ppo_bench.cc)
-target_link_libraries(ppo_bench PRIVATE marla_learner marla_rollout benchmark::benchmark marla_warnings)
+target_link_libraries(ppo_bench PRIVATE marla_learner marla_rollout marla_torch benchmark::benchmark marla_warnings)
 # A bench executable (a system throughput over sockets and threads, not a microbenchmark).
 add_executable(ingest_bench ingest_bench.cc)
 target_link_libraries(ingest_bench PRIVATE marla_learner marla_rollout nlohmann_json::nlohmann_json marla_warnings)

@@ -1,12 +1,14 @@
-// One PPO update (default 64-64 tanh networks, M = 10, K = 2, LAST_ACTION) on a 4096-step batch
+// One PPO update (M = 10, K = 2, LAST_ACTION; the critic 64-64 tanh) on a 4096-step batch
 // from real rollouts: items_per_second = samples x epochs per second. Arguments: minibatch size,
 // torch threads, actor kind (0 MLP, 1 PERMUTATION_EQUIVARIANT), actor width (both layers).
 #include <benchmark/benchmark.h>
+#include <torch/torch.h>
 
 #include <memory>
 
 #include "common/actor.h"
 #include "common/config.h"
+#include "learner/fused_ops.h"
 #include "learner/ppo_learner.h"
 #include "rollout_worker/collector.h"
 
@@ -44,6 +46,49 @@ BENCHMARK(BM_PpoUpdate)
     ->Args({512, 1, 1, 16})
     ->Args({512, 2, 1, 64})
     ->Unit(benchmark::kMillisecond);
+
+// The default actor's layers alone (two per-process tanh layers of width 32 and the 2-wide
+// output layer of LEARNED declarations, M = 10, a minibatch of 512), forward and backward:
+// argument 0, the plain LibTorch expressions (one pass per small op, torch::tanh, torch::amax);
+// 1, the fused functions of learner/fused_ops.h that the actor uses. items = samples.
+void BM_ActorLayers(benchmark::State& state) {
+  torch::set_num_threads(1);
+  torch::manual_seed(1);
+  const int64_t b = 512, m = 10, f = 4, g = 3, h = 32;
+  const auto own = torch::rand({b, m, f}), global = torch::rand({b, g});
+  const auto context = torch::cat({own.mean(1), global}, 1);
+  auto param = [](int64_t rows, int64_t cols) { return (torch::randn({rows, cols}) * 0.3).requires_grad_(); };
+  const auto w1 = param(h, f + f + g), w2 = param(h, 3 * h), w3 = param(2, 3 * h);
+  const auto b1 = param(1, h).view({h}), b2 = param(1, h).view({h}), b3 = param(1, 2).view({2});
+  const auto upstream = torch::randn({b, m, 2});
+  const bool fused = state.range(0) == 1;
+  auto plain_linear = [](const torch::Tensor& x, const torch::Tensor& c, const torch::Tensor& w,
+                         const torch::Tensor& bias) {
+    const int64_t width = x.size(2);
+    return torch::matmul(x, w.slice(1, 0, width).t()) + torch::addmm(bias, c, w.slice(1, width).t()).unsqueeze(1);
+  };
+  auto plain_layer = [&](const torch::Tensor& x, const torch::Tensor& c, const torch::Tensor& w,
+                         const torch::Tensor& bias) {
+    const auto y = torch::tanh(plain_linear(x, c, w, bias));
+    return PerProcessLayerOutput{y, torch::cat({y.mean(1), y.amax(1)}, 1)};
+  };
+  for (auto _ : state) {
+    torch::Tensor head;
+    if (fused) {
+      const auto l1 = PerProcessTanhLayer(own, context, w1, b1);
+      const auto l2 = PerProcessTanhLayer(l1.hidden, l1.pooled, w2, b2);
+      head = PerProcessLinear(l2.hidden, l2.pooled, w3, b3);
+    } else {
+      const auto l1 = plain_layer(own, context, w1, b1);
+      const auto l2 = plain_layer(l1.hidden, l1.pooled, w2, b2);
+      head = plain_linear(l2.hidden, l2.pooled, w3, b3);
+    }
+    const auto grads = torch::autograd::grad({(head * upstream).sum()}, {w1, w2, w3, b1, b2, b3});
+    benchmark::DoNotOptimize(grads[0].data_ptr<float>());
+  }
+  state.SetItemsProcessed(state.iterations() * b);
+}
+BENCHMARK(BM_ActorLayers)->ArgNames({"fused"})->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
 // Rollout collection with the Eigen actor (inference for every active agent, every step).
 // Arguments: environments, actor kind (0 MLP, 1 PERMUTATION_EQUIVARIANT), actor width.
