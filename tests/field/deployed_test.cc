@@ -25,6 +25,7 @@
 #include "field/peer_frame.h"
 #include "field/replay.h"
 #include "rollout_worker/make_policy.h"
+#include "tests/random_actor.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -77,21 +78,7 @@ std::string ConfigText(int agents) {
 void WriteRandomActorCheckpoint(const EnvSpec& spec, const std::string& config_text, const std::string& path) {
   Checkpoint checkpoint;
   *checkpoint.mutable_config() = ParseExperimentConfig(config_text, "<test>");
-  ActorWeights& w = *checkpoint.mutable_actor();
-  w.set_observation_size(spec.observation_size());
-  w.set_num_actions(spec.num_actions());
-  w.set_kind(MLP);
-  DenseLayer* layer = w.add_layer();
-  layer->set_inputs(spec.observation_size());
-  layer->set_outputs(spec.num_actions());
-  layer->set_activation(DenseLayer::LINEAR);
-  Rng rng(17);
-  std::vector<float> weight(static_cast<size_t>(spec.observation_size()) * spec.num_actions());
-  for (float& x : weight) x = static_cast<float>(4.0 * (rng.Uniform() - 0.5));
-  std::vector<float> bias(spec.num_actions(), 0.0f);
-  bias[spec.stop_action()] = -3.0f;
-  layer->set_weight(weight.data(), weight.size() * sizeof(float));
-  layer->set_bias(bias.data(), bias.size() * sizeof(float));
+  *checkpoint.mutable_actor() = testing::RandomLinearActor(spec, /*seed=*/17, /*scale=*/4.0, /*stop_bias=*/-3.0f);
   WriteCheckpoint(path, checkpoint);
 }
 

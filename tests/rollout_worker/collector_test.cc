@@ -7,8 +7,7 @@
 #include <vector>
 
 #include "common/actor.h"
-#include "common/rng.h"
-#include "marla/policy.pb.h"
+#include "tests/random_actor.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -19,22 +18,9 @@ using marla::testing::SpecFromText;
 // A one-layer MLP actor with seeded random weights: it acts differently in different states
 // and needs no learner (this binary does not link LibTorch).
 std::shared_ptr<const ActorNetwork> RandomActor(const EnvSpec& spec, uint64_t seed) {
-  ActorWeights w;
-  w.set_observation_size(spec.observation_size());
-  w.set_num_actions(spec.num_actions());
-  w.set_kind(MLP);
-  DenseLayer* layer = w.add_layer();
-  layer->set_inputs(spec.observation_size());
-  layer->set_outputs(spec.num_actions());
-  layer->set_activation(DenseLayer::LINEAR);
-  Rng rng(seed);
-  std::vector<float> weight(static_cast<size_t>(spec.observation_size()) * spec.num_actions());
-  for (float& x : weight) x = static_cast<float>(rng.Uniform() - 0.5);
-  std::vector<float> bias(spec.num_actions(), 0.0f);
-  bias[spec.stop_action()] = -2.0f;  // episodes of a few dozen steps, not one
-  layer->set_weight(weight.data(), weight.size() * sizeof(float));
-  layer->set_bias(bias.data(), bias.size() * sizeof(float));
-  return std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(w));
+  // Stop bias -2: episodes of a few dozen steps, not one.
+  return std::make_shared<const ActorNetwork>(
+      ActorNetwork::FromProto(testing::RandomLinearActor(spec, seed, 1.0, -2.0f)));
 }
 
 TEST(CollectorTest, TrajectoriesAreCompleteAndRewardsSumToMinusTheRisk) {
