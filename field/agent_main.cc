@@ -10,6 +10,7 @@
 #include "common/curve.h"
 #include "common/stop_signal.h"
 #include "field/agent.h"
+#include "field/team_keys.h"
 #include "rollout_worker/make_policy.h"
 
 int main(int argc, char** argv) {
@@ -47,29 +48,17 @@ int main(int argc, char** argv) {
   app.add_option("--field-silence-s", field_silence_s, "Join the field again after this long without a word from it")
       ->capture_default_str()
       ->check(CLI::Range(1, 86400));
-  std::string secret_path, team_keys;
-  auto* secret_opt =
-      app.add_option("--curve-secret", secret_path, "CURVE: this agent's secret key file (marla keygen DIR/agent-K)")
-          ->check(CLI::ExistingFile);
-  auto* keys_opt = app.add_option("--team-keys", team_keys,
-                                  "CURVE: directory with field.public and agent-0.public .. agent-(K-1).public")
-                       ->check(CLI::ExistingDirectory);
-  secret_opt->needs(keys_opt);
-  keys_opt->needs(secret_opt);
-  bool insecure_bind_all = false;
-  app.add_flag("--insecure-bind-all", insecure_bind_all,
-               "Allow a non-loopback --bind without CURVE (anyone who reaches the port can read and send the "
-               "team's messages)");
+  marla::TeamKeyOptions keys;
+  marla::AddTeamKeyOptions(app, keys, "CURVE: this agent's secret key file (marla keygen DIR/agent-K)",
+                           "CURVE: directory with field.public and agent-0.public .. agent-(K-1).public");
   std::optional<double> channel_loss;
   app.add_option("--channel-loss", channel_loss,
                  "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
                  "the deployed team's channel is the network (see marla-agent --drop-incoming)")
       ->check(CLI::Range(0.0, 1.0));
   CLI11_PARSE(app, argc, argv);
-  if (secret_path.empty() && !insecure_bind_all && !marla::IsLocalEndpoint(options.bind)) {
-    std::cerr << "marla-agent: refusing to listen on " << options.bind
-              << " without CURVE keys: give --curve-secret and --team-keys (see marla keygen), bind "
-                 "tcp://127.0.0.1:PORT, or pass --insecure-bind-all on a trusted network\n";
+  if (const std::string refusal = marla::InsecureBindRefusal("marla-agent", options.bind, keys); !refusal.empty()) {
+    std::cerr << refusal << "\n";
     return 2;
   }
   std::unique_ptr<marla::TeamPolicy> policy;
@@ -83,12 +72,10 @@ int main(int argc, char** argv) {
                                std::to_string(options.spec.num_agents - 1) + " (" + config_path +
                                " has K = " + std::to_string(options.spec.num_agents) + ")");
     }
-    if (!secret_path.empty()) {
-      options.curve_secret = marla::ReadSecretKey(secret_path);
-      options.field_public = marla::ReadPublicKey(team_keys + "/field.public");
-      for (int k = 0; k < options.spec.num_agents; ++k) {
-        options.agent_public.push_back(marla::ReadPublicKey(team_keys + "/agent-" + std::to_string(k) + ".public"));
-      }
+    if (!keys.secret_path.empty()) {
+      options.curve_secret = marla::ReadSecretKey(keys.secret_path);
+      options.field_public = marla::ReadPublicKey(keys.team_keys + "/field.public");
+      options.agent_public = marla::ReadAgentPublicKeys(keys, options.spec.num_agents);
     }
     policy = marla::MakePolicy(policy_spec, options.spec, options.seed, greedy);
     if (!policy->decentralized()) throw marla::PolicySpecError(policy_spec + " is centralized: it cannot be deployed");

@@ -11,6 +11,7 @@
 #include "common/stop_signal.h"
 #include "field/field_server.h"
 #include "field/replay.h"
+#include "field/team_keys.h"
 
 int main(int argc, char** argv) {
   CLI::App app{
@@ -49,20 +50,10 @@ int main(int argc, char** argv) {
                  "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
                  "the deployed team's channel is the network (see marla-agent --drop-incoming)")
       ->check(CLI::Range(0.0, 1.0));
-  std::string secret_path, team_keys;
-  auto* secret_opt =
-      app.add_option("--curve-secret", secret_path, "CURVE: the field's secret key file (marla keygen DIR/field)")
-          ->check(CLI::ExistingFile);
-  auto* keys_opt = app.add_option("--team-keys", team_keys,
-                                  "CURVE: directory with agent-0.public .. agent-(K-1).public; only those agents "
-                                  "are admitted")
-                       ->check(CLI::ExistingDirectory);
-  secret_opt->needs(keys_opt);
-  keys_opt->needs(secret_opt);
-  bool insecure_bind_all = false;
-  app.add_flag("--insecure-bind-all", insecure_bind_all,
-               "Allow a non-loopback --bind without CURVE (anyone who reaches the port can read and send the "
-               "team's messages)");
+  marla::TeamKeyOptions keys;
+  marla::AddTeamKeyOptions(
+      app, keys, "CURVE: the field's secret key file (marla keygen DIR/field)",
+      "CURVE: directory with agent-0.public .. agent-(K-1).public; only those agents are admitted");
   std::string replay_path;
   app.add_option("--replay", replay_path,
                  "Serve recorded observations instead of the simulator's: CSV with the header "
@@ -70,10 +61,8 @@ int main(int argc, char** argv) {
                  "process); plays the file's episodes (at most --episodes)")
       ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
-  if (secret_path.empty() && !insecure_bind_all && !marla::IsLocalEndpoint(options.bind)) {
-    std::cerr << "marla-field: refusing to listen on " << options.bind
-              << " without CURVE keys: give --curve-secret and --team-keys (see marla keygen), bind "
-                 "tcp://127.0.0.1:PORT, or pass --insecure-bind-all on a trusted network\n";
+  if (const std::string refusal = marla::InsecureBindRefusal("marla-field", options.bind, keys); !refusal.empty()) {
+    std::cerr << refusal << "\n";
     return 2;
   }
   try {
@@ -81,11 +70,10 @@ int main(int argc, char** argv) {
     if (channel_loss) config.mutable_env()->mutable_channel()->set_loss(*channel_loss);
     options.spec = marla::MakeEnvSpec(config.env(), config_path);
     options.seed = seed.value_or(config.seed());
-    if (!secret_path.empty()) {
-      options.curve_secret = marla::ReadSecretKey(secret_path);
-      for (int k = 0; k < options.spec.num_agents; ++k) {
-        options.allowed.insert(marla::ReadPublicKey(team_keys + "/agent-" + std::to_string(k) + ".public"));
-      }
+    if (!keys.secret_path.empty()) {
+      options.curve_secret = marla::ReadSecretKey(keys.secret_path);
+      for (const std::string& key : marla::ReadAgentPublicKeys(keys, options.spec.num_agents))
+        options.allowed.insert(key);
     }
   } catch (const marla::KeyError& e) {
     std::cerr << "marla-field: " << e.what() << "\n";
