@@ -319,35 +319,37 @@ void VecEnv::ReadPeerSamples(int e) {
 
 // All checks happen before anything changes, so a rejected step leaves the env as it was.
 void VecEnv::Validate(std::span<const int32_t> actions, std::span<const int32_t> declarations) const {
-  const int num_actions = spec_.num_actions();
-  const bool learned = spec_.declaration == LEARNED;
   for (int e = 0; e < num_envs_; ++e) {
     if (!live_[e]) continue;
     for (int k = 0; k < k_; ++k) {
       const int s = e * k_ + k;
-      if (!active_[s]) continue;
-      const int32_t a = actions[s];
-      if (a < 0 || a >= num_actions) {
-        throw std::invalid_argument("VecEnv::Step: action " + std::to_string(a) + " of agent " + std::to_string(k) +
-                                    " out of range 0.." + std::to_string(num_actions - 1));
-      }
-      if (a < m_) {
-        if (!spec_.can_sample(k, a)) {
-          throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " cannot sample process " +
-                                      std::to_string(a));
-        }
-        continue;
-      }
-      if (learned || declarations.empty()) continue;
-      const int32_t d = declarations[s];
-      if (d == kRuleDeclaration) continue;
-      const bool valid = d == kNotMine ? spec_.declaration == NOT_MINE
-                                       : d >= 0 && d < m_ && (spec_.declaration != NOT_MINE || spec_.can_sample(k, d));
-      if (!valid) {
-        throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " declared " + std::to_string(d) +
-                                    ", which " + DeclarationRule_Name(spec_.declaration) + " does not allow");
-      }
+      if (active_[s]) ValidateSlot(s, actions[s], declarations.empty() ? nullptr : &declarations[s]);
     }
+  }
+}
+
+void VecEnv::ValidateSlot(int s, int32_t a, const int32_t* declaration) const {
+  const int k = s % k_;
+  const int num_actions = spec_.num_actions();
+  if (a < 0 || a >= num_actions) {
+    throw std::invalid_argument("VecEnv::Step: action " + std::to_string(a) + " of agent " + std::to_string(k) +
+                                " out of range 0.." + std::to_string(num_actions - 1));
+  }
+  if (a < m_) {
+    if (!spec_.can_sample(k, a)) {
+      throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " cannot sample process " +
+                                  std::to_string(a));
+    }
+    return;
+  }
+  if (spec_.declaration == LEARNED || declaration == nullptr) return;
+  const int32_t d = *declaration;
+  if (d == kRuleDeclaration) return;
+  const bool valid = d == kNotMine ? spec_.declaration == NOT_MINE
+                                   : d >= 0 && d < m_ && (spec_.declaration != NOT_MINE || spec_.can_sample(k, d));
+  if (!valid) {
+    throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " declared " + std::to_string(d) +
+                                ", which " + DeclarationRule_Name(spec_.declaration) + " does not allow");
   }
 }
 

@@ -174,6 +174,8 @@ class VecEnv {
 
  private:
   void Validate(std::span<const int32_t> actions, std::span<const int32_t> declarations) const;
+  // Validate for one active slot s; `declaration` null when none was given.
+  void ValidateSlot(int s, int32_t action, const int32_t* declaration) const;
   void StartEpisode(int e);
   void Sample(int s, int process, double observation);
   void Stop(int s, int32_t declaration);

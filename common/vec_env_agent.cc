@@ -26,10 +26,7 @@ void VecEnv::BeginAgentEpisode(int agent, int64_t episode) {
 
 VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t action, int32_t declaration) const {
   if (agent_ < 0 || !active_[agent_]) throw std::logic_error("VecEnv: no active agent to act");
-  std::vector<int32_t> actions(k_, 0), declarations(k_, kRuleDeclaration);
-  actions[agent_] = action;
-  declarations[agent_] = declaration;
-  Validate(actions, declarations);
+  ValidateSlot(agent_, action, &declaration);
   AgentAction resolved{};
   if (action < m_ && samples_[agent_] < spec_.horizon) {
     resolved.sample = true;
