@@ -156,16 +156,18 @@ void CheckLayerInputs(const char* what, const torch::Tensor& own, const torch::T
   TORCH_CHECK(own.dim() == 3 && own.size(1) > 0 && context.dim() == 2 && weight.dim() == 2 && bias.dim() == 1 &&
                   own.size(0) == context.size(0) && weight.size(1) == own.size(2) + context.size(1) &&
                   bias.size(0) == weight.size(0),
-              what, ": the shapes do not fit");
+              what, ": the shapes do not fit: own ", own.sizes(), ", context ", context.sizes(), ", weight ",
+              weight.sizes(), ", bias ", bias.sizes());
   TORCH_CHECK(own.scalar_type() == torch::kFloat32 && context.scalar_type() == torch::kFloat32 &&
                   weight.scalar_type() == torch::kFloat32 && bias.scalar_type() == torch::kFloat32,
-              what, ": float32 only");
+              what, ": float32 only, got own ", own.scalar_type(), ", context ", context.scalar_type(), ", weight ",
+              weight.scalar_type(), ", bias ", bias.scalar_type());
 }
 
 }  // namespace
 
 torch::Tensor Tanh(const torch::Tensor& x) {
-  TORCH_CHECK(x.scalar_type() == torch::kFloat32, "Tanh: float32 only");
+  TORCH_CHECK(x.scalar_type() == torch::kFloat32, "Tanh: float32 only, got ", x.scalar_type());
   return TanhFunction::apply(x);
 }
 
