@@ -2,7 +2,6 @@
 // field's samples and its peers' messages instead of the simulator's draws and channel.
 #include <stdexcept>
 #include <string>
-#include <vector>
 
 #include "common/vec_env.h"
 
