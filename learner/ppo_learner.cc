@@ -20,6 +20,7 @@
 #include "common/eval_stats.h"
 #include "common/policy.h"
 #include "common/rng.h"
+#include "learner/expected_terminal_cost.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
@@ -273,8 +274,10 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
     old_values = m.critic->forward(state).squeeze(1).contiguous();
     old_logits = MaskLogits(m.actor->forward(obs), legal);
   }
+  std::vector<float> reward = batch.reward;
+  if (m.ppo.expected_terminal_cost()) ReplaceTerminalCostsByExpectation(spec, batch, reward);
   std::vector<float> advantages, returns;
-  ComputeGae(batch.reward, std::span<const float>(old_values.data_ptr<float>(), n), batch.last, m.ppo.gamma(),
+  ComputeGae(reward, std::span<const float>(old_values.data_ptr<float>(), n), batch.last, m.ppo.gamma(),
              m.ppo.gae_lambda(), advantages, returns);
   auto adv = torch::from_blob(advantages.data(), {n}, torch::kFloat32).clone();
   const auto ret = torch::from_blob(returns.data(), {n}, torch::kFloat32).clone();
