@@ -139,7 +139,8 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
     impl_->actor->SetStopBias(std::log(static_cast<double>(declarations)));
   }
   impl_->critic =
-      MakeMlp(spec.global_state_size() + spec.num_agents + (ppo.critic_sees_anomaly() ? spec.num_processes : 0),
+      MakeMlp(spec.global_state_size() + spec.num_agents + (ppo.critic_sees_anomaly() ? spec.num_processes : 0) +
+                  (ppo.critic_log_odds() ? spec.num_agents * spec.num_processes : 0),
               ppo.critic_hidden(), 1, ppo.orthogonal_init(), 1.0);
   impl_->optimizer = std::make_unique<torch::optim::Adam>(impl_->Parameters(), torch::optim::AdamOptions(ppo.lr()));
 }
@@ -251,14 +252,27 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
     static_cast<torch::optim::AdamOptions&>(group.options()).lr(stats.lr);
   }
 
-  // Critic input: global state followed by the agent's one-hot index (and the anomaly's).
-  const int critic_width = state_size + k_agents + (sees_anomaly ? spec.num_processes : 0);
+  // Critic input: global state followed by the agent's one-hot index (and the anomaly's, and
+  // every agent's posterior as log-odds).
+  const int m_processes = spec.num_processes;
+  const int odds_at = state_size + k_agents + (sees_anomaly ? m_processes : 0);
+  const int critic_width = odds_at + (m.ppo.critic_log_odds() ? k_agents * m_processes : 0);
   std::vector<float> critic_in(static_cast<size_t>(n) * critic_width, 0.0f);
   for (int64_t i = 0; i < n; ++i) {
     float* row = &critic_in[i * critic_width];
     std::copy_n(&batch.state[i * state_size], state_size, row);
     row[state_size + batch.agent[i]] = 1.0f;
     if (sees_anomaly) row[state_size + k_agents + batch.anomaly[i]] = 1.0f;
+    if (!m.ppo.critic_log_odds()) continue;
+    for (int k = 0; k < k_agents; ++k) {
+      const float* posterior = row + k * obs_size;
+      if (std::all_of(posterior, posterior + m_processes, [](float p) { return p == 0.0f; })) continue;  // stopped
+      for (int j = 0; j < m_processes; ++j) {
+        const double p = std::clamp(static_cast<double>(posterior[j]), 1e-30, 1.0);
+        const double odds = std::log(p) - std::log(std::max(1.0 - p, 1e-30));
+        row[odds_at + k * m_processes + j] = static_cast<float>(std::clamp(odds / 10.0, -2.0, 2.0));
+      }
+    }
   }
   const auto obs = torch::from_blob(const_cast<float*>(batch.observation.data()), {n, obs_size}, torch::kFloat32);
   const auto state = torch::from_blob(critic_in.data(), {n, critic_width}, torch::kFloat32);

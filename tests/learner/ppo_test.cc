@@ -497,3 +497,33 @@ TEST_F(UpdateGuardTest, ANonFiniteMinibatchIsSkippedAndTheRestTrains) {
 
 }  // namespace
 }  // namespace marla
+
+namespace marla {
+namespace {
+
+// ppo.expected_terminal_cost changes the returns the critic is fitted to, and
+// ppo.critic_log_odds widens the critic's input; both reach the update (same seed, same batch,
+// so only the option can make the value loss differ).
+TEST(CriticOptionsTest, EachChangesWhatTheCriticIsFittedOn) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 declaration: LEARNED terminal_cost: [0, 1, 2]");
+  PpoConfig base;
+  base.set_batch_steps(1000);
+  base.set_epochs(2);
+  auto value_loss = [&](const PpoConfig& ppo) {
+    PpoLearner learner(spec, ValidatedPpoConfig(ppo), 4);
+    auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
+    RolloutCollector collector(spec, 16, 9);
+    const TrajectoryBatch batch = collector.Collect(actor, 1000);
+    return learner.Update(batch, 0).value_loss;
+  };
+  const double plain = value_loss(base);
+  PpoConfig expected = base, odds = base;
+  expected.set_expected_terminal_cost(true);
+  odds.set_critic_log_odds(true);
+  EXPECT_EQ(plain, value_loss(base));  // deterministic: a difference below is the option's
+  EXPECT_NE(plain, value_loss(expected));
+  EXPECT_NE(plain, value_loss(odds));
+}
+
+}  // namespace
+}  // namespace marla
