@@ -3,8 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <cctype>
+#include <filesystem>
 #include <fstream>
 #include <string>
+#include <vector>
 
 #include "tests/test_util.h"
 
@@ -213,11 +215,13 @@ TEST(ConfigTest, MissingFileIsAConfigError) {
 }
 
 TEST(ConfigTest, ShippedConfigsAreValid) {
-  for (const char* name :
-       {"independent", "independent-m5", "independent-m7", "overlap", "no-overlap", "no-overlap-learned",
-        "single-agent", "single-agent-m5", "single-agent-m7", "independent-none", "independent-m5-learning",
-        "m10-warm-last-action", "m10-warm-none", "m10-warm-single", "lossy-channel"}) {
-    const std::string path = std::string(MARLA_SOURCE_DIR) + "/deploy/configs/" + name + ".textproto";
+  // Every config in deploy/configs, so a new one is checked without being listed here.
+  std::vector<std::string> paths;
+  for (const auto& entry : std::filesystem::directory_iterator(std::string(MARLA_SOURCE_DIR) + "/deploy/configs")) {
+    if (entry.path().extension() == ".textproto") paths.push_back(entry.path().string());
+  }
+  ASSERT_GE(paths.size(), 15u);
+  for (const std::string& path : paths) {
     SCOPED_TRACE(path);
     EXPECT_NO_THROW(MakeEnvSpec(LoadExperimentConfig(path).env(), path));
     EXPECT_NO_THROW(ValidatedPpoConfig(LoadExperimentConfig(path).ppo(), path));
