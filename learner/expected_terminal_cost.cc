@@ -16,8 +16,7 @@ namespace {
 
 }  // namespace
 
-int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryBatch& batch,
-                                          std::span<float> reward) {
+int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryBatch& batch, std::span<float> reward) {
   const int64_t n = batch.steps();
   const int m = spec.num_processes, k_agents = spec.num_agents, obs = batch.observation_size;
   if (static_cast<int64_t>(reward.size()) != n || static_cast<int64_t>(batch.last.size()) != n ||
@@ -37,8 +36,9 @@ int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryB
     std::fill(log_pooled.begin(), log_pooled.end(), 0.0);
     for (int k = 0; k < k_agents; ++k) {
       while (t < n && batch.last[t] == 0) ++t;
-      if (t >= n) Refuse("the episode ending the batch has " + std::to_string(k) + " of " +
-                         std::to_string(k_agents) + " agent trajectories");
+      if (t >= n)
+        Refuse("the episode ending the batch has " + std::to_string(k) + " of " + std::to_string(k_agents) +
+               " agent trajectories");
       if (batch.agent[t] != k || batch.anomaly[t] != anomaly) {
         Refuse("step " + std::to_string(t) + " ends a trajectory of agent " + std::to_string(batch.agent[t]) +
                " (anomaly " + std::to_string(batch.anomaly[t]) + ") where agent " + std::to_string(k) +
@@ -56,7 +56,8 @@ int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryB
         Refuse("step " + std::to_string(t) + " ends a trajectory with action " + std::to_string(action) +
                ", not a stop");
       }
-      declaration[k] = spec.declaration == LEARNED ? action - m : SummarizeBelief(spec, k, weights.data(), sum).declaration;
+      declaration[k] =
+          spec.declaration == LEARNED ? action - m : SummarizeBelief(spec, k, weights.data(), sum).declaration;
       last_step[k] = t;
       ++t;
     }

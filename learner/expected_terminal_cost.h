@@ -31,8 +31,7 @@
 
 namespace marla {
 
-int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryBatch& batch,
-                                          std::span<float> reward);
+int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryBatch& batch, std::span<float> reward);
 
 }  // namespace marla
 

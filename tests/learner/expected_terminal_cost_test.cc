@@ -80,8 +80,8 @@ TEST(ExpectedTerminalCostTest, RefusesABatchThatIsNotWholeEpisodes) {
 // Dropping the prior's correction or either agent's posterior biases the mean by far more.
 void ExpectUnbiasedAndLessNoisy(const std::string& env_text) {
   const EnvSpec spec = SpecFromText(env_text);
-  const auto actor = std::make_shared<const ActorNetwork>(
-      ActorNetwork::FromProto(testing::RandomLinearActor(spec, 5, 1.0, -1.0f)));
+  const auto actor =
+      std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(testing::RandomLinearActor(spec, 5, 1.0, -1.0f)));
   RolloutCollector collector(spec, 64, 21);
   const TrajectoryBatch batch = collector.Collect(actor, 400000);
   std::vector<float> reward = batch.reward;
