@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include "common/episode_draws.h"
+
 namespace marla {
 namespace {
 
@@ -27,6 +29,7 @@ int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryB
   }
   std::vector<int64_t> last_step(k_agents);
   std::vector<int32_t> declaration(k_agents);
+  std::vector<int> samples(k_agents);
   std::vector<double> log_pooled(m), weights(m);
   int64_t replaced = 0;
   int64_t t = 0;
@@ -35,6 +38,7 @@ int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryB
     if (anomaly < 0 || anomaly >= m) Refuse("anomaly " + std::to_string(anomaly) + " at step " + std::to_string(t));
     std::fill(log_pooled.begin(), log_pooled.end(), 0.0);
     for (int k = 0; k < k_agents; ++k) {
+      const int64_t start = t;
       while (t < n && batch.last[t] == 0) ++t;
       if (t >= n)
         Refuse("the episode ending the batch has " + std::to_string(k) + " of " + std::to_string(k_agents) +
@@ -59,16 +63,14 @@ int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryB
       declaration[k] =
           spec.declaration == LEARNED ? action - m : SummarizeBelief(spec, k, weights.data(), sum).declaration;
       last_step[k] = t;
+      samples[k] = static_cast<int>(t - start);
       ++t;
     }
     for (int i = 0; i < m; ++i) log_pooled[i] -= (k_agents - 1) * std::log(spec.prior[i]);
     const double top = *std::max_element(log_pooled.begin(), log_pooled.end());
     if (!std::isfinite(top)) continue;  // the posteriors exclude each other: keep the realised cost
-    auto terminal_cost = [&](int h) {
-      int wrong = 0;
-      for (int k = 0; k < k_agents; ++k) wrong += spec.DeclarationCorrect(k, declaration[k], h) ? 0 : 1;
-      return spec.terminal_cost[wrong];
-    };
+    // J plus horizon penalties, as the env scores the episode; the penalties cancel below.
+    auto terminal_cost = [&](int h) { return ScoreEpisode(spec, h, samples, declaration).terminal_cost; };
     double mass = 0, expected = 0;
     for (int i = 0; i < m; ++i) {
       const double p = std::exp(log_pooled[i] - top);
