@@ -39,7 +39,8 @@ int main(int argc, char** argv) {
   app.add_option("--advertise", options.advertise,
                  "The endpoint peers are told to use, when --bind's is not reachable from them (default: --bind's)");
   app.add_option("--peer-deadline-ms", peer_deadline_ms,
-                 "How long a round waits for each peer's message before counting it lost")
+                 "How long a round waits for each peer's message before counting it lost; keep it below the "
+                 "field's --act-deadline-ms")
       ->capture_default_str()
       ->check(CLI::Range(1, 600000));
   app.add_option("--drop-incoming", options.drop_incoming,

@@ -35,7 +35,8 @@ int main(int argc, char** argv) {
                  "CSV with one row per episode: episode, anomaly, rounds, total_samples, wrong, bayes_risk, then "
                  "per agent samples_k, declaration_k (-3: none), out_k (left before the end)");
   app.add_option("--act-deadline-ms", act_deadline_ms,
-                 "An active agent that has not acted this long after a round began is out of the episode")
+                 "An active agent that has not acted this long after a round began is out of the episode; "
+                 "keep it above the agents' --peer-deadline-ms, or a peer waiting for a lost message is put out too")
       ->capture_default_str()
       ->check(CLI::Range(1, 600000));
   app.add_option("--join-timeout-s", join_timeout_s, "How long to wait for all agents before the first episode")

@@ -253,7 +253,10 @@ TEST(DeployedFaults, KilledAgentIsScoredItsPeersFinishAndARestartedOneRejoins) {
   std::ofstream(config) << config_text;
   const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
   FieldOptions options = Options(spec, 9, 400);
-  options.act_deadline = 1000ms;  // generous: only the killed agent may miss it
+  // Above the agents' --peer-deadline-ms (2000, SpawnAgent) with room to spare: the killed agent's
+  // last action can reach the field while its peer frames die unsent, so its live peers wait out
+  // their whole peer deadline for it in the next round and must still act in time.
+  options.act_deadline = 4000ms;
   FieldThread field(options);
   std::vector<ChildProcess> agents;
   for (int k = 0; k < 3; ++k) {
