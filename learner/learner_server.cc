@@ -348,6 +348,7 @@ class Learner {
   void MaybeUpdate() {
     if (pending_steps_ < ppo_.batch_steps()) return;
     const uint64_t version = driver_.policy_version();
+    if (sessions_.AwaitsGrant(version)) return;  // SYNC: its batch is part of this update
     TrajectoryBatch batch;
     double lag_sum = 0;
     BatchOrigin origin;

@@ -103,6 +103,14 @@ void SessionTable::EndGrant(Session& session) {
   session.wants_grant = true;
 }
 
+bool SessionTable::AwaitsGrant(uint64_t version) const {
+  if (runtime_.mode() != RuntimeConfig::SYNC) return false;
+  for (const auto& [id, s] : sessions_) {
+    if (s.granted > 0 && s.grant_version == version) return true;
+  }
+  return false;
+}
+
 uint64_t SessionTable::MaxLag() const { return runtime_.mode() == RuntimeConfig::SYNC ? 0 : runtime_.max_policy_lag(); }
 
 void SessionTable::Grant(uint64_t version, int64_t pending_steps, SessionClock::time_point now,
@@ -122,6 +130,9 @@ void SessionTable::Grant(uint64_t version, int64_t pending_steps, SessionClock::
                         ? runtime_.grant_steps()
                         : std::max<int64_t>(1, (batch_steps_ + sessions_.size() - 1) / sessions_.size());
     if (sync) {
+      // A complete batch waits only for the grants still out at its version (AwaitsGrant): a
+      // grant made now would hold the update up for nothing.
+      if (pending_steps >= batch_steps_) continue;
       const int64_t need = batch_steps_ - pending_steps - outstanding;
       if (need > 0) {
         steps = std::min(steps, need);

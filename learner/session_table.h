@@ -7,7 +7,11 @@
 // The grant policy (ARCHITECTURE.md, "Flow control by grants"):
 //  - SYNC grants exactly the steps the next batch still needs at the current policy version;
 //    once the batch is fully granted, idle workers get more only when the oldest outstanding
-//    grant is older than runtime.straggler_ms, and only data of the current version is trained;
+//    grant is older than runtime.straggler_ms and the batch is not yet complete, and only data
+//    of the current version is trained. The update waits for every grant still out at its
+//    version (AwaitsGrant), so no batch it granted goes stale: dropping the last batch to
+//    arrive would drop the batches whose episodes ran longest, and bias training towards short
+//    episodes. A worker that dies holding a grant is dropped after worker_timeout_ms;
 //  - ASYNC grants whenever a worker asks and accepts data up to runtime.max_policy_lag versions
 //    old;
 //  - a session silent for runtime.worker_timeout_ms is dropped (its grant goes to others); an
@@ -85,6 +89,10 @@ class SessionTable {
   BatchAdmission AdmitBatch(Session& session, uint64_t sequence, int64_t* max_steps);
   // The session answered its grant with something unusable: the grant goes to whoever asks next.
   void EndGrant(Session& session);
+
+  // SYNC: whether a session still holds a grant made at `version`, whose batch belongs in that
+  // version's update. Always false in ASYNC.
+  bool AwaitsGrant(uint64_t version) const;
 
   // Versions a batch may lag the current policy: 0 in SYNC, max_policy_lag in ASYNC.
   uint64_t MaxLag() const;

@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -117,9 +118,8 @@ class RuntimeTest : public ::testing::Test {
                                      "--learner",
                                      endpoint.empty() ? endpoint_ : endpoint,
                                      "--id",
-                                     name,
-                                     "--envs",
-                                     "16"};
+                                     name};
+    if (std::find(extra.begin(), extra.end(), "--envs") == extra.end()) argv.insert(argv.end(), {"--envs", "16"});
     argv.insert(argv.end(), extra.begin(), extra.end());
     argv.insert(argv.begin(), prefix.begin(), prefix.end());
     workers_[name] = ChildProcess::Spawn(argv, (dir_ / (name + ".log")).string());
@@ -203,6 +203,9 @@ TEST_F(RuntimeTest, TwoWorkersTrainTogether) {
   EXPECT_GE(ingest.value("agent_steps", 0u), 400000u);
   EXPECT_EQ(ingest.value("agent_steps", 0u), ingest.value("trained_steps", 0u));
   EXPECT_TRUE(ingest["rejected"].empty()) << ingest.dump();
+  // SYNC: an update waits for every grant of its version, so no batch is left to go stale.
+  // (Dropping the slower worker's batch would drop the batches with the longest episodes.)
+  EXPECT_EQ(ingest.value("stale_batches", 1u), 0u) << ingest.dump();
   for (const char* name : {"alpha", "beta"}) {
     const nlohmann::json w = WorkerEntry(name, false);  // departed with a Goodbye
     ASSERT_FALSE(w.is_null()) << name << " missing from " << ingest.dump();
@@ -231,6 +234,32 @@ TEST_F(RuntimeTest, TwoWorkersTrainTogether) {
     last += rows[rows.size() - 1 - i].bayes_risk / 10;
   }
   EXPECT_LT(last, first - 0.1) << "first ten " << first << ", last ten " << last;
+}
+
+// SYNC with one worker's link far slower than the other's: the fast worker fills each batch
+// on its own (straggler grants after 20 ms), but the update also waits for the slow worker's
+// batch, 300 ms behind on its link, which is trained on and never dropped as stale.
+TEST_F(RuntimeTest, ASlowWorkersBatchesAreTrainedOnNotDroppedAsStale) {
+  std::string config = kConfig;
+  const std::string straggler = "straggler_ms: 500";
+  config.replace(config.find(straggler), straggler.size(), "straggler_ms: 20");
+  std::ofstream(config_path_) << config;
+  StartLearner(40000);
+  const int learner_port = std::stoi(endpoint_.substr(endpoint_.rfind(':') + 1));
+  FaultProxy proxy(learner_port, /*seed=*/7);
+  proxy.SetMode(FaultProxy::Mode::kDelay, 150);  // each way
+  StartWorker("fast");
+  StartWorker("slow", {}, {}, proxy.endpoint());
+  ASSERT_TRUE(learner_.WaitFor(seconds(150))) << "training did not finish in time";
+  EXPECT_TRUE(ExitedCleanly(*learner_.status())) << DescribeWaitStatus(*learner_.status());
+  const nlohmann::json ingest = Ingest();
+  EXPECT_EQ(ingest.value("stale_batches", 1u), 0u) << ingest.dump();
+  uint64_t slow_batches = 0;  // its Goodbye may not cross the slow link before the learner ends
+  for (const auto& w : ingest.value("workers", nlohmann::json::array())) {
+    if (w.value("name", "") == "slow") slow_batches += w.value("accepted_batches", uint64_t{0});
+  }
+  EXPECT_GT(slow_batches, 0u) << ingest.dump();
+  EXPECT_EQ(ingest.value("agent_steps", 0u), ingest.value("trained_steps", 0u));
 }
 
 TEST_F(RuntimeTest, KilledWorkerIsDroppedAndARestartedOneRejoinsWithCurrentWeights) {

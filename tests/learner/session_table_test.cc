@@ -73,6 +73,35 @@ TEST(SessionTableTest, SyncWaitsForAFullyGrantedBatchUntilTheStragglerTime) {
   EXPECT_EQ(t.table.Find(idle)->granted, late.at("b"));
 }
 
+TEST(SessionTableTest, SyncAwaitsEveryGrantOfTheVersionAndGrantsNoMoreOnceTheBatchIsComplete) {
+  Table t(RuntimeConfig::SYNC);
+  const uint64_t fast = t.Join("fast"), slow = t.Join("slow");
+  ASSERT_EQ(t.Grant(0, 0, kStart).size(), 2u);
+  int64_t max_steps = 0;
+  ASSERT_EQ(t.table.AdmitBatch(*t.table.Find(fast), 1, &max_steps), BatchAdmission::kAccepted);
+  EXPECT_TRUE(t.table.AwaitsGrant(0)) << "the slow worker's batch belongs in this update";
+  EXPECT_FALSE(t.table.AwaitsGrant(1)) << "a grant of another version is not this update's";
+  // The fast worker's batch already completes it (complete episodes overshoot the grant): no
+  // straggler grant, however long the slow one takes; a grant now would only delay the update.
+  EXPECT_TRUE(t.Grant(0, kBatch, kStart + milliseconds(900)).empty());
+  ASSERT_EQ(t.table.AdmitBatch(*t.table.Find(slow), 1, &max_steps), BatchAdmission::kAccepted);
+  EXPECT_FALSE(t.table.AwaitsGrant(0));
+  // A worker that dies holding a grant is awaited only until it is dropped.
+  ASSERT_EQ(t.Grant(1, 0, kStart + milliseconds(950)).size(), 2u);
+  t.table.Touch(*t.table.Find(fast), "fast", kStart + milliseconds(1100));
+  ASSERT_EQ(t.table.AdmitBatch(*t.table.Find(fast), 2, &max_steps), BatchAdmission::kAccepted);
+  EXPECT_TRUE(t.table.AwaitsGrant(1));
+  ASSERT_EQ(t.table.DropSilent(kStart + milliseconds(1200)).size(), 1u);
+  EXPECT_FALSE(t.table.AwaitsGrant(1));
+}
+
+TEST(SessionTableTest, AsyncNeverAwaitsAGrant) {
+  Table t(RuntimeConfig::ASYNC);
+  t.Join("a");
+  ASSERT_EQ(t.Grant(0, 0, kStart).size(), 1u);
+  EXPECT_FALSE(t.table.AwaitsGrant(0));
+}
+
 TEST(SessionTableTest, OnlyDeliveredGrantsAreOutstanding) {
   Table t(RuntimeConfig::SYNC);
   const uint64_t a = t.Join("a");
