@@ -114,11 +114,8 @@ class RuntimeTest : public ::testing::Test {
 
   ChildProcess& StartWorker(const std::string& name, const std::vector<std::string>& extra = {},
                             const std::vector<std::string>& prefix = {}, const std::string& endpoint = "") {
-    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-worker",
-                                     "--learner",
-                                     endpoint.empty() ? endpoint_ : endpoint,
-                                     "--id",
-                                     name};
+    std::vector<std::string> argv = {std::string(MARLA_BIN_DIR) + "/marla-worker", "--learner",
+                                     endpoint.empty() ? endpoint_ : endpoint, "--id", name};
     if (std::find(extra.begin(), extra.end(), "--envs") == extra.end()) argv.insert(argv.end(), {"--envs", "16"});
     argv.insert(argv.end(), extra.begin(), extra.end());
     argv.insert(argv.begin(), prefix.begin(), prefix.end());
