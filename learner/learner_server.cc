@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cstring>
 #include <memory>
+#include <optional>
 #include <random>
 #include <vector>
 #include <zmq.hpp>
@@ -348,7 +349,10 @@ class Learner {
   void MaybeUpdate() {
     if (pending_steps_ < ppo_.batch_steps()) return;
     const uint64_t version = driver_.policy_version();
-    if (sessions_.AwaitsGrant(version)) return;  // SYNC: its batch is part of this update
+    const auto now = Clock::now();
+    if (!batch_complete_) batch_complete_ = now;
+    if (sessions_.AwaitsGrant(version, *batch_complete_, now)) return;  // SYNC: a late batch belongs in it
+    batch_complete_.reset();
     TrajectoryBatch batch;
     double lag_sum = 0;
     BatchOrigin origin;
@@ -426,7 +430,8 @@ class Learner {
   ActorWeights weights_;
   std::vector<TrajectoryBatch> pending_;
   int64_t pending_steps_ = 0;
-  std::string shutting_down_;  // non-empty once the run is over: every message gets a Shutdown
+  std::optional<Clock::time_point> batch_complete_;  // when pending_steps_ reached batch_steps
+  std::string shutting_down_;                        // non-empty once the run is over: every message gets a Shutdown
   Clock::time_point last_ingest_write_ = Clock::now();
   uint64_t received_bytes_ = 0;
 };

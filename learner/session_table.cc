@@ -103,8 +103,9 @@ void SessionTable::EndGrant(Session& session) {
   session.wants_grant = true;
 }
 
-bool SessionTable::AwaitsGrant(uint64_t version) const {
-  if (runtime_.mode() != RuntimeConfig::SYNC) return false;
+bool SessionTable::AwaitsGrant(uint64_t version, SessionClock::time_point batch_complete,
+                               SessionClock::time_point now) const {
+  if (runtime_.mode() != RuntimeConfig::SYNC || Millis(now - batch_complete) > runtime_.straggler_ms()) return false;
   for (const auto& [id, s] : sessions_) {
     if (s.granted > 0 && s.grant_version == version) return true;
   }

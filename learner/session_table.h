@@ -8,10 +8,11 @@
 //  - SYNC grants exactly the steps the next batch still needs at the current policy version;
 //    once the batch is fully granted, idle workers get more only when the oldest outstanding
 //    grant is older than runtime.straggler_ms and the batch is not yet complete, and only data
-//    of the current version is trained. The update waits for every grant still out at its
-//    version (AwaitsGrant), so no batch it granted goes stale: dropping the last batch to
-//    arrive would drop the batches whose episodes ran longest, and bias training towards short
-//    episodes. A worker that dies holding a grant is dropped after worker_timeout_ms;
+//    of the current version is trained. Once the batch is complete, the update still waits up
+//    to straggler_ms for every grant out at its version (AwaitsGrant): the last batch to
+//    arrive is the one whose episodes ran longest, and dropping it as stale would bias
+//    training towards short episodes. So a slow worker's batch is trained on, and a dead one
+//    holds an update up for at most about twice straggler_ms;
 //  - ASYNC grants whenever a worker asks and accepts data up to runtime.max_policy_lag versions
 //    old;
 //  - a session silent for runtime.worker_timeout_ms is dropped (its grant goes to others); an
@@ -90,9 +91,10 @@ class SessionTable {
   // The session answered its grant with something unusable: the grant goes to whoever asks next.
   void EndGrant(Session& session);
 
-  // SYNC: whether a session still holds a grant made at `version`, whose batch belongs in that
-  // version's update. Always false in ASYNC.
-  bool AwaitsGrant(uint64_t version) const;
+  // SYNC: whether the update of `version`, whose batch has been complete since
+  // `batch_complete`, should wait at `now`: some session still holds a grant of that version
+  // (its batch belongs in the update) and straggler_ms have not passed. Always false in ASYNC.
+  bool AwaitsGrant(uint64_t version, SessionClock::time_point batch_complete, SessionClock::time_point now) const;
 
   // Versions a batch may lag the current policy: 0 in SYNC, max_policy_lag in ASYNC.
   uint64_t MaxLag() const;

@@ -233,19 +233,17 @@ TEST_F(RuntimeTest, TwoWorkersTrainTogether) {
   EXPECT_LT(last, first - 0.1) << "first ten " << first << ", last ten " << last;
 }
 
-// SYNC with one worker's link far slower than the other's: the fast worker fills each batch
-// on its own (straggler grants after 20 ms), but the update also waits for the slow worker's
-// batch, 300 ms behind on its link, which is trained on and never dropped as stale.
+// SYNC with one worker's link slower than the other's: the fast worker's batch (64
+// environments' complete episodes) completes each update on its own, and the update waits (up
+// to straggler_ms, 500 here) for the slow worker's, 60 ms behind each way, which is trained on
+// and never dropped as stale. Without the wait most runs see stale batches (the slow batch
+// misses the learner's 50 ms drain); SessionTableTest pins the rule itself.
 TEST_F(RuntimeTest, ASlowWorkersBatchesAreTrainedOnNotDroppedAsStale) {
-  std::string config = kConfig;
-  const std::string straggler = "straggler_ms: 500";
-  config.replace(config.find(straggler), straggler.size(), "straggler_ms: 20");
-  std::ofstream(config_path_) << config;
   StartLearner(40000);
   const int learner_port = std::stoi(endpoint_.substr(endpoint_.rfind(':') + 1));
   FaultProxy proxy(learner_port, /*seed=*/7);
-  proxy.SetMode(FaultProxy::Mode::kDelay, 150);  // each way
-  StartWorker("fast");
+  proxy.SetMode(FaultProxy::Mode::kDelay, 60);  // each way
+  StartWorker("fast", {"--envs", "64"});
   StartWorker("slow", {}, {}, proxy.endpoint());
   ASSERT_TRUE(learner_.WaitFor(seconds(150))) << "training did not finish in time";
   EXPECT_TRUE(ExitedCleanly(*learner_.status())) << DescribeWaitStatus(*learner_.status());

@@ -73,33 +73,29 @@ TEST(SessionTableTest, SyncWaitsForAFullyGrantedBatchUntilTheStragglerTime) {
   EXPECT_EQ(t.table.Find(idle)->granted, late.at("b"));
 }
 
-TEST(SessionTableTest, SyncAwaitsEveryGrantOfTheVersionAndGrantsNoMoreOnceTheBatchIsComplete) {
+TEST(SessionTableTest, ACompleteSyncBatchWaitsUpToTheStragglerTimeForTheGrantsStillOut) {
   Table t(RuntimeConfig::SYNC);
   const uint64_t fast = t.Join("fast"), slow = t.Join("slow");
   ASSERT_EQ(t.Grant(0, 0, kStart).size(), 2u);
   int64_t max_steps = 0;
   ASSERT_EQ(t.table.AdmitBatch(*t.table.Find(fast), 1, &max_steps), BatchAdmission::kAccepted);
-  EXPECT_TRUE(t.table.AwaitsGrant(0)) << "the slow worker's batch belongs in this update";
-  EXPECT_FALSE(t.table.AwaitsGrant(1)) << "a grant of another version is not this update's";
-  // The fast worker's batch already completes it (complete episodes overshoot the grant): no
-  // straggler grant, however long the slow one takes; a grant now would only delay the update.
+  // The fast worker's batch completes it (complete episodes overshoot the grant) at 100 ms.
+  const auto complete = kStart + milliseconds(100);
+  EXPECT_TRUE(t.table.AwaitsGrant(0, complete, complete)) << "the slow worker's batch belongs in this update";
+  EXPECT_TRUE(t.table.AwaitsGrant(0, complete, complete + milliseconds(500)));
+  EXPECT_FALSE(t.table.AwaitsGrant(0, complete, complete + milliseconds(501))) << "a dead worker holds it no longer";
+  EXPECT_FALSE(t.table.AwaitsGrant(1, complete, complete)) << "a grant of another version is not this update's";
+  // No straggler grant once the batch is complete: it would only delay the update.
   EXPECT_TRUE(t.Grant(0, kBatch, kStart + milliseconds(900)).empty());
   ASSERT_EQ(t.table.AdmitBatch(*t.table.Find(slow), 1, &max_steps), BatchAdmission::kAccepted);
-  EXPECT_FALSE(t.table.AwaitsGrant(0));
-  // A worker that dies holding a grant is awaited only until it is dropped.
-  ASSERT_EQ(t.Grant(1, 0, kStart + milliseconds(950)).size(), 2u);
-  t.table.Touch(*t.table.Find(fast), "fast", kStart + milliseconds(1100));
-  ASSERT_EQ(t.table.AdmitBatch(*t.table.Find(fast), 2, &max_steps), BatchAdmission::kAccepted);
-  EXPECT_TRUE(t.table.AwaitsGrant(1));
-  ASSERT_EQ(t.table.DropSilent(kStart + milliseconds(1200)).size(), 1u);
-  EXPECT_FALSE(t.table.AwaitsGrant(1));
+  EXPECT_FALSE(t.table.AwaitsGrant(0, complete, complete)) << "every grant is in";
 }
 
 TEST(SessionTableTest, AsyncNeverAwaitsAGrant) {
   Table t(RuntimeConfig::ASYNC);
   t.Join("a");
   ASSERT_EQ(t.Grant(0, 0, kStart).size(), 1u);
-  EXPECT_FALSE(t.table.AwaitsGrant(0));
+  EXPECT_FALSE(t.table.AwaitsGrant(0, kStart, kStart));
 }
 
 TEST(SessionTableTest, OnlyDeliveredGrantsAreOutstanding) {
