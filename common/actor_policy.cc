@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <string>
 
 namespace marla {
 
@@ -32,12 +34,25 @@ void BehaviourLogProbs(const ActorNetwork& network, const float* observations, c
   }
 }
 
+namespace {
+
+// env.peer_evidence is on by default, so an actor trained without it (or with it, on a config
+// that turns it off) differs from the scenario by exactly the M evidence values.
+std::string PeerEvidenceHint(const ActorNetwork& network, const EnvSpec& spec) {
+  const int extra = spec.observation_size() - network.observation_size();
+  if (network.num_actions() != spec.num_actions() || std::abs(extra) != spec.num_processes) return "";
+  return extra > 0 ? "; the actor was trained without peer evidence: set env { peer_evidence: false } to play it"
+                   : "; the actor was trained with peer evidence: set env { peer_evidence: true } to play it";
+}
+
+}  // namespace
+
 void CheckActorFitsSpec(const ActorNetwork& network, const EnvSpec& spec) {
   if (network.observation_size() != spec.observation_size() || network.num_actions() != spec.num_actions()) {
     throw WeightsError("actor expects observations of " + std::to_string(network.observation_size()) + " and " +
                        std::to_string(network.num_actions()) + " actions, but the scenario has " +
                        std::to_string(spec.observation_size()) + " and " + std::to_string(spec.num_actions()) + " (" +
-                       spec.Describe() + ")");
+                       spec.Describe() + ")" + PeerEvidenceHint(network, spec));
   }
 }
 

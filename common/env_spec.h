@@ -34,7 +34,8 @@ struct EnvSpec {
   std::vector<std::vector<int>> access;  // per agent, sorted, distinct process ids
   std::vector<double> prior;             // M values, sum 1
   bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
-  bool peer_evidence = false;            // LAST_ACTION only (EnvConfig.peer_evidence); see has_peer_evidence
+  // LAST_ACTION only; see has_peer_evidence. Off here, on in a config (EnvConfig.peer_evidence).
+  bool peer_evidence = false;
   // EnvConfig.channel (LAST_ACTION only): probability that one round's message on one link is
   // lost, and the rounds a delivered message is late.
   double channel_loss = 0.0;

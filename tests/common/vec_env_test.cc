@@ -90,7 +90,7 @@ TEST(VecEnvTest, PosteriorStaysFiniteAndNormalisedOverManySteps) {
 }
 
 TEST(VecEnvTest, LastActionMessagesArriveOneStepLater) {
-  const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 2 messages: LAST_ACTION");
+  const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 2 messages: LAST_ACTION peer_evidence: false");
   VecEnv env(spec, 1, 5);
   ASSERT_EQ(spec.observation_size(), 4 + 5);
   std::vector<float> obs(2 * spec.observation_size());
@@ -117,8 +117,8 @@ TEST(VecEnvTest, LastActionMessagesArriveOneStepLater) {
 // Counts are what the received messages add up to: they lag the peer's samples by the same
 // one step as its message, stay put after it stopped, and restart with the next episode.
 TEST(VecEnvTest, PeerSampleCountsAreTheRunningTallyOfThePeersMessages) {
-  const EnvSpec spec =
-      SpecFromText("num_processes: 3 num_agents: 3 horizon: 7 peer_sample_counts: true sampling_cost: 0.5");
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 3 num_agents: 3 horizon: 7 peer_sample_counts: true peer_evidence: false sampling_cost: 0.5");
   ASSERT_EQ(spec.observation_width_per_peer(), 4 + 3);
   ASSERT_EQ(spec.observation_size(), 3 + 2 * 7);
   VecEnv env(spec, 1, 8);
@@ -290,8 +290,9 @@ TEST(VecEnvTest, ChannelDelayShiftsWhatArrivesByExactlyItsRounds) {
 // it arrives, nothing (not the last symbol again) when it does not, counts of what arrived;
 // after the peer stops, its declaration whenever a resend gets through.
 TEST(VecEnvTest, LostRoundsShowNothingReceivedAndDeclarationsArriveWhenResent) {
-  const EnvSpec spec =
-      SpecFromText("num_processes: 4 num_agents: 2 horizon: 1000 peer_sample_counts: true channel { loss: 0.5 }");
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 4 num_agents: 2 horizon: 1000 peer_sample_counts: true peer_evidence: false channel { loss: 0.5 "
+      "}");
   const int o = spec.observation_size(), m = 4;
   ASSERT_EQ(o, 4 + 5 + 4);
   VecEnv env(spec, 1, 4);

@@ -106,8 +106,8 @@ TEST(LrScheduleTest, DecaysLinearlyOverTheLastPartOfTheBudget) {
   EXPECT_EQ(ppo.total_agent_steps(), 1000u);
   EXPECT_EQ(WithStepBudget(PpoConfig(), std::nullopt).total_agent_steps(), PpoConfig().total_agent_steps());
   EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 0), 1e-3);
-  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 500), 1e-3);
-  EXPECT_NEAR(ScheduledLr(ppo, 750), 0.55e-3, 1e-12);
+  EXPECT_DOUBLE_EQ(ScheduledLr(ppo, 200), 1e-3);  // the decay starts at a fifth of the budget
+  EXPECT_NEAR(ScheduledLr(ppo, 600), 0.55e-3, 1e-12);
   EXPECT_NEAR(ScheduledLr(ppo, 1000), 1e-4, 1e-12);
   EXPECT_NEAR(ScheduledLr(ppo, 5000), 1e-4, 1e-12);
   ppo.set_lr_decay_from(1.0);
@@ -270,6 +270,23 @@ TEST(ActorTest, TheEquivariantActorCommutesWithRelabellingTheProcesses) {
         EXPECT_GT(std::abs(swapped(0, 0) - before(0, 0)), 1e-6);
       }
     }
+  }
+}
+
+// An actor trained before env.peer_evidence was the default does not fit the default scenario;
+// the error says which setting plays it.
+TEST(ActorTest, AnActorWithoutPeerEvidenceIsRefusedWithTheSettingThatPlaysIt) {
+  const EnvSpec without = SpecFromText("num_processes: 4 peer_evidence: false");
+  const EnvSpec with = SpecFromText("num_processes: 4");
+  ASSERT_TRUE(with.has_peer_evidence());
+  PpoLearner learner(without, ValidatedPpoConfig(PpoConfig()), 1);
+  const ActorNetwork actor = ActorNetwork::FromProto(learner.ExportActor());
+  EXPECT_NO_THROW(CheckActorFitsSpec(actor, without));
+  try {
+    CheckActorFitsSpec(actor, with);
+    ADD_FAILURE() << "an actor without peer evidence fitted a scenario with it";
+  } catch (const WeightsError& e) {
+    EXPECT_NE(std::string(e.what()).find("set env { peer_evidence: false }"), std::string::npos) << e.what();
   }
 }
 
@@ -509,6 +526,7 @@ TEST(CriticOptionsTest, EachChangesWhatTheCriticIsFittedOn) {
   PpoConfig base;
   base.set_batch_steps(1000);
   base.set_epochs(2);
+  base.set_expected_terminal_cost(false);
   auto value_loss = [&](const PpoConfig& ppo) {
     PpoLearner learner(spec, ValidatedPpoConfig(ppo), 4);
     auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
