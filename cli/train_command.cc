@@ -24,7 +24,8 @@ namespace {
 
 // The trained team against the classical baselines, on held-out episodes (seed + 1000):
 // final.ckpt acting greedily (the deployed team) and sampling (as it trained), best.ckpt when
-// validation chose it, each paired with the best decentralized classical rule.
+// validation chose it; the table's paired column is against the best decentralized classical
+// rule, and a verdict line per trained policy against the best fusion and the best aif.
 void PrintComparison(const ExperimentConfig& config, const std::string& final_checkpoint, int64_t episodes) {
   const EnvSpec spec = MakeEnvSpec(config.env());
   struct Entry {
@@ -57,11 +58,20 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   }
   std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows), reference);
   if (reference < 0) return;
+  // A verdict against the best P of each rule that talks (fusion, the paper's bar, and aif, the
+  // best decentralized rule here), or else the best decentralized rule (threshold without messages).
+  std::vector<int> bars;
+  for (const char* kind : {"fusion", "aif"}) {
+    if (const int bar = BestOfKind(rows, kind, trained); bar >= 0) bars.push_back(bar);
+  }
+  if (bars.empty()) bars.push_back(reference);
   for (size_t i = 0; i < trained; ++i) {
-    const MeanCi d = PairedDifference(rows[i], rows[reference]);
-    const char* verdict = d.mean + d.ci95 < 0 ? "ahead of" : d.mean - d.ci95 > 0 ? "behind" : "level with";
-    std::printf("%s is %s %s: %+.4f ± %.4f Bayes risk, paired, 95%% CI\n", rows[i].policy.c_str(), verdict,
-                rows[reference].policy.c_str(), d.mean, d.ci95);
+    for (const int bar : bars) {
+      const MeanCi d = PairedDifference(rows[i], rows[bar]);
+      const char* verdict = d.mean + d.ci95 < 0 ? "ahead of" : d.mean - d.ci95 > 0 ? "behind" : "level with";
+      std::printf("%s is %s %s: %+.4f ± %.4f Bayes risk, paired, 95%% CI\n", rows[i].policy.c_str(), verdict,
+                  rows[bar].policy.c_str(), d.mean, d.ci95);
+    }
   }
 }
 

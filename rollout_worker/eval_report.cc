@@ -33,6 +33,16 @@ int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
   return best;
 }
 
+int BestOfKind(const std::vector<EvalSummary>& rows, const std::string& kind, size_t first) {
+  const std::string prefix = kind + ":";
+  int best = -1;
+  for (size_t i = first; i < rows.size(); ++i) {
+    if (rows[i].policy.rfind(prefix, 0) != 0) continue;
+    if (best < 0 || rows[i].bayes_risk.mean < rows[best].bayes_risk.mean) best = static_cast<int>(i);
+  }
+  return best;
+}
+
 std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best, int reference,
                             TableColumns columns) {
   std::ostringstream out;

@@ -38,6 +38,10 @@ nlohmann::json EvalResultsToJson(const EnvSpec& spec, const std::vector<EvalSumm
 // Index of the summary with the lowest Bayes risk (-1 if empty).
 int BestByBayesRisk(const std::vector<EvalSummary>& rows);
 
+// Index of the lowest Bayes risk among rows [first, end) whose policy is `kind`:P, e.g. the best
+// fusion of a sweep (-1 if there is none).
+int BestOfKind(const std::vector<EvalSummary>& rows, const std::string& kind, size_t first = 0);
+
 }  // namespace marla
 
 #endif  // MARLA_ROLLOUT_WORKER_EVAL_REPORT_H_

@@ -83,6 +83,22 @@ TEST(EvaluateTest, PairedDifferencesUseTheSharedEpisodes) {
   EXPECT_NE(against_b.find(shown), std::string::npos) << against_b;
 }
 
+TEST(EvaluateTest, BestOfKindLooksOnlyAtThatRulesRowsFromFirstOn) {
+  auto row = [](const std::string& policy, double risk) {
+    EvalSummary s;
+    s.policy = policy;
+    s.bayes_risk.mean = risk;
+    return s;
+  };
+  const std::vector<EvalSummary> rows = {row("fusion:0.7", 0.1),    row("checkpoint:a", 0.2), row("fusion:0.8", 0.5),
+                                         row("fusion:0.9", 0.4),    row("aif:0.95", 0.3),     row("fusionx:0.9", 0.0),
+                                         row("threshold:0.9", 0.05)};
+  EXPECT_EQ(BestOfKind(rows, "fusion"), 0);
+  EXPECT_EQ(BestOfKind(rows, "fusion", 1), 3);  // rows before `first` (the trained ones) are skipped
+  EXPECT_EQ(BestOfKind(rows, "aif"), 4);
+  EXPECT_EQ(BestOfKind(rows, "pooled"), -1);
+}
+
 TEST(EvaluateTest, ConfidenceIntervalFormulas) {
   // A proportion: Wilson's half-width is positive even with no successes.
   EXPECT_GT(ProportionWithCi(0, 1000).ci95, 0.0);
