@@ -246,12 +246,14 @@ def test_parallel_env_api():
     pe = marla.ParallelEnv(M5)
     assert pe.possible_agents == ["agent_0", "agent_1"]
     space = pe.action_space("agent_0")
-    assert space.n == 6 and pe.observation_space("agent_1").shape == (11,)
+    # M = 5: the posterior (5), the peer's last message as a one-hot over the processes and a
+    # "stopped" flag (6), and the peer evidence (env.peer_evidence, on by default; 5).
+    assert space.n == 6 and pe.observation_space("agent_1").shape == (16,)
     with pytest.raises(KeyError):
         pe.action_space("agent_7")
     obs, infos = pe.reset(seed=3)
     assert pe.agents == pe.possible_agents and set(obs) == set(pe.agents)
-    assert obs["agent_0"].shape == (11,) and obs["agent_0"].dtype == np.float32
+    assert obs["agent_0"].shape == (16,) and obs["agent_0"].dtype == np.float32
     assert pe.observation_space("agent_0").contains(obs["agent_0"])
     team_return, steps = 0.0, 0
     while pe.agents:
