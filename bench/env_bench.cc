@@ -14,7 +14,9 @@ namespace {
 
 EnvSpec DefaultSpec(const char* messages) {
   return MakeEnvSpec(
-      ParseExperimentConfig(std::string("env { num_processes: 10 messages: ") + messages + " }", "bench").env());
+      ParseExperimentConfig(std::string("env { num_processes: 10 peer_evidence: false messages: ") + messages + " }",
+                            "bench")
+          .env());
 }
 
 void RunPolicy(benchmark::State& state, const std::string& policy_name, const char* messages) {

@@ -25,10 +25,11 @@ namespace {
 
 EnvSpec Scenario() {
   return MakeEnvSpec(
-      ParseExperimentConfig("env { num_processes: 10 anomaly_mean: 1.0 noise_std: 1.5 sampling_cost: 0.01 "
-                            "terminal_cost: [0, 1, 2] horizon: 300 messages: LAST_ACTION declaration: LEARNED "
-                            "agent { } agent { } }",
-                            "bench")
+      ParseExperimentConfig(
+          "env { num_processes: 10 anomaly_mean: 1.0 noise_std: 1.5 sampling_cost: 0.01 "
+          "terminal_cost: [0, 1, 2] horizon: 300 messages: LAST_ACTION peer_evidence: false declaration: LEARNED "
+          "agent { } agent { } }",
+          "bench")
           .env());
 }
 

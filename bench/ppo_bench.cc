@@ -1,4 +1,5 @@
-// One PPO update (M = 10, K = 2, LAST_ACTION; the critic 64-64 tanh) on a 4096-step batch
+// One PPO update (M = 10, K = 2, LAST_ACTION without peer evidence, the layout docs/performance.md
+// was measured on; the critic 64-64 tanh) on a 4096-step batch
 // from real rollouts: items_per_second = samples x epochs per second. Arguments: minibatch size,
 // torch threads, actor kind (0 MLP, 1 PERMUTATION_EQUIVARIANT), actor width (both layers).
 #include <benchmark/benchmark.h>
@@ -16,7 +17,8 @@ namespace marla {
 namespace {
 
 void BM_PpoUpdate(benchmark::State& state) {
-  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig("env { num_processes: 10 }", "bench").env());
+  const EnvSpec spec =
+      MakeEnvSpec(ParseExperimentConfig("env { num_processes: 10 peer_evidence: false }", "bench").env());
   PpoConfig ppo;
   ppo.set_minibatch(static_cast<int>(state.range(0)));
   ppo.set_num_threads(static_cast<int>(state.range(1)));
@@ -93,7 +95,8 @@ BENCHMARK(BM_ActorLayers)->ArgNames({"fused"})->Arg(0)->Arg(1)->Unit(benchmark::
 // Rollout collection with the Eigen actor (inference for every active agent, every step).
 // Arguments: environments, actor kind (0 MLP, 1 PERMUTATION_EQUIVARIANT), actor width.
 void BM_Collect(benchmark::State& state) {
-  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig("env { num_processes: 10 }", "bench").env());
+  const EnvSpec spec =
+      MakeEnvSpec(ParseExperimentConfig("env { num_processes: 10 peer_evidence: false }", "bench").env());
   PpoConfig ppo;
   ppo.set_actor(state.range(1) ? PERMUTATION_EQUIVARIANT : MLP);
   for (int l = 0; l < 2; ++l) ppo.add_actor_hidden(static_cast<int>(state.range(2)));
