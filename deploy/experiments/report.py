@@ -221,10 +221,8 @@ def gap_reason(training_curves, marla_cells, none_cells, best_row, best_kind, co
     first = training_curves.get(marla_cells[0]["run_dir"], {})
     equivariant = first.get("actor") == "PERMUTATION_EQUIVARIANT"
     actor = "the permutation-equivariant actor" if equivariant else "the authors' MLP actor"
-    text += (f"These cells trained {actor} for {steps:,} agent-steps from a warm start ({warm}); the M = 10 "
-             f"learning runs in README (\"Learning\": 3M agent-steps, the permutation-equivariant actor, warm start "
-             f"from fusion) come within about 0.5% of fusion either way, so we read this as too little training (and, for the MLP, "
-             f"the weaker actor), not a limit of the method.")
+    text += (f"These cells trained {actor} for {steps:,} agent-steps from a warm start ({warm}); longer runs "
+             f"from scratch, and what they reach against fusion and aif: docs/learning.md.")
     return text
 
 
