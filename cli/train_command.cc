@@ -51,11 +51,7 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
     rows.push_back(Evaluate(spec, *policy, eval));
   }
   // The paired column is against the best decentralized classical rule: the bar to beat.
-  int reference = -1;
-  for (size_t i = trained; i < rows.size(); ++i) {
-    if (rows[i].centralized) continue;
-    if (reference < 0 || rows[i].bayes_risk.mean < rows[reference].bayes_risk.mean) reference = static_cast<int>(i);
-  }
+  const int reference = BestDecentralized(rows, trained);
   std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows), reference);
   if (reference < 0) return;
   // A verdict against the best P of each rule that talks (fusion, the paper's bar, and aif, the

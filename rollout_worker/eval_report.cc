@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <functional>
 #include <sstream>
 
 namespace marla {
@@ -23,24 +24,29 @@ double MeanSamplesPerAgent(const EvalSummary& r) {
   return r.agents.empty() ? 0.0 : sum / static_cast<double>(r.agents.size());
 }
 
-}  // namespace
-
-int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
+// Index of the lowest Bayes risk among rows [first, end) that `keep` accepts (-1 if none).
+int BestWhere(const std::vector<EvalSummary>& rows, size_t first, const std::function<bool(const EvalSummary&)>& keep) {
   int best = -1;
-  for (size_t i = 0; i < rows.size(); ++i) {
+  for (size_t i = first; i < rows.size(); ++i) {
+    if (!keep(rows[i])) continue;
     if (best < 0 || rows[i].bayes_risk.mean < rows[best].bayes_risk.mean) best = static_cast<int>(i);
   }
   return best;
 }
 
+}  // namespace
+
+int BestByBayesRisk(const std::vector<EvalSummary>& rows) {
+  return BestWhere(rows, 0, [](const EvalSummary&) { return true; });
+}
+
 int BestOfKind(const std::vector<EvalSummary>& rows, const std::string& kind, size_t first) {
   const std::string prefix = kind + ":";
-  int best = -1;
-  for (size_t i = first; i < rows.size(); ++i) {
-    if (rows[i].policy.rfind(prefix, 0) != 0) continue;
-    if (best < 0 || rows[i].bayes_risk.mean < rows[best].bayes_risk.mean) best = static_cast<int>(i);
-  }
-  return best;
+  return BestWhere(rows, first, [&](const EvalSummary& r) { return r.policy.rfind(prefix, 0) == 0; });
+}
+
+int BestDecentralized(const std::vector<EvalSummary>& rows, size_t first) {
+  return BestWhere(rows, first, [](const EvalSummary& r) { return !r.centralized; });
 }
 
 std::string FormatEvalTable(const EnvSpec& spec, const std::vector<EvalSummary>& rows, int best, int reference,

@@ -42,6 +42,10 @@ int BestByBayesRisk(const std::vector<EvalSummary>& rows);
 // fusion of a sweep (-1 if there is none).
 int BestOfKind(const std::vector<EvalSummary>& rows, const std::string& kind, size_t first = 0);
 
+// Index of the lowest Bayes risk among the decentralized rows [first, end): the bar a learned
+// team is measured against (-1 if there is none).
+int BestDecentralized(const std::vector<EvalSummary>& rows, size_t first = 0);
+
 }  // namespace marla
 
 #endif  // MARLA_ROLLOUT_WORKER_EVAL_REPORT_H_

@@ -99,6 +99,22 @@ TEST(EvaluateTest, BestOfKindLooksOnlyAtThatRulesRowsFromFirstOn) {
   EXPECT_EQ(BestOfKind(rows, "pooled"), -1);
 }
 
+TEST(EvaluateTest, BestDecentralizedSkipsTheCentralizedBoundAndTheRowsBeforeFirst) {
+  auto row = [](const std::string& policy, double risk, bool centralized) {
+    EvalSummary s;
+    s.policy = policy;
+    s.bayes_risk.mean = risk;
+    s.centralized = centralized;
+    return s;
+  };
+  const std::vector<EvalSummary> rows = {row("checkpoint:a", 0.1, false), row("fusion:0.9", 0.5, false),
+                                         row("aif:0.95", 0.4, false), row("pooled:0.95", 0.2, true)};
+  EXPECT_EQ(BestDecentralized(rows), 0);
+  EXPECT_EQ(BestDecentralized(rows, 1), 2);  // pooled is lower but is not a decentralized rule
+  EXPECT_EQ(BestDecentralized({row("pooled:0.95", 0.2, true)}), -1);
+  EXPECT_EQ(BestByBayesRisk(rows), 0);
+}
+
 TEST(EvaluateTest, ConfidenceIntervalFormulas) {
   // A proportion: Wilson's half-width is positive even with no successes.
   EXPECT_GT(ProportionWithCi(0, 1000).ci95, 0.0);
