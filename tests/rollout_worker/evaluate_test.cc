@@ -83,16 +83,19 @@ TEST(EvaluateTest, PairedDifferencesUseTheSharedEpisodes) {
   EXPECT_NE(against_b.find(shown), std::string::npos) << against_b;
 }
 
+// A row of an evaluation table with only what the Best* pickers read.
+EvalSummary Row(const std::string& policy, double risk, bool centralized = false) {
+  EvalSummary s;
+  s.policy = policy;
+  s.bayes_risk.mean = risk;
+  s.centralized = centralized;
+  return s;
+}
+
 TEST(EvaluateTest, BestOfKindLooksOnlyAtThatRulesRowsFromFirstOn) {
-  auto row = [](const std::string& policy, double risk) {
-    EvalSummary s;
-    s.policy = policy;
-    s.bayes_risk.mean = risk;
-    return s;
-  };
-  const std::vector<EvalSummary> rows = {row("fusion:0.7", 0.1),    row("checkpoint:a", 0.2), row("fusion:0.8", 0.5),
-                                         row("fusion:0.9", 0.4),    row("aif:0.95", 0.3),     row("fusionx:0.9", 0.0),
-                                         row("threshold:0.9", 0.05)};
+  const std::vector<EvalSummary> rows = {Row("fusion:0.7", 0.1),    Row("checkpoint:a", 0.2), Row("fusion:0.8", 0.5),
+                                         Row("fusion:0.9", 0.4),    Row("aif:0.95", 0.3),     Row("fusionx:0.9", 0.0),
+                                         Row("threshold:0.9", 0.05)};
   EXPECT_EQ(BestOfKind(rows, "fusion"), 0);
   EXPECT_EQ(BestOfKind(rows, "fusion", 1), 3);  // rows before `first` (the trained ones) are skipped
   EXPECT_EQ(BestOfKind(rows, "aif"), 4);
@@ -100,18 +103,11 @@ TEST(EvaluateTest, BestOfKindLooksOnlyAtThatRulesRowsFromFirstOn) {
 }
 
 TEST(EvaluateTest, BestDecentralizedSkipsTheCentralizedBoundAndTheRowsBeforeFirst) {
-  auto row = [](const std::string& policy, double risk, bool centralized) {
-    EvalSummary s;
-    s.policy = policy;
-    s.bayes_risk.mean = risk;
-    s.centralized = centralized;
-    return s;
-  };
-  const std::vector<EvalSummary> rows = {row("checkpoint:a", 0.1, false), row("fusion:0.9", 0.5, false),
-                                         row("aif:0.95", 0.4, false), row("pooled:0.95", 0.2, true)};
+  const std::vector<EvalSummary> rows = {Row("checkpoint:a", 0.1, false), Row("fusion:0.9", 0.5, false),
+                                         Row("aif:0.95", 0.4, false), Row("pooled:0.95", 0.2, true)};
   EXPECT_EQ(BestDecentralized(rows), 0);
   EXPECT_EQ(BestDecentralized(rows, 1), 2);  // pooled is lower but is not a decentralized rule
-  EXPECT_EQ(BestDecentralized({row("pooled:0.95", 0.2, true)}), -1);
+  EXPECT_EQ(BestDecentralized({Row("pooled:0.95", 0.2, true)}), -1);
   EXPECT_EQ(BestByBayesRisk(rows), 0);
 }
 
