@@ -71,20 +71,30 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
     report.message = e.what();
     return report;
   }
-  // The learner binds a free port and writes it to <run_dir>/endpoint.
+  // The learner binds a free port and writes it to <run_dir>/endpoint, after its warm start: an
+  // imitation of the teacher takes tens of seconds, and minutes on loaded cores, so the wait
+  // has no deadline while the learner runs. A stop request ends it.
   std::string endpoint;
-  const auto deadline = Clock::now() + std::chrono::seconds(60);
+  const auto patience_note = Clock::now() + std::chrono::seconds(60);
+  bool noted = false;
   while (endpoint.empty()) {
     if (!learner.running()) {
       report.exit_code = 1;
       report.message = "marla-learner exited before listening (" + DescribeWaitStatus(*learner.status()) + ")";
       return report;
     }
-    if (Clock::now() > deadline) {
+    if (o.stop && o.stop->load()) {
       learner.Stop(std::chrono::seconds(5));
-      report.exit_code = 1;
-      report.message = "marla-learner did not start listening within 60 s";
+      report.stopped_early = true;
+      report.message = "stopped before marla-learner started listening";
       return report;
+    }
+    if (!noted && Clock::now() > patience_note) {
+      std::fprintf(stderr,
+                   "marla train: marla-learner (pid %d) has not started listening after 60 s (a warm start "
+                   "imitates its teacher first); still waiting\n",
+                   learner.pid());
+      noted = true;
     }
     if (fs::exists(endpoint_file, ec)) endpoint = ReadEndpoint(endpoint_file);
     if (endpoint.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(20));

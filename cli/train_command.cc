@@ -139,6 +139,7 @@ int RunTrainCommand(const TrainCommandOptions& o) {
       std::fprintf(stderr, "marla train: %s\n", report.message.c_str());
       return report.exit_code;
     }
+    if (!report.message.empty()) std::fprintf(stderr, "marla train: %s\n", report.message.c_str());
     stopped_early = report.stopped_early;
     final_checkpoint = (std::filesystem::path(options.run_dir) / "final.ckpt").string();
   } else {
