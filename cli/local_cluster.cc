@@ -91,7 +91,7 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
     }
     if (!noted && Clock::now() > patience_note) {
       std::fprintf(stderr,
-                   "marla train: marla-learner (pid %d) has not started listening after 60 s (a warm start "
+                   "marla: marla-learner (pid %d) has not started listening after 60 s (a warm start "
                    "imitates its teacher first); still waiting\n",
                    learner.pid());
       noted = true;
