@@ -13,6 +13,8 @@
 #include <numeric>
 #include <random>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "common/actor.h"
 #include "common/classical_policies.h"
@@ -407,24 +409,29 @@ void PpoLearner::LoadState(const Checkpoint& c) {
 std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t seed) {
   if (ppo.warm_start().empty() || ppo.warm_start() == "none") return "";
   if (ppo.warm_start() != "auto") return ppo.warm_start();
-  // The best P of the classical rule that uses the same channel, on episodes of their own. Fusion
-  // declares the argmax of its fused belief; an actor can copy that only when it names the
-  // process itself (LEARNED). Under the other rules an agent declares from its own posterior, and
-  // imitating fusion's sampling alone was measured worse than the threshold rule (M = 10).
-  const bool fusion = spec.messages == LAST_ACTION && spec.num_agents > 1 && spec.declaration == LEARNED;
-  const std::string kind = fusion ? "fusion" : "threshold";
+  // The best P of the classical rules that use the same channel, on episodes of their own. Fusion
+  // and aif declare the argmax of their fused belief; an actor can copy that only when it names
+  // the process itself (LEARNED). Under the other rules an agent declares from its own posterior,
+  // and imitating fusion's sampling alone was measured worse than the threshold rule (M = 10).
+  // aif is a candidate beside fusion: it reads the peers' sampling too, and a copy of aif is the
+  // start that PPO improved on (docs/learning.md, "A longer budget, and a warm start from aif").
+  const bool reads_channel = spec.messages == LAST_ACTION && spec.num_agents > 1 && spec.declaration == LEARNED;
+  const std::vector<std::string> kinds =
+      reads_channel ? std::vector<std::string>{"fusion", "aif"} : std::vector<std::string>{"threshold"};
   std::string best;
   double best_risk = INFINITY;
-  for (const char* p : {"0.7", "0.8", "0.9", "0.95", "0.98", "0.99"}) {
-    const std::string name = kind + ":" + p;
-    std::unique_ptr<TeamPolicy> policy = MakeClassicalPolicy(name, spec, DeriveSeed(seed, 0xA070));
-    EvalOptions eval;
-    eval.episodes = 2000;
-    eval.seed = DeriveSeed(seed, 0xA071);
-    const double risk = Evaluate(spec, *policy, eval).bayes_risk.mean;
-    if (risk < best_risk) {
-      best_risk = risk;
-      best = name;
+  for (const std::string& kind : kinds) {
+    for (const char* p : {"0.7", "0.8", "0.9", "0.95", "0.98", "0.99"}) {
+      const std::string name = kind + ":" + p;
+      std::unique_ptr<TeamPolicy> policy = MakeClassicalPolicy(name, spec, DeriveSeed(seed, 0xA070));
+      EvalOptions eval;
+      eval.episodes = 2000;
+      eval.seed = DeriveSeed(seed, 0xA071);
+      const double risk = Evaluate(spec, *policy, eval).bayes_risk.mean;
+      if (risk < best_risk) {
+        best_risk = risk;
+        best = name;
+      }
     }
   }
   return best;

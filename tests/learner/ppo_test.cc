@@ -438,7 +438,11 @@ TEST(ImitationTest, AutoPicksTheBestPOfTheRuleTheActorCanCopy) {
   const std::string argmax = ResolveWarmStart(ppo, SpecFromText("num_processes: 5"), 1);
   const std::string silent =
       ResolveWarmStart(ppo, SpecFromText("num_processes: 5 messages: NONE declaration: LEARNED"), 1);
-  EXPECT_EQ(learned.rfind("fusion:", 0), 0u) << learned;
+  // Where the actor can copy fusion and aif, aif wins: on M = 5, c = 0.01, 20,000 episodes
+  // (`marla eval --sweep fusion:0.9,fusion:0.95,aif:0.9,aif:0.95,aif:0.98 --paired-with
+  // fusion:0.9`), aif:0.95 scores 0.4856 ± 0.0070 against fusion:0.9's 0.5046, paired
+  // −0.0190 ± 0.0075, and is the lowest of the five.
+  EXPECT_EQ(learned, "aif:0.95");
   EXPECT_EQ(argmax.rfind("threshold:", 0), 0u) << argmax;
   EXPECT_EQ(silent.rfind("threshold:", 0), 0u) << silent;
   // At c = 0.01 on M = 5 the best threshold P is 0.9: on 20,000 episodes (`marla eval --sweep
