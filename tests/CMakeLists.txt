@@ -115,6 +115,12 @@ add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR
                                            ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
 set_tests_properties(deploy_best_of_seeds PROPERTIES TIMEOUT 300 LABELS integration)
 
+# Pairing each trained cell of a suite with its best decentralized rule on fresh episodes
+# (deploy/experiments/pair_with_best.py).
+add_test(NAME deploy_pair_with_best COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/pair_with_best_test.py
+                                            ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+set_tests_properties(deploy_pair_with_best PROPERTIES TIMEOUT 300 LABELS integration)
+
 # The Python module's tests (pytest: tests/python), where python/ built the module; skipped
 # (exit 77) where it did not.
 if(TARGET marla_python AND MARLA_PYTEST_PYTHON)
