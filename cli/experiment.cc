@@ -234,10 +234,51 @@ ExperimentSuite LoadExperimentSuite(const std::string& path) {
   return suite;
 }
 
+ExperimentSuite SelectCells(const ExperimentSuite& suite, const std::vector<std::string>& variants,
+                            const std::vector<double>& sampling_costs) {
+  for (const std::string& name : variants) {
+    const bool found = std::any_of(suite.scenario().begin(), suite.scenario().end(), [&](const SuiteScenario& s) {
+      return std::any_of(s.variant().begin(), s.variant().end(),
+                         [&](const SuiteVariant& v) { return v.name() == name; });
+    });
+    if (!found)
+      throw ConfigError("--only-variant " + Quote(name) + ": no scenario of suite '" + suite.name() + "' has it");
+  }
+  for (double c : sampling_costs) {
+    if (std::find(suite.sampling_cost().begin(), suite.sampling_cost().end(), c) == suite.sampling_cost().end()) {
+      char value[32];
+      std::snprintf(value, sizeof value, "%g", c);
+      throw ConfigError(std::string("--only-cost ") + value + ": suite '" + suite.name() +
+                        "' does not list it in sampling_cost");
+    }
+  }
+  ExperimentSuite selected = suite;
+  if (!variants.empty()) {
+    selected.clear_scenario();
+    for (const SuiteScenario& s : suite.scenario()) {
+      SuiteScenario kept = s;
+      kept.clear_variant();
+      for (const SuiteVariant& v : s.variant()) {
+        if (std::find(variants.begin(), variants.end(), v.name()) != variants.end()) *kept.add_variant() = v;
+      }
+      if (kept.variant_size() > 0) *selected.add_scenario() = kept;
+    }
+  }
+  if (!sampling_costs.empty()) {
+    selected.clear_sampling_cost();
+    for (double c : suite.sampling_cost()) {
+      if (std::find(sampling_costs.begin(), sampling_costs.end(), c) != sampling_costs.end()) {
+        selected.add_sampling_cost(c);
+      }
+    }
+  }
+  return selected;
+}
+
 int RunExperiment(const ExperimentOptions& o) {
   ExperimentSuite suite;
   try {
-    suite = LoadExperimentSuite(o.suite_path);
+    suite = SelectCells(LoadExperimentSuite(o.suite_path), o.only_variants, o.only_costs);
   } catch (const ConfigError& e) {
     std::fprintf(stderr, "marla experiment: %s\n", e.what());
     return 2;

@@ -28,10 +28,22 @@ namespace marla {
 // Reads and validates a suite; throws ConfigError naming the field and the value.
 ExperimentSuite LoadExperimentSuite(const std::string& path);
 
+// The part of `suite` with only the named variants (in every scenario that has one; scenarios
+// left without a variant are dropped) and only the named sampling costs; an empty list keeps
+// all. Cells keep their configs, seeds and budgets, so a selection reruns some cells of a suite
+// exactly as the whole suite trains them. Throws ConfigError naming a variant no scenario has,
+// or a cost the suite does not list.
+ExperimentSuite SelectCells(const ExperimentSuite& suite, const std::vector<std::string>& variants,
+                            const std::vector<double>& sampling_costs);
+
 struct ExperimentOptions {
   std::string suite_path, out_dir;
   bool report = true;         // run the report script at the end
   std::string report_script;  // its path; empty: FindScript's default (next to the executable)
+  // SelectCells: run only these variants and costs (empty: all). The output directory records
+  // the selected suite, so it cannot be mixed with the whole suite's.
+  std::vector<std::string> only_variants;
+  std::vector<double> only_costs;
   const std::atomic<bool>* stop = nullptr;
 };
 

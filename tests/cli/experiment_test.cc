@@ -75,6 +75,47 @@ TEST(ExperimentSuiteTest, EveryShippedSuiteIsValid) {
   EXPECT_GE(suites, 5);
 }
 
+// A selection keeps the named variants and costs, each cell as the whole suite has it, and
+// refuses a name or cost the suite lacks, naming it.
+TEST(ExperimentSuiteTest, SelectCellsKeepsTheNamedVariantsAndCosts) {
+  const ExperimentSuite suite =
+      LoadExperimentSuite(std::string(MARLA_SOURCE_DIR) + "/deploy/experiments/layouts-quick.textproto");
+  const ExperimentSuite all = SelectCells(suite, {}, {});
+  EXPECT_EQ(all.SerializeAsString(), suite.SerializeAsString());
+
+  const ExperimentSuite selected = SelectCells(suite, {"marla-last-action"}, {0.005, 0.02});
+  ASSERT_EQ(selected.scenario_size(), suite.scenario_size());
+  for (int i = 0; i < selected.scenario_size(); ++i) {
+    ASSERT_EQ(selected.scenario(i).variant_size(), 1);
+    EXPECT_EQ(selected.scenario(i).variant(0).SerializeAsString(), suite.scenario(i).variant(0).SerializeAsString());
+    EXPECT_EQ(selected.scenario(i).config().SerializeAsString(), suite.scenario(i).config().SerializeAsString());
+  }
+  ASSERT_EQ(selected.sampling_cost_size(), 2);
+  EXPECT_EQ(selected.sampling_cost(0), 0.005);
+  EXPECT_EQ(selected.sampling_cost(1), 0.02);
+  EXPECT_EQ(selected.seeds(), suite.seeds());
+  EXPECT_EQ(selected.agent_steps(), suite.agent_steps());
+
+  // A variant only some scenarios have drops the others.
+  ExperimentSuite uneven = suite;
+  uneven.mutable_scenario(1)->mutable_variant(2)->set_name("only-here");
+  const ExperimentSuite one = SelectCells(uneven, {"only-here"}, {});
+  ASSERT_EQ(one.scenario_size(), 1);
+  EXPECT_EQ(one.scenario(0).name(), suite.scenario(1).name());
+
+  auto refusal = [&](const std::vector<std::string>& variants, const std::vector<double>& costs) -> std::string {
+    try {
+      SelectCells(suite, variants, costs);
+    } catch (const ConfigError& e) {
+      return e.what();
+    }
+    return "";
+  };
+  EXPECT_NE(refusal({"marla-typo"}, {}).find("--only-variant 'marla-typo'"), std::string::npos)
+      << refusal({"marla-typo"}, {});
+  EXPECT_NE(refusal({}, {0.03}).find("--only-cost 0.03"), std::string::npos) << refusal({}, {0.03});
+}
+
 std::string Read(const fs::path& path);
 
 // The report script is found before any cell runs; a missing one is refused with exit code 2,
