@@ -170,9 +170,14 @@ def save(fig, out, name):
     return paths
 
 
-def delay_reason(fusion_rows, single_curve, marla_reduction):
+def warm_start_text(kinds):
+    return ", warm start from " + " or ".join(kinds) if kinds else ""
+
+
+def delay_reason(fusion_rows, single_curve, marla_reduction, warm_starts):
     """A data-backed reason why the delay reduction differs from the paper's 15-20%: how much of
-    it the channel gives a classical rule that learns nothing (fusion), measured the same way."""
+    it the channel gives a classical rule that learns nothing (fusion), measured the same way.
+    warm_starts: the classical kinds the MARLA cells were warm-started from (e.g. ["aif"])."""
     fusion = []
     for r in fusion_rows:
         a, e = per_agent(r)
@@ -187,7 +192,7 @@ def delay_reason(fusion_rows, single_curve, marla_reduction):
         return (f"the classical fusion rule, which learns nothing and only folds in the peer's declaration, already "
                 f"cuts the delay by {100 * f:.0f}% at equal error (mean over its P sweep, measured the same way), so "
                 f"most of MARLA's reduction is what the declaration channel gives any team that heeds it. Our "
-                f"MARLA agents are built to heed it (LEARNED declarations, warm start from fusion); agents that "
+                f"MARLA agents are built to heed it (LEARNED declarations{warm_start_text(warm_starts)}); agents that "
                 f"use the peer's declaration less, as an actor trained from scratch for the paper's budget may, "
                 f"would show a smaller reduction.")
     return (f"fusion cuts the delay by {100 * f:.0f}% at equal error (measured the same way), so the channel allows "
@@ -355,8 +360,10 @@ def report(out):
                   f"the paper's 15–20%.")
                 summary.append((res["suite"], sc, "delay reduction vs single agent", f"{100 * mean_r:.0f}%"))
                 if verdict != "within":
+                    warm_starts = sorted({x["warm_start"].split(":")[0] for c in costs
+                                          for x in by[("marla-last-action", c)] if x.get("warm_start")})
                     w("  - Why: " + delay_reason(classical[cost_tags[costs[0]]].get("fusion", []),
-                                                 curves["single-agent"], mean_r))
+                                                 curves["single-agent"], mean_r, warm_starts))
             else:
                 w("- Detection delay vs a single agent: the error rates do not overlap, so no equal-error comparison.")
         for c in costs:
