@@ -68,7 +68,8 @@ def pair_cell(args, out, cell, rule):
         if args.greedy:
             command.append("--greedy")
         print("+ " + " ".join(command), flush=True)
-        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+        if subprocess.run(command, stdout=subprocess.DEVNULL).returncode != 0:
+            raise SystemExit(f"pair_with_best.py: the evaluation of {cell_dir} failed (command above)")
         os.replace(result_path + ".tmp", result_path)
     with open(result_path) as f:
         report = json.load(f)
@@ -111,8 +112,15 @@ def table(rows):
 
 def main(argv):
     args = parse_args(argv)
-    with open(os.path.join(args.out, "results.json")) as f:
-        results = json.load(f)
+    results_path = os.path.join(args.out, "results.json")
+    try:
+        with open(results_path) as f:
+            results = json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise SystemExit(f"pair_with_best.py: {results_path}: not a marla experiment output ({e})")
+    if args.seed == results.get("eval_seed"):
+        raise SystemExit(f"pair_with_best.py: --seed {args.seed} is the suite's eval_seed: the rules were chosen on "
+                         "those episodes; pair on fresh ones")
     cells = [c for c in results["cells"] if c["variant"] == args.variant]
     if not cells:
         raise SystemExit(f"pair_with_best.py: no cells of variant {args.variant!r} in {args.out}/results.json")

@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """deploy/experiments/pair_with_best.py on a tiny suite: each cell is paired with the lowest-risk
 decentralized rule of its cost (never pooled, which is lower still), the paired difference is the
-cell's risk minus the rule's on the same fresh episodes, and a rerun reuses the evaluations.
+cell's risk minus the rule's on the same fresh episodes, a rerun reuses the evaluations, and
+pairing on the suite's own episodes is refused.
 Usage: pair_with_best_test.py SOURCE_DIR BIN_DIR"""
 import json
 import pathlib
@@ -64,6 +65,11 @@ with tempfile.TemporaryDirectory(prefix="marla-pair-with-best-") as tmp:
         errors.append(f"rerun evaluated again or failed ({second.returncode}):\n{second.stdout}\n{second.stderr}")
     if json.loads((out / "paired-greedy.json").read_text()) != paired:
         errors.append("rerun changed paired-greedy.json")
+    # Pairing on the suite's own episodes is refused, naming the flag.
+    own = subprocess.run(cmd[:3] + ["--seed", str(results["eval_seed"]), "--marla", marla], capture_output=True,
+                         text=True, timeout=60)
+    if own.returncode == 0 or "--seed" not in own.stderr or "eval_seed" not in own.stderr:
+        errors.append(f"pairing on the suite's episodes: exit {own.returncode}, stderr {own.stderr!r}")
 if errors:
     sys.exit("\n".join(errors))
 print("pair_with_best: best decentralized rule, paired difference and resume as expected")
