@@ -236,40 +236,40 @@ ExperimentSuite LoadExperimentSuite(const std::string& path) {
 
 ExperimentSuite SelectCells(const ExperimentSuite& suite, const std::vector<std::string>& variants,
                             const std::vector<double>& sampling_costs) {
-  for (const std::string& name : variants) {
-    const bool found = std::any_of(suite.scenario().begin(), suite.scenario().end(), [&](const SuiteScenario& s) {
-      return std::any_of(s.variant().begin(), s.variant().end(),
-                         [&](const SuiteVariant& v) { return v.name() == name; });
-    });
-    if (!found)
-      throw ConfigError("--only-variant " + Quote(name) + ": no scenario of suite '" + suite.name() + "' has it");
+  auto named = [](const auto& list, const auto& value) {
+    return std::find(list.begin(), list.end(), value) != list.end();
+  };
+  ExperimentSuite selected = suite;
+  if (!variants.empty()) {
+    selected.clear_scenario();
+    std::set<std::string> kept_names;
+    for (const SuiteScenario& s : suite.scenario()) {
+      SuiteScenario kept = s;
+      kept.clear_variant();
+      for (const SuiteVariant& v : s.variant()) {
+        if (!named(variants, v.name())) continue;
+        *kept.add_variant() = v;
+        kept_names.insert(v.name());
+      }
+      if (kept.variant_size() > 0) *selected.add_scenario() = kept;
+    }
+    for (const std::string& name : variants) {
+      if (!kept_names.count(name)) {
+        throw ConfigError("--only-variant " + Quote(name) + ": no scenario of suite '" + suite.name() + "' has it");
+      }
+    }
   }
-  for (double c : sampling_costs) {
-    if (std::find(suite.sampling_cost().begin(), suite.sampling_cost().end(), c) == suite.sampling_cost().end()) {
+  if (!sampling_costs.empty()) {
+    for (double c : sampling_costs) {
+      if (named(suite.sampling_cost(), c)) continue;
       char value[32];
       std::snprintf(value, sizeof value, "%g", c);
       throw ConfigError(std::string("--only-cost ") + value + ": suite '" + suite.name() +
                         "' does not list it in sampling_cost");
     }
-  }
-  ExperimentSuite selected = suite;
-  if (!variants.empty()) {
-    selected.clear_scenario();
-    for (const SuiteScenario& s : suite.scenario()) {
-      SuiteScenario kept = s;
-      kept.clear_variant();
-      for (const SuiteVariant& v : s.variant()) {
-        if (std::find(variants.begin(), variants.end(), v.name()) != variants.end()) *kept.add_variant() = v;
-      }
-      if (kept.variant_size() > 0) *selected.add_scenario() = kept;
-    }
-  }
-  if (!sampling_costs.empty()) {
     selected.clear_sampling_cost();
     for (double c : suite.sampling_cost()) {
-      if (std::find(sampling_costs.begin(), sampling_costs.end(), c) != sampling_costs.end()) {
-        selected.add_sampling_cost(c);
-      }
+      if (named(sampling_costs, c)) selected.add_sampling_cost(c);
     }
   }
   return selected;

@@ -418,15 +418,15 @@ std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t
   const bool reads_channel = spec.messages == LAST_ACTION && spec.num_agents > 1 && spec.declaration == LEARNED;
   const std::vector<std::string> kinds =
       reads_channel ? std::vector<std::string>{"fusion", "aif"} : std::vector<std::string>{"threshold"};
+  EvalOptions eval;
+  eval.episodes = 2000;
+  eval.seed = DeriveSeed(seed, 0xA071);
   std::string best;
   double best_risk = INFINITY;
   for (const std::string& kind : kinds) {
     for (const char* p : {"0.7", "0.8", "0.9", "0.95", "0.98", "0.99"}) {
       const std::string name = kind + ":" + p;
       std::unique_ptr<TeamPolicy> policy = MakeClassicalPolicy(name, spec, DeriveSeed(seed, 0xA070));
-      EvalOptions eval;
-      eval.episodes = 2000;
-      eval.seed = DeriveSeed(seed, 0xA071);
       const double risk = Evaluate(spec, *policy, eval).bayes_risk.mean;
       if (risk < best_risk) {
         best_risk = risk;

@@ -5,7 +5,7 @@ Usage: pair_with_best.py OUT [--variant V] [--episodes N] [--seed S] [--greedy] 
 
 OUT is a `marla experiment --out` directory. For every cell of variant V (default
 marla-last-action), RULE is the classical policy with the lowest Bayes risk at the cell's
-scenario and cost in OUT/results.json, among the decentralized kinds (every kind but pooled).
+scenario and cost in OUT/results.json, among the decentralized rows (every kind but pooled).
 The cell's final checkpoint and RULE are then played on N episodes of root seed S, which no
 training run and no suite evaluation used (the suites evaluate on eval_seed, 777 by default),
 with common random numbers, and the paired difference (cell minus RULE) and its 95% CI are
@@ -26,9 +26,6 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
-DECENTRALIZED_EXCLUDED = {"pooled"}
-
-
 def parse_args(argv):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("out", help="a marla experiment --out directory")
@@ -43,8 +40,8 @@ def parse_args(argv):
 
 def best_rule(classical, scenario, cost_key):
     """The (policy, bayes_risk) of the lowest-risk decentralized row at a scenario and cost."""
-    rows = [row for kind, kind_rows in classical.get(scenario, {}).get(cost_key, {}).items()
-            if kind not in DECENTRALIZED_EXCLUDED for row in kind_rows if not row.get("centralized", False)]
+    rows = [row for kind_rows in classical.get(scenario, {}).get(cost_key, {}).values()
+            for row in kind_rows if not row["centralized"]]
     if not rows:
         raise SystemExit(f"pair_with_best.py: no decentralized classical rows for {scenario} {cost_key}")
     best = min(rows, key=lambda row: row["bayes_risk"])
