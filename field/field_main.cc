@@ -11,6 +11,7 @@
 #include "common/stop_signal.h"
 #include "field/field_server.h"
 #include "field/replay.h"
+#include "field/results_file.h"
 #include "field/team_keys.h"
 
 int main(int argc, char** argv) {
@@ -18,7 +19,7 @@ int main(int argc, char** argv) {
       "marla-field: serves the samples of the M processes to a deployed team of marla-agent processes, "
       "from the simulator's episode streams (episode n of --seed is the episode `marla eval --seed` plays), "
       "paces the rounds, and scores every episode into --results. Exits 0 when every episode is played, "
-      "2 when the team cannot be formed or the config is bad."};
+      "2 when the team cannot be formed, the config is bad or --results belongs to another run."};
   std::string config_path, results;
   std::optional<uint64_t> seed;
   marla::FieldOptions options;
@@ -33,7 +34,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--results", options.results_path,
                  "CSV with one row per episode: episode, anomaly, rounds, total_samples, wrong, bayes_risk, then "
-                 "per agent samples_k, declaration_k (-3: none), out_k (left before the end)");
+                 "per agent samples_k, declaration_k (-3: none), out_k (left before the end). Each row is flushed "
+                 "as its episode ends; an existing file is resumed (its episodes are not played again), and refused "
+                 "if it was written for another team, --seed or --replay");
   app.add_option("--act-deadline-ms", act_deadline_ms,
                  "An active agent that has not acted this long after a round began is out of the episode; "
                  "keep it above the agents' --peer-deadline-ms, or a peer waiting for a lost message is put out too")
@@ -103,12 +106,17 @@ int main(int argc, char** argv) {
     const marla::FieldReport report = marla::RunField(options);
     const double rounds_per_s = report.seconds > 0 ? report.rounds / report.seconds : 0.0;
     spdlog::info(
-        "field: {} episodes, Bayes risk {:.4f} ± {:.4f}; {} rounds in {:.1f} s ({:.0f} rounds/s); {} agent timeouts, "
+        "field: {} episodes ({} of them resumed from --results), Bayes risk {:.4f} ± {:.4f}; {} rounds in {:.1f} s "
+        "({:.0f} rounds/s); {} agent timeouts, "
         "{} refused, {} stale, {} joins, {} samples missing from the replay: {}",
-        report.episodes, report.bayes_risk.mean, report.bayes_risk.ci95, report.rounds, report.seconds, rounds_per_s,
-        report.agent_timeouts, report.refused, report.stale, report.joins, report.replay_missing, report.reason);
+        report.episodes, report.resumed, report.bayes_risk.mean, report.bayes_risk.ci95, report.rounds, report.seconds,
+        rounds_per_s, report.agent_timeouts, report.refused, report.stale, report.joins, report.replay_missing,
+        report.reason);
     if (report.exit_code != 0) std::cerr << "marla-field: " << report.reason << "\n";
     return report.exit_code;
+  } catch (const marla::ResultsFileError& e) {
+    std::cerr << "marla-field: " << e.what() << "\n";
+    return 2;
   } catch (const zmq::error_t& e) {
     std::cerr << "marla-field: cannot bind " << options.bind << ": " << e.what() << "\n";
     return 2;

@@ -2,11 +2,10 @@
 
 #include <spdlog/spdlog.h>
 
-#include <fstream>
 #include <memory>
+#include <optional>
 #include <random>
 #include <set>
-#include <sstream>
 #include <stdexcept>
 #include <zmq.hpp>
 
@@ -14,6 +13,7 @@
 #include "common/rng.h"
 #include "field/field_wire.h"
 #include "field/replay.h"
+#include "field/results_file.h"
 
 namespace marla {
 namespace {
@@ -51,11 +51,27 @@ class Field {
 
   FieldReport Run() {
     const Clock::time_point start = Clock::now();
-    std::ofstream results;
+    std::vector<int64_t> schedule;
+    if (o_.replay) {
+      for (int64_t n : o_.replay->episodes()) {
+        if (static_cast<int64_t>(schedule.size()) < o_.episodes) schedule.push_back(n);
+      }
+    } else {
+      for (int64_t n = 0; n < o_.episodes; ++n) schedule.push_back(n);
+    }
+    std::optional<FieldResultsFile> results;
+    std::vector<double> risks;  // every scored episode's, the resumed file's first
     if (!o_.results_path.empty()) {
-      results.open(o_.results_path, std::ios::trunc);
-      if (!results) throw std::runtime_error("cannot write the results file " + o_.results_path);
-      results << FieldResultsHeader(k_) << "\n" << std::flush;
+      const std::set<int64_t> scheduled(schedule.begin(), schedule.end());
+      results.emplace(
+          o_.results_path, k_, [&scheduled](int64_t n) { return scheduled.count(n) > 0; },
+          [this](int64_t n) { return o_.replay ? o_.replay->anomaly(n) : DrawAnomaly(prior_cdf_, o_.seed, n); });
+      risks = results->done_risks();
+      report_.resumed = static_cast<int64_t>(risks.size());
+      if (report_.resumed > 0) {
+        spdlog::info("field: resuming {}: {} of the {} episodes are scored there", o_.results_path, report_.resumed,
+                     schedule.size());
+      }
     }
     spdlog::info("field on {}: {} episodes of {}, seed {}; waiting for {} agents", endpoint_, o_.episodes, scenario_,
                  o_.seed, k_);
@@ -66,18 +82,10 @@ class Field {
       Finish(start);
       return report_;
     }
-    std::vector<double> risks;
     Clock::time_point last_progress = Clock::now();
-    std::vector<int64_t> schedule;
-    if (o_.replay) {
-      for (int64_t n : o_.replay->episodes()) {
-        if (static_cast<int64_t>(schedule.size()) < o_.episodes) schedule.push_back(n);
-      }
-    } else {
-      for (int64_t n = 0; n < o_.episodes; ++n) schedule.push_back(n);
-    }
     for (int64_t n : schedule) {
       if (Stopped()) break;
+      if (results && results->done().count(n)) continue;
       if (fresh_vacancy_) {  // once per vacancy: a dead agent's seat does not slow every episode
         fresh_vacancy_ = false;
         WaitForSeats(o_.rejoin_wait);
@@ -85,7 +93,7 @@ class Field {
       FieldEpisode episode = PlayEpisode(n);
       if (Stopped()) break;
       risks.push_back(episode.score.bayes_risk);
-      if (results) results << FieldResultsRow(episode) << "\n" << std::flush;
+      if (results) results->Append(episode);
       if (o_.on_episode) o_.on_episode(episode);
       report_.records.push_back(std::move(episode));
       if (Clock::now() - last_progress > std::chrono::seconds(10)) {
@@ -363,25 +371,5 @@ class Field {
 }  // namespace
 
 FieldReport RunField(const FieldOptions& options) { return Field(options).Run(); }
-
-std::string FieldResultsHeader(int num_agents) {
-  std::string header = "episode,anomaly,rounds,total_samples,wrong,bayes_risk";
-  for (int k = 0; k < num_agents; ++k) {
-    const std::string a = std::to_string(k);
-    header += ",samples_" + a + ",declaration_" + a + ",out_" + a;
-  }
-  return header;
-}
-
-std::string FieldResultsRow(const FieldEpisode& e) {
-  std::ostringstream row;
-  row.precision(17);
-  row << e.episode << ',' << e.anomaly << ',' << e.rounds << ',' << e.score.total_samples << ',' << e.score.wrong << ','
-      << e.score.bayes_risk;
-  for (size_t k = 0; k < e.samples.size(); ++k) {
-    row << ',' << e.samples[k] << ',' << e.declarations[k] << ',' << static_cast<int>(e.out[k]);
-  }
-  return row.str();
-}
 
 }  // namespace marla

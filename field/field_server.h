@@ -39,7 +39,9 @@ struct FieldOptions {
   uint64_t seed = 1;
   int64_t episodes = 1000;
   std::string bind = "tcp://127.0.0.1:*";
-  std::string results_path;  // CSV, one row per episode, flushed as each ends ("": none)
+  // CSV, one row per episode, flushed as each ends ("": none). An existing file is resumed, not
+  // overwritten: its episodes are not played again (field/results_file.h).
+  std::string results_path;
   std::chrono::milliseconds act_deadline{2000};
   // Before the first episode: how long to wait for all K agents. After a seat empties (its
   // agent died or was dropped), how long the next episode waits for it before playing without
@@ -73,8 +75,9 @@ struct FieldEpisode {
 struct FieldReport {
   int exit_code = 0;
   std::string reason;
-  int64_t episodes = 0;
-  MeanCi bayes_risk;
+  int64_t episodes = 0;  // scored: this run's and those a resumed results file already held
+  int64_t resumed = 0;   // of which the results file held at the start
+  MeanCi bayes_risk;     // over those `episodes`
   int64_t rounds = 0;
   int64_t agent_timeouts = 0;  // agents put out of an episode for missing a deadline
   int64_t refused = 0;         // frames refused (unparsable, unknown sender, protocol breach)
@@ -82,16 +85,12 @@ struct FieldReport {
   int64_t joins = 0;           // AgentHello accepted
   int64_t replay_missing = 0;  // samples asked for that the replay file does not have
   double seconds = 0.0;
-  std::vector<FieldEpisode> records;  // every episode, in order
+  std::vector<FieldEpisode> records;  // every episode this run played, in order
 };
 
 // Plays options.episodes episodes; returns when they are scored, on *stop, or when the team
 // cannot be formed (exit_code 2, reason says which agents are missing).
 FieldReport RunField(const FieldOptions& options);
-
-// The results file's header and one row (the same layout the file has).
-std::string FieldResultsHeader(int num_agents);
-std::string FieldResultsRow(const FieldEpisode& episode);
 
 }  // namespace marla
 

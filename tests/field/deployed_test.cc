@@ -8,6 +8,7 @@
 #include <fstream>
 #include <future>
 #include <mutex>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -95,7 +96,10 @@ class FieldThread {
       endpoints_[k] = e;
     };
     options_.on_episode = [this](const FieldEpisode&) { ++episodes_; };
-    thread_ = std::thread([this] { report_ = RunField(options_); });
+    thread_ = std::thread([this] {
+      report_ = RunField(options_);
+      returned_ = true;
+    });
     endpoint_ = endpoint.get();
   }
   ~FieldThread() {
@@ -116,12 +120,13 @@ class FieldThread {
     thread_.join();
     return report_;
   }
-  bool done() const { return episodes_ >= options_.episodes; }
+  bool done() const { return returned_ || episodes_ >= options_.episodes; }
 
  private:
   FieldOptions options_;
   std::atomic<bool> stop_{false};
   std::atomic<int64_t> episodes_{0};
+  std::atomic<bool> returned_{false};
   std::mutex mutex_;
   std::map<int, std::string> endpoints_;
   std::thread thread_;
@@ -244,6 +249,53 @@ TEST(DeployedReplay, ARecordingOfTheSimulatorPlaysTheSimulatedEpisodes) {
   const FieldReport report = field.Join(120s);
   EXPECT_EQ(report.replay_missing, 0);
   ExpectSameEpisodes(simulated, report);
+  std::filesystem::remove_all(dir);
+}
+
+std::string ReadFile(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+// A field killed mid-run leaves its results file with the episodes scored so far and perhaps a
+// torn row; the field started again on it plays only the rest, and the file ends as one
+// uninterrupted run's.
+TEST(DeployedResume, ARestartedFieldPlaysOnlyTheEpisodesItsResultsFileLacks) {
+  const auto dir = TempDir("deployed-resume", true);
+  const std::string config_text = ConfigText(2), config = (dir / "config.textproto").string();
+  std::ofstream(config) << config_text;
+  const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
+  constexpr uint64_t kSeed = 31;
+  constexpr int64_t kEpisodes = 30, kKept = 12;
+  const auto play = [&](const std::string& results, const std::string& tag) {
+    FieldOptions options = Options(spec, kSeed, kEpisodes);
+    options.results_path = results;
+    FieldThread field(options);
+    std::vector<ChildProcess> agents;
+    for (int k = 0; k < 2; ++k) {
+      agents.push_back(SpawnAgent(config, k, field.endpoint(), "fusion:0.9", kSeed,
+                                  (dir / (tag + std::to_string(k) + ".log")).string()));
+    }
+    FieldReport report = field.Join(120s);
+    for (ChildProcess& agent : agents) EXPECT_TRUE(agent.WaitFor(10s)) << "an agent outlived the field";
+    return report;
+  };
+  const std::string whole = (dir / "whole.csv").string(), resumed = (dir / "resumed.csv").string();
+  const FieldReport first = play(whole, "whole");
+  ASSERT_EQ(first.records.size(), static_cast<size_t>(kEpisodes)) << first.reason;
+  const std::string whole_text = ReadFile(whole);
+  size_t cut = 0;  // after the header and kKept rows, then half of the next row
+  for (int64_t line = 0; line <= kKept; ++line) cut = whole_text.find('\n', cut) + 1;
+  std::ofstream(resumed) << whole_text.substr(0, cut + 9);
+  const FieldReport second = play(resumed, "resumed");
+  EXPECT_EQ(second.resumed, kKept);
+  EXPECT_EQ(second.episodes, kEpisodes);
+  ASSERT_EQ(second.records.size(), static_cast<size_t>(kEpisodes - kKept));
+  EXPECT_EQ(second.records.front().episode, kKept);
+  EXPECT_EQ(ReadFile(resumed), whole_text);
+  EXPECT_DOUBLE_EQ(second.bayes_risk.mean, first.bayes_risk.mean);
   std::filesystem::remove_all(dir);
 }
 
