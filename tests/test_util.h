@@ -36,6 +36,14 @@ inline std::vector<std::vector<std::string>> ReadCsvRows(const std::filesystem::
   return rows;
 }
 
+// The whole file as bytes; "" if it cannot be read.
+inline std::string ReadTextFile(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
 // A path in the system's temp directory, unique to this process and `name`, with nothing there
 // (what a crashed run left behind is removed); created empty when `create`. The caller removes it.
 inline std::filesystem::path TempDir(const std::string& name, bool create = false) {

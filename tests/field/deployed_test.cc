@@ -32,6 +32,7 @@
 namespace marla {
 namespace {
 
+using testing::ReadTextFile;
 using testing::TempDir;
 using testing::WaitUntil;
 using namespace std::chrono_literals;
@@ -252,13 +253,6 @@ TEST(DeployedReplay, ARecordingOfTheSimulatorPlaysTheSimulatedEpisodes) {
   std::filesystem::remove_all(dir);
 }
 
-std::string ReadFile(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
 // A field killed mid-run leaves its results file with the episodes scored so far and perhaps a
 // torn row; the field started again on it plays only the rest, and the file ends as one
 // uninterrupted run's.
@@ -285,7 +279,7 @@ TEST(DeployedResume, ARestartedFieldPlaysOnlyTheEpisodesItsResultsFileLacks) {
   const std::string whole = (dir / "whole.csv").string(), resumed = (dir / "resumed.csv").string();
   const FieldReport first = play(whole, "whole");
   ASSERT_EQ(first.records.size(), static_cast<size_t>(kEpisodes)) << first.reason;
-  const std::string whole_text = ReadFile(whole);
+  const std::string whole_text = ReadTextFile(whole);
   size_t cut = 0;  // after the header and kKept rows, then half of the next row
   for (int64_t line = 0; line <= kKept; ++line) cut = whole_text.find('\n', cut) + 1;
   std::ofstream(resumed) << whole_text.substr(0, cut + 9);
@@ -294,7 +288,7 @@ TEST(DeployedResume, ARestartedFieldPlaysOnlyTheEpisodesItsResultsFileLacks) {
   EXPECT_EQ(second.episodes, kEpisodes);
   ASSERT_EQ(second.records.size(), static_cast<size_t>(kEpisodes - kKept));
   EXPECT_EQ(second.records.front().episode, kKept);
-  EXPECT_EQ(ReadFile(resumed), whole_text);
+  EXPECT_EQ(ReadTextFile(resumed), whole_text);
   EXPECT_DOUBLE_EQ(second.bayes_risk.mean, first.bayes_risk.mean);
   std::filesystem::remove_all(dir);
 }

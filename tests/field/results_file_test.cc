@@ -4,7 +4,6 @@
 
 #include <filesystem>
 #include <fstream>
-#include <sstream>
 #include <string>
 
 #include "field/field_server.h"
@@ -12,6 +11,8 @@
 
 namespace marla {
 namespace {
+
+using testing::ReadTextFile;
 
 // Episode n of this test's "run" has anomaly n % 3; it plays episodes 0 .. 9.
 int AnomalyOf(int64_t n) { return static_cast<int>(n % 3); }
@@ -28,13 +29,6 @@ FieldEpisode Episode(int64_t n, int anomaly, double risk) {
   e.score.total_samples = 7;
   e.score.bayes_risk = risk;
   return e;
-}
-
-std::string ReadFile(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
 }
 
 std::string Refusal(const std::string& path) {
@@ -55,22 +49,22 @@ TEST(FieldResultsFileTest, AReopenedFileKeepsItsRowsCutsATornOneAndAppends) {
     file.Append(Episode(0, 0, 0.25));
     file.Append(Episode(1, 1, 1.5));
   }
-  const std::string two_rows = ReadFile(path);
+  const std::string two_rows = ReadTextFile(path);
   EXPECT_EQ(two_rows.substr(0, two_rows.find('\n')), FieldResultsHeader(2));
   std::ofstream(path, std::ios::app) << "2,2,4,7,0,0.0";  // killed while writing episode 2's row
   {
     FieldResultsFile file(path, 2, InSchedule, AnomalyOf);
     EXPECT_EQ(file.done(), (std::set<int64_t>{0, 1}));
     EXPECT_EQ(file.done_risks(), (std::vector<double>{0.25, 1.5}));
-    EXPECT_EQ(ReadFile(path), two_rows) << "the torn row was not cut off";
+    EXPECT_EQ(ReadTextFile(path), two_rows) << "the torn row was not cut off";
     file.Append(Episode(2, 2, 0.5));
   }
-  EXPECT_EQ(ReadFile(path), two_rows + FieldResultsRow(Episode(2, 2, 0.5)) + "\n");
+  EXPECT_EQ(ReadTextFile(path), two_rows + FieldResultsRow(Episode(2, 2, 0.5)) + "\n");
   // A header torn before its newline is a file with no episode in it.
   std::ofstream(path, std::ios::trunc) << FieldResultsHeader(2).substr(0, 12);
   FieldResultsFile fresh(path, 2, InSchedule, AnomalyOf);
   EXPECT_TRUE(fresh.done().empty());
-  EXPECT_EQ(ReadFile(path), FieldResultsHeader(2) + "\n");
+  EXPECT_EQ(ReadTextFile(path), FieldResultsHeader(2) + "\n");
   std::filesystem::remove_all(dir);
 }
 
@@ -95,7 +89,7 @@ TEST(FieldResultsFileTest, AFileOfAnotherRunIsRefusedNamingLineAndField) {
   std::ofstream(path, std::ios::trunc) << FieldResultsHeader(3) << "\n";
   EXPECT_NE(Refusal(path).find("its header is not that of a 2-agent team"), std::string::npos);
   // A refused file is left as it was.
-  EXPECT_EQ(ReadFile(path), FieldResultsHeader(3) + "\n");
+  EXPECT_EQ(ReadTextFile(path), FieldResultsHeader(3) + "\n");
   std::filesystem::remove_all(dir);
 }
 
