@@ -12,6 +12,7 @@ add_library(marla_common STATIC
   env_spec.cc
   eval_stats.cc
   progress.cc
+  prometheus_text.cc
   stop_signal.cc
   subprocess.cc
   episode_draws.cc

@@ -37,6 +37,10 @@ int main(int argc, char** argv) {
                  "per agent samples_k, declaration_k (-3: none), out_k (left before the end). Each row is flushed "
                  "as its episode ends; an existing file is resumed (its episodes are not played again), and refused "
                  "if it was written for another team, --seed or --replay");
+  app.add_option("--metrics", options.metrics_path,
+                 "Prometheus text file of the field's counters and gauges (episodes, rounds, timeouts, refused "
+                 "frames, seats, Bayes risk so far), replaced atomically every 2 s and at the end, for "
+                 "node_exporter's textfile collector (docs/metrics.md); its name should end in .prom");
   app.add_option("--act-deadline-ms", act_deadline_ms,
                  "An active agent that has not acted this long after a round began is out of the episode; "
                  "keep it above the agents' --peer-deadline-ms, or a peer waiting for a lost message is put out too")

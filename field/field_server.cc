@@ -11,6 +11,7 @@
 
 #include "common/curve.h"
 #include "common/rng.h"
+#include "field/field_metrics.h"
 #include "field/field_wire.h"
 #include "field/replay.h"
 #include "field/results_file.h"
@@ -38,7 +39,8 @@ class Field {
         zap_(options.curve_secret.empty() ? nullptr : std::make_unique<ZapHandler>(context_, options.allowed)),
         socket_(context_, zmq::socket_type::router),
         seats_(k_),
-        status_(k_, Status::kOut) {
+        status_(k_, Status::kOut),
+        agent_out_(k_, 0) {
     ConfigureFieldSocket(socket_);
     if (zap_) MakeCurveServer(socket_, o_.curve_secret);
     socket_.set(zmq::sockopt::router_mandatory, 1);
@@ -51,55 +53,44 @@ class Field {
 
   FieldReport Run() {
     const Clock::time_point start = Clock::now();
-    std::vector<int64_t> schedule;
     if (o_.replay) {
       for (int64_t n : o_.replay->episodes()) {
-        if (static_cast<int64_t>(schedule.size()) < o_.episodes) schedule.push_back(n);
+        if (static_cast<int64_t>(schedule_.size()) < o_.episodes) schedule_.push_back(n);
       }
     } else {
-      for (int64_t n = 0; n < o_.episodes; ++n) schedule.push_back(n);
+      for (int64_t n = 0; n < o_.episodes; ++n) schedule_.push_back(n);
     }
-    std::optional<FieldResultsFile> results;
-    std::vector<double> risks;  // every scored episode's, the resumed file's first
-    if (!o_.results_path.empty()) {
-      const std::set<int64_t> scheduled(schedule.begin(), schedule.end());
-      results.emplace(
-          o_.results_path, k_, [&scheduled](int64_t n) { return scheduled.count(n) > 0; },
-          [this](int64_t n) { return o_.replay ? o_.replay->anomaly(n) : DrawAnomaly(prior_cdf_, o_.seed, n); });
-      risks = results->done_risks();
-      report_.resumed = static_cast<int64_t>(risks.size());
-      if (report_.resumed > 0) {
-        spdlog::info("field: resuming {}: {} of the {} episodes are scored there", o_.results_path, report_.resumed,
-                     schedule.size());
-      }
-    }
+    if (!o_.results_path.empty()) OpenResults();
+    if (!o_.metrics_path.empty()) metrics_.emplace(o_.metrics_path);
+    WriteMetrics(false);
     spdlog::info("field on {}: {} episodes of {}, seed {}; waiting for {} agents", endpoint_, o_.episodes, scenario_,
                  o_.seed, k_);
     if (!WaitForSeats(o_.join_timeout)) {
       report_.exit_code = 2;
       report_.reason =
           "agents " + MissingSeats() + " did not join within " + std::to_string(o_.join_timeout.count()) + " ms";
-      Finish(start);
-      return report_;
+      return Finish(start);
     }
     Clock::time_point last_progress = Clock::now();
-    for (int64_t n : schedule) {
+    for (int64_t n : schedule_) {
       if (Stopped()) break;
-      if (results && results->done().count(n)) continue;
+      if (results_ && results_->done().count(n)) continue;
       if (fresh_vacancy_) {  // once per vacancy: a dead agent's seat does not slow every episode
         fresh_vacancy_ = false;
         WaitForSeats(o_.rejoin_wait);
       }
       FieldEpisode episode = PlayEpisode(n);
       if (Stopped()) break;
-      risks.push_back(episode.score.bayes_risk);
-      if (results) results->Append(episode);
+      risks_.push_back(episode.score.bayes_risk);
+      for (int k = 0; k < k_; ++k) agent_out_[k] += episode.out[k];
+      if (results_) results_->Append(episode);
       if (o_.on_episode) o_.on_episode(episode);
       report_.records.push_back(std::move(episode));
+      if (metrics_ && metrics_->Due()) WriteMetrics(false);
       if (Clock::now() - last_progress > std::chrono::seconds(10)) {
         last_progress = Clock::now();
-        const MeanCi risk = MeanWithCi(risks);
-        spdlog::info("field: {}/{} episodes, Bayes risk {:.4f} ± {:.4f}", risks.size(), schedule.size(), risk.mean,
+        const MeanCi risk = MeanWithCi(risks_);
+        spdlog::info("field: {}/{} episodes, Bayes risk {:.4f} ± {:.4f}", risks_.size(), schedule_.size(), risk.mean,
                      risk.ci95);
       }
     }
@@ -108,18 +99,47 @@ class Field {
     for (int k = 0; k < k_; ++k) {
       if (!seats_[k].routing.empty()) Send(seats_[k].routing, shutdown);
     }
-    report_.episodes = static_cast<int64_t>(risks.size());
-    report_.bayes_risk = MeanWithCi(risks);
     report_.reason = Stopped() ? "stopped" : "all episodes played";
-    Finish(start);
-    return report_;
+    return Finish(start);
   }
 
  private:
   bool Stopped() const { return o_.stop && o_.stop->load(); }
 
-  void Finish(Clock::time_point start) {
+  FieldReport Finish(Clock::time_point start) {
+    report_.episodes = static_cast<int64_t>(risks_.size());
+    report_.bayes_risk = MeanWithCi(risks_);
     report_.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    WriteMetrics(true);
+    return report_;
+  }
+
+  // The results file resumed (or begun): its episodes are skipped and their risks counted.
+  void OpenResults() {
+    const std::set<int64_t> scheduled(schedule_.begin(), schedule_.end());
+    results_.emplace(
+        o_.results_path, k_, [&scheduled](int64_t n) { return scheduled.count(n) > 0; },
+        [this](int64_t n) { return o_.replay ? o_.replay->anomaly(n) : DrawAnomaly(prior_cdf_, o_.seed, n); });
+    risks_ = results_->done_risks();
+    report_.resumed = static_cast<int64_t>(risks_.size());
+    if (report_.resumed > 0) {
+      spdlog::info("field: resuming {}: {} of the {} episodes are scored there", o_.results_path, report_.resumed,
+                   schedule_.size());
+    }
+  }
+
+  void WriteMetrics(bool finished) {
+    if (!metrics_) return;
+    FieldMetricsSnapshot snapshot;
+    snapshot.report = &report_;
+    snapshot.bayes_risk = MeanWithCi(risks_);
+    snapshot.episodes = static_cast<int64_t>(risks_.size());
+    snapshot.planned = static_cast<int64_t>(schedule_.size());
+    snapshot.agents = k_;
+    for (const Seat& seat : seats_) snapshot.seated += seat.joined ? 1 : 0;
+    snapshot.agent_out = agent_out_;
+    snapshot.finished = finished;
+    metrics_->Write(snapshot);
   }
 
   std::string MissingSeats() const {
@@ -364,7 +384,12 @@ class Field {
   std::set<int> waiting_;
   FieldEpisode* current_ = nullptr;
   int round_ = 0;
-  bool fresh_vacancy_ = false;  // a seat emptied since the last wait for it
+  bool fresh_vacancy_ = false;      // a seat emptied since the last wait for it
+  std::vector<int64_t> schedule_;   // the episodes this run plays, in order
+  std::vector<double> risks_;       // every scored episode's, a resumed file's first
+  std::vector<int64_t> agent_out_;  // per agent: episodes it was put out of
+  std::optional<FieldResultsFile> results_;
+  std::optional<FieldMetricsFile> metrics_;
   FieldReport report_;
 };
 

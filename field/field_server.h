@@ -42,6 +42,8 @@ struct FieldOptions {
   // CSV, one row per episode, flushed as each ends ("": none). An existing file is resumed, not
   // overwritten: its episodes are not played again (field/results_file.h).
   std::string results_path;
+  // Prometheus text file of the field's counters (field/field_metrics.h), "": none.
+  std::string metrics_path;
   std::chrono::milliseconds act_deadline{2000};
   // Before the first episode: how long to wait for all K agents. After a seat empties (its
   // agent died or was dropped), how long the next episode waits for it before playing without

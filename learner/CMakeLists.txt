@@ -7,8 +7,8 @@ add_library(marla_learner STATIC ppo_learner.cc torch_actor.cc fused_ops.cc ppo_
 target_link_libraries(marla_learner PUBLIC marla_common PRIVATE ${TORCH_LIBRARIES} spdlog::spdlog
                       nlohmann_json::nlohmann_json marla_warnings)
 target_include_directories(marla_learner SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
-# metrics.prom: the Prometheus text format and the run's metric families (no sockets, no torch).
-target_sources(marla_learner PRIVATE prometheus_text.cc run_metrics.cc)
+# metrics.prom: the run's metric families (no sockets, no torch; the format is common/prometheus_text.h).
+target_sources(marla_learner PRIVATE run_metrics.cc)
 # Tests of the loss terms include ppo_loss.h and need torch too.
 add_library(marla_torch INTERFACE)
 target_link_libraries(marla_torch INTERFACE ${TORCH_LIBRARIES})

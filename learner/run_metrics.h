@@ -1,5 +1,5 @@
 // RunMetricsFile: <run_dir>/metrics.prom, the run's counters and gauges in the Prometheus text
-// format (learner/prometheus_text.h), for node_exporter's textfile collector to serve
+// format (common/prometheus_text.h), for node_exporter's textfile collector to serve
 // (docs/metrics.md). Both drivers keep it: marla-learner (and so `marla train --workers N`)
 // and the in-process trainer. The file is replaced atomically (common/checkpoint_file.h: a
 // temp file "metrics.prom.tmp.PID", which the collector ignores, renamed over the old one), at
@@ -21,7 +21,7 @@
 
 #include "common/progress.h"
 #include "learner/ingest_report.h"
-#include "learner/prometheus_text.h"
+#include "common/prometheus_text.h"
 #include "learner/run_directory.h"
 
 namespace marla {

@@ -19,7 +19,7 @@ marla_test(rollout_worker_test
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 
 marla_test(field_test
-  SOURCES field/peer_frame_test.cc field/replay_test.cc field/results_file_test.cc
+  SOURCES field/field_metrics_test.cc field/peer_frame_test.cc field/replay_test.cc field/results_file_test.cc
   LIBS marla_field TIMEOUT 60 LABEL unit)
 # The deployed team: marla-agent processes and the field on loopback, against the simulator.
 marla_test(deployed_test

@@ -266,6 +266,7 @@ TEST(DeployedResume, ARestartedFieldPlaysOnlyTheEpisodesItsResultsFileLacks) {
   const auto play = [&](const std::string& results, const std::string& tag) {
     FieldOptions options = Options(spec, kSeed, kEpisodes);
     options.results_path = results;
+    options.metrics_path = (dir / (tag + ".prom")).string();
     FieldThread field(options);
     std::vector<ChildProcess> agents;
     for (int k = 0; k < 2; ++k) {
@@ -290,6 +291,11 @@ TEST(DeployedResume, ARestartedFieldPlaysOnlyTheEpisodesItsResultsFileLacks) {
   EXPECT_EQ(second.records.front().episode, kKept);
   EXPECT_EQ(ReadTextFile(resumed), whole_text);
   EXPECT_DOUBLE_EQ(second.bayes_risk.mean, first.bayes_risk.mean);
+  // The metrics file (field/field_metrics.h) counts the resumed episodes with the rest.
+  const std::string metrics = ReadTextFile(dir / "resumed.prom");
+  EXPECT_NE(metrics.find("marla_field_episodes_total{field=\"resumed\"} 30\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("marla_field_episodes_resumed{field=\"resumed\"} 12\n"), std::string::npos);
+  EXPECT_NE(metrics.find("marla_field_finished{field=\"resumed\"} 1\n"), std::string::npos);
   std::filesystem::remove_all(dir);
 }
 

@@ -1,4 +1,4 @@
-#include "learner/prometheus_text.h"
+#include "common/prometheus_text.h"
 
 #include <algorithm>
 #include <charconv>

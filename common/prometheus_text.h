@@ -1,15 +1,15 @@
 // The Prometheus text exposition format (version 0.0.4), as read by node_exporter's textfile
 // collector and by Prometheus itself: one `# HELP` and one `# TYPE` line per metric family,
-// then its samples, `name{label="value",...} value`. No sockets here: the learner writes the
-// text to a file (learner/run_metrics.h) and node_exporter serves it, so the learner opens no
-// port of its own.
+// then its samples, `name{label="value",...} value`. No sockets here: the learner
+// (learner/run_metrics.h) and the field (field/field_metrics.h) write the text to a file and
+// node_exporter serves it, so neither opens a port of its own.
 //
 // Rendering checks what would make a scraper drop the whole file: metric and label names
 // outside the allowed alphabets, a family or a label set given twice, a counter not named
 // *_total or with a negative value. Such a mistake is a bug in the caller and throws
 // std::invalid_argument; values that come from the run (label values, help text) are escaped.
-#ifndef MARLA_LEARNER_PROMETHEUS_TEXT_H_
-#define MARLA_LEARNER_PROMETHEUS_TEXT_H_
+#ifndef MARLA_COMMON_PROMETHEUS_TEXT_H_
+#define MARLA_COMMON_PROMETHEUS_TEXT_H_
 
 #include <string>
 #include <string_view>
@@ -49,4 +49,4 @@ std::string RenderPromText(const std::vector<PromFamily>& families, const PromLa
 
 }  // namespace marla
 
-#endif  // MARLA_LEARNER_PROMETHEUS_TEXT_H_
+#endif  // MARLA_COMMON_PROMETHEUS_TEXT_H_
