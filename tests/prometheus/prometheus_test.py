@@ -10,6 +10,7 @@ temp dir. Two short runs of a tiny config (M = 3):
 Through Prometheus's HTTP API (/api/v1/query) each run's series must appear, grow while it
 trains, and after a stop (SIGINT, once growth was seen) show marla_run_finished 1 and the
 file's final values. promtool lints the file and checks deploy/prometheus/prometheus.yml.
+A marla-field team's --metrics file, written into the collector directory, is read the same way.
 Exit 77 (ctest: skipped) with a message where the daemons are not installed or cannot start.
 Usage: prometheus_test.py SOURCE_DIR BIN_DIR
 """
@@ -186,6 +187,49 @@ def check_run(prom, run, run_dir, driver, args, log, expect, extra=None):
           f"{final['marla_agent_steps_total' + key]:.0f} agent-steps, seen growing in Prometheus")
 
 
+def check_field(prom, collector, config, tmp):
+    """marla-field --metrics written straight into a collector directory (docs/metrics.md, "The
+    field"): a team of two fusion agents plays 40 episodes; its series reach Prometheus with the
+    file's final values, and promtool accepts the file."""
+    path = os.path.join(collector, "team-a.prom")
+    log = open(os.path.join(tmp, "field.log"), "w")
+    field = subprocess.Popen([os.path.join(BIN, "marla-field"), "--config", config, "--episodes", "40", "--bind",
+                              "tcp://127.0.0.1:*", "--metrics", path], stdout=subprocess.PIPE, stderr=log, text=True)
+    procs = [field]
+    try:
+        line = field.stdout.readline()  # "field endpoint tcp://127.0.0.1:PORT", printed once bound
+        if not line.startswith("field endpoint "):
+            raise Fail(f"marla-field printed {line!r} instead of its endpoint:\n{tail(log.name)}")
+        endpoint = line.split()[-1]
+        for k in range(2):
+            procs.append(subprocess.Popen([os.path.join(BIN, "marla-agent"), "--config", config, "--agent", str(k),
+                                           "--field", endpoint, "--policy", "fusion:0.9"],
+                                          stdout=log, stderr=subprocess.STDOUT))
+        for proc in procs:
+            if proc.wait(timeout=120) != 0:
+                raise Fail(f"{proc.args[0]} exited with {proc.returncode}:\n{tail(log.name)}")
+    except subprocess.TimeoutExpired:
+        raise Fail(f"the field's team did not finish 40 episodes in 120 s:\n{tail(log.name)}")
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    lint = subprocess.run(["promtool", "check", "metrics"], input=open(path).read(), capture_output=True, text=True)
+    if lint.returncode != 0:
+        raise Fail(f"promtool check metrics on the field's file: {lint.stdout}{lint.stderr}")
+    written = file_values(path)
+    for name in ["marla_field_finished", "marla_field_episodes_total", "marla_field_rounds_total",
+                 "marla_field_bayes_risk"]:
+        series = f'{name}{{field="team-a"}}'
+        if series not in written:
+            raise Fail(f"the field's file has no {series}")
+        wait_for(f"{series} == {written[series]} in prometheus", lambda: prom.value(series) == written[series], 30)
+    episodes = written['marla_field_episodes_total{field="team-a"}']
+    if episodes != 40:
+        raise Fail(f"the field's file counts {episodes} episodes, not 40")
+
+
 def check_dashboard(prom, run_dirs):
     """Every query of deploy/prometheus/grafana-dashboard.json is valid PromQL, names only
     series the runs wrote, and the dashboard's run list finds both runs."""
@@ -295,6 +339,7 @@ def main():
                    "marla_validation_bayes_risk", "marla_best_validation_bayes_risk"])
         if prom.query('marla_workers_connected{run="trainer-run"}'):
             raise Fail("the in-process trainer exports marla_workers_connected")
+        check_field(prom, collector, config, tmp)
         check_dashboard(prom, [learner_run, trainer_run])
         print("PASSED")
         return 0
