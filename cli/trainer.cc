@@ -20,7 +20,7 @@ void LogToStderr(LogLevel, const std::string& message) { std::fprintf(stderr, "%
 }  // namespace
 
 TrainReport TrainInProcess(const ExperimentConfig& config, const TrainOptions& options) {
-  TrainingDriver driver(config, {options.run_dir, options.resume, options.total_steps, "trainer", LogToStderr});
+  TrainingDriver driver(config, {options.run_dir, options.resume, options.total_steps, "trainer", LogToStderr, {}});
   const PpoConfig& ppo = driver.ppo();
   RolloutCollector collector(driver.spec(), ppo.rollout_envs(), DeriveSeed(driver.config().seed(), kRolloutStream),
                              static_cast<int64_t>(driver.resumed_next_episode()), ppo.reward_shaping());

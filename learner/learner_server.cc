@@ -33,6 +33,8 @@ using Clock = std::chrono::steady_clock;
 
 // Hello, Heartbeat and Goodbye are far smaller; anything larger must be an answer to a grant.
 constexpr size_t kSmallFrameBytes = 64 << 10;
+// Well inside a worker's learner_timeout_ms (10 s by default, 500 ms at least).
+constexpr std::chrono::milliseconds kKeepAliveInterval{250};
 
 uint64_t RandomSeed() {
   std::random_device device;
@@ -45,7 +47,8 @@ class Learner {
  public:
   Learner(const ExperimentConfig& config, const LearnerOptions& options)
       : options_(options),
-        driver_(config, {options.run_dir, options.resume, options.total_steps, "learner", {}}),
+        driver_(config,
+                {options.run_dir, options.resume, options.total_steps, "learner", {}, [this] { KeepWorkersAlive(); }}),
         spec_(driver_.spec()),
         ppo_(driver_.ppo()),
         runtime_(driver_.runtime()),
@@ -327,6 +330,18 @@ class Learner {
     verifier_.Publish(driver_.policy_version(), weights_);
   }
 
+  // While a validation runs (TrainingDriverOptions::while_validating) the learner reads
+  // nothing, and a worker that hears nothing for its learner_timeout_ms rebuilds its socket and
+  // joins again, losing its session. So every kKeepAliveInterval it tells each worker it is alive.
+  void KeepWorkersAlive() {
+    const auto now = Clock::now();
+    if (now - last_keep_alive_ < kKeepAliveInterval) return;
+    last_keep_alive_ = now;
+    LearnerEnvelope envelope;
+    envelope.mutable_keep_alive();
+    for (const auto& [id, session] : sessions_.sessions()) socket_.Send(session.routing_id, envelope);
+  }
+
   void DropSilentSessions() {
     for (const Session& s : sessions_.DropSilent(Clock::now())) {
       spdlog::warn("worker {} ({}) silent for over {} ms: dropped", s.name, s.peer, runtime_.worker_timeout_ms());
@@ -366,7 +381,10 @@ class Learner {
     pending_steps_ = 0;
     origin.policy_lag_mean = lag_sum / static_cast<double>(batch.steps());
     origin.workers = static_cast<int>(sessions_.size());
-    if (!driver_.Train(batch, origin)) return;
+    const auto train_start = Clock::now();
+    const bool trained = driver_.Train(batch, origin);
+    sessions_.ExcuseSilence(Clock::now() - train_start, Clock::now());
+    if (!trained) return;
     PublishWeights();
     counters_.trained_steps += batch.steps();
     WriteIngest();
@@ -433,6 +451,7 @@ class Learner {
   std::optional<Clock::time_point> batch_complete_;  // when pending_steps_ reached batch_steps
   std::string shutting_down_;                        // non-empty once the run is over: every message gets a Shutdown
   Clock::time_point last_ingest_write_ = Clock::now();
+  Clock::time_point last_keep_alive_;
   uint64_t received_bytes_ = 0;
 };
 

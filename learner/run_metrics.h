@@ -20,8 +20,8 @@
 #include <vector>
 
 #include "common/progress.h"
-#include "learner/ingest_report.h"
 #include "common/prometheus_text.h"
+#include "learner/ingest_report.h"
 #include "learner/run_directory.h"
 
 namespace marla {

@@ -113,7 +113,7 @@ void TrainingDriver::SaveCheckpoints(std::optional<uint64_t> next_episode) {
   bool best = false;
   try {
     best = best_checkpoint_.SaveCheckpoints(learner_.ExportActor(), risk_avg_, Snapshot(next_episode),
-                                            runtime().keep_checkpoints(), run_dir_);
+                                            runtime().keep_checkpoints(), run_dir_, options_.while_validating);
   } catch (const WeightsError& e) {  // cannot happen for the learner's own actor; never fatal
     ++counters_.checkpoint_failures;
     Log(LogLevel::kError, std::string("validation: ") + e.what());

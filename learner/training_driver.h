@@ -56,6 +56,9 @@ struct TrainingDriverOptions {
   std::optional<uint64_t> total_steps;  // overrides ppo.total_agent_steps
   std::string driver;                   // metrics.prom's driver label: "trainer" or "learner"
   TrainingLog log;
+  // Called on the training thread, every ~100 ms, while a validation runs on a thread of its
+  // own (BestCheckpoint::SaveCheckpoints). Empty: the training thread validates.
+  std::function<void()> while_validating;
 };
 
 // Where a batch came from, for its metrics.csv row and the checkpoint.

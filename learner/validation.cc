@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <exception>
+#include <future>
 #include <limits>
 #include <memory>
 
@@ -32,10 +33,16 @@ BestCheckpoint::BestCheckpoint(const EnvSpec& spec, const RuntimeConfig& runtime
     : validator_(spec, runtime, config_seed), best_risk_(best_so_far) {}
 
 bool BestCheckpoint::SaveCheckpoints(const ActorWeights& actor, double batch_risk_avg, Checkpoint checkpoint, int keep,
-                                     RunDirectory& run_dir) {
+                                     RunDirectory& run_dir, const std::function<void()>& while_validating) {
   double risk = batch_risk_avg;
   if (validator_.enabled()) {
-    last_ = validator_.Run(actor);
+    if (while_validating) {
+      std::future<EvalSummary> result = std::async(std::launch::async, [&] { return validator_.Run(actor); });
+      while (result.wait_for(kValidationPumpInterval) != std::future_status::ready) while_validating();
+      last_ = result.get();  // rethrows the validator's WeightsError
+    } else {
+      last_ = validator_.Run(actor);
+    }
     risk = last_->bayes_risk.mean;
   }
   bool best = risk < best_risk_;

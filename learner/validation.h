@@ -10,7 +10,9 @@
 #ifndef MARLA_LEARNER_VALIDATION_H_
 #define MARLA_LEARNER_VALIDATION_H_
 
+#include <chrono>
 #include <cstdint>
+#include <functional>
 #include <optional>
 
 #include "common/env_spec.h"
@@ -22,6 +24,7 @@
 namespace marla {
 
 inline constexpr uint64_t kValidationStream = 0x7a11d;
+inline constexpr std::chrono::milliseconds kValidationPumpInterval{100};
 
 class Validator {
  public:
@@ -55,8 +58,11 @@ class BestCheckpoint {
   // with best.ckpt even when a write fails: a failed best.ckpt write leaves the bar as it was.
   // Returns whether best.ckpt was replaced. Throws WeightsError if the actor does not fit the
   // spec (before anything is written) and the first CheckpointError once the rest is recorded.
+  // With `while_validating`, the validation runs on a thread of its own and the calling thread
+  // calls it every kValidationPumpInterval until the validation is done (marla-learner keeps
+  // its workers' connections alive so); without, the calling thread validates.
   bool SaveCheckpoints(const ActorWeights& actor, double batch_risk_avg, Checkpoint checkpoint, int keep,
-                       RunDirectory& run_dir);
+                       RunDirectory& run_dir, const std::function<void()>& while_validating = {});
   double best_risk() const { return best_risk_; }
   const std::optional<EvalSummary>& last_validation() const { return last_; }
   bool validating() const { return validator_.enabled(); }

@@ -211,7 +211,7 @@ class Worker {
       }
       Outcome outcome;
       if (Ends(*envelope, outcome)) return outcome;
-      if (!envelope->has_grant()) continue;
+      if (!envelope->has_grant()) continue;  // e.g. a KeepAlive: Receive noted that the learner is there
       const Grant& grant = envelope->grant();
       if (grant.has_weights()) {
         try {
@@ -236,6 +236,8 @@ class Worker {
         ++report_.batches_sent;
         report_.steps_sent += static_cast<uint64_t>(batch.steps());
       }
+      // The learner's silence counts from here: while collecting, this worker was not listening.
+      last_heard_ = Clock::now();
     }
     SayGoodbye(session, "stopped by signal");
     return Outcome::kFinished;

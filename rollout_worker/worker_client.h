@@ -4,7 +4,8 @@
 // actor and sends them as one TrajectoryData message.
 //
 // It never gives up on the learner: a learner that restarted answers the old session with a
-// Refusal asking to rejoin; one that is silent for `learner_timeout_ms` gets a fresh socket.
+// Refusal asking to rejoin; one that is silent for `learner_timeout_ms` gets a fresh socket (a
+// learner busy validating sends KeepAlive, so only a lost or stuck one is silent).
 // Every wait is a poll with a timeout and retries back off exponentially, so a worker without
 // a learner sleeps instead of spinning. Everything received is checked; a bad message is
 // counted and ignored, never a crash.

@@ -22,6 +22,11 @@ int main(int argc, char** argv) {
   app.add_option("--envs", options.num_envs, "Environments stepped together (default: the config's ppo.rollout_envs)")
       ->check(CLI::Range(1, 65536));
   app.add_option("--id", options.name, "A name for this worker in the learner's logs (default: host:pid)");
+  app.add_option("--learner-timeout-ms", options.learner_timeout_ms,
+                 "Without a message from the learner this long, rebuild the socket and join again (a learner busy "
+                 "validating sends KeepAlive 4 times a second)")
+      ->capture_default_str()
+      ->check(CLI::Range(500, 3600000));
   std::string secret_path, server_public_path;
   auto* secret_opt = app.add_option("--curve-secret", secret_path, "This worker's CURVE secret key file (marla keygen)")
                          ->check(CLI::ExistingFile);

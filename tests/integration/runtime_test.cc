@@ -257,6 +257,37 @@ TEST_F(RuntimeTest, ASlowWorkersBatchesAreTrainedOnNotDroppedAsStale) {
   EXPECT_EQ(ingest.value("agent_steps", 0u), ingest.value("trained_steps", 0u));
 }
 
+// Validations that take longer than the worker's --learner-timeout-ms: while the learner
+// validates it reads nothing, so without its KeepAlive the worker would rebuild its socket and
+// join again, and the learner would drop the old session as silent.
+TEST_F(RuntimeTest, AValidationLongerThanTheWorkersTimeoutKeepsItsSession) {
+  // An untrained actor that almost never stops plays long validation episodes: 10,000 of them
+  // take seconds.
+  std::ofstream(config_path_, std::ios::trunc) << R"(
+name: "runtime-test-long-validation"
+seed: 5
+env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
+ppo { batch_steps: 2000 rollout_envs: 16 initial_stop_probability: 0.0001 }
+runtime { heartbeat_ms: 200 checkpoint_every: 1 validation_episodes: 10000 }
+)";
+  StartLearner(16000);
+  StartWorker("alpha", {"--learner-timeout-ms", "1000"});
+  ASSERT_TRUE(learner_.WaitFor(seconds(150))) << "training did not finish in time";
+  EXPECT_TRUE(ExitedCleanly(*learner_.status())) << DescribeWaitStatus(*learner_.status());
+  ASSERT_GE(Validations().size(), 2u);
+  // The test means something only if a validation outlasts the worker's timeout: the wall time
+  // between two updates holds a validation.
+  std::vector<double> wall;
+  for (const auto& f : marla::testing::ReadCsvRows(fs::path(run_dir_) / "metrics.csv")) wall.push_back(std::stod(f[3]));
+  double longest = 0;
+  for (size_t i = 1; i < wall.size(); ++i) longest = std::max(longest, wall[i] - wall[i - 1]);
+  EXPECT_GT(longest, 2.0) << "no validation was long enough to test the keep-alive";
+  const nlohmann::json ingest = Ingest();
+  EXPECT_EQ(ingest.value("sessions_joined", 0u), 1u) << ingest.dump();
+  EXPECT_EQ(ingest.value("sessions_timed_out", 1u), 0u) << ingest.dump();
+  EXPECT_EQ(ingest.value("agent_steps", 0u), ingest.value("trained_steps", 1u)) << ingest.dump();
+}
+
 TEST_F(RuntimeTest, KilledWorkerIsDroppedAndARestartedOneRejoinsWithCurrentWeights) {
   StartLearner(50'000'000);
   ChildProcess& alpha = StartWorker("alpha");

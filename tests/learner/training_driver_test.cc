@@ -47,7 +47,7 @@ std::vector<std::string> Lines(const fs::path& path) {
 TEST(TrainingDriverTest, AnUpdateWritesItsRowAndCheckpointAndAdvancesThePolicy) {
   const fs::path dir = TempDir("driver-row");
   TrainingDriver driver(TinyConfig(),
-                        {dir.string(), false, std::nullopt, "trainer", [](LogLevel, const std::string&) {}});
+                        {dir.string(), false, std::nullopt, "trainer", [](LogLevel, const std::string&) {}, {}});
   RolloutCollector collector(driver.spec(), driver.ppo().rollout_envs(), 11);
   const TrajectoryBatch batch = Collect(collector, driver);
   BatchOrigin origin;
@@ -73,10 +73,14 @@ TEST(TrainingDriverTest, AnUpdateWritesItsRowAndCheckpointAndAdvancesThePolicy) 
 TEST(TrainingDriverTest, ACheckpointThatCannotBeWrittenIsCountedAndTrainingGoesOn) {
   const fs::path dir = TempDir("driver-full-disk");
   std::vector<std::string> errors;
-  TrainingDriver driver(TinyConfig(),
-                        {dir.string(), false, std::nullopt, "trainer", [&](LogLevel level, const std::string& message) {
-                           if (level == LogLevel::kError) errors.push_back(message);
-                         }});
+  TrainingDriver driver(TinyConfig(), {dir.string(),
+                                       false,
+                                       std::nullopt,
+                                       "trainer",
+                                       [&](LogLevel level, const std::string& message) {
+                                         if (level == LogLevel::kError) errors.push_back(message);
+                                       },
+                                       {}});
   // checkpoints/ becomes a file: every periodic checkpoint write fails, as on a full disk.
   fs::remove_all(dir / "checkpoints");
   std::ofstream(dir / "checkpoints") << "in the way";
