@@ -381,10 +381,7 @@ class Learner {
     pending_steps_ = 0;
     origin.policy_lag_mean = lag_sum / static_cast<double>(batch.steps());
     origin.workers = static_cast<int>(sessions_.size());
-    const auto train_start = Clock::now();
-    const bool trained = driver_.Train(batch, origin);
-    sessions_.ExcuseSilence(Clock::now() - train_start, Clock::now());
-    if (!trained) return;
+    if (!driver_.Train(batch, origin)) return;
     PublishWeights();
     counters_.trained_steps += batch.steps();
     WriteIngest();

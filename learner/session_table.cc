@@ -85,10 +85,6 @@ std::vector<Session> SessionTable::DropSilent(SessionClock::time_point now) {
   return silent;
 }
 
-void SessionTable::ExcuseSilence(SessionClock::duration not_reading, SessionClock::time_point now) {
-  for (auto& [id, session] : sessions_) session.last_seen = std::min(session.last_seen + not_reading, now);
-}
-
 int64_t SessionTable::MaxSteps(const Session& session) const {
   return session.granted + static_cast<int64_t>(session.num_envs) * episode_steps_;
 }

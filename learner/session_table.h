@@ -80,10 +80,6 @@ class SessionTable {
   void Heartbeat(Session& session, uint64_t weights_version, SessionClock::time_point now);
   // Drops the sessions silent for over worker_timeout_ms at `now` and returns them.
   std::vector<Session> DropSilent(SessionClock::time_point now);
-  // The learner read nothing for `not_reading` (an update, a validation): what a worker sent
-  // then waits unread, so that time does not count as its silence (last_seen moves up by it,
-  // to `now` at most).
-  void ExcuseSilence(SessionClock::duration not_reading, SessionClock::time_point now);
 
   // Agent-steps a batch answering the session's grant may hold: the grant, plus the episodes
   // that were in flight when it was met (each of its environments finishes one).

@@ -199,16 +199,21 @@ class Worker {
                  actor->policy_version());
     RolloutCollector collector(*spec, num_envs_, assignment->stream_seed(), 0, reward_shaping_);
     uint64_t sequence = 0;
+    // While idle, a heartbeat every heartbeat_ms whatever else arrives (a KeepAlive stream from
+    // a busy learner must not silence it: the learner reads the heartbeats when it is back).
+    Clock::time_point next_heartbeat = Clock::now() + std::chrono::milliseconds(heartbeat_ms);
     while (!Stopped(options_)) {
-      auto envelope = Receive(heartbeat_ms);
-      if (!envelope) {
+      const auto wait = std::chrono::duration_cast<std::chrono::milliseconds>(next_heartbeat - Clock::now());
+      auto envelope = Receive(static_cast<int>(std::max<int64_t>(0, wait.count())));
+      if (Clock::now() >= next_heartbeat) {
         if (SilentTooLong()) return Outcome::kRebuild;
         WorkerEnvelope heartbeat;
         heartbeat.set_session(session);
         heartbeat.mutable_heartbeat()->set_policy_version(actor->policy_version());
         SendEnvelope(heartbeat);
-        continue;
+        next_heartbeat = Clock::now() + std::chrono::milliseconds(heartbeat_ms);
       }
+      if (!envelope) continue;
       Outcome outcome;
       if (Ends(*envelope, outcome)) return outcome;
       if (!envelope->has_grant()) continue;  // e.g. a KeepAlive: Receive noted that the learner is there
@@ -238,6 +243,7 @@ class Worker {
       }
       // The learner's silence counts from here: while collecting, this worker was not listening.
       last_heard_ = Clock::now();
+      next_heartbeat = last_heard_ + std::chrono::milliseconds(heartbeat_ms);
     }
     SayGoodbye(session, "stopped by signal");
     return Outcome::kFinished;

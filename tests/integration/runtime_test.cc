@@ -268,7 +268,7 @@ name: "runtime-test-long-validation"
 seed: 5
 env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
 ppo { batch_steps: 2000 rollout_envs: 16 initial_stop_probability: 0.0001 }
-runtime { heartbeat_ms: 200 checkpoint_every: 1 validation_episodes: 10000 }
+runtime { checkpoint_every: 1 validation_episodes: 10000 }
 )";
   StartLearner(16000);
   StartWorker("alpha", {"--learner-timeout-ms", "1000"});

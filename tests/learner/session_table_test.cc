@@ -172,22 +172,6 @@ TEST(SessionTableTest, ASilentSessionIsDroppedAfterTheTimeoutAndItsGrantGivenAwa
   EXPECT_EQ(t.Grant(0, 0, kStart + milliseconds(1001)).at("b"), kBatch) << "b now gets the whole batch";
 }
 
-TEST(SessionTableTest, TimeTheLearnerDidNotReadIsNotAWorkersSilence) {
-  Table t(RuntimeConfig::SYNC);  // worker_timeout_ms 1000, joined at kStart
-  const uint64_t a = t.Join("a");
-  // Seen at kStart, then the learner read nothing for 3 s (a validation), then 0.6 s passed:
-  // 0.6 s of silence, not 3.6.
-  t.table.ExcuseSilence(milliseconds(3000), kStart + milliseconds(3000));
-  EXPECT_TRUE(t.table.DropSilent(kStart + milliseconds(3600)).empty());
-  EXPECT_EQ(t.table.DropSilent(kStart + milliseconds(4001)).size(), 1u) << "1001 ms of silence after the excuse";
-  EXPECT_EQ(t.table.Find(a), nullptr);
-  // The excuse never moves last_seen past `now`.
-  const uint64_t b = t.Join("b");
-  t.table.ExcuseSilence(milliseconds(60000), kStart + milliseconds(10));
-  EXPECT_EQ(t.table.DropSilent(kStart + milliseconds(1011)).size(), 1u);
-  EXPECT_EQ(t.table.Find(b), nullptr);
-}
-
 TEST(SessionTableTest, AReconnectedWorkerKeepsItsSessionUnderANewRoutingId) {
   Table t(RuntimeConfig::SYNC);
   const uint64_t a = t.Join("a");
