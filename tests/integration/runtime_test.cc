@@ -261,16 +261,16 @@ TEST_F(RuntimeTest, ASlowWorkersBatchesAreTrainedOnNotDroppedAsStale) {
 // validates it reads nothing, so without its KeepAlive the worker would rebuild its socket and
 // join again, and the learner would drop the old session as silent.
 TEST_F(RuntimeTest, AValidationLongerThanTheWorkersTimeoutKeepsItsSession) {
-  // An untrained actor that almost never stops plays long validation episodes: 10,000 of them
-  // take seconds.
+  // An untrained actor that almost never stops, sampling its actions, plays its validation
+  // episodes to the horizon: 60,000 episodes of 2 agents x 20 steps take seconds.
   std::ofstream(config_path_, std::ios::trunc) << R"(
 name: "runtime-test-long-validation"
 seed: 5
-env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
+env { num_processes: 5 sampling_cost: 0.01 horizon: 20 messages: LAST_ACTION }
 ppo { batch_steps: 2000 rollout_envs: 16 initial_stop_probability: 0.0001 }
-runtime { checkpoint_every: 1 validation_episodes: 10000 }
+runtime { checkpoint_every: 1 validation_episodes: 60000 validation_greedy: false }
 )";
-  StartLearner(16000);
+  StartLearner(6000);
   StartWorker("alpha", {"--learner-timeout-ms", "1000"});
   ASSERT_TRUE(learner_.WaitFor(seconds(150))) << "training did not finish in time";
   EXPECT_TRUE(ExitedCleanly(*learner_.status())) << DescribeWaitStatus(*learner_.status());
