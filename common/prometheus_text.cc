@@ -147,4 +147,12 @@ std::string RenderPromText(const std::vector<PromFamily>& families, const PromLa
   return out;
 }
 
+PromFamily PromCounter(std::string name, std::string help, double value) {
+  return {std::move(name), std::move(help), PromFamily::kCounter, {{{}, value}}};
+}
+
+PromFamily PromGauge(std::string name, std::string help, double value) {
+  return {std::move(name), std::move(help), PromFamily::kGauge, {{{}, value}}};
+}
+
 }  // namespace marla

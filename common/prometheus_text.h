@@ -43,6 +43,10 @@ std::string EscapePromHelp(std::string_view help);
 // back to the same double, and +Inf, -Inf, NaN as the format spells them.
 std::string FormatPromValue(double value);
 
+// A family of one unlabelled sample.
+PromFamily PromCounter(std::string name, std::string help, double value);
+PromFamily PromGauge(std::string name, std::string help, double value);
+
 // The exposition text of `families`, in the given order; `common_labels` (e.g. run="...") go
 // first on every sample. Throws std::invalid_argument naming the offending family.
 std::string RenderPromText(const std::vector<PromFamily>& families, const PromLabels& common_labels = {});

@@ -2,7 +2,6 @@
 
 #include <charconv>
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
 #include <sstream>
 
@@ -22,17 +21,11 @@ std::vector<std::string_view> SplitFields(std::string_view line) {
   }
 }
 
-template <typename Int>
-bool ParseInt(std::string_view text, Int& value) {
+// The whole of `text` as a number (from_chars: no locale, no leading space or '+').
+template <typename T>
+bool ParseNumber(std::string_view text, T& value) {
   const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), value);
   return error == std::errc() && end == text.data() + text.size() && !text.empty();
-}
-
-bool ParseFiniteDouble(std::string_view text, double& value) {
-  const std::string copy(text);  // strtod needs a terminator
-  char* end = nullptr;
-  value = std::strtod(copy.c_str(), &end);
-  return !copy.empty() && end == copy.c_str() + copy.size() && std::isfinite(value);
 }
 
 std::string ReadAll(const std::string& path) {
@@ -94,20 +87,20 @@ FieldResultsFile::FieldResultsFile(const std::string& path, int num_agents,
         throw ResultsFileError(where + "expected " + std::to_string(fields_expected) + " fields (the header's), got " +
                                std::to_string(fields.size()));
       }
-      if (!ParseInt(fields[0], episode) || !in_schedule(episode)) {
+      if (!ParseNumber(fields[0], episode) || !in_schedule(episode)) {
         throw ResultsFileError(where + "episode = \"" + std::string(fields[0]) +
                                "\": not among the episodes this run plays (--episodes, --replay)");
       }
       if (!done_.insert(episode).second) {
         throw ResultsFileError(where + "episode = " + std::to_string(episode) + ": a second row for it");
       }
-      if (!ParseInt(fields[1], anomaly) || anomaly != anomaly_of(episode)) {
+      if (!ParseNumber(fields[1], anomaly) || anomaly != anomaly_of(episode)) {
         throw ResultsFileError(where + "anomaly = \"" + std::string(fields[1]) + "\": episode " +
                                std::to_string(episode) + " of this run has anomaly " +
                                std::to_string(anomaly_of(episode)) +
                                ", so the file was written with another --seed, scenario or --replay");
       }
-      if (!ParseFiniteDouble(fields[5], risk)) {
+      if (!ParseNumber(fields[5], risk) || !std::isfinite(risk)) {
         throw ResultsFileError(where + "bayes_risk = \"" + std::string(fields[5]) + "\": not a finite number");
       }
       done_risks_.push_back(risk);

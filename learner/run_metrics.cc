@@ -10,14 +10,6 @@
 namespace marla {
 namespace {
 
-PromFamily Counter(std::string name, std::string help, double value) {
-  return {std::move(name), std::move(help), PromFamily::kCounter, {{{}, value}}};
-}
-
-PromFamily Gauge(std::string name, std::string help, double value) {
-  return {std::move(name), std::move(help), PromFamily::kGauge, {{{}, value}}};
-}
-
 // A gauge that has no value yet (NaN here) is left out rather than exported as NaN, so a
 // dashboard shows "no data" instead of a line that is not a measurement.
 PromFamily GaugeIfKnown(std::string name, std::string help, double value) {
@@ -46,18 +38,18 @@ std::vector<PromFamily> RunMetricFamilies(const RunMetricsSnapshot& s) {
                "Always 1; the driver label says which process writes the file",
                PromFamily::kGauge,
                {{{{"driver", s.driver}}, 1}}});
-  f.push_back(Gauge("marla_run_finished", "1 once the run is over (step budget reached or stopped), else 0",
-                    s.finished ? 1 : 0));
-  f.push_back(Counter("marla_agent_steps_total", "Agent-steps trained on (one agent's action in one episode step)",
-                      D(p.agent_steps)));
-  f.push_back(Gauge("marla_agent_steps_budget", "Agent-steps the run trains for (ppo.total_agent_steps or --steps)",
-                    D(p.total_steps)));
-  f.push_back(Counter("marla_episodes_total", "Episodes trained on", D(p.episodes)));
-  f.push_back(Counter("marla_updates_total", "PPO updates made", D(p.updates)));
+  f.push_back(PromGauge("marla_run_finished", "1 once the run is over (step budget reached or stopped), else 0",
+                        s.finished ? 1 : 0));
+  f.push_back(PromCounter("marla_agent_steps_total", "Agent-steps trained on (one agent's action in one episode step)",
+                          D(p.agent_steps)));
+  f.push_back(PromGauge("marla_agent_steps_budget", "Agent-steps the run trains for (ppo.total_agent_steps or --steps)",
+                        D(p.total_steps)));
+  f.push_back(PromCounter("marla_episodes_total", "Episodes trained on", D(p.episodes)));
+  f.push_back(PromCounter("marla_updates_total", "PPO updates made", D(p.updates)));
   f.push_back(
-      Gauge("marla_policy_version", "Version of the current policy (one more per update)", D(p.policy_version)));
-  f.push_back(Gauge("marla_run_wall_seconds", "Wall-clock seconds the run has trained, runs before a resume included",
-                    p.wall_seconds));
+      PromGauge("marla_policy_version", "Version of the current policy (one more per update)", D(p.policy_version)));
+  f.push_back(PromGauge("marla_run_wall_seconds",
+                        "Wall-clock seconds the run has trained, runs before a resume included", p.wall_seconds));
   f.push_back(GaugeIfKnown("marla_bayes_risk_moving_average",
                            "Bayes risk of the training batches, moving average (0.8 old + 0.2 new per update)",
                            updated ? p.bayes_risk_avg : nan));
@@ -90,48 +82,50 @@ std::vector<PromFamily> RunMetricFamilies(const RunMetricsSnapshot& s) {
        row.stats.explained_variance);
   last("marla_ppo_clip_fraction", "Fraction of samples whose ratio was clipped in the last update",
        row.stats.clip_fraction);
-  f.push_back(Counter("marla_dropped_updates_total", "Updates undone because their loss or result was not finite",
-                      D(s.dropped_updates)));
-  f.push_back(Counter("marla_metrics_write_failures_total",
-                      "Rows of metrics.csv or validation.csv lost to failed writes", D(s.metrics_write_failures)));
+  f.push_back(PromCounter("marla_dropped_updates_total", "Updates undone because their loss or result was not finite",
+                          D(s.dropped_updates)));
+  f.push_back(PromCounter("marla_metrics_write_failures_total",
+                          "Rows of metrics.csv or validation.csv lost to failed writes", D(s.metrics_write_failures)));
   if (!s.ingest) return f;
 
   const IngestCounters& c = *s.ingest;
-  f.push_back(Gauge("marla_workers_connected", "Worker sessions open now", p.workers));
-  f.push_back(Counter("marla_worker_sessions_joined_total", "Worker sessions started (a Hello answered)",
-                      D(c.sessions_joined)));
-  f.push_back(Counter("marla_worker_sessions_timed_out_total",
-                      "Worker sessions dropped after runtime.worker_timeout_ms of silence", D(c.sessions_timed_out)));
-  f.push_back(Counter("marla_received_bytes_total", "Bytes of worker messages received, before any check",
-                      D(s.received_bytes)));
+  f.push_back(PromGauge("marla_workers_connected", "Worker sessions open now", p.workers));
+  f.push_back(PromCounter("marla_worker_sessions_joined_total", "Worker sessions started (a Hello answered)",
+                          D(c.sessions_joined)));
+  f.push_back(PromCounter("marla_worker_sessions_timed_out_total",
+                          "Worker sessions dropped after runtime.worker_timeout_ms of silence",
+                          D(c.sessions_timed_out)));
+  f.push_back(PromCounter("marla_received_bytes_total", "Bytes of worker messages received, before any check",
+                          D(s.received_bytes)));
   f.push_back(
-      Counter("marla_accepted_batches_total", "Trajectory batches that passed every check", D(c.accepted_batches)));
-  f.push_back(Counter("marla_accepted_steps_total", "Agent-steps in accepted batches", D(c.accepted_steps)));
-  f.push_back(
-      Counter("marla_trained_steps_total", "Agent-steps this learner process put into updates", D(c.trained_steps)));
-  f.push_back(Counter("marla_decoded_steps_total", "Agent-steps decoded and dropped (marla-learner --ingest-only)",
-                      D(c.decoded_steps)));
-  f.push_back(Gauge("marla_pending_steps", "Accepted agent-steps waiting for the next update", D(s.pending_steps)));
+      PromCounter("marla_accepted_batches_total", "Trajectory batches that passed every check", D(c.accepted_batches)));
+  f.push_back(PromCounter("marla_accepted_steps_total", "Agent-steps in accepted batches", D(c.accepted_steps)));
+  f.push_back(PromCounter("marla_trained_steps_total", "Agent-steps this learner process put into updates",
+                          D(c.trained_steps)));
+  f.push_back(PromCounter("marla_decoded_steps_total", "Agent-steps decoded and dropped (marla-learner --ingest-only)",
+                          D(c.decoded_steps)));
+  f.push_back(PromGauge("marla_pending_steps", "Accepted agent-steps waiting for the next update", D(s.pending_steps)));
   PromFamily rejected{"marla_rejected_messages_total",
                       "Worker messages refused, by reason (ingest.json \"rejected\")",
                       PromFamily::kCounter,
                       {}};
   for (const auto& [reason, count] : c.rejected) rejected.samples.push_back({{{"reason", reason}}, D(count)});
   f.push_back(std::move(rejected));
-  f.push_back(Counter("marla_stale_batches_total", "Batches dropped as older than the mode's policy lag allows",
-                      D(c.stale_batches)));
-  f.push_back(Counter("marla_stale_steps_total", "Agent-steps in stale batches", D(c.stale_steps)));
+  f.push_back(PromCounter("marla_stale_batches_total", "Batches dropped as older than the mode's policy lag allows",
+                          D(c.stale_batches)));
+  f.push_back(PromCounter("marla_stale_steps_total", "Agent-steps in stale batches", D(c.stale_steps)));
   f.push_back(
-      Counter("marla_send_failures_total", "Messages to workers that ZeroMQ could not queue", D(c.send_failures)));
-  f.push_back(Counter("marla_checkpoint_failures_total", "Periodic checkpoints that could not be written",
-                      D(c.checkpoint_failures)));
-  f.push_back(Counter("marla_dropped_update_steps_total", "Agent-steps in batches of undone updates",
-                      D(c.dropped_update_steps)));
+      PromCounter("marla_send_failures_total", "Messages to workers that ZeroMQ could not queue", D(c.send_failures)));
+  f.push_back(PromCounter("marla_checkpoint_failures_total", "Periodic checkpoints that could not be written",
+                          D(c.checkpoint_failures)));
+  f.push_back(PromCounter("marla_dropped_update_steps_total", "Agent-steps in batches of undone updates",
+                          D(c.dropped_update_steps)));
   f.push_back({"marla_curve_handshakes_total",
                "CURVE handshakes judged by the allow-list, by result",
                PromFamily::kCounter,
                {{{{"result", "admitted"}}, D(c.zap_admitted)}, {{{"result", "refused"}}, D(c.zap_refused)}}});
-  f.push_back(Gauge("marla_peers_tracked", "Connections the learner keeps per-peer accounts of", D(s.peers_tracked)));
+  f.push_back(
+      PromGauge("marla_peers_tracked", "Connections the learner keeps per-peer accounts of", D(s.peers_tracked)));
   return f;
 }
 
@@ -143,8 +137,9 @@ bool RunMetricsFile::Due(Clock::time_point now) const { return !last_write_ || n
 void RunMetricsFile::Write(const RunMetricsSnapshot& snapshot) {
   last_write_ = Clock::now();
   std::vector<PromFamily> families = RunMetricFamilies(snapshot);
-  families.push_back(Counter("marla_metrics_prom_write_failures_total",
-                             "Writes of this file that failed (seen once a write succeeds again)", D(write_failures_)));
+  families.push_back(PromCounter("marla_metrics_prom_write_failures_total",
+                                 "Writes of this file that failed (seen once a write succeeds again)",
+                                 D(write_failures_)));
   try {
     WriteFileAtomically(path_, RenderPromText(families, labels_));
     if (failing_) spdlog::info("{} written again after {} failed writes", path_, write_failures_);
