@@ -1,12 +1,14 @@
 // marla: the command-line entry point. Subcommands live in cli/*_command.cc.
 #include <CLI/CLI.hpp>
 #include <iostream>
+#include <optional>
 
 #include "cli/eval_command.h"
 #include "cli/experiment_command.h"
 #include "cli/keygen_command.h"
 #include "cli/render_command.h"
 #include "cli/train_command.h"
+#include "common/command_line.h"
 #include "common/stop_signal.h"
 
 int main(int argc, char** argv) {
@@ -24,11 +26,7 @@ int main(int argc, char** argv) {
   CLI::App* render = marla::AddRenderCommand(app, render_options);
   std::string key_path;
   CLI::App* keygen = marla::AddKeygenCommand(app, key_path);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  if (const std::optional<int> status = marla::ParseCommandLine(app, argc, argv)) return *status;
   try {
     if (eval->parsed()) return marla::RunEvalCommand(eval_options);
     if (train->parsed()) return marla::RunTrainCommand(train_options);

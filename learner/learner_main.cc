@@ -7,10 +7,12 @@
 #include <atomic>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 #include <utility>
 #include <zmq.hpp>
 
 #include "common/checkpoint_file.h"
+#include "common/command_line.h"
 #include "common/config.h"
 #include "common/curve.h"
 #include "common/stop_signal.h"
@@ -54,7 +56,7 @@ int main(int argc, char** argv) {
   bool ingest_only = false;
   app.add_flag("--ingest-only", ingest_only,
                "Capacity test: accept, check and decode trajectories, never train (stop with Ctrl-C)");
-  CLI11_PARSE(app, argc, argv);
+  if (const std::optional<int> status = marla::ParseCommandLine(app, argc, argv)) return *status;
 
   marla::ExperimentConfig config;
   marla::LearnerOptions options;

@@ -5,8 +5,10 @@
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <iostream>
+#include <optional>
 #include <zmq.hpp>
 
+#include "common/command_line.h"
 #include "common/curve.h"
 #include "common/stop_signal.h"
 #include "rollout_worker/worker_client.h"
@@ -34,7 +36,7 @@ int main(int argc, char** argv) {
                          ->check(CLI::ExistingFile);
   secret_opt->needs(server_opt);
   server_opt->needs(secret_opt);
-  CLI11_PARSE(app, argc, argv);
+  if (const std::optional<int> status = marla::ParseCommandLine(app, argc, argv)) return *status;
   try {
     if (!secret_path.empty()) {
       options.curve_secret = marla::ReadSecretKey(secret_path);
