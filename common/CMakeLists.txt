@@ -20,5 +20,5 @@ add_library(marla_common STATIC
   vec_env_agent.cc
   wire.cc)
 target_include_directories(marla_common PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(marla_common PUBLIC marla_proto Eigen3::Eigen PkgConfig::ZMQ PRIVATE marla_warnings)
+target_link_libraries(marla_common PUBLIC marla_proto Eigen3::Eigen PkgConfig::ZMQ PRIVATE ZLIB::ZLIB marla_warnings)
 target_compile_options(marla_common PRIVATE -O3)

@@ -2,13 +2,16 @@
 
 #include <fcntl.h>
 #include <unistd.h>
+#include <zlib.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <optional>
 #include <sstream>
+#include <string_view>
 #include <vector>
 
 namespace marla {
@@ -16,6 +19,23 @@ namespace {
 
 [[noreturn]] void FailErrno(const std::string& what, const std::string& path) {
   throw CheckpointError(what + " " + path + ": " + std::strerror(errno));
+}
+
+constexpr int32_t kChecksummedFormat = 2;
+// Checkpoint.checksum (field 16, fixed32): its tag as a varint, then 4 bytes little-endian.
+constexpr char kChecksumTag[] = {static_cast<char>(0x85), 0x01};
+constexpr size_t kTrailerBytes = sizeof kChecksumTag + 4;
+
+// zlib's CRC-32: well kept, in every Debian system, and it detects every burst of up to 32
+// flipped bits.
+uint32_t Crc32(std::string_view bytes) {
+  uLong crc = crc32(0L, Z_NULL, 0);
+  while (!bytes.empty()) {
+    const uInt chunk = static_cast<uInt>(std::min<size_t>(bytes.size(), 1u << 30));
+    crc = crc32(crc, reinterpret_cast<const Bytef*>(bytes.data()), chunk);
+    bytes.remove_prefix(chunk);
+  }
+  return static_cast<uint32_t>(crc);
 }
 
 }  // namespace
@@ -60,8 +80,14 @@ void WriteFileAtomically(const std::string& path, const std::string& bytes) {
 }
 
 void WriteCheckpoint(const std::string& path, const Checkpoint& checkpoint) {
+  Checkpoint body = checkpoint;
+  body.set_format_version(kChecksummedFormat);
+  body.clear_checksum();
   std::string bytes;
-  if (!checkpoint.SerializeToString(&bytes)) throw CheckpointError("cannot serialise checkpoint for " + path);
+  if (!body.SerializeToString(&bytes)) throw CheckpointError("cannot serialise checkpoint for " + path);
+  const uint32_t crc = Crc32(bytes);
+  bytes.append(kChecksumTag, sizeof kChecksumTag);
+  for (int b = 0; b < 4; ++b) bytes.push_back(static_cast<char>(crc >> (8 * b)));
   WriteFileAtomically(path, bytes);
 }
 
@@ -73,13 +99,25 @@ Checkpoint ReadCheckpoint(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   std::ostringstream bytes;
   bytes << in.rdbuf();
+  const std::string text = bytes.str();
   Checkpoint checkpoint;
-  if (!in || !checkpoint.ParseFromString(bytes.str()) || !checkpoint.has_actor() || !checkpoint.has_config()) {
+  if (!in || !checkpoint.ParseFromString(text) || !checkpoint.has_actor() || !checkpoint.has_config()) {
     throw CheckpointError("checkpoint " + path + " is corrupt or not a MARLA checkpoint");
   }
-  if (checkpoint.format_version() != 1) {
+  if (checkpoint.format_version() != 1 && checkpoint.format_version() != kChecksummedFormat) {
     throw CheckpointError("checkpoint " + path + " has format version " + std::to_string(checkpoint.format_version()) +
-                          ", this build reads 1");
+                          ", this build reads 1 and 2");
+  }
+  // Two marks say a checksum is there, the version and the trailing field's tag, so no single
+  // flipped bit can make a checksummed file pass for an older one without it.
+  const bool tagged = text.size() >= kTrailerBytes && text.compare(text.size() - kTrailerBytes, sizeof kChecksumTag,
+                                                                   kChecksumTag, sizeof kChecksumTag) == 0;
+  if (tagged || checkpoint.format_version() == kChecksummedFormat) {
+    if (!tagged || checkpoint.format_version() != kChecksummedFormat || !checkpoint.has_checksum() ||
+        Crc32(std::string_view(text).substr(0, text.size() - kTrailerBytes)) != checkpoint.checksum()) {
+      throw CheckpointError("checkpoint " + path +
+                            " is corrupt: its bytes do not match its checksum (a damaged copy or disk?)");
+    }
   }
   // Written before ppo.actor existed, when every actor was an MLP: say so, so that resuming
   // under today's default (the equivariant actor) rebuilds the network the file holds.

@@ -53,7 +53,7 @@ set_target_properties(marla_python PROPERTIES
 # The generated protobuf sources come from marla_proto's custom commands.
 add_dependencies(marla_python marla_proto)
 target_include_directories(marla_python PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/proto)
-target_link_libraries(marla_python PRIVATE protobuf::libprotobuf Eigen3::Eigen PkgConfig::ZMQ
+target_link_libraries(marla_python PRIVATE protobuf::libprotobuf Eigen3::Eigen PkgConfig::ZMQ ZLIB::ZLIB
                                            nlohmann_json::nlohmann_json spdlog::spdlog)
 
 # The pure-Python part of the package, copied next to the extension.
