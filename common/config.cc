@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -53,6 +54,12 @@ void ParseTextMessage(const std::string& text, const std::string& source, google
 }
 
 std::string ReadConfigFile(const std::string& path) {
+  // A directory opens as a stream that reads nothing (an empty text: every default), and a
+  // device such as /dev/zero never ends: only a regular file is a config.
+  std::error_code ec;
+  if (std::filesystem::exists(path, ec) && !std::filesystem::is_regular_file(path, ec)) {
+    throw ConfigError(path + ": not a regular file (a directory or device?), so not a config file");
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ConfigError(path + ": cannot open config file");
   std::ostringstream text;

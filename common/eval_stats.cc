@@ -33,6 +33,11 @@ MeanCi ProportionWithCi(int64_t successes, int64_t n) {
 }
 
 EvalStats::EvalStats(const EnvSpec& spec, int64_t episodes) : spec_(spec), episodes_(episodes) {
+  if (episodes < 1 || episodes > kMaxEvalEpisodes) {
+    throw std::invalid_argument("episodes = " + std::to_string(episodes) + ": must be 1 to " +
+                                std::to_string(kMaxEvalEpisodes) +
+                                " (every episode's cost is kept for paired differences)");
+  }
   const size_t n = episodes, k = spec.num_agents;
   seen_.assign(n, 0);
   bayes_risk_.assign(n, 0.0);

@@ -51,8 +51,13 @@ struct EvalSummary {
 // own luck cancels. Throws std::invalid_argument if the two did not run the same episodes.
 MeanCi PairedDifference(const EvalSummary& a, const EvalSummary& b);
 
+// The most episodes one evaluation keeps: each costs (13 + 5K) bytes here and 8 more in the
+// summary, so 10^8 at K = 8 is about 6 GB.
+inline constexpr int64_t kMaxEvalEpisodes = 100'000'000;
+
 class EvalStats {
  public:
+  // Throws std::invalid_argument unless 1 <= episodes <= kMaxEvalEpisodes.
   EvalStats(const EnvSpec& spec, int64_t episodes);
   // Records every episode finished in the env's last step.
   void AddFinished(const VecEnv& env);

@@ -11,10 +11,12 @@
 #include <algorithm>
 #include <cstring>
 #include <functional>
+#include <limits>
 #include <map>
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "common/config.h"
@@ -102,6 +104,34 @@ void CheckSameEnv(const ConfigHandle& a, const ConfigHandle& b, const std::strin
 
 py::array BoolView(py::array_t<uint8_t>& bytes) { return bytes.attr("view")(py::dtype("bool")); }
 
+// An integer array of any dtype as int32, refusing (ValueError, naming `what`, the index and the
+// value) any value int32 cannot hold, where a cast would wrap it onto another action.
+template <typename Wide>
+py::array_t<int32_t> NarrowToInt32(const py::array& arr, const std::string& what) {
+  auto wide = py::array_t<Wide, py::array::c_style | py::array::forcecast>::ensure(arr);
+  py::array_t<int32_t> out(wide.size());
+  const Wide* in = wide.data();
+  int32_t* narrow = out.mutable_data();
+  for (py::ssize_t i = 0; i < wide.size(); ++i) {
+    const Wide v = in[i];
+    if (v > static_cast<Wide>(std::numeric_limits<int32_t>::max()) ||
+        (std::is_signed_v<Wide> && v < static_cast<Wide>(std::numeric_limits<int32_t>::min()))) {
+      throw std::invalid_argument(what + "[" + std::to_string(i) + "] = " + std::to_string(v) +
+                                  ": outside int32, so no action or declaration");
+    }
+    narrow[i] = static_cast<int32_t>(v);
+  }
+  return out;
+}
+
+py::array_t<int32_t> CheckedInt32(const py::array& arr, const std::string& what) {
+  if (arr.dtype().kind() == 'u' && arr.itemsize() == 8) return NarrowToInt32<uint64_t>(arr, what);
+  return NarrowToInt32<int64_t>(arr, what);  // every other integer dtype fits int64
+}
+
+// Episode indices stay exact as float64 (numpy, JSON) and far from int64's overflow.
+constexpr int64_t kMaxFirstEpisode = int64_t{1} << 53;
+
 class VecEnvHandle {
  public:
   VecEnvHandle(ConfigPtr config, int num_envs, uint64_t seed, int64_t max_episodes, int64_t first_episode)
@@ -131,8 +161,8 @@ class VecEnvHandle {
   // (default: the seed this env was made with) start afresh; policies' memories of this env end.
   py::object Reset(std::optional<uint64_t> seed, std::optional<int64_t> max_episodes, int64_t first_episode,
                    int num_envs = 0) {
-    if (first_episode < 0) {
-      throw std::invalid_argument("first_episode = " + std::to_string(first_episode) + ": must be >= 0");
+    if (first_episode < 0 || first_episode > kMaxFirstEpisode) {
+      throw std::invalid_argument("first_episode = " + std::to_string(first_episode) + ": must be 0 to 2**53");
     }
     if (seed) seed_ = *seed;
     if (max_episodes) max_episodes_ = *max_episodes;
@@ -243,7 +273,7 @@ class VecEnvHandle {
                                   " values, need one per agent slot (num_envs * num_agents = " + std::to_string(slots) +
                                   ")");
     }
-    return py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(arr);
+    return CheckedInt32(arr, what);
   }
 
   void Refresh() {
@@ -379,7 +409,7 @@ class CallbackPolicy : public TeamPolicy {
       throw std::invalid_argument("policy '" + name_ + "': " + what + ": " + std::to_string(arr.size()) +
                                   " values, need one per agent slot (" + std::to_string(out.size()) + ")");
     }
-    auto ints = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(arr);
+    auto ints = CheckedInt32(arr, "policy '" + name_ + "': " + what);
     std::copy_n(ints.data(), out.size(), out.begin());
   }
 

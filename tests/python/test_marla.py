@@ -240,6 +240,35 @@ def test_policy_and_step_errors():
         marla.evaluate(cfg, ["threshold:0.9", "threshold:0.99"], episodes=10, paired_with="fusion:0.9")
 
 
+def test_values_outside_int32_raise_whatever_the_dtype(tmp_path):
+    # They used to be cast, wrapping 2**32 + a onto action a.
+    cfg = marla.load_config(M5)
+    env = marla.VecEnv(cfg, 2, seed=1)
+    fine = np.zeros(4, dtype=np.int64)
+    env.step(fine)
+    with pytest.raises(ValueError, match=r"actions\[0\] = 4294967296: outside int32"):
+        env.step(fine + 2**32)
+    with pytest.raises(ValueError, match=r"actions\[1\] = -2147483649: outside int32"):
+        env.step(np.array([0, -2**31 - 1, 0, 0], dtype=np.int64))
+    with pytest.raises(ValueError, match=r"actions\[0\] = 18446744073709551615: outside int32"):
+        env.step(np.full(4, 2**64 - 1, dtype=np.uint64))
+    with pytest.raises(ValueError, match=r"declarations\[2\] = 4294967296"):
+        env.step(fine, np.array([0, 0, 2**32, 0], dtype=np.int64))
+    wrapped = lambda obs, legal, active: np.argmax(obs[:, :cfg.num_processes], axis=1).astype(np.int64) + 2**32
+    with pytest.raises(ValueError, match=r"outside int32"):
+        marla.evaluate(cfg, wrapped, episodes=10)
+
+
+def test_inputs_that_cannot_be_served_are_refused(tmp_path):
+    cfg = marla.load_config(M5)
+    with pytest.raises(ValueError, match=r"not a regular file"):
+        marla.load_config(str(tmp_path))  # a directory used to load as the default config
+    with pytest.raises(ValueError, match=r"first_episode = 9223372036854775807: must be 0 to 2\*\*53"):
+        marla.VecEnv(cfg, 2, seed=1, first_episode=2**63 - 1)
+    with pytest.raises(ValueError, match=r"episodes = 1000000000000000: must be 1 to 100000000"):
+        marla.evaluate(cfg, "fusion:0.9", episodes=10**15)
+
+
 # --- ParallelEnv (PettingZoo parallel API) ----------------------------------------------------
 
 def test_parallel_env_api():
