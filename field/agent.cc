@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <deque>
 #include <memory>
 #include <optional>
 #include <random>
@@ -15,12 +16,19 @@
 #include "common/vec_env.h"
 #include "field/field_wire.h"
 #include "field/peer_frame.h"
+#include "field/scenario_identity.h"
+#include "field/untrusted_text.h"
 
 namespace marla {
 namespace {
 
 using Clock = std::chrono::steady_clock;
 constexpr uint64_t kDropStream = 0xD409;
+// Frames held before this agent knows its team's token (its first FieldRound), and frames per
+// peer for episodes after the current one: both only ever need a handful, so the bounds are
+// small and what they push out is counted.
+constexpr size_t kMaxUnverifiedFrames = 64;
+constexpr size_t kMaxFutureEpisodeFrames = 4;
 
 std::unique_ptr<ZapHandler> MakeZap(const AgentOptions& o, zmq::context_t& context) {
   if (o.curve_secret.empty()) return nullptr;
@@ -65,8 +73,17 @@ class Agent {
     // Small, but not the frame size: the limit applies to ZMTP handshake frames too, and below a
     // few hundred bytes it breaks the handshake (ZEROMQ-NOTES). DecodePeerFrame checks the size.
     inbox_socket_.set(zmq::sockopt::maxmsgsize, int64_t{1024});
+    if (!o_.advertise.empty()) {
+      if (const std::string problem = PeerEndpointProblem(o_.advertise); !problem.empty()) {
+        throw std::invalid_argument("--advertise " + Quoted(o_.advertise) + " " + problem);
+      }
+    }
     inbox_socket_.bind(o_.bind);
     endpoint_ = o_.advertise.empty() ? inbox_socket_.get(zmq::sockopt::last_endpoint) : o_.advertise;
+    if (const std::string problem = PeerEndpointProblem(endpoint_); !problem.empty()) {
+      throw std::invalid_argument("the inbox's endpoint " + Quoted(endpoint_) + " " + problem +
+                                  ": peers could not reach it; pass --advertise");
+    }
   }
 
   AgentReport Run() {
@@ -102,6 +119,7 @@ class Agent {
     hello.set_agent(o_.agent);
     hello.set_peer_endpoint(endpoint_);
     hello.set_scenario(o_.spec.Describe());
+    hello.set_scenario_identity(ScenarioIdentity(o_.spec));
     hello.set_incarnation(std::random_device{}());
     SendToField(envelope);
     ++report_.joins;
@@ -168,9 +186,10 @@ class Agent {
       in_episode_ = true;
       stopped_ = false;
     }
+    round_ = r;
     if (token_ != round.team_token()) {
       token_ = round.team_token();
-      std::vector<zmq::message_t> unverified;
+      std::deque<zmq::message_t> unverified;
       unverified.swap(unverified_);
       for (zmq::message_t& frame : unverified) Accept(frame);
     }
@@ -271,31 +290,85 @@ class Agent {
     zmq::message_t frame;
     while (inbox_socket_.recv(frame, zmq::recv_flags::dontwait)) {
       if (token_ == 0) {
-        // Before the first FieldRound this agent cannot tell its team's frames from others:
-        // a peer's first frame can arrive before the round that carries the token.
-        if (unverified_.size() < 64) unverified_.push_back(std::move(frame));
-        continue;
+        Hold(std::move(frame));
+      } else {
+        Accept(frame);
       }
-      Accept(frame);
     }
   }
 
+  // Before the first FieldRound this agent cannot tell its team's frames from others (a peer's
+  // first frame can arrive before the round that carries the token): it refuses now what no
+  // team's frame can be, and holds the rest, the oldest pushed out (counted) when full. A peer
+  // reaches this agent only from the first round of an episode it is in, so only round 1 is
+  // plausible here.
+  void Hold(zmq::message_t frame) {
+    const uint32_t claimed_token =
+        frame.size() == kPeerFrameBytes ? ReadTeamToken(static_cast<const uint8_t*>(frame.data())) : 0;
+    auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, claimed_token);
+    if (auto* reason = std::get_if<std::string>(&decoded)) {
+      ++report_.refused[*reason];
+      return;
+    }
+    const PeerFrame& f = std::get<PeerFrame>(decoded);
+    if (!SenderKeyMatches(frame, f.sender)) {
+      ++report_.refused["forged_sender"];
+      return;
+    }
+    if (f.round != 1) {
+      ++report_.refused["window"];
+      return;
+    }
+    if (unverified_.size() >= kMaxUnverifiedFrames) {
+      unverified_.pop_front();
+      ++report_.evicted_unverified;
+    }
+    unverified_.push_back(std::move(frame));
+  }
+
+  // CURVE: the frame's sender byte must be the agent whose key sent it (the ZAP handler's user
+  // id is the client's public key, common/curve.h), so one member cannot speak for another.
+  bool SenderKeyMatches(const zmq::message_t& frame, int sender) const {
+    if (!zap_) return true;
+    const char* key = zmq_msg_gets(frame.handle(), "User-Id");
+    return key && o_.agent_public[static_cast<size_t>(sender)] == key;
+  }
+
   void Accept(const zmq::message_t& frame) {
-    {
-      auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, token_);
-      if (auto* reason = std::get_if<std::string>(&decoded)) {
-        ++report_.refused[*reason];
-        return;
-      }
-      const PeerFrame& f = std::get<PeerFrame>(decoded);
-      const std::pair<uint32_t, uint32_t> key{f.episode, f.round};
-      if (key <= read_up_to_ || (in_episode_ && f.episode < episode_)) {
-        ++report_.late;
-        return;
-      }
-      if (inbox_[f.sender].size() >= 64) inbox_[f.sender].erase(inbox_[f.sender].begin());  // bounded
-      inbox_[f.sender][key] = f.symbol;
-      ++report_.messages_received;
+    auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, token_);
+    if (auto* reason = std::get_if<std::string>(&decoded)) {
+      ++report_.refused[*reason];
+      return;
+    }
+    const PeerFrame& f = std::get<PeerFrame>(decoded);
+    if (!SenderKeyMatches(frame, f.sender)) {
+      ++report_.refused["forged_sender"];
+      return;
+    }
+    const std::pair<uint32_t, uint32_t> key{f.episode, f.round};
+    if (key <= read_up_to_ || f.episode < episode_ || (f.episode == episode_ && !in_episode_)) {
+      ++report_.late;
+      return;
+    }
+    // The plausible window: the field paces rounds, so a peer is at most one round ahead of
+    // this agent in its episode (it may have begun round r + 1 before this agent heard of it),
+    // and in a later episode only in its first round. Nothing outside can be a peer's.
+    const bool current = f.episode == episode_;
+    if (current ? f.round > round_ + 1 : f.round != 1) {
+      ++report_.refused["window"];
+      return;
+    }
+    auto& box = inbox_[f.sender];
+    if (!box.emplace(key, f.symbol).second) {
+      ++report_.refused["duplicate"];  // a peer sends one frame a round: the first is kept
+      return;
+    }
+    ++report_.messages_received;
+    size_t future = 0;
+    for (auto it = box.rbegin(); it != box.rend() && it->first.first > episode_; ++it) ++future;
+    for (; future > kMaxFutureEpisodeFrames; --future) {  // keep the nearest episodes' frames
+      box.erase(std::prev(box.end()));
+      ++report_.evicted_future;
     }
   }
 
@@ -316,15 +389,31 @@ class Agent {
     }
   }
 
+  // Points peer j's socket at `endpoint`. An endpoint that cannot be connected to (the field
+  // checks them, but this agent does not rely on it) leaves the peer unreachable, counted as
+  // refused "peer_endpoint": its messages from this agent are lost, and nothing else changes.
   void Reconnect(int j, const std::string& endpoint) {
     peers_[j].reset();
     peer_endpoint_[j] = endpoint;
     if (endpoint.empty()) return;
-    peers_[j] = std::make_unique<zmq::socket_t>(context_, zmq::socket_type::push);
-    ConfigureFieldSocket(*peers_[j]);
-    if (zap_) MakeCurveClient(*peers_[j], o_.curve_secret, o_.agent_public[j]);
-    peers_[j]->set(zmq::sockopt::sndhwm, 64);
-    peers_[j]->connect(endpoint);
+    std::string problem = PeerEndpointProblem(endpoint);
+    if (problem.empty()) {
+      try {
+        auto socket = std::make_unique<zmq::socket_t>(context_, zmq::socket_type::push);
+        ConfigureFieldSocket(*socket);
+        if (zap_) MakeCurveClient(*socket, o_.curve_secret, o_.agent_public[j]);
+        socket->set(zmq::sockopt::sndhwm, 64);
+        socket->connect(endpoint);
+        peers_[j] = std::move(socket);
+      } catch (const zmq::error_t& e) {
+        problem = std::string("cannot be connected to: ") + e.what();
+      }
+    }
+    if (!problem.empty()) {
+      ++report_.refused["peer_endpoint"];
+      spdlog::warn("agent {}: peer {}'s endpoint {} {}; it will not hear this agent", o_.agent, j, Quoted(endpoint),
+                   problem);
+    }
   }
 
   const AgentOptions& o_;
@@ -342,10 +431,10 @@ class Agent {
   std::pair<uint32_t, uint32_t> read_up_to_{0, 0};
   std::vector<int32_t> actions_, declarations_;
   std::vector<FieldEnvelope> pending_;
-  std::vector<zmq::message_t> unverified_;
+  std::deque<zmq::message_t> unverified_;
   Rng drop_rng_;
   uint32_t token_ = 0;
-  uint32_t episode_ = 0;
+  uint32_t episode_ = 0, round_ = 0;
   bool in_episode_ = false, stopped_ = false;
   int32_t own_symbol_ = kNoMessage;
   AgentReport report_;

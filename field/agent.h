@@ -10,7 +10,9 @@
 // as on a lossy channel), chooses its action, sends it to its peers as a PeerFrame
 // (field/peer_frame.h) and to the field, and plays the sample the field returns. A stopped agent
 // resends its declaration every round until the episode ends. Frames that are not its team's
-// are refused and counted by reason; none can crash it.
+// are refused and counted by reason ("size", "version", "team", "sender", "symbol", "round",
+// "window": outside the rounds a peer can be in, "duplicate", "forged_sender": under CURVE, a
+// sender byte not its key's); none can crash it, and none is dropped uncounted.
 #ifndef MARLA_FIELD_AGENT_H_
 #define MARLA_FIELD_AGENT_H_
 
@@ -51,14 +53,19 @@ struct AgentOptions {
 struct AgentReport {
   int exit_code = 0;
   std::string reason;
-  int64_t episodes = 0;                    // episodes this agent played to their end
-  int64_t rounds = 0;                      // rounds it acted or resent in
-  int64_t messages_sent = 0;               // peer frames sent
-  int64_t bytes_sent = 0;                  // their payload bytes
-  int64_t messages_received = 0;           // peer frames accepted
-  int64_t lost = 0;                        // peer messages that missed the round's deadline
-  int64_t dropped_injected = 0;            // discarded by drop_incoming
-  int64_t late = 0;                        // accepted frames for a round already read
+  int64_t episodes = 0;           // episodes this agent played to their end
+  int64_t rounds = 0;             // rounds it acted or resent in
+  int64_t messages_sent = 0;      // peer frames sent
+  int64_t bytes_sent = 0;         // their payload bytes
+  int64_t messages_received = 0;  // peer frames accepted
+  int64_t lost = 0;               // peer messages that missed the round's deadline
+  int64_t dropped_injected = 0;   // discarded by drop_incoming
+  int64_t late = 0;               // frames for a round already read or an episode over
+  // Held frames pushed out of a full buffer, counted: before the first round (the oldest of at
+  // most 64 not yet checkable against the token go), and per peer for later episodes (the
+  // farthest of at most 4 go).
+  int64_t evicted_unverified = 0;
+  int64_t evicted_future = 0;
   std::map<std::string, int64_t> refused;  // refused frames by reason
   int64_t joins = 0;
   double decision_seconds = 0.0;  // total time from the peers' messages read to the action sent

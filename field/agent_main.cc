@@ -6,11 +6,13 @@
 #include <optional>
 #include <zmq.hpp>
 
+#include "common/command_line.h"
 #include "common/config.h"
 #include "common/curve.h"
 #include "common/stop_signal.h"
 #include "field/agent.h"
 #include "field/team_keys.h"
+#include "field/untrusted_text.h"
 #include "rollout_worker/make_policy.h"
 
 int main(int argc, char** argv) {
@@ -57,10 +59,16 @@ int main(int argc, char** argv) {
                  "Set env.channel.loss (as `marla eval --channel-loss`): the scenario the policies are built for; "
                  "the deployed team's channel is the network (see marla-agent --drop-incoming)")
       ->check(CLI::Range(0.0, 1.0));
-  CLI11_PARSE(app, argc, argv);
+  if (const std::optional<int> status = marla::ParseCommandLine(app, argc, argv)) return *status;
   if (const std::string refusal = marla::InsecureBindRefusal("marla-agent", options.bind, keys); !refusal.empty()) {
     std::cerr << refusal << "\n";
     return 2;
+  }
+  if (!options.advertise.empty()) {
+    if (const std::string problem = marla::PeerEndpointProblem(options.advertise); !problem.empty()) {
+      std::cerr << "marla-agent: --advertise " << marla::Quoted(options.advertise) << " " << problem << "\n";
+      return 2;
+    }
   }
   std::unique_ptr<marla::TeamPolicy> policy;
   try {
@@ -93,15 +101,19 @@ int main(int argc, char** argv) {
     for (const auto& [reason, count] : report.refused) refused += " " + reason + "=" + std::to_string(count);
     spdlog::info(
         "agent {}: {} episodes, {} rounds; sent {} messages ({} bytes, {} bits each in the scheme); received {}, "
-        "lost {}, dropped by injection {}, late {}; refused:{}; {} joins; {:.1f} us per decision: {}",
+        "lost {}, dropped by injection {}, late {}, pushed out {} + {}; refused:{}; {} joins; {:.1f} us per decision: "
+        "{}",
         options.agent, report.episodes, report.rounds, report.messages_sent, report.bytes_sent,
         options.spec.message_bits(), report.messages_received, report.lost, report.dropped_injected, report.late,
-        refused.empty() ? " none" : refused, report.joins,
+        report.evicted_unverified, report.evicted_future, refused.empty() ? " none" : refused, report.joins,
         report.decisions ? 1e6 * report.decision_seconds / report.decisions : 0.0, report.reason);
     if (report.exit_code != 0) std::cerr << "marla-agent: " << report.reason << "\n";
     return report.exit_code;
   } catch (const zmq::error_t& e) {
     std::cerr << "marla-agent: cannot connect or bind: " << e.what() << "\n";
+    return 2;
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "marla-agent: " << e.what() << "\n";
     return 2;
   } catch (const std::exception& e) {
     std::cerr << "marla-agent: " << e.what() << "\n";

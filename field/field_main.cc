@@ -6,6 +6,7 @@
 #include <optional>
 #include <zmq.hpp>
 
+#include "common/command_line.h"
 #include "common/config.h"
 #include "common/curve.h"
 #include "common/stop_signal.h"
@@ -68,7 +69,7 @@ int main(int argc, char** argv) {
                  "episode,anomaly,agent,step,process,value (the step-th sample of agent in episode, if it samples "
                  "process); plays the file's episodes (at most --episodes)")
       ->check(CLI::ExistingFile);
-  CLI11_PARSE(app, argc, argv);
+  if (const std::optional<int> status = marla::ParseCommandLine(app, argc, argv)) return *status;
   if (const std::string refusal = marla::InsecureBindRefusal("marla-field", options.bind, keys); !refusal.empty()) {
     std::cerr << refusal << "\n";
     return 2;
@@ -80,8 +81,8 @@ int main(int argc, char** argv) {
     options.seed = seed.value_or(config.seed());
     if (!keys.secret_path.empty()) {
       options.curve_secret = marla::ReadSecretKey(keys.secret_path);
-      for (const std::string& key : marla::ReadAgentPublicKeys(keys, options.spec.num_agents))
-        options.allowed.insert(key);
+      options.agent_public = marla::ReadAgentPublicKeys(keys, options.spec.num_agents);
+      options.allowed.insert(options.agent_public.begin(), options.agent_public.end());
     }
   } catch (const marla::KeyError& e) {
     std::cerr << "marla-field: " << e.what() << "\n";

@@ -15,6 +15,8 @@
 #include "field/field_wire.h"
 #include "field/replay.h"
 #include "field/results_file.h"
+#include "field/scenario_identity.h"
+#include "field/untrusted_text.h"
 
 namespace marla {
 namespace {
@@ -35,6 +37,7 @@ class Field {
       : o_(options),
         k_(options.spec.num_agents),
         scenario_(options.spec.Describe()),
+        identity_(ScenarioIdentity(options.spec)),
         prior_cdf_(PriorCdf(options.spec)),
         zap_(options.curve_secret.empty() ? nullptr : std::make_unique<ZapHandler>(context_, options.allowed)),
         socket_(context_, zmq::socket_type::router),
@@ -46,8 +49,12 @@ class Field {
     socket_.set(zmq::sockopt::router_mandatory, 1);
     socket_.bind(o_.bind);
     endpoint_ = socket_.get(zmq::sockopt::last_endpoint);
+    if (!o_.agent_public.empty() && static_cast<int>(o_.agent_public.size()) != k_) {
+      throw std::invalid_argument("FieldOptions.agent_public: " + std::to_string(o_.agent_public.size()) +
+                                  " keys for a team of " + std::to_string(k_));
+    }
     std::random_device device;
-    token_ = (static_cast<uint32_t>(device()) & 0x7FFFFFFFu) | 1u;
+    token_ = o_.team_token != 0 ? o_.team_token : (static_cast<uint32_t>(device()) & 0x7FFFFFFFu) | 1u;
     if (o_.on_bound) o_.on_bound(endpoint_);
   }
 
@@ -118,7 +125,7 @@ class Field {
   void OpenResults() {
     const std::set<int64_t> scheduled(schedule_.begin(), schedule_.end());
     results_.emplace(
-        o_.results_path, k_, [&scheduled](int64_t n) { return scheduled.count(n) > 0; },
+        o_.results_path, o_.spec, [&scheduled](int64_t n) { return scheduled.count(n) > 0; },
         [this](int64_t n) { return o_.replay ? o_.replay->anomaly(n) : DrawAnomaly(prior_cdf_, o_.seed, n); });
     risks_ = results_->done_risks();
     report_.resumed = static_cast<int64_t>(risks_.size());
@@ -242,7 +249,9 @@ class Field {
     }
     const std::string id = routing.to_string();
     if (envelope->has_hello()) {
-      HandleHello(id, envelope->hello());
+      // CURVE: the ZAP handler's user id is the client's public key (common/curve.h).
+      const char* key = zap_ ? zmq_msg_gets(payload.handle(), "User-Id") : nullptr;
+      HandleHello(id, envelope->hello(), key ? key : "");
     } else if (envelope->has_act()) {
       HandleAct(id, envelope->act());
     } else {
@@ -250,19 +259,32 @@ class Field {
     }
   }
 
-  void HandleHello(const std::string& id, const AgentHello& hello) {
-    const int k = hello.agent();
-    FieldEnvelope refusal;
-    FieldDropped& dropped = *refusal.mutable_dropped();
-    dropped.set_final(true);
+  // Why a hello cannot take its seat, or "" when it can.
+  std::string HelloProblem(const AgentHello& hello, const std::string& key) const {
+    const int64_t k = hello.agent();
     if (!hello.has_agent() || k < 0 || k >= k_) {
-      dropped.set_reason("agent " + std::to_string(k) + " out of range 0.." + std::to_string(k_ - 1));
-    } else if (hello.scenario() != scenario_) {
-      dropped.set_reason("scenario differs: the field plays " + scenario_ + ", the agent " + hello.scenario());
-    } else if (hello.peer_endpoint().empty() || hello.peer_endpoint().size() > 256 ||
-               (hello.peer_endpoint().rfind("tcp://", 0) != 0 && hello.peer_endpoint().rfind("ipc://", 0) != 0)) {
-      dropped.set_reason("peer_endpoint \"" + hello.peer_endpoint().substr(0, 64) + "\" is not tcp:// or ipc://");
-    } else {
+      return "agent " + std::to_string(k) + " out of range 0.." + std::to_string(k_ - 1);
+    }
+    if (!hello.has_scenario_identity()) {
+      return "the hello carries no scenario identity (a marla-agent older than this field?)";
+    }
+    if (const std::string difference = ScenarioDifference(identity_, hello.scenario_identity()); !difference.empty()) {
+      return "scenario differs in " + difference;
+    }
+    if (const std::string problem = PeerEndpointProblem(hello.peer_endpoint()); !problem.empty()) {
+      return "peer_endpoint " + Quoted(hello.peer_endpoint()) + " " + problem;
+    }
+    if (!o_.agent_public.empty() && key != o_.agent_public[static_cast<size_t>(k)]) {
+      return "agent " + std::to_string(k) + "'s seat needs agent " + std::to_string(k) +
+             "'s key; this process holds another team member's";
+    }
+    return "";
+  }
+
+  void HandleHello(const std::string& id, const AgentHello& hello, const std::string& key) {
+    const std::string problem = HelloProblem(hello, key);
+    if (problem.empty()) {
+      const int k = static_cast<int>(hello.agent());
       Seat& seat = seats_[k];
       if (seat.joined && seat.routing != id) {
         // A new process for the seat: the old one is gone or an impostor; the new one plays from
@@ -278,7 +300,23 @@ class Field {
       return;
     }
     ++report_.refused;
-    spdlog::warn("field: refused an agent: {}", dropped.reason());
+    ++report_.refused_hellos;
+    // At most one warning a second: a flood of bad hellos must not flood the log.
+    const Clock::time_point now = Clock::now();
+    if (now - last_refusal_warning_ >= std::chrono::seconds(1)) {
+      spdlog::warn("field: refused an agent: {}{}", problem,
+                   unlogged_refusals_ ? " (and " + std::to_string(unlogged_refusals_) +
+                                            " more refused since the last "
+                                            "warning)"
+                                      : "");
+      last_refusal_warning_ = now;
+      unlogged_refusals_ = 0;
+    } else {
+      ++unlogged_refusals_;
+    }
+    FieldEnvelope refusal;
+    refusal.mutable_dropped()->set_reason(problem);
+    refusal.mutable_dropped()->set_final(true);
     Send(id, refusal);
   }
 
@@ -371,8 +409,10 @@ class Field {
 
   const FieldOptions& o_;
   int k_;
-  std::string scenario_;
+  std::string scenario_, identity_;
   std::vector<double> prior_cdf_;
+  Clock::time_point last_refusal_warning_{};
+  int64_t unlogged_refusals_ = 0;
   zmq::context_t context_;
   std::unique_ptr<ZapHandler> zap_;  // before the socket: it answers the socket's handshakes
   zmq::socket_t socket_;

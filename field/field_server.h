@@ -54,9 +54,15 @@ struct FieldOptions {
   // file's episodes in ascending order, at most `episodes` of them.
   const ReplaySource* replay = nullptr;
   // CURVE (common/curve.h): with a secret key the field is a CURVE server that admits only the
-  // agents' public keys in `allowed`; empty: plaintext.
+  // agents' public keys in `allowed`; empty: plaintext. With `agent_public` (agent k's public
+  // key at index k) a hello for seat k is taken only from the process holding k's key, so one
+  // team member cannot take another's seat.
   std::string curve_secret;
   std::set<std::string> allowed;
+  std::vector<std::string> agent_public;
+  // The token every peer frame of this team carries; 0: drawn at random (a test fixes it to
+  // play the part of an attacker who knows it).
+  uint32_t team_token = 0;
   const std::atomic<bool>* stop = nullptr;
   std::function<void(const std::string&)> on_bound;                          // the endpoint bound (port resolved)
   std::function<void(int agent, const std::string& peer_endpoint)> on_join;  // an AgentHello accepted
@@ -83,6 +89,7 @@ struct FieldReport {
   int64_t rounds = 0;
   int64_t agent_timeouts = 0;  // agents put out of an episode for missing a deadline
   int64_t refused = 0;         // frames refused (unparsable, unknown sender, protocol breach)
+  int64_t refused_hellos = 0;  // of which hellos (bad seat, scenario, endpoint or key)
   int64_t stale = 0;           // well-formed acts for another round (late), ignored
   int64_t joins = 0;           // AgentHello accepted
   int64_t replay_missing = 0;  // samples asked for that the replay file does not have

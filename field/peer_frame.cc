@@ -26,6 +26,8 @@ std::array<uint8_t, kPeerFrameBytes> EncodePeerFrame(const PeerFrame& frame) {
   return out;
 }
 
+uint32_t ReadTeamToken(const uint8_t* frame) { return static_cast<uint32_t>(Get(&frame[12], 4)); }
+
 std::variant<PeerFrame, std::string> DecodePeerFrame(const void* data, size_t size, int self, int num_agents,
                                                      int num_processes, uint32_t token) {
   if (size != kPeerFrameBytes) return std::string("size");

@@ -29,6 +29,9 @@ struct PeerFrame {
 
 std::array<uint8_t, kPeerFrameBytes> EncodePeerFrame(const PeerFrame& frame);
 
+// The team token of a kPeerFrameBytes frame, unchecked.
+uint32_t ReadTeamToken(const uint8_t* frame);
+
 // What a receiver (agent `self` of a K-agent team on M processes, team token `token`) makes of
 // received bytes: the frame, or why it is refused ("size", "version", "team", "sender",
 // "symbol").

@@ -12,7 +12,7 @@ endfunction()
 
 marla_test(common_test
   SOURCES common/config_test.cc common/vec_env_test.cc common/policy_test.cc common/wire_test.cc
-          common/aif_policy_test.cc
+          common/aif_policy_test.cc common/checkpoint_file_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 marla_test(rollout_worker_test
   SOURCES rollout_worker/evaluate_test.cc rollout_worker/collector_test.cc
@@ -20,6 +20,7 @@ marla_test(rollout_worker_test
 
 marla_test(field_test
   SOURCES field/field_metrics_test.cc field/peer_frame_test.cc field/replay_test.cc field/results_file_test.cc
+          field/scenario_identity_test.cc field/untrusted_text_test.cc
   LIBS marla_field TIMEOUT 60 LABEL unit)
 # The deployed team: marla-agent processes and the field on loopback, against the simulator.
 marla_test(deployed_test
@@ -27,6 +28,12 @@ marla_test(deployed_test
   LIBS marla_field marla_rollout TIMEOUT 300 LABEL integration)
 target_compile_definitions(deployed_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 add_dependencies(deployed_test marla-agent)
+# The deployed team against a hostile neighbour: bad endpoints, scenarios, results files, frames.
+marla_test(red_team_test
+  SOURCES field/red_team_test.cc
+  LIBS marla_field marla_rollout TIMEOUT 300 LABEL integration)
+target_compile_definitions(red_team_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+add_dependencies(red_team_test marla-agent marla-field)
 
 # The seed corpora's generator (run by hand: build/bin/make_fuzz_seeds tests/fuzz/corpus).
 add_executable(make_fuzz_seeds fuzz/make_seeds.cc)
