@@ -13,6 +13,7 @@ add_library(marla_common STATIC
   eval_stats.cc
   progress.cc
   prometheus_text.cc
+  quoted.cc
   stop_signal.cc
   subprocess.cc
   episode_draws.cc

@@ -9,6 +9,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "common/quoted.h"
+
 namespace marla {
 namespace {
 
@@ -17,7 +19,8 @@ class CollectingErrors : public google::protobuf::io::ErrorCollector {
   void AddError(int line, int column, const std::string& message) override {
     if (!first_.empty()) return;
     std::ostringstream out;
-    out << "line " << (line + 1) << ", column " << (column + 1) << ": " << message;
+    // The parser's message can hold the offending bytes of the file: quoted, never echoed.
+    out << "line " << (line + 1) << ", column " << (column + 1) << ": " << Printable(message);
     first_ = out.str();
   }
   void AddWarning(int, int, const std::string&) override {}

@@ -12,12 +12,13 @@
 #include <zmq.hpp>
 
 #include "common/curve.h"
+#include "common/quoted.h"
 #include "common/rng.h"
 #include "common/vec_env.h"
 #include "field/field_wire.h"
+#include "field/peer_endpoint.h"
 #include "field/peer_frame.h"
 #include "field/scenario_identity.h"
-#include "field/untrusted_text.h"
 
 namespace marla {
 namespace {
@@ -305,17 +306,9 @@ class Agent {
   void Hold(zmq::message_t frame) {
     const uint32_t claimed_token =
         frame.size() == kPeerFrameBytes ? ReadTeamToken(static_cast<const uint8_t*>(frame.data())) : 0;
-    auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, claimed_token);
-    if (auto* reason = std::get_if<std::string>(&decoded)) {
-      ++report_.refused[*reason];
-      return;
-    }
-    const PeerFrame& f = std::get<PeerFrame>(decoded);
-    if (!SenderKeyMatches(frame, f.sender)) {
-      ++report_.refused["forged_sender"];
-      return;
-    }
-    if (f.round != 1) {
+    const std::optional<PeerFrame> f = DecodeFromPeer(frame, claimed_token);
+    if (!f) return;
+    if (f->round != 1) {
       ++report_.refused["window"];
       return;
     }
@@ -326,25 +319,30 @@ class Agent {
     unverified_.push_back(std::move(frame));
   }
 
-  // CURVE: the frame's sender byte must be the agent whose key sent it (the ZAP handler's user
+  // The frame decoded for team token `token`, or nullopt with the refusal counted by reason.
+  // Under CURVE the sender byte must also be the agent whose key sent it (the ZAP handler's user
   // id is the client's public key, common/curve.h), so one member cannot speak for another.
-  bool SenderKeyMatches(const zmq::message_t& frame, int sender) const {
-    if (!zap_) return true;
-    const char* key = zmq_msg_gets(frame.handle(), "User-Id");
-    return key && o_.agent_public[static_cast<size_t>(sender)] == key;
+  std::optional<PeerFrame> DecodeFromPeer(const zmq::message_t& frame, uint32_t token) {
+    auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, token);
+    if (auto* reason = std::get_if<std::string>(&decoded)) {
+      ++report_.refused[*reason];
+      return std::nullopt;
+    }
+    const PeerFrame& f = std::get<PeerFrame>(decoded);
+    if (zap_) {
+      const char* key = zmq_msg_gets(frame.handle(), "User-Id");
+      if (!key || o_.agent_public[static_cast<size_t>(f.sender)] != key) {
+        ++report_.refused["forged_sender"];
+        return std::nullopt;
+      }
+    }
+    return f;
   }
 
   void Accept(const zmq::message_t& frame) {
-    auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, token_);
-    if (auto* reason = std::get_if<std::string>(&decoded)) {
-      ++report_.refused[*reason];
-      return;
-    }
-    const PeerFrame& f = std::get<PeerFrame>(decoded);
-    if (!SenderKeyMatches(frame, f.sender)) {
-      ++report_.refused["forged_sender"];
-      return;
-    }
+    const std::optional<PeerFrame> decoded = DecodeFromPeer(frame, token_);
+    if (!decoded) return;
+    const PeerFrame& f = *decoded;
     const std::pair<uint32_t, uint32_t> key{f.episode, f.round};
     if (key <= read_up_to_ || f.episode < episode_ || (f.episode == episode_ && !in_episode_)) {
       ++report_.late;

@@ -9,10 +9,11 @@
 #include "common/command_line.h"
 #include "common/config.h"
 #include "common/curve.h"
+#include "common/quoted.h"
 #include "common/stop_signal.h"
 #include "field/agent.h"
+#include "field/peer_endpoint.h"
 #include "field/team_keys.h"
-#include "field/untrusted_text.h"
 #include "rollout_worker/make_policy.h"
 
 int main(int argc, char** argv) {

@@ -10,13 +10,14 @@
 #include <zmq.hpp>
 
 #include "common/curve.h"
+#include "common/quoted.h"
 #include "common/rng.h"
 #include "field/field_metrics.h"
 #include "field/field_wire.h"
+#include "field/peer_endpoint.h"
 #include "field/replay.h"
 #include "field/results_file.h"
 #include "field/scenario_identity.h"
-#include "field/untrusted_text.h"
 
 namespace marla {
 namespace {

@@ -2,8 +2,11 @@
 
 #include <charconv>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
+
+#include "common/quoted.h"
 
 namespace marla {
 namespace {
@@ -17,13 +20,18 @@ T ParseNumber(const std::string& cell, const std::string& where, const char* fie
   const char* end = cell.data() + cell.size();
   auto [ptr, ec] = std::from_chars(cell.data(), end, value);
   if (ec != std::errc() || ptr != end)
-    throw ReplayError(where + ": " + field + " = \"" + cell.substr(0, 32) + "\": not a number");
+    throw ReplayError(where + ": " + field + " = " + Quoted(cell, 32) + ": not a number");
   return value;
 }
 
 }  // namespace
 
 ReplaySource ReplaySource::Load(const std::string& path, const EnvSpec& spec) {
+  // A device such as /dev/zero has no end and no newline: only a regular file is a replay.
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    throw ReplayError("the replay file " + path + " is not a regular file (or cannot be read)");
+  }
   std::ifstream in(path);
   if (!in) throw ReplayError("cannot read the replay file " + path);
   std::string line;
@@ -56,7 +64,7 @@ ReplaySource ReplaySource::Load(const std::string& path, const EnvSpec& spec) {
       value = std::stod(cells[5], &used);
       if (used != cells[5].size()) throw std::invalid_argument("trailing");
     } catch (const std::exception&) {
-      throw ReplayError(where + ": value = \"" + cells[5].substr(0, 32) + "\": not a number");
+      throw ReplayError(where + ": value = " + Quoted(cells[5], 32) + ": not a number");
     }
     const int m = spec.num_processes;
     if (episode < 0 || episode > (int64_t{1} << 31))

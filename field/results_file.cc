@@ -14,8 +14,8 @@
 #include <sstream>
 
 #include "common/episode_draws.h"
+#include "common/quoted.h"
 #include "field/field_server.h"
-#include "field/untrusted_text.h"
 
 namespace marla {
 namespace {

@@ -4,7 +4,7 @@
 #include <map>
 #include <vector>
 
-#include "field/untrusted_text.h"
+#include "common/quoted.h"
 
 namespace marla {
 namespace {

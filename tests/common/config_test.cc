@@ -230,4 +230,31 @@ TEST(ConfigTest, ShippedConfigsAreValid) {
 }
 
 }  // namespace
+// A directory used to read as an empty text (every default); a device never ends; no byte of a
+// bad file outside printable ASCII reaches the error (protobuf's parser escapes most itself).
+TEST(ConfigTest, OnlyARegularFileIsAConfigAndItsBytesAreNotEchoed) {
+  const auto dir = testing::TempDir("config-not-a-file", true);
+  for (const std::string& path : {dir.string(), std::string("/dev/zero")}) {
+    try {
+      LoadExperimentConfig(path);
+      ADD_FAILURE() << path << " was read as a config";
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(path + ": not a regular file"), std::string::npos) << e.what();
+    }
+  }
+  const std::string path = (dir / "hostile.textproto").string();
+  for (const char* text : {"env { \x1B[2J }", "env { noise_std: \"\x1B[2J\" }", "env { \xC3\xA9: 1 }"}) {
+    std::ofstream(path, std::ios::trunc) << text;
+    try {
+      LoadExperimentConfig(path);
+      ADD_FAILURE() << "a config with bytes outside ASCII parsed";
+    } catch (const ConfigError& e) {
+      for (const char c : std::string(e.what())) {
+        EXPECT_TRUE(c >= 0x20 && c < 0x7F) << "byte " << static_cast<int>(c) << " of the file reached: " << e.what();
+      }
+    }
+  }
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace marla

@@ -31,6 +31,18 @@ TEST(ReplayTest, ReadsValuesAndRefusesBadRowsNamingLineAndField) {
   EXPECT_NE(ReplayRefusal("0,2,0,0,3,1\n0,2,0,0,3,2\n").find("a second row"), std::string::npos);
   EXPECT_NE(ReplayRefusal("0,2,0,x,3,1\n").find("step = \"x\""), std::string::npos);
   EXPECT_NE(ReplayRefusal("0,2,0,0,3\n").find("expected 6 fields"), std::string::npos);
+  // Bytes of the file are quoted, not echoed (a terminal escape stays text).
+  EXPECT_NE(ReplayRefusal("0,2,0,\x1B[2J,3,1\n").find("step = \"\\x1B[2J\""), std::string::npos);
+}
+
+TEST(ReplayTest, ADeviceIsNotAReplayFile) {
+  const EnvSpec spec = testing::SpecFromText("num_processes: 4 agent { } agent { }");
+  try {
+    ReplaySource::Load("/dev/zero", spec);
+    ADD_FAILURE() << "/dev/zero was read as a replay";
+  } catch (const ReplayError& e) {
+    EXPECT_NE(std::string(e.what()).find("/dev/zero is not a regular file"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

@@ -1,8 +1,7 @@
-// Checks and quoting for strings that arrive from the network or from a file the field did not
-// write: a peer endpoint before any socket is pointed at it, and any bytes before they are
-// echoed into a log line or an error message.
-#ifndef MARLA_FIELD_UNTRUSTED_TEXT_H_
-#define MARLA_FIELD_UNTRUSTED_TEXT_H_
+// A peer endpoint that came off the network (an AgentHello, a FieldRound) or from the command
+// line (--advertise), checked before any socket is pointed at it.
+#ifndef MARLA_FIELD_PEER_ENDPOINT_H_
+#define MARLA_FIELD_PEER_ENDPOINT_H_
 
 #include <cstddef>
 #include <string>
@@ -20,10 +19,6 @@ inline constexpr size_t kMaxIpcPathBytes = 107;
 // (no port, a wildcard, a source address "a;b", a path too long) is refused here, by name.
 std::string PeerEndpointProblem(std::string_view endpoint);
 
-// `bytes` quoted for a message: at most `max_bytes` of it, printable ASCII as is, '"' and '\'
-// escaped, everything else as \xNN, and "..." when cut.
-std::string Quoted(std::string_view bytes, size_t max_bytes = 64);
-
 }  // namespace marla
 
-#endif  // MARLA_FIELD_UNTRUSTED_TEXT_H_
+#endif  // MARLA_FIELD_PEER_ENDPOINT_H_

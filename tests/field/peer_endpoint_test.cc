@@ -1,4 +1,4 @@
-#include "field/untrusted_text.h"
+#include "field/peer_endpoint.h"
 
 #include <gtest/gtest.h>
 
@@ -32,13 +32,6 @@ TEST(PeerEndpointTest, WhatWouldMakeConnectThrowIsRefusedByName) {
   EXPECT_NE(problem(std::string("ipc:///tmp/a\nb")).find("control character"), std::string::npos);
   EXPECT_NE(problem("inproc://x").find("not tcp:// or ipc://"), std::string::npos);
   EXPECT_NE(problem("").find("not tcp:// or ipc://"), std::string::npos);
-}
-
-TEST(QuotedTest, BytesFromOutsideArePrintableAndCut) {
-  EXPECT_EQ(Quoted("plain"), "\"plain\"");
-  EXPECT_EQ(Quoted(std::string("a\0b\x1B[2J\"\\", 9)), "\"a\\x00b\\x1B[2J\\\"\\\\\"");
-  EXPECT_EQ(Quoted("abcdef", 3), "\"abc...\"");
-  EXPECT_EQ(Quoted("\xFF\xFE"), "\"\\xFF\\xFE\"");
 }
 
 }  // namespace

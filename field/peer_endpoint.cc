@@ -1,6 +1,4 @@
-#include "field/untrusted_text.h"
-
-#include <cstdio>
+#include "field/peer_endpoint.h"
 
 namespace marla {
 namespace {
@@ -58,25 +56,6 @@ std::string PeerEndpointProblem(std::string_view endpoint) {
     return "";
   }
   return "is not tcp:// or ipc://";
-}
-
-std::string Quoted(std::string_view bytes, size_t max_bytes) {
-  std::string out = "\"";
-  for (size_t i = 0; i < bytes.size() && i < max_bytes; ++i) {
-    const auto c = static_cast<unsigned char>(bytes[i]);
-    if (c == '"' || c == '\\') {
-      out += '\\';
-      out += static_cast<char>(c);
-    } else if (c >= 0x20 && c < 0x7F) {
-      out += static_cast<char>(c);
-    } else {
-      char hex[5];
-      std::snprintf(hex, sizeof hex, "\\x%02X", c);
-      out += hex;
-    }
-  }
-  if (bytes.size() > max_bytes) out += "...";
-  return out + "\"";
 }
 
 }  // namespace marla
