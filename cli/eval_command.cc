@@ -45,6 +45,9 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->check(CLI::Range(1, 65536));
   cmd->add_option("--json", o.json_path, "Also write the results as JSON to this file");
   cmd->add_flag("--greedy", o.greedy, "Learned policies: take the most likely action instead of sampling");
+  cmd->add_flag("--refit-observation-model", o.refit_observation_model,
+                "Play a checkpoint that holds no peer-evidence increments (written before checkpoints carried "
+                "them) on this build's fit for the scenario; without it such a checkpoint is refused");
   cmd->add_flag("--wide", o.wide,
                 "Show every column: each agent's error rate and average sample size with CIs, the horizon rate, "
                 "bits per message (the default table fits 100 columns; --json always has everything)");
@@ -97,7 +100,8 @@ int RunEvalCommand(const EvalCommandOptions& o) {
     spec = MakeEnvSpec(config.env(), o.config_path);
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");
-    for (const auto& p : policies) MakePolicy(p, spec, seed, o.greedy);  // reject bad specs before running
+    for (const auto& p : policies)
+      MakePolicy(p, spec, seed, o.greedy, o.refit_observation_model);  // reject bad specs before running
     if (!o.paired_with.empty()) {
       const auto it = std::find(policies.begin(), policies.end(), o.paired_with);
       if (it == policies.end()) {
@@ -117,7 +121,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
   const bool tty = isatty(STDERR_FILENO);
   std::vector<EvalSummary> rows;
   for (const auto& name : policies) {
-    auto policy = MakePolicy(name, spec, seed, o.greedy);
+    auto policy = MakePolicy(name, spec, seed, o.greedy, o.refit_observation_model);
     EvalOptions options;
     options.episodes = o.episodes;
     options.seed = seed;

@@ -21,8 +21,9 @@ struct EvalCommandOptions {
   int envs = 256;
   std::string json_path;
   bool greedy = false;
-  bool wide = false;        // every column of the table
-  std::string paired_with;  // empty: paired differences against the best
+  bool refit_observation_model = false;  // play checkpoints written without their increments
+  bool wide = false;                     // every column of the table
+  std::string paired_with;               // empty: paired differences against the best
 };
 
 // Registers the subcommand and its flags; `options` must outlive parsing.

@@ -60,7 +60,7 @@ int RunRenderCommand(const RenderCommandOptions& o) {
     return 2;
   }
   const int k = spec.num_agents, m = spec.num_processes;
-  VecEnv env(spec, 1, seed, 0);
+  VecEnv env(SpecObservedBy(spec, *policy), 1, seed, 0);
   env.set_next_episode(o.episode);
   env.set_max_episodes(o.episode + 1);
   env.FillIdleSlots();

@@ -11,6 +11,7 @@ add_library(marla_common STATIC
   curve.cc
   env_spec.cc
   eval_stats.cc
+  observation_model.cc
   progress.cc
   prometheus_text.cc
   quoted.cc

@@ -5,6 +5,8 @@
 #include <cstdlib>
 #include <string>
 
+#include "common/observation_model.h"
+
 namespace marla {
 
 float LegalLogProb(const float* z, const uint8_t* legal, int num_actions, int32_t action) {
@@ -74,6 +76,20 @@ void ActorPolicy::set_network(std::shared_ptr<const ActorNetwork> network) {
   network_ = std::move(network);
 }
 
+// An actor whose observation model travels with it (a checkpoint's) acts only in an env that
+// observes through the same increments: anything else would feed it inputs it was not trained on.
+void ActorPolicy::CheckObservesLikeTraining(const VecEnv& env) {
+  if (spec_.peer_evidence_model && env.spec().has_peer_evidence()) {
+    const std::string difference = PeerEvidenceDifference(ObservedPeerEvidence(env.spec()), *spec_.peer_evidence_model);
+    if (!difference.empty()) {
+      throw WeightsError(name_ +
+                         ": the env computes peer evidence with other increments than the actor was trained on (" +
+                         difference + "); make the env from the policy's scenario (SpecObservedBy)");
+    }
+  }
+  checked_env_ = &env;
+}
+
 void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) {
   const int k_agents = env.num_agents();
   const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
@@ -83,6 +99,7 @@ void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<i
     logp_.resize(slots);
     taken_.resize(slots);
   }
+  if (&env != checked_env_) CheckObservesLikeTraining(env);
   slots_.clear();
   streams_.Sync(env);
   for (int e = 0; e < env.num_envs(); ++e) {

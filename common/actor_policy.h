@@ -27,6 +27,8 @@ class ActorPolicy : public TeamPolicy {
               std::string name);
 
   std::string name() const override { return name_; }
+  // The increments of the spec it was made with (a checkpoint's, attached by MakePolicy).
+  std::shared_ptr<const PeerEvidenceModel> observation_model() const override { return spec_.peer_evidence_model; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override;
   void set_network(std::shared_ptr<const ActorNetwork> network);
   const ActorNetwork& network() const { return *network_; }
@@ -39,8 +41,11 @@ class ActorPolicy : public TeamPolicy {
   float log_prob(int i) const { return logp_[i]; }
 
  private:
+  void CheckObservesLikeTraining(const VecEnv& env);
+
   std::shared_ptr<const ActorNetwork> network_;
   EnvSpec spec_;
+  const VecEnv* checked_env_ = nullptr;  // the last env found to observe as the actor was trained
   bool greedy_;
   std::string name_;
   int obs_size_, num_actions_;

@@ -38,7 +38,7 @@
 
 namespace marla {
 
-inline constexpr int kAifMaxRun = 24;
+inline constexpr int kAifMaxRun = kPeerEvidenceMaxRun;
 inline constexpr int kAifFitRounds = 3;
 inline constexpr int kAifFitEpisodes = 20000;
 
@@ -48,10 +48,9 @@ struct AifParameters {
   double kappa = 0.6;  // weight of the peer evidence in the sampling choice
 };
 
-// Increments in nats for run lengths 1 .. kAifMaxRun (index r - 1; the last pools longer runs).
-struct AifIncrements {
-  std::vector<double> stay, leave;
-};
+// Increments in nats for run lengths 1 .. kAifMaxRun (index r - 1; the last pools longer runs):
+// the rule's own, and what env.peer_evidence observes through.
+using AifIncrements = PeerEvidenceModel;
 
 // The shrinkage used unless one is given: 0.7 for two agents, 0.35 for more (each agent's
 // actions then echo through more peers). Chosen on M = 10, c = 0.01, seed 777 episodes: K = 2
@@ -61,7 +60,8 @@ double DefaultAifLambda(const EnvSpec& spec);
 // Fits the increments for `spec` as the header says.
 AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& parameters);
 // The increments behind env.peer_evidence: fitted with the default parameters at P = 0.95,
-// once per scenario and process (thread-safe).
+// once per scenario and process (thread-safe). The scenario's own observation model: training
+// observes through it, and a checkpoint records it (`ObservationModelOf`).
 const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec);
 
 // Reads a peer's next sampled process `symbol`, given the process it was on (`previous`, -1

@@ -11,6 +11,7 @@
 #define MARLA_COMMON_ENV_SPEC_H_
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,16 @@
 namespace marla {
 
 inline constexpr int32_t kNotMine = -1;
+// Run lengths the peer-evidence increments distinguish (longer runs share the last).
+inline constexpr int kPeerEvidenceMaxRun = 24;
+
+// The peer-evidence increments behind env.peer_evidence: what a peer's staying on (or leaving)
+// process i after a run of r samples of it says about i, in nats, for r = 1 .. kPeerEvidenceMaxRun
+// (index r - 1). Fitted per scenario (common/aif_policy.h PeerEvidenceIncrements); part of what
+// an agent observes, so a checkpoint carries the ones its actor was trained on.
+struct PeerEvidenceModel {
+  std::vector<double> stay, leave;
+};
 
 struct EnvSpec {
   int num_processes = 10;  // M
@@ -40,6 +51,9 @@ struct EnvSpec {
   // lost, and the rounds a delivered message is late.
   double channel_loss = 0.0;
   int channel_delay = 0;
+  // The increments env.peer_evidence observes through (has_peer_evidence only): null, the
+  // scenario's own fit; a checkpoint's when its actor plays (SpecObservedBy, common/policy.h).
+  std::shared_ptr<const PeerEvidenceModel> peer_evidence_model;
 
   // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
   std::vector<uint8_t> access_mask;

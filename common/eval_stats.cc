@@ -125,7 +125,7 @@ EvalSummary EvalStats::Summarize(const std::string& policy) const {
 EvalSummary Evaluate(const EnvSpec& spec, TeamPolicy& policy, const EvalOptions& options) {
   if (options.episodes < 1) throw std::invalid_argument("Evaluate: episodes must be >= 1");
   const int envs = static_cast<int>(std::min<int64_t>(std::max(1, options.num_envs), options.episodes));
-  VecEnv env(spec, envs, options.seed, options.episodes);
+  VecEnv env(SpecObservedBy(spec, policy), envs, options.seed, options.episodes);
   EvalStats stats(spec, options.episodes);
   const size_t slots = static_cast<size_t>(envs) * spec.num_agents;
   std::vector<int32_t> actions(slots, 0), declarations(slots, kRuleDeclaration);

@@ -44,7 +44,18 @@ class TeamPolicy {
   // idle envs are ignored by the env). declarations[s] = kRuleDeclaration defers to the rule.
   virtual void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) = 0;
   virtual bool decentralized() const { return true; }
+  // The peer-evidence increments this policy's observations must be computed with (a
+  // checkpoint's, as its actor was trained), or null: the scenario's own fit.
+  virtual std::shared_ptr<const PeerEvidenceModel> observation_model() const { return nullptr; }
 };
+
+// The scenario as `policy` observes it: `spec` with the policy's observation model attached. An
+// env made for the policy to act in is made from this.
+inline EnvSpec SpecObservedBy(const EnvSpec& spec, const TeamPolicy& policy) {
+  EnvSpec observed = spec;
+  if (auto model = policy.observation_model()) observed.peer_evidence_model = std::move(model);
+  return observed;
+}
 
 // Per-agent random streams that restart with every episode, derived from (seed, episode index,
 // agent, stream), so a stochastic policy gives episode n the same draws in any slot and any

@@ -64,7 +64,7 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
     }
   }
   if (spec.has_peer_evidence()) {
-    evidence_increments_ = &PeerEvidenceIncrements(spec);
+    evidence_increments_ = spec.peer_evidence_model ? spec.peer_evidence_model.get() : &PeerEvidenceIncrements(spec);
     evidence_.assign(s * m_, 0.0);
     peer_previous_.assign(s * k_, -1);
     peer_run_.assign(s * k_, 0);

@@ -43,8 +43,6 @@
 
 namespace marla {
 
-struct AifIncrements;
-
 // Declarations array entry meaning "use the env's declaration rule".
 inline constexpr int32_t kRuleDeclaration = -2;
 // Message symbol meaning "nothing received yet".
@@ -213,7 +211,7 @@ class VecEnv {
   std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon
   // has_peer_evidence only: [s * M + i] what slot s read from its peers' sampling about i (nats),
   // and [s * K + j] peer j's last sampled process and its run, as slot s received them.
-  const AifIncrements* evidence_increments_ = nullptr;
+  const PeerEvidenceModel* evidence_increments_ = nullptr;
   std::vector<double> evidence_;
   std::vector<int> peer_previous_, peer_run_;
   void ReadPeerSamples(int e);

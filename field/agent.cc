@@ -51,7 +51,7 @@ class Agent {
         policy_(policy),
         k_(options.spec.num_agents),
         m_(options.spec.num_processes),
-        env_(options.spec, 1, options.seed),
+        env_(SpecObservedBy(options.spec, policy), 1, options.seed),
         zap_(MakeZap(options, context_)),
         field_(context_, zmq::socket_type::dealer),
         inbox_socket_(context_, zmq::socket_type::pull),

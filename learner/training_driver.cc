@@ -7,6 +7,7 @@
 #include "common/actor.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/observation_model.h"
 #include "learner/ppo_math.h"
 
 namespace marla {
@@ -31,11 +32,26 @@ TrainingDriver::TrainingDriver(TrainingConfig validated, TrainingDriverOptions o
       best_checkpoint_(spec_, config_.runtime(), config_.seed(), resumed_best_risk_),
       metrics_file_(options_.run_dir) {}
 
+// The run's envs observe through this build's fit for the scenario; a run resumed on another
+// (the fit changed since the checkpoint was written) would train its actor on other inputs.
+void TrainingDriver::CheckResumedObservationModel(const Checkpoint& checkpoint, const std::string& path) const {
+  if (!spec_.has_peer_evidence() || checkpoint.observation_model().peer_evidence_stay_size() == 0) return;
+  const std::string difference =
+      PeerEvidenceDifference(ObservedPeerEvidence(spec_), *PeerEvidenceModelFromProto(checkpoint.observation_model()));
+  if (!difference.empty()) {
+    throw CheckpointError("cannot resume " + path +
+                          ": it was trained on other peer-evidence increments than this build fits for the "
+                          "scenario (" +
+                          difference + "); start a new run, warm-started from it");
+  }
+}
+
 uint64_t TrainingDriver::ResumeOrWarmStart() {
   if (options_.resume) {
     std::string path, skipped;
     const Checkpoint checkpoint = ReadLatestCheckpoint(options_.run_dir, &path, &skipped);
     if (!skipped.empty()) Log(LogLevel::kWarning, "skipped unreadable checkpoints: " + skipped);
+    CheckResumedObservationModel(checkpoint, path);
     learner_.LoadState(checkpoint);
     agent_steps_ = checkpoint.agent_steps();
     episodes_ = checkpoint.episodes();
@@ -131,6 +147,7 @@ Checkpoint TrainingDriver::Snapshot(std::optional<uint64_t> next_episode) const 
   Checkpoint checkpoint;
   *checkpoint.mutable_config() = config_;
   learner_.SaveState(checkpoint);
+  *checkpoint.mutable_observation_model() = ObservationModelOf(spec_);
   checkpoint.set_agent_steps(agent_steps_);
   checkpoint.set_episodes(episodes_);
   checkpoint.set_updates(updates_);

@@ -120,6 +120,7 @@ class TrainingDriver {
   TrainingDriver(TrainingConfig validated, TrainingDriverOptions options);
   // Loads the latest checkpoint (resume) or applies ppo.warm_start; returns the updates resumed.
   uint64_t ResumeOrWarmStart();
+  void CheckResumedObservationModel(const Checkpoint& checkpoint, const std::string& path) const;
   Checkpoint Snapshot(std::optional<uint64_t> next_episode) const;
   void Log(LogLevel level, const std::string& message) const;
   void SaveCheckpoints(std::optional<uint64_t> next_episode);

@@ -80,17 +80,18 @@ uint64_t next_serial = 1;
 py::object* step_result_type = nullptr;
 
 std::shared_ptr<PolicyHandle> MakePolicyHandle(const std::string& spec_string, ConfigPtr config, uint64_t seed,
-                                               bool greedy) {
+                                               bool greedy, bool refit) {
   // Made once here so a bad spec or checkpoint raises now, not at the first act().
-  auto first = std::make_shared<std::unique_ptr<TeamPolicy>>(MakePolicy(spec_string, config->spec, seed, greedy));
+  auto first =
+      std::make_shared<std::unique_ptr<TeamPolicy>>(MakePolicy(spec_string, config->spec, seed, greedy, refit));
   auto p = std::make_shared<PolicyHandle>();
   p->name = (*first)->name();
   p->decentralized = (*first)->decentralized();
   p->config = config;
   p->serial = next_serial++;
-  p->make = [first, spec_string, seed, greedy](const EnvSpec& spec) {
+  p->make = [first, spec_string, seed, greedy, refit](const EnvSpec& spec) {
     if (*first) return std::move(*first);  // the instance made above serves the first env
-    return MakePolicy(spec_string, spec, seed, greedy);
+    return MakePolicy(spec_string, spec, seed, greedy, refit);
   };
   return p;
 }
@@ -547,7 +548,8 @@ PYBIND11_MODULE(_marla, m) {
           "actions, declarations (int32, one per agent slot) for env's current state. The arrays are\n"
           "kept per (env, policy) and overwritten by the next act(); pass them to env.step().")
       .def("__repr__", [](const PolicyHandle& p) { return "<marla.Policy " + p.name + ">"; });
-  m.def("_policy", &MakePolicyHandle, py::arg("spec"), py::arg("config"), py::arg("seed"), py::arg("greedy"));
+  m.def("_policy", &MakePolicyHandle, py::arg("spec"), py::arg("config"), py::arg("seed"), py::arg("greedy"),
+        py::arg("refit_observation_model") = false);
 
   py::class_<VecEnvHandle>(m, "VecEnv", py::dynamic_attr())
       .def(py::init<ConfigPtr, int, uint64_t, int64_t, int64_t>(), py::arg("config"), py::arg("num_envs"),

@@ -1,15 +1,48 @@
 #include "rollout_worker/make_policy.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <vector>
 
 #include "common/actor_policy.h"
 #include "common/checkpoint_file.h"
 #include "common/classical_policies.h"
+#include "common/observation_model.h"
 
 namespace marla {
 
-std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& spec, uint64_t seed, bool greedy) {
+namespace {
+
+// `spec` with the checkpoint's observation model attached (see MakePolicy).
+EnvSpec ObservedByCheckpoint(const EnvSpec& spec, const Checkpoint& checkpoint, const std::string& text,
+                             bool refit_observation_model) {
+  EnvSpec observed = spec;
+  if (!spec.has_peer_evidence()) return observed;
+  if (checkpoint.has_observation_model() && checkpoint.observation_model().peer_evidence_stay_size() > 0) {
+    try {
+      observed.peer_evidence_model = PeerEvidenceModelFromProto(checkpoint.observation_model());
+    } catch (const std::invalid_argument& e) {
+      throw PolicySpecError("policy '" + text + "': " + e.what());
+    }
+    return observed;
+  }
+  if (!refit_observation_model) {
+    throw PolicySpecError("policy '" + text +
+                          "': the checkpoint holds no peer-evidence increments (written before checkpoints carried "
+                          "what their actor observed), so its actor would observe through this build's fit, which "
+                          "may differ from the one it was trained on; to play it on the refit anyway, pass "
+                          "--refit-observation-model (marla eval, marla-agent) or refit_observation_model=True "
+                          "(marla.policy)");
+  }
+  std::fprintf(stderr, "%s: playing on this build's peer-evidence fit for the scenario (--refit-observation-model)\n",
+               text.c_str());
+  return observed;
+}
+
+}  // namespace
+
+std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& spec, uint64_t seed, bool greedy,
+                                       bool refit_observation_model) {
   const std::string prefix = "checkpoint:";
   if (text.rfind(prefix, 0) == 0) {
     const std::string path = text.substr(prefix.size());
@@ -17,8 +50,9 @@ std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& s
       const std::string file = ResolveCheckpointPath(path);
       const Checkpoint checkpoint = ReadCheckpoint(file);
       auto network = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(checkpoint.actor()));
-      return std::make_unique<ActorPolicy>(network, spec, greedy, DeriveSeed(seed, 0xE7A1),
-                                           text + (greedy ? " (greedy)" : ""));
+      return std::make_unique<ActorPolicy>(network,
+                                           ObservedByCheckpoint(spec, checkpoint, text, refit_observation_model),
+                                           greedy, DeriveSeed(seed, 0xE7A1), text + (greedy ? " (greedy)" : ""));
     } catch (const CheckpointError& e) {
       throw PolicySpecError("policy '" + text + "': " + e.what());
     } catch (const WeightsError& e) {

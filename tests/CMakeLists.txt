@@ -15,7 +15,7 @@ marla_test(common_test
           common/aif_policy_test.cc common/checkpoint_file_test.cc common/quoted_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 marla_test(rollout_worker_test
-  SOURCES rollout_worker/evaluate_test.cc rollout_worker/collector_test.cc
+  SOURCES rollout_worker/evaluate_test.cc rollout_worker/collector_test.cc rollout_worker/make_policy_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 
 marla_test(field_test

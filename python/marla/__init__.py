@@ -82,7 +82,7 @@ class VecEnv(_marla.VecEnv):
         super().__init__(config, num_envs, config.seed if seed is None else seed, max_episodes, first_episode)
 
 
-def policy(spec, config, seed=None, greedy=False):
+def policy(spec, config, seed=None, greedy=False, refit_observation_model=False):
     """A team policy by its `marla eval --policy` string.
 
     threshold:P, random:P, fusion:P, aif:P (or aif:P:LAMBDA:KAPPA), pooled:P with P in (0, 1),
@@ -90,9 +90,13 @@ def policy(spec, config, seed=None, greedy=False):
     samples its actions unless greedy). seed (default: the config's) feeds the policy's own
     random streams, as `marla eval --seed` does. policy.act(env) gives (actions, declarations)
     for env.step(). Bad specs raise ValueError saying why.
+
+    A checkpoint's actor observes through the peer-evidence increments stored with it; one
+    written before checkpoints carried them is refused unless refit_observation_model=True
+    (it then plays on this build's fit for the scenario).
     """
     config = load_config(config)
-    return _marla._policy(spec, config, config.seed if seed is None else seed, greedy)
+    return _marla._policy(spec, config, config.seed if seed is None else seed, greedy, refit_observation_model)
 
 
 def expand_sweep(sweep):

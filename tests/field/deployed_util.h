@@ -17,6 +17,7 @@
 
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/observation_model.h"
 #include "common/subprocess.h"
 #include "common/vec_env.h"
 #include "field/field_server.h"
@@ -72,6 +73,7 @@ inline void WriteRandomActorCheckpoint(const EnvSpec& spec, const std::string& c
   Checkpoint checkpoint;
   *checkpoint.mutable_config() = ParseExperimentConfig(config_text, "<test>");
   *checkpoint.mutable_actor() = testing::RandomLinearActor(spec, /*seed=*/17, /*scale=*/4.0, /*stop_bias=*/-3.0f);
+  *checkpoint.mutable_observation_model() = ObservationModelOf(spec);
   WriteCheckpoint(path, checkpoint);
 }
 

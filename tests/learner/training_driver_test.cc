@@ -13,6 +13,7 @@
 #include "common/actor.h"
 #include "common/checkpoint_file.h"
 #include "common/config.h"
+#include "common/observation_model.h"
 #include "rollout_worker/collector.h"
 #include "tests/test_util.h"
 
@@ -66,6 +67,9 @@ TEST(TrainingDriverTest, AnUpdateWritesItsRowAndCheckpointAndAdvancesThePolicy) 
   const Checkpoint checkpoint = ReadCheckpoint((dir / "checkpoints" / "ckpt-00000001.ckpt").string());
   EXPECT_EQ(checkpoint.updates(), 1u);
   EXPECT_EQ(checkpoint.next_episode(), *origin.next_episode);
+  // What the actor observed travels with it: the scenario's increments, when it has peer evidence.
+  EXPECT_EQ(checkpoint.observation_model().SerializeAsString(), ObservationModelOf(driver.spec()).SerializeAsString());
+  EXPECT_EQ(checkpoint.observation_model().peer_evidence_stay_size(), driver.spec().has_peer_evidence() ? 24 : 0);
   EXPECT_EQ(driver.counters().checkpoint_failures, 0u);
   fs::remove_all(dir);
 }
