@@ -45,9 +45,13 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->check(CLI::Range(1, 65536));
   cmd->add_option("--json", o.json_path, "Also write the results as JSON to this file");
   cmd->add_flag("--greedy", o.greedy, "Learned policies: take the most likely action instead of sampling");
-  cmd->add_flag("--refit-observation-model", o.refit_observation_model,
+  cmd->add_flag("--refit-observation-model", o.checkpoint_play.refit_observation_model,
                 "Play a checkpoint that holds no peer-evidence increments (written before checkpoints carried "
                 "them) on this build's fit for the scenario; without it such a checkpoint is refused");
+  cmd->add_flag("--other-scenario", o.checkpoint_play.other_scenario,
+                "Play checkpoints on this config's scenario even where it is not the one they were trained on "
+                "(e.g. another --sampling-cost or --channel-loss); the fields that differ are printed. Without it "
+                "such a checkpoint is refused, naming them");
   cmd->add_flag("--wide", o.wide,
                 "Show every column: each agent's error rate and average sample size with CIs, the horizon rate, "
                 "bits per message (the default table fits 100 columns; --json always has everything)");
@@ -101,7 +105,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");
     for (const auto& p : policies)
-      MakePolicy(p, spec, seed, o.greedy, o.refit_observation_model);  // reject bad specs before running
+      MakePolicy(p, spec, seed, o.greedy, o.checkpoint_play);  // reject bad specs before running
     if (!o.paired_with.empty()) {
       const auto it = std::find(policies.begin(), policies.end(), o.paired_with);
       if (it == policies.end()) {
@@ -121,7 +125,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
   const bool tty = isatty(STDERR_FILENO);
   std::vector<EvalSummary> rows;
   for (const auto& name : policies) {
-    auto policy = MakePolicy(name, spec, seed, o.greedy, o.refit_observation_model);
+    auto policy = MakePolicy(name, spec, seed, o.greedy, o.checkpoint_play);
     EvalOptions options;
     options.episodes = o.episodes;
     options.seed = seed;

@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "rollout_worker/make_policy.h"
+
 namespace marla {
 
 struct EvalCommandOptions {
@@ -21,9 +23,9 @@ struct EvalCommandOptions {
   int envs = 256;
   std::string json_path;
   bool greedy = false;
-  bool refit_observation_model = false;  // play checkpoints written without their increments
-  bool wide = false;                     // every column of the table
-  std::string paired_with;               // empty: paired differences against the best
+  CheckpointPlay checkpoint_play;  // --refit-observation-model, --other-scenario
+  bool wide = false;               // every column of the table
+  std::string paired_with;         // empty: paired differences against the best
 };
 
 // Registers the subcommand and its flags; `options` must outlive parsing.

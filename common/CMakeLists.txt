@@ -15,6 +15,7 @@ add_library(marla_common STATIC
   progress.cc
   prometheus_text.cc
   quoted.cc
+  scenario_identity.cc
   stop_signal.cc
   subprocess.cc
   episode_draws.cc

@@ -14,11 +14,11 @@
 #include "common/curve.h"
 #include "common/quoted.h"
 #include "common/rng.h"
+#include "common/scenario_identity.h"
 #include "common/vec_env.h"
 #include "field/field_wire.h"
 #include "field/peer_endpoint.h"
 #include "field/peer_frame.h"
-#include "field/scenario_identity.h"
 
 namespace marla {
 namespace {

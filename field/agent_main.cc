@@ -37,10 +37,13 @@ int main(int argc, char** argv) {
                  "(threshold:P, random:P, fusion:P, aif:P)")
       ->capture_default_str();
   app.add_option("--greedy", greedy, "With checkpoint:PATH, take the most likely action instead of sampling");
-  bool refit_observation_model = false;
-  app.add_flag("--refit-observation-model", refit_observation_model,
+  marla::CheckpointPlay checkpoint_play;
+  app.add_flag("--refit-observation-model", checkpoint_play.refit_observation_model,
                "Play a checkpoint that holds no peer-evidence increments (written before checkpoints carried them) "
                "on this build's fit for the scenario; without it such a checkpoint is refused");
+  app.add_flag("--other-scenario", checkpoint_play.other_scenario,
+               "Play a checkpoint on --config's scenario even where it is not the one it was trained on; the "
+               "fields that differ are printed. Without it such a checkpoint is refused, naming them");
   app.add_option("--seed", seed, "Root seed of the policy's random streams (default: the config's seed)");
   app.add_option("--bind", options.bind, "Where this agent's peers send it their messages")->capture_default_str();
   app.add_option("--advertise", options.advertise,
@@ -91,7 +94,7 @@ int main(int argc, char** argv) {
       options.field_public = marla::ReadPublicKey(keys.team_keys + "/field.public");
       options.agent_public = marla::ReadAgentPublicKeys(keys, options.spec.num_agents);
     }
-    policy = marla::MakePolicy(policy_spec, options.spec, options.seed, greedy, refit_observation_model);
+    policy = marla::MakePolicy(policy_spec, options.spec, options.seed, greedy, checkpoint_play);
     if (!policy->decentralized()) throw marla::PolicySpecError(policy_spec + " is centralized: it cannot be deployed");
   } catch (const std::exception& e) {
     std::cerr << "marla-agent: " << e.what() << "\n";

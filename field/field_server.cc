@@ -12,12 +12,12 @@
 #include "common/curve.h"
 #include "common/quoted.h"
 #include "common/rng.h"
+#include "common/scenario_identity.h"
 #include "field/field_metrics.h"
 #include "field/field_wire.h"
 #include "field/peer_endpoint.h"
 #include "field/replay.h"
 #include "field/results_file.h"
-#include "field/scenario_identity.h"
 
 namespace marla {
 namespace {

@@ -80,18 +80,18 @@ uint64_t next_serial = 1;
 py::object* step_result_type = nullptr;
 
 std::shared_ptr<PolicyHandle> MakePolicyHandle(const std::string& spec_string, ConfigPtr config, uint64_t seed,
-                                               bool greedy, bool refit) {
+                                               bool greedy, bool refit, bool other_scenario) {
+  const CheckpointPlay play{refit, other_scenario};
   // Made once here so a bad spec or checkpoint raises now, not at the first act().
-  auto first =
-      std::make_shared<std::unique_ptr<TeamPolicy>>(MakePolicy(spec_string, config->spec, seed, greedy, refit));
+  auto first = std::make_shared<std::unique_ptr<TeamPolicy>>(MakePolicy(spec_string, config->spec, seed, greedy, play));
   auto p = std::make_shared<PolicyHandle>();
   p->name = (*first)->name();
   p->decentralized = (*first)->decentralized();
   p->config = config;
   p->serial = next_serial++;
-  p->make = [first, spec_string, seed, greedy, refit](const EnvSpec& spec) {
+  p->make = [first, spec_string, seed, greedy, play](const EnvSpec& spec) {
     if (*first) return std::move(*first);  // the instance made above serves the first env
-    return MakePolicy(spec_string, spec, seed, greedy, refit);
+    return MakePolicy(spec_string, spec, seed, greedy, play);
   };
   return p;
 }
@@ -549,7 +549,7 @@ PYBIND11_MODULE(_marla, m) {
           "kept per (env, policy) and overwritten by the next act(); pass them to env.step().")
       .def("__repr__", [](const PolicyHandle& p) { return "<marla.Policy " + p.name + ">"; });
   m.def("_policy", &MakePolicyHandle, py::arg("spec"), py::arg("config"), py::arg("seed"), py::arg("greedy"),
-        py::arg("refit_observation_model") = false);
+        py::arg("refit_observation_model") = false, py::arg("other_scenario") = false);
 
   py::class_<VecEnvHandle>(m, "VecEnv", py::dynamic_attr())
       .def(py::init<ConfigPtr, int, uint64_t, int64_t, int64_t>(), py::arg("config"), py::arg("num_envs"),

@@ -7,7 +7,9 @@
 #include "common/actor_policy.h"
 #include "common/checkpoint_file.h"
 #include "common/classical_policies.h"
+#include "common/config.h"
 #include "common/observation_model.h"
+#include "common/scenario_identity.h"
 
 namespace marla {
 
@@ -39,19 +41,41 @@ EnvSpec ObservedByCheckpoint(const EnvSpec& spec, const Checkpoint& checkpoint, 
   return observed;
 }
 
+// The scenario the checkpoint was trained on (its config's env) against the one it is played in.
+void CheckTrainedScenario(const EnvSpec& spec, const Checkpoint& checkpoint, const std::string& text,
+                          bool other_scenario) {
+  EnvSpec trained;
+  try {
+    trained = MakeEnvSpec(checkpoint.config().env(), text);
+  } catch (const ConfigError& e) {
+    throw PolicySpecError("policy '" + text + "': the checkpoint's own scenario is not valid: " + e.what());
+  }
+  const std::string difference =
+      ScenarioDifference(ScenarioIdentity(spec), ScenarioIdentity(trained), "the scenario's", "the checkpoint's");
+  if (difference.empty()) return;
+  if (!other_scenario) {
+    throw PolicySpecError("policy '" + text + "': trained on another scenario: " + difference +
+                          "; to play it there anyway (a robustness study), pass --other-scenario (marla eval, "
+                          "marla-agent) or other_scenario=True (marla.policy)");
+  }
+  std::fprintf(stderr, "%s: playing on another scenario than its own (--other-scenario): %s\n", text.c_str(),
+               difference.c_str());
+}
+
 }  // namespace
 
 std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& spec, uint64_t seed, bool greedy,
-                                       bool refit_observation_model) {
+                                       const CheckpointPlay& play) {
   const std::string prefix = "checkpoint:";
   if (text.rfind(prefix, 0) == 0) {
     const std::string path = text.substr(prefix.size());
     try {
       const std::string file = ResolveCheckpointPath(path);
       const Checkpoint checkpoint = ReadCheckpoint(file);
+      CheckTrainedScenario(spec, checkpoint, text, play.other_scenario);
       auto network = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(checkpoint.actor()));
       return std::make_unique<ActorPolicy>(network,
-                                           ObservedByCheckpoint(spec, checkpoint, text, refit_observation_model),
+                                           ObservedByCheckpoint(spec, checkpoint, text, play.refit_observation_model),
                                            greedy, DeriveSeed(seed, 0xE7A1), text + (greedy ? " (greedy)" : ""));
     } catch (const CheckpointError& e) {
       throw PolicySpecError("policy '" + text + "': " + e.what());

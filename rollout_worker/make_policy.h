@@ -20,11 +20,20 @@ namespace marla {
 //
 // A checkpoint's actor observes through the peer-evidence increments stored with it
 // (common/observation_model.h; the policy's observation_model(), so SpecObservedBy gives the env
-// to play it in). A checkpoint of a peer-evidence actor written without them (before checkpoints
-// carried them) is refused, unless `refit_observation_model`: then it plays on this build's fit
-// for the scenario, and a line on stderr says so.
+// to play it in), and plays the scenario it was trained on: see CheckpointPlay.
+struct CheckpointPlay {
+  // A checkpoint of a peer-evidence actor written without its increments (before checkpoints
+  // carried them) is refused; with this it plays on this build's fit for the scenario, and a
+  // line on stderr says so.
+  bool refit_observation_model = false;
+  // A checkpoint played on a scenario other than the one in its config (common/scenario_identity.h:
+  // another noise, cost, prior, horizon, channel, ...) is refused naming each field that differs;
+  // with this it plays (a robustness study), the differences printed on stderr.
+  bool other_scenario = false;
+};
+
 std::unique_ptr<TeamPolicy> MakePolicy(const std::string& spec_string, const EnvSpec& spec, uint64_t seed,
-                                       bool greedy = false, bool refit_observation_model = false);
+                                       bool greedy = false, const CheckpointPlay& play = {});
 
 }  // namespace marla
 

@@ -12,7 +12,7 @@ endfunction()
 
 marla_test(common_test
   SOURCES common/config_test.cc common/vec_env_test.cc common/policy_test.cc common/wire_test.cc
-          common/aif_policy_test.cc common/checkpoint_file_test.cc common/quoted_test.cc
+          common/aif_policy_test.cc common/checkpoint_file_test.cc common/quoted_test.cc common/scenario_identity_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 marla_test(rollout_worker_test
   SOURCES rollout_worker/evaluate_test.cc rollout_worker/collector_test.cc rollout_worker/make_policy_test.cc
@@ -20,7 +20,7 @@ marla_test(rollout_worker_test
 
 marla_test(field_test
   SOURCES field/field_metrics_test.cc field/peer_frame_test.cc field/replay_test.cc field/results_file_test.cc
-          field/scenario_identity_test.cc field/peer_endpoint_test.cc
+          field/peer_endpoint_test.cc
   LIBS marla_field TIMEOUT 60 LABEL unit)
 # The deployed team: marla-agent processes and the field on loopback, against the simulator.
 marla_test(deployed_test

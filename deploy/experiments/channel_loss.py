@@ -45,8 +45,9 @@ def main(argv):
     commands = {}
     for loss in losses:
         path = os.path.join(a.out, f"loss-{loss}.json")
-        cmd = [a.marla, "eval", "--config", a.config, "--channel-loss", loss, "--episodes", str(a.episodes),
-               "--seed", str(a.seed), "--sweep", ",".join(s for _, s in policies), "--paired-with",
+        # --other-scenario: the checkpoints among the policies were trained at one loss and are played at each.
+        cmd = [a.marla, "eval", "--config", a.config, "--channel-loss", loss, "--other-scenario",
+               "--episodes", str(a.episodes), "--seed", str(a.seed), "--sweep", ",".join(s for _, s in policies), "--paired-with",
                policies[0][1], "--json", path]
         commands[loss] = "build/bin/marla " + " ".join(cmd[1:])
         if not os.path.exists(path):

@@ -82,7 +82,7 @@ class VecEnv(_marla.VecEnv):
         super().__init__(config, num_envs, config.seed if seed is None else seed, max_episodes, first_episode)
 
 
-def policy(spec, config, seed=None, greedy=False, refit_observation_model=False):
+def policy(spec, config, seed=None, greedy=False, refit_observation_model=False, other_scenario=False):
     """A team policy by its `marla eval --policy` string.
 
     threshold:P, random:P, fusion:P, aif:P (or aif:P:LAMBDA:KAPPA), pooled:P with P in (0, 1),
@@ -93,10 +93,13 @@ def policy(spec, config, seed=None, greedy=False, refit_observation_model=False)
 
     A checkpoint's actor observes through the peer-evidence increments stored with it; one
     written before checkpoints carried them is refused unless refit_observation_model=True
-    (it then plays on this build's fit for the scenario).
+    (it then plays on this build's fit for the scenario). A checkpoint played on a config whose
+    scenario is not the one it was trained on is refused naming the fields that differ, unless
+    other_scenario=True (a robustness study; the differences are printed).
     """
     config = load_config(config)
-    return _marla._policy(spec, config, config.seed if seed is None else seed, greedy, refit_observation_model)
+    return _marla._policy(spec, config, config.seed if seed is None else seed, greedy, refit_observation_model,
+                          other_scenario)
 
 
 def expand_sweep(sweep):

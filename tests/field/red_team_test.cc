@@ -14,11 +14,11 @@
 #include <zmq.hpp>
 
 #include "common/curve.h"
+#include "common/scenario_identity.h"
 #include "field/agent.h"
 #include "field/field_wire.h"
 #include "field/peer_frame.h"
 #include "field/results_file.h"
-#include "field/scenario_identity.h"
 #include "tests/field/deployed_util.h"
 
 namespace marla {

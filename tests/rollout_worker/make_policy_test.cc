@@ -82,15 +82,39 @@ TEST(MakePolicyTest, ACheckpointWithoutIncrementsIsRefusedUnlessARefitIsAskedFor
     EXPECT_NE(std::string(e.what()).find("holds no peer-evidence increments"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("--refit-observation-model"), std::string::npos);
   }
-  auto refit = MakePolicy("checkpoint:" + path, Spec(), 7, false, /*refit_observation_model=*/true);
+  auto refit = MakePolicy("checkpoint:" + path, Spec(), 7, false, CheckpointPlay{.refit_observation_model = true});
   EXPECT_FALSE(refit->observation_model()) << "a refit plays on the scenario's own fit";
   // Without peer evidence there is nothing to store or refit.
   EnvSpec plain = Spec();
   plain.peer_evidence = false;
   Checkpoint checkpoint = ReadCheckpoint(path);
   *checkpoint.mutable_actor() = testing::RandomLinearActor(plain, 11, 4.0, -3.0f);
+  checkpoint.mutable_config()->mutable_env()->set_peer_evidence(false);
   marla::WriteCheckpoint(path, checkpoint);
   EXPECT_FALSE(MakePolicy("checkpoint:" + path, plain, 7)->observation_model());
+}
+
+// A checkpoint trained at one cost and played at another used to play without a word.
+TEST(MakePolicyTest, ACheckpointOnAnotherScenarioIsRefusedNamingTheFieldsUnlessAsked) {
+  const PeerEvidenceModel fit = ObservedPeerEvidence(Spec());
+  const std::string path = WriteCheckpoint("scenario.ckpt", &fit);
+  EnvSpec other = Spec();
+  other.sampling_cost = 0.02;
+  other.noise_std = 1.25;
+  try {
+    MakePolicy("checkpoint:" + path, other, 7);
+    ADD_FAILURE() << "a checkpoint played on another scenario without a word";
+  } catch (const PolicySpecError& e) {
+    EXPECT_NE(std::string(e.what()).find("trained on another scenario: noise_std: the scenario's is \"1.25\", the "
+                                         "checkpoint's \"1.5\"; sampling_cost: the scenario's is \"0.02\", the "
+                                         "checkpoint's \"0.01\""),
+              std::string::npos)
+        << e.what();
+    EXPECT_NE(std::string(e.what()).find("--other-scenario"), std::string::npos);
+  }
+  CheckpointPlay robustness;
+  robustness.other_scenario = true;
+  EXPECT_EQ(Play(other, *MakePolicy("checkpoint:" + path, other, 7, false, robustness)).size(), 400u);
 }
 
 TEST(MakePolicyTest, AnActorRefusesAnEnvThatObservesThroughOtherIncrements) {

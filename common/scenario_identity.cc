@@ -1,4 +1,4 @@
-#include "field/scenario_identity.h"
+#include "common/scenario_identity.h"
 
 #include <cstdio>
 #include <map>
@@ -67,18 +67,27 @@ std::string ScenarioIdentity(const EnvSpec& spec) {
   return identity;
 }
 
-std::string ScenarioDifference(std::string_view ours, std::string_view theirs) {
+std::string ScenarioDifference(std::string_view ours, std::string_view theirs, const std::string& ours_name,
+                               const std::string& theirs_name) {
   if (ours == theirs) return "";
   const auto mine = Lines(ours), other = Lines(theirs);
   std::map<std::string_view, std::string_view> other_by_name(other.begin(), other.end());
+  std::string differences;
+  const auto add = [&differences](const std::string& text) { differences += (differences.empty() ? "" : "; ") + text; };
   for (const auto& [name, value] : mine) {
     const auto it = other_by_name.find(name);
-    if (it == other_by_name.end()) return std::string(name) + ": the agent's scenario does not give it";
-    if (it->second != value) {
-      return std::string(name) + ": the field's is " + Quoted(value, 80) + ", the agent's " + Quoted(it->second, 80);
+    if (it == other_by_name.end()) {
+      add(std::string(name) + ": " + theirs_name + " scenario does not give it");
+    } else if (it->second != value) {
+      add(std::string(name) + ": " + ours_name + " is " + Quoted(value, 80) + ", " + theirs_name + " " +
+          Quoted(it->second, 80));
     }
+    if (differences.size() > 1000) return differences + "; ...";  // a hostile identity: enough said
   }
-  return "the agent's scenario has fields the field's does not (" + Quoted(theirs, 80) + ")";
+  if (differences.empty()) {
+    return theirs_name + " scenario has fields " + ours_name + " does not (" + Quoted(theirs, 80) + ")";
+  }
+  return differences;
 }
 
 }  // namespace marla

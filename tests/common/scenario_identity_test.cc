@@ -1,4 +1,4 @@
-#include "field/scenario_identity.h"
+#include "common/scenario_identity.h"
 
 #include <gtest/gtest.h>
 
@@ -41,7 +41,9 @@ TEST(ScenarioIdentityTest, EqualScenariosAgreeAndEveryFieldThatChangesPlayIsName
 
 TEST(ScenarioIdentityTest, AnIdentityFromTheNetworkIsQuotedNotEchoed) {
   const std::string base = ScenarioIdentity(SpecFromText(kBase));
-  EXPECT_EQ(ScenarioDifference(base, "garbage\x1B[2J"), "num_processes: the agent's scenario does not give it");
+  EXPECT_EQ(ScenarioDifference(base, "garbage\x1B[2J")
+                .rfind("num_processes: the agent's scenario does not give it; num_agents: ", 0),
+            0u);
   std::string hostile = base;
   hostile.replace(hostile.find("prior="), 6, "prior=\x07\x07");
   EXPECT_NE(ScenarioDifference(base, hostile).find("\\x07\\x07"), std::string::npos);
