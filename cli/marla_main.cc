@@ -36,6 +36,9 @@ int main(int argc, char** argv) {
     }
     if (render->parsed()) return marla::RunRenderCommand(render_options);
     if (keygen->parsed()) return marla::RunKeygenCommand(key_path);
+  } catch (const marla::Interrupted& e) {
+    std::cerr << "marla: " << e.what() << "\n";
+    return 130;  // 128 + SIGINT: asked to stop before anything was done
   } catch (const std::exception& e) {
     std::cerr << "marla: error: " << e.what() << "\n";
     return 1;

@@ -2,12 +2,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <mutex>
 
 #include "common/eval_stats.h"
 #include "common/rng.h"
+#include "common/stop_signal.h"
 #include "common/threshold_decision.h"
 
 namespace marla {
@@ -164,7 +166,12 @@ AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& para
     EvalOptions options;
     options.episodes = kAifFitEpisodes;
     options.seed = DeriveSeed(kFitStream, static_cast<uint64_t>(round));
-    Evaluate(spec, policy, options);
+    options.stop = &StopFlag();
+    try {
+      Evaluate(spec, policy, options);
+    } catch (const Interrupted&) {
+      throw Interrupted("stopped while fitting the aif increments for " + spec_in.Describe());
+    }
     for (int r = 0; r < kAifMaxRun; ++r) {
       const double stay_a = (counts.stay_anomalous[r] + 1) / (counts.stay_anomalous[r] + counts.leave_anomalous[r] + 2);
       const double stay_n = (counts.stay_normal[r] + 1) / (counts.stay_normal[r] + counts.leave_normal[r] + 2);
@@ -186,6 +193,9 @@ const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec) {
   std::lock_guard<std::mutex> lock(mutex);
   auto it = cache.find(key);
   if (it == cache.end()) {
+    // Seconds at small M and K, a minute at M = 100, K = 8 (docs/performance.md): say so.
+    std::fprintf(stderr, "fitting the peer-evidence increments for %s (%d rounds of %d episodes)\n",
+                 spec.Describe().c_str(), kAifFitRounds, kAifFitEpisodes);
     AifParameters parameters;
     parameters.p = 0.95;
     it = cache.emplace(key, FitAifIncrements(spec, parameters)).first;

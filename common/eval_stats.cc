@@ -4,6 +4,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "common/stop_signal.h"
+
 namespace marla {
 
 MeanCi MeanWithCi(const std::vector<double>& values) {
@@ -131,6 +133,10 @@ EvalSummary Evaluate(const EnvSpec& spec, TeamPolicy& policy, const EvalOptions&
   std::vector<int32_t> actions(slots, 0), declarations(slots, kRuleDeclaration);
   int64_t last_report = 0;
   while (env.any_live()) {
+    if (options.stop && options.stop->load()) {
+      throw Interrupted("evaluation of " + policy.name() + " stopped after " + std::to_string(stats.recorded()) +
+                        " of " + std::to_string(options.episodes) + " episodes");
+    }
     policy.Act(env, actions, declarations);
     env.Step(actions, declarations);
     stats.AddFinished(env);

@@ -4,6 +4,7 @@
 #ifndef MARLA_COMMON_EVAL_STATS_H_
 #define MARLA_COMMON_EVAL_STATS_H_
 
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -84,6 +85,8 @@ struct EvalOptions {
   int num_envs = 256;  // episodes stepped together; does not change the results
   // Called now and then with the number of finished episodes (for progress display).
   std::function<void(int64_t finished)> on_progress;
+  // When set and it reads true, Evaluate throws Interrupted (common/stop_signal.h).
+  const std::atomic<bool>* stop = nullptr;
 };
 
 EvalSummary Evaluate(const EnvSpec& spec, TeamPolicy& policy, const EvalOptions& options);

@@ -17,4 +17,6 @@ const std::atomic<bool>& InstallStopOnSignals() {
   return g_stop;
 }
 
+const std::atomic<bool>& StopFlag() { return g_stop; }
+
 }  // namespace marla

@@ -78,6 +78,9 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
+  // Before anything long (an aif:P policy or a peer-evidence scenario is fitted when made), so
+  // SIGINT/SIGTERM stops the fit too.
+  options.stop = &marla::InstallStopOnSignals();
   std::unique_ptr<marla::TeamPolicy> policy;
   try {
     marla::ExperimentConfig config = marla::LoadExperimentConfig(config_path);
@@ -96,13 +99,15 @@ int main(int argc, char** argv) {
     }
     policy = marla::MakePolicy(policy_spec, options.spec, options.seed, greedy, checkpoint_play);
     if (!policy->decentralized()) throw marla::PolicySpecError(policy_spec + " is centralized: it cannot be deployed");
+  } catch (const marla::Interrupted& e) {
+    std::cerr << "marla-agent: " << e.what() << "\n";
+    return 0;
   } catch (const std::exception& e) {
     std::cerr << "marla-agent: " << e.what() << "\n";
     return 2;
   }
   options.peer_deadline = std::chrono::milliseconds(peer_deadline_ms);
   options.field_silence = std::chrono::seconds(field_silence_s);
-  options.stop = &marla::InstallStopOnSignals();
   try {
     const marla::AgentReport report = marla::RunAgent(options, *policy);
     std::string refused;
@@ -117,6 +122,9 @@ int main(int argc, char** argv) {
         report.decisions ? 1e6 * report.decision_seconds / report.decisions : 0.0, report.reason);
     if (report.exit_code != 0) std::cerr << "marla-agent: " << report.reason << "\n";
     return report.exit_code;
+  } catch (const marla::Interrupted& e) {
+    std::cerr << "marla-agent: " << e.what() << "\n";
+    return 0;
   } catch (const zmq::error_t& e) {
     std::cerr << "marla-agent: cannot connect or bind: " << e.what() << "\n";
     return 2;

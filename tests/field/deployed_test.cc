@@ -348,5 +348,22 @@ TEST(DeployedCurve, AnEncryptedTeamPlaysTheSimulatedEpisodesAndStrangersGetNothi
   std::filesystem::remove_all(dir);
 }
 
+// The peer-evidence fit of a large scenario (about a minute at M = 100, K = 8) runs where the
+// agent's env is first made; SIGTERM stops it at once instead of waiting for it to finish.
+TEST(DeployedFaults, AnAgentAskedToStopWhileItsScenarioIsFittedExitsAtOnce) {
+  const auto dir = TempDir("deployed-stop-fit", true);
+  const std::string config = (dir / "config.textproto").string(), log = (dir / "agent.log").string();
+  std::ofstream(config) << "env { num_processes: 100 num_agents: 8 messages: LAST_ACTION peer_evidence: true }";
+  ChildProcess agent = SpawnAgent(config, 0, "tcp://127.0.0.1:9", "fusion:0.9", 1, log);
+  ASSERT_TRUE(WaitUntil(
+      [&] { return ReadTextFile(log).find("fitting the peer-evidence increments") != std::string::npos; }, 30s))
+      << ReadTextFile(log);
+  agent.Signal(SIGTERM);
+  ASSERT_TRUE(agent.WaitFor(10s)) << "the agent went on fitting after SIGTERM";
+  EXPECT_TRUE(ExitedCleanly(*agent.status())) << DescribeWaitStatus(*agent.status());
+  EXPECT_NE(ReadTextFile(log).find("stopped while fitting the aif increments"), std::string::npos) << ReadTextFile(log);
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace marla
