@@ -73,6 +73,18 @@ def test_checkpoint_evaluate_equals_cli(tmp_path, tiny_run, greedy):
     assert marla.evaluate(M5, spec, episodes=1000, seed=5, greedy=greedy) == expected
 
 
+def test_checkpoint_on_another_scenario_is_refused_unless_asked(tiny_run):
+    with open(M5) as f:
+        costlier = marla.load_config(f.read().replace("sampling_cost: 0.01", "sampling_cost: 0.02"))
+    assert costlier.sampling_cost == 0.02
+    with pytest.raises(ValueError, match=r'trained on another scenario: sampling_cost: the scenario\'s is "0.02", '
+                                         r'the checkpoint\'s "0.01"'):
+        marla.policy("checkpoint:" + tiny_run, costlier)
+    pol = marla.policy("checkpoint:" + tiny_run, costlier, other_scenario=True)
+    env = marla.VecEnv(costlier, 2, seed=1)
+    env.step(*pol.act(env))
+
+
 # --- VecEnv: the same episodes as the C++ evaluator, whatever the number of envs ---------------
 
 def run_episodes(config, spec, num_envs, episodes, seed):
