@@ -230,7 +230,7 @@ TEST(ConfigTest, ShippedConfigsAreValid) {
 }
 
 }  // namespace
-// A directory used to read as an empty text (every default); a device never ends; no byte of a
+// A directory reads as an empty text (every default) and a device may never end: both refused. No byte of a
 // bad file outside printable ASCII reaches the error (protobuf's parser escapes most itself).
 TEST(ConfigTest, OnlyARegularFileIsAConfigAndItsBytesAreNotEchoed) {
   const auto dir = testing::TempDir("config-not-a-file", true);

@@ -77,8 +77,8 @@ struct ThreadAgents {
   }
 };
 
-// One hello with an endpoint ZeroMQ cannot connect to used to reach every other agent in the
-// next FieldRound and make its connect() throw: the agent exited 2 and never came back.
+// A hello with an endpoint ZeroMQ cannot connect to would reach every other agent in the next
+// FieldRound and make its connect() throw: the field refuses it, and the team plays on.
 TEST(RedTeam, AHelloWithAnUnusableEndpointIsRefusedAndTheTeamPlaysOn) {
   const auto dir = TempDir("redteam-endpoint", true);
   const std::string config_text = ConfigText(2), config = (dir / "config.textproto").string();
@@ -104,7 +104,7 @@ TEST(RedTeam, AHelloWithAnUnusableEndpointIsRefusedAndTheTeamPlaysOn) {
     EXPECT_TRUE(reply->dropped().final());
     EXPECT_NE(reply->dropped().reason().find("peer_endpoint"), std::string::npos) << reply->dropped().reason();
   }
-  // 2^32 + 1 once truncated to seat 1 (the hello's agent is read as int64 now).
+  // 2^32 + 1 would be seat 1 if truncated to int32: the hello's agent is read whole.
   outsider.send(zmq::buffer(Serialize(Hello(spec, (int64_t{1} << 32) + 1, "tcp://127.0.0.1:9"))));
   const std::optional<FieldEnvelope> reply = ReceiveWithin(outsider, 10s);
   ASSERT_TRUE(reply && reply->has_dropped());
@@ -211,8 +211,8 @@ TEST(RedTeam, BadInvocationsExitTwoAndSayWhy) {
   std::filesystem::remove_all(dir);
 }
 
-// Two fields on one results file used to interleave their rows (and the second one's cut of a
-// torn row removed the first one's rows); the second is refused, naming the first.
+// Two fields on one results file would interleave their rows (and the second one's cut of a
+// torn row would remove the first one's rows): the second is refused, naming the first.
 TEST(RedTeam, ASecondFieldOnOneResultsFileIsRefusedNamingTheFirst) {
   const auto dir = TempDir("redteam-lock", true);
   const std::string config = (dir / "config.textproto").string(), results = (dir / "results.csv").string();
@@ -238,10 +238,9 @@ TEST(RedTeam, ASecondFieldOnOneResultsFileIsRefusedNamingTheFirst) {
 }
 
 // Frames only a teammate (or someone who read the plaintext token) could send, for rounds no
-// peer can be in, used to push the real peer's message out of the bounded inbox (messages lost,
-// a stalled run); frames before an agent's first round could make a peer's first frame vanish
-// uncounted. Now they are refused as outside the window, and every held frame that is pushed out
-// is counted: nothing valid is lost.
+// peer can be in, would push the real peer's message out of a bounded inbox; frames before an
+// agent's first round could crowd out a peer's first frame. They are refused as outside the
+// window, and every held frame that is pushed out is counted: nothing valid is lost.
 TEST(RedTeam, FramesOutsideThePlausibleWindowAreRefusedAndNothingValidIsLost) {
   const auto dir = TempDir("redteam-window", true);
   const std::string config_text = ConfigText(2), config = (dir / "config.textproto").string();
@@ -304,9 +303,9 @@ TEST(RedTeam, FramesOutsideThePlausibleWindowAreRefusedAndNothingValidIsLost) {
   std::filesystem::remove_all(dir);
 }
 
-// Under CURVE with K = 3, a team member used to be able to put another member's id in its
-// frames (the sender byte was not tied to the key) and to take another member's seat: both are
-// refused and counted.
+// Under CURVE with K = 3, a team member could put another member's id in its frames, or take
+// another member's seat, unless the sender and the seat are tied to the key: both are refused
+// and counted.
 TEST(RedTeam, UnderCurveAMemberCannotSpeakForAnotherOrTakeItsSeat) {
   const auto dir = TempDir("redteam-curve", true);
   for (const char* name : {"field", "agent-0", "agent-1", "agent-2"}) WriteKeyPair((dir / name).string());

@@ -253,7 +253,7 @@ def test_policy_and_step_errors():
 
 
 def test_values_outside_int32_raise_whatever_the_dtype(tmp_path):
-    # They used to be cast, wrapping 2**32 + a onto action a.
+    # A cast would wrap 2**32 + a onto action a.
     cfg = marla.load_config(M5)
     env = marla.VecEnv(cfg, 2, seed=1)
     fine = np.zeros(4, dtype=np.int64)
@@ -274,7 +274,7 @@ def test_values_outside_int32_raise_whatever_the_dtype(tmp_path):
 def test_inputs_that_cannot_be_served_are_refused(tmp_path):
     cfg = marla.load_config(M5)
     with pytest.raises(ValueError, match=r"not a regular file"):
-        marla.load_config(str(tmp_path))  # a directory used to load as the default config
+        marla.load_config(str(tmp_path))  # a directory would read as the default config
     with pytest.raises(ValueError, match=r"first_episode = 9223372036854775807: must be 0 to 2\*\*53"):
         marla.VecEnv(cfg, 2, seed=1, first_episode=2**63 - 1)
     with pytest.raises(ValueError, match=r"episodes = 1000000000000000: must be 1 to 100000000"):

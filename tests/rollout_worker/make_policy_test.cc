@@ -94,7 +94,7 @@ TEST(MakePolicyTest, ACheckpointWithoutIncrementsIsRefusedUnlessARefitIsAskedFor
   EXPECT_FALSE(MakePolicy("checkpoint:" + path, plain, 7)->observation_model());
 }
 
-// A checkpoint trained at one cost and played at another used to play without a word.
+// A checkpoint trained at one cost is not played at another without a word.
 TEST(MakePolicyTest, ACheckpointOnAnotherScenarioIsRefusedNamingTheFieldsUnlessAsked) {
   const PeerEvidenceModel fit = ObservedPeerEvidence(Spec());
   const std::string path = WriteCheckpoint("scenario.ckpt", &fit);
