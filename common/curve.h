@@ -6,9 +6,9 @@
 //
 // The learner is the CURVE server. Its ZapHandler (one thread, bound in the socket's own
 // context) admits only the public keys of an allow-list; ZAP domain enforcement is switched on,
-// so without a running handler every client is refused (libzmq 4.3 otherwise fails open:
-// ../shared/reference/ZEROMQ-NOTES.md). CURVE options are set before bind/connect (after, they
-// would not apply).
+// so without a running handler every client is refused (libzmq 4.3 otherwise fails open: a
+// CURVE server with no ZAP handler admits every key). CURVE options are set before bind/connect
+// (after, they would not apply).
 #ifndef MARLA_COMMON_CURVE_H_
 #define MARLA_COMMON_CURVE_H_
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Learning quality under worker churn (RELIABILITY.md "learning under chaos"): for each seed,
+# Learning quality under worker churn (learning under chaos): for each seed,
 # `marla train --workers 2` on M = 5 (deploy/configs/independent-m5-learning.textproto) once
 # without faults and once with a worker SIGKILLed every KILL_EVERY seconds (marla train
 # restarts it), both to the same agent-step budget; then the final policies are evaluated on the

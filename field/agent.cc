@@ -72,7 +72,7 @@ class Agent {
     ConfigureFieldSocket(inbox_socket_);
     if (zap_) MakeCurveServer(inbox_socket_, o_.curve_secret);
     // Small, but not the frame size: the limit applies to ZMTP handshake frames too, and below a
-    // few hundred bytes it breaks the handshake (ZEROMQ-NOTES). DecodePeerFrame checks the size.
+    // few hundred bytes it breaks the handshake. DecodePeerFrame checks the size.
     inbox_socket_.set(zmq::sockopt::maxmsgsize, int64_t{1024});
     if (!o_.advertise.empty()) {
       if (const std::string problem = PeerEndpointProblem(o_.advertise); !problem.empty()) {

@@ -59,7 +59,7 @@ class Worker {
     ConfigureSocket(*socket_, 8, 100);
     if (!options_.curve_secret.empty()) MakeCurveClient(*socket_, options_.curve_secret, options_.server_public);
     // Sends fail visibly while no learner is connected instead of queueing stale data for the
-    // next one (ZEROMQ-NOTES: DEALER queues silently otherwise).
+    // next one (a DEALER otherwise queues them silently).
     socket_->set(zmq::sockopt::immediate, 1);
     socket_->connect(options_.learner);
     last_heard_ = Clock::now();

@@ -1,5 +1,5 @@
 // FaultProxy: a TCP proxy on 127.0.0.1 for the runtime tests, put between a worker and the
-// learner to make network faults on demand (RELIABILITY.md): delay every byte, blackhole the
+// learner to make network faults on demand: delay every byte, blackhole the
 // link (nothing moves either way and nothing is lost: what was sent arrives once it heals, as
 // with a cut cable), reset every connection (RST), or corrupt bytes (each chunk read has one
 // byte flipped with a given probability; seeded, so a schedule of faults repeats).
