@@ -34,7 +34,7 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
                   "the previous kind); marks the lowest Bayes risk. Overrides --policy.");
   cmd->add_option("--episodes", o.episodes, "Episodes per policy")
       ->capture_default_str()
-      ->check(CLI::Range(int64_t{1}, int64_t{100'000'000}));
+      ->check(CLI::Range(int64_t{1}, kMaxEvalEpisodes));
   cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
   cmd->add_option("--sampling-cost", o.sampling_cost, "Override env.sampling_cost (c)")->check(CLI::NonNegativeNumber);
   cmd->add_option("--channel-loss", o.channel_loss,

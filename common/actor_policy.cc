@@ -79,15 +79,16 @@ void ActorPolicy::set_network(std::shared_ptr<const ActorNetwork> network) {
 // An actor whose observation model travels with it (a checkpoint's) acts only in an env that
 // observes through the same increments: anything else would feed it inputs it was not trained on.
 void ActorPolicy::CheckObservesLikeTraining(const VecEnv& env) {
-  if (spec_.peer_evidence_model && env.spec().has_peer_evidence()) {
-    const std::string difference = PeerEvidenceDifference(ObservedPeerEvidence(env.spec()), *spec_.peer_evidence_model);
+  const PeerEvidenceModel* observed = env.peer_evidence_model();
+  if (spec_.peer_evidence_model && observed && observed != spec_.peer_evidence_model.get()) {
+    const std::string difference = PeerEvidenceDifference(*observed, *spec_.peer_evidence_model);
     if (!difference.empty()) {
       throw WeightsError(name_ +
                          ": the env computes peer evidence with other increments than the actor was trained on (" +
                          difference + "); make the env from the policy's scenario (SpecObservedBy)");
     }
   }
-  checked_env_ = &env;
+  checked_model_ = observed;
 }
 
 void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) {
@@ -99,7 +100,7 @@ void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<i
     logp_.resize(slots);
     taken_.resize(slots);
   }
-  if (&env != checked_env_) CheckObservesLikeTraining(env);
+  if (env.peer_evidence_model() != checked_model_) CheckObservesLikeTraining(env);
   slots_.clear();
   streams_.Sync(env);
   for (int e = 0; e < env.num_envs(); ++e) {

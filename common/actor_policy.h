@@ -45,7 +45,8 @@ class ActorPolicy : public TeamPolicy {
 
   std::shared_ptr<const ActorNetwork> network_;
   EnvSpec spec_;
-  const VecEnv* checked_env_ = nullptr;  // the last env found to observe as the actor was trained
+  // The increments of the last env found to observe as the actor was trained.
+  const PeerEvidenceModel* checked_model_ = nullptr;
   bool greedy_;
   std::string name_;
   int obs_size_, num_actions_;

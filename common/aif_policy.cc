@@ -9,6 +9,7 @@
 
 #include "common/eval_stats.h"
 #include "common/rng.h"
+#include "common/scenario_identity.h"
 #include "common/stop_signal.h"
 #include "common/threshold_decision.h"
 
@@ -185,11 +186,9 @@ AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& para
 const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec) {
   static std::mutex mutex;
   static std::map<std::string, AifIncrements> cache;
-  std::string key = spec.Describe();
-  for (double q : spec.prior) {
-    key += ' ';
-    key += std::to_string(q);
-  }
+  // Every field that changes play: Describe() reduces access sets to ranges and leaves out the
+  // horizon penalty, so two scenarios could have shared one fit.
+  const std::string key = ScenarioIdentity(spec);
   std::lock_guard<std::mutex> lock(mutex);
   auto it = cache.find(key);
   if (it == cache.end()) {

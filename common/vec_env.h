@@ -73,6 +73,8 @@ class VecEnv {
   void Step(std::span<const int32_t> actions, std::span<const int32_t> declarations = {});
 
   const EnvSpec& spec() const { return spec_; }
+  // The peer-evidence increments this env observes through (has_peer_evidence), else null.
+  const PeerEvidenceModel* peer_evidence_model() const { return evidence_increments_; }
   int num_envs() const { return num_envs_; }
   int num_agents() const { return k_; }
   int num_processes() const { return m_; }
