@@ -12,7 +12,7 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 # MARLA_FUZZ_ONLY: the clang sub-build of the libFuzzer targets (configured by the main build
-# below into build/fuzz): only proto/, common/ and tests/fuzz/, instrumented.
+# below into build/fuzz): only the rooms up to batch_check/ and tests/fuzz/, instrumented.
 option(MARLA_FUZZ_ONLY "Build only the libFuzzer targets (needs clang)" OFF)
 if(MARLA_FUZZ_ONLY)
   find_package(Protobuf REQUIRED)
@@ -24,7 +24,9 @@ if(MARLA_FUZZ_ONLY)
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -g)
   add_link_options(-fsanitize=address,undefined)
   add_subdirectory(proto)
-  add_subdirectory(common)
+  foreach(room process env evaluation policies wire batch_check)
+    add_subdirectory(${room})
+  endforeach()
   add_subdirectory(tests/fuzz)
   return()
 endif()
@@ -55,7 +57,7 @@ find_package(PkgConfig REQUIRED)
 # libzmq ships only a pkg-config file on Debian; cppzmq (zmq.hpp) is header-only on top of it.
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 # MARLA_BUILD_LEARNER=OFF: a rollout host without LibTorch builds marla-worker, the libraries
-# it needs (proto/, common/, rollout_worker/), their tests and env_bench; no learner/, cli/.
+# it needs (every room but learner/ and cli/), their tests and env_bench; no LibTorch.
 option(MARLA_BUILD_LEARNER "Build the LibTorch learner and the marla command (OFF: worker-only)" ON)
 if(MARLA_BUILD_LEARNER)
   # LibTorch: its imported targets are directory-scoped, so found here for learner/ and tests/.
@@ -80,9 +82,19 @@ if(MARLA_WERROR)
 endif()
 target_compile_features(marla_warnings INTERFACE cxx_std_20)
 
+# Every library is position-independent code, so the Python module links the same static
+# libraries as the binaries. -fno-semantic-interposition keeps GCC inlining calls inside a
+# library as it does for an executable (no symbol of ours is interposed).
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  add_compile_options(-fno-semantic-interposition)
+endif()
+
+# The rooms, each one static library, in the order they may include each other (ARCHITECTURE.md).
 add_subdirectory(proto)
-add_subdirectory(common)
-add_subdirectory(rollout_worker)
+foreach(room process env evaluation policies wire batch_check comparison rollout_worker)
+  add_subdirectory(${room})
+endforeach()
 add_subdirectory(field)
 if(MARLA_BUILD_LEARNER)
   add_subdirectory(learner)

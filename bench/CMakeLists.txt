@@ -1,6 +1,6 @@
 # Benchmarks (Google Benchmark). Speed is measured here, never in unit tests.
 add_executable(env_bench env_bench.cc)
-target_link_libraries(env_bench PRIVATE marla_common benchmark::benchmark marla_warnings)
+target_link_libraries(env_bench PRIVATE marla_policies benchmark::benchmark marla_warnings)
 if(NOT MARLA_BUILD_LEARNER)
   return()  # the other benchmarks measure the learner
 endif()

@@ -4,10 +4,11 @@
 
 #include <vector>
 
-#include "common/classical_policies.h"
-#include "common/config.h"
-#include "common/policy.h"
-#include "common/vec_env.h"
+#include "env/config.h"
+#include "env/vec_env.h"
+#include "evaluation/policy.h"
+#include "policies/classical_policies.h"
+#include "policies/observation_model.h"
 
 namespace marla {
 namespace {
@@ -22,7 +23,7 @@ EnvSpec DefaultSpec(const char* messages) {
 void RunPolicy(benchmark::State& state, const std::string& policy_name, const char* messages) {
   const EnvSpec spec = DefaultSpec(messages);
   const int envs = static_cast<int>(state.range(0));
-  VecEnv env(spec, envs, 1);
+  VecEnv env(WithObservationModel(spec), envs, 1);
   auto policy = MakeClassicalPolicy(policy_name, spec, 1);
   std::vector<int32_t> actions(envs * spec.num_agents), decl(envs * spec.num_agents);
   int64_t agent_steps = 0;
@@ -45,7 +46,7 @@ void BM_StepPooled(benchmark::State& state) { RunPolicy(state, "pooled:0.99", "L
 void BM_WriteObservations(benchmark::State& state) {
   const EnvSpec spec = DefaultSpec("LAST_ACTION");
   const int envs = static_cast<int>(state.range(0));
-  VecEnv env(spec, envs, 1);
+  VecEnv env(WithObservationModel(spec), envs, 1);
   std::vector<float> obs(static_cast<size_t>(envs) * spec.num_agents * spec.observation_size());
   for (auto _ : state) {
     env.WriteObservations(obs);

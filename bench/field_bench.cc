@@ -11,14 +11,15 @@
 #include <thread>
 #include <vector>
 
-#include "common/actor.h"
-#include "common/actor_policy.h"
-#include "common/config.h"
-#include "common/vec_env.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "env/vec_env.h"
 #include "field/agent.h"
 #include "field/field_server.h"
 #include "learner/ppo_learner.h"
-#include "rollout_worker/make_policy.h"
+#include "policies/actor.h"
+#include "policies/actor_policy.h"
+#include "policies/observation_model.h"
 
 namespace marla {
 namespace {
@@ -37,14 +38,14 @@ std::unique_ptr<TeamPolicy> BenchPolicy(const EnvSpec& spec, bool actor) {
   if (!actor) return MakePolicy("fusion:0.9", spec, 1);
   PpoLearner learner(spec, ValidatedPpoConfig(PpoConfig()), 1);  // the default actor, untrained
   auto network = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
-  return std::make_unique<ActorPolicy>(network, spec, /*greedy=*/false, 1, "actor");
+  return std::make_unique<ActorPolicy>(network, WithObservationModel(spec), /*greedy=*/false, 1, "actor");
 }
 
 // Argument: 0 fusion:0.9, 1 the default (permutation-equivariant) Eigen actor.
 void BM_AgentDecision(benchmark::State& state) {
   const EnvSpec spec = Scenario();
   auto policy = BenchPolicy(spec, state.range(0) != 0);
-  VecEnv env(spec, 1, 1);
+  VecEnv env(SpecObservedBy(spec, *policy), 1, 1);
   std::vector<int32_t> actions(2), declarations(2), received(2, kNoMessage);
   Rng noise(7);
   int64_t episode = 0;

@@ -20,13 +20,14 @@
 #include <vector>
 #include <zmq.hpp>
 
-#include "common/actor.h"
-#include "common/config.h"
-#include "common/curve.h"
-#include "common/wire.h"
+#include "env/config.h"
 #include "learner/learner_server.h"
 #include "learner/ppo_learner.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
 #include "rollout_worker/collector.h"
+#include "wire/curve.h"
+#include "wire/wire.h"
 
 namespace {
 
@@ -51,7 +52,7 @@ std::string BatchWithoutSequence(const ExperimentConfig& config, const EnvSpec& 
                                  int64_t* steps_out) {
   PpoLearner learner(spec, ValidatedPpoConfig(config.ppo()), config.seed());
   auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
-  RolloutCollector collector(spec, 64, 1);
+  RolloutCollector collector(WithObservationModel(spec), 64, 1);
   TrajectoryData data = ToWire(collector.Collect(actor, steps), 0);
   data.clear_sequence();
   *steps_out = data.action_size();

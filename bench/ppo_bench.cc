@@ -7,10 +7,11 @@
 
 #include <memory>
 
-#include "common/actor.h"
-#include "common/config.h"
+#include "env/config.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_learner.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
 #include "rollout_worker/collector.h"
 
 namespace marla {
@@ -27,7 +28,7 @@ void BM_PpoUpdate(benchmark::State& state) {
   ppo.set_epochs(4);
   ppo = ValidatedPpoConfig(ppo);
   PpoLearner learner(spec, ppo, 1);
-  RolloutCollector collector(spec, 64, 1);
+  RolloutCollector collector(WithObservationModel(spec), 64, 1);
   auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
   const TrajectoryBatch batch = collector.Collect(actor, 4096);
   for (auto _ : state) learner.Update(batch, 0);
@@ -101,7 +102,7 @@ void BM_Collect(benchmark::State& state) {
   ppo.set_actor(state.range(1) ? PERMUTATION_EQUIVARIANT : MLP);
   for (int l = 0; l < 2; ++l) ppo.add_actor_hidden(static_cast<int>(state.range(2)));
   PpoLearner learner(spec, ValidatedPpoConfig(ppo), 1);
-  RolloutCollector collector(spec, static_cast<int>(state.range(0)), 1);
+  RolloutCollector collector(WithObservationModel(spec), static_cast<int>(state.range(0)), 1);
   auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
   int64_t steps = 0;
   for (auto _ : state) steps += collector.Collect(actor, 4096).steps();

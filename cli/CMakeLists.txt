@@ -1,7 +1,7 @@
 # The `marla` command: thin main over marla_cli (one file per subcommand).
 add_library(marla_cli STATIC eval_command.cc experiment.cc experiment_cells.cc experiment_command.cc find_script.cc
                              keygen_command.cc local_cluster.cc render_command.cc train_command.cc trainer.cc)
-target_link_libraries(marla_cli PUBLIC marla_rollout marla_learner CLI11::CLI11 PRIVATE nlohmann_json::nlohmann_json marla_warnings)
+target_link_libraries(marla_cli PUBLIC marla_comparison marla_rollout marla_learner CLI11::CLI11 PRIVATE nlohmann_json::nlohmann_json marla_warnings)
 
 add_executable(marla marla_main.cc)
 target_link_libraries(marla PRIVATE marla_cli marla_warnings)
@@ -9,7 +9,7 @@ target_link_libraries(marla PRIVATE marla_cli marla_warnings)
 # The Python scripts `marla` runs, where FindScript (cli/find_script.h) looks: share/marla/ beside
 # the executable's bin/ directory. Copied into the build tree whenever they change, so
 # build/bin/marla runs the current ones.
-set(MARLA_SCRIPTS ${PROJECT_SOURCE_DIR}/deploy/experiments/report.py ${PROJECT_SOURCE_DIR}/deploy/experiments/render.py)
+set(MARLA_SCRIPTS ${PROJECT_SOURCE_DIR}/reports/report.py ${PROJECT_SOURCE_DIR}/reports/render.py)
 set(MARLA_SCRIPTS_COPIED)
 foreach(script ${MARLA_SCRIPTS})
   get_filename_component(name ${script} NAME)

@@ -8,9 +8,9 @@
 #include <fstream>
 #include <iostream>
 
-#include "common/config.h"
-#include "rollout_worker/eval_report.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/eval_report.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
 
 namespace marla {
 
@@ -59,27 +59,6 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
                   "With --sweep: the last column is each policy's Bayes risk minus this one's (one of the swept "
                   "policies, e.g. fusion:0.9), paired episode by episode, instead of minus the best's");
   return cmd;
-}
-
-std::vector<std::string> ExpandSweep(const std::string& sweep) {
-  std::vector<std::string> out;
-  std::string kind;
-  size_t start = 0;
-  while (start <= sweep.size()) {
-    size_t comma = sweep.find(',', start);
-    if (comma == std::string::npos) comma = sweep.size();
-    std::string item = sweep.substr(start, comma - start);
-    start = comma + 1;
-    if (item.empty()) continue;
-    const size_t colon = item.find(':');
-    if (colon == std::string::npos && !kind.empty()) {
-      item = kind + ":" + item;
-    } else if (colon != std::string::npos) {
-      kind = item.substr(0, colon);
-    }
-    out.push_back(item);
-  }
-  return out;
 }
 
 namespace {

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "rollout_worker/make_policy.h"
+#include "comparison/make_policy.h"
 
 namespace marla {
 
@@ -32,9 +32,6 @@ struct EvalCommandOptions {
 CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& options);
 // Runs it. Returns the process exit code (0 ok, 2 bad input); messages go to stderr.
 int RunEvalCommand(const EvalCommandOptions& options);
-
-// Splits a sweep list; "threshold:0.9,0.99,fusion:0.99" -> threshold:0.9, threshold:0.99, fusion:0.99.
-std::vector<std::string> ExpandSweep(const std::string& sweep);
 
 }  // namespace marla
 

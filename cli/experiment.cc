@@ -16,11 +16,11 @@
 
 #include "cli/experiment_cells.h"
 #include "cli/find_script.h"
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/progress.h"
-#include "common/subprocess.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "process/checkpoint_file.h"
+#include "process/progress.h"
+#include "process/subprocess.h"
 
 namespace marla {
 namespace {
@@ -290,7 +290,7 @@ int RunExperiment(const ExperimentOptions& o) {
       report_script = FindScript("report.py", o.report_script);
     } catch (const ScriptNotFound& e) {
       std::fprintf(stderr,
-                   "marla experiment: %s; give its path with --report-script (deploy/experiments/report.py in "
+                   "marla experiment: %s; give its path with --report-script (reports/report.py in "
                    "the sources), or --no-report\n",
                    e.what());
       return 2;

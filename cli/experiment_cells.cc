@@ -8,11 +8,11 @@
 
 #include "cli/local_cluster.h"
 #include "cli/trainer.h"
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/progress.h"
-#include "rollout_worker/eval_report.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/eval_report.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "process/checkpoint_file.h"
+#include "process/progress.h"
 
 namespace marla {
 namespace {

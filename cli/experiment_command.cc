@@ -18,7 +18,7 @@ CLI::App* AddExperimentCommand(CLI::App& app, ExperimentOptions& o) {
                   "Run only this variant (repeatable; e.g. marla-last-action): the suite's cells of it, with their "
                   "configs, seeds and budgets; scenarios without it are left out");
   cmd->add_option("--only-cost", o.only_costs, "Run only this sampling cost of the suite's (repeatable)");
-  cmd->add_flag("!--no-report", o.report, "Skip results.md and the figures (deploy/experiments/report.py)");
+  cmd->add_flag("!--no-report", o.report, "Skip results.md and the figures (reports/report.py)");
   cmd->add_option("--report-script", o.report_script,
                   "The report script (default: share/marla/report.py beside the directory of this executable, "
                   "where the build and the install put it)");

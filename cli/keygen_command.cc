@@ -2,7 +2,7 @@
 
 #include <iostream>
 
-#include "common/curve.h"
+#include "wire/curve.h"
 
 namespace marla {
 

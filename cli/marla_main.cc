@@ -8,8 +8,8 @@
 #include "cli/keygen_command.h"
 #include "cli/render_command.h"
 #include "cli/train_command.h"
-#include "common/command_line.h"
-#include "common/stop_signal.h"
+#include "process/command_line.h"
+#include "process/stop_signal.h"
 
 int main(int argc, char** argv) {
   CLI::App app{

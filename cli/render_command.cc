@@ -8,10 +8,10 @@
 #include <vector>
 
 #include "cli/find_script.h"
-#include "common/config.h"
-#include "common/subprocess.h"
-#include "common/vec_env.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "env/vec_env.h"
+#include "process/subprocess.h"
 
 namespace marla {
 
@@ -36,36 +36,14 @@ CLI::App* AddRenderCommand(CLI::App& app, RenderCommandOptions& o) {
   return cmd;
 }
 
-int RunRenderCommand(const RenderCommandOptions& o) {
-  namespace fs = std::filesystem;
-  EnvSpec spec;
-  uint64_t seed = 1;
-  std::unique_ptr<TeamPolicy> policy;
-  try {
-    const ExperimentConfig config = LoadExperimentConfig(o.config_path);
-    spec = MakeEnvSpec(config.env(), o.config_path);
-    seed = o.seed.value_or(config.seed());
-    policy = MakePolicy(o.policy, spec, seed, o.greedy);
-  } catch (const ConfigError& e) {
-    std::cerr << "marla render: " << e.what() << "\n";
-    return 2;
-  } catch (const PolicySpecError& e) {
-    std::cerr << "marla render: " << e.what() << "\n";
-    return 2;
-  }
-  std::error_code ec;
-  fs::create_directories(o.out_dir, ec);
-  if (ec) {
-    std::cerr << "marla render: cannot create " << o.out_dir << ": " << ec.message() << "\n";
-    return 2;
-  }
+namespace {
+
+// Plays the env's one episode with `policy`, writing each step's actions, samples and every
+// agent's posterior to csv; returns the episode's outcome (bayes_risk, wrong, total_samples,
+// declarations, samples).
+nlohmann::json RecordEpisode(VecEnv& env, TeamPolicy& policy, std::ofstream& csv) {
+  const EnvSpec& spec = env.spec();
   const int k = spec.num_agents, m = spec.num_processes;
-  VecEnv env(SpecObservedBy(spec, *policy), 1, seed, 0);
-  env.set_next_episode(o.episode);
-  env.set_max_episodes(o.episode + 1);
-  env.FillIdleSlots();
-  const int anomaly = env.anomaly(0);
-  std::ofstream csv((fs::path(o.out_dir) / "episode.csv").string());
   csv.precision(9);
   csv << "step,agent,active,action,sampled,observation";
   for (int i = 0; i < m; ++i) csv << ",posterior_" << i;
@@ -89,9 +67,9 @@ int RunRenderCommand(const RenderCommandOptions& o) {
   snapshot();
   std::vector<int> active(k, 1);
   write_posteriors(0, std::vector<int>(k, -1), std::vector<int>(k, -1), std::vector<double>(k, 0.0), post, active);
-  nlohmann::json meta;
+  nlohmann::json outcome;
   for (int step = 1; env.any_live() && step <= spec.horizon + 1; ++step) {
-    policy->Act(env, actions, declarations);
+    policy.Act(env, actions, declarations);
     std::vector<int> acted(k, -1);
     for (int a = 0; a < k; ++a) acted[a] = env.active(a) ? actions[a] : -1;
     env.Step(actions, declarations);
@@ -106,32 +84,23 @@ int RunRenderCommand(const RenderCommandOptions& o) {
       snapshot();
     } else {  // the episode ended this step: the slot is idle now, the posteriors stay as they were
       const VecEnv::Finished& f = env.finished(0);
-      meta["bayes_risk"] = f.bayes_risk;
-      meta["wrong"] = f.wrong;
-      meta["total_samples"] = f.total_samples;
+      outcome["bayes_risk"] = f.bayes_risk;
+      outcome["wrong"] = f.wrong;
+      outcome["total_samples"] = f.total_samples;
       for (int a = 0; a < k; ++a) {
-        meta["declarations"].push_back(env.finished_declaration(0, a));
-        meta["samples"].push_back(env.finished_samples(0, a));
+        outcome["declarations"].push_back(env.finished_declaration(0, a));
+        outcome["samples"].push_back(env.finished_samples(0, a));
         active[a] = 0;
       }
     }
     write_posteriors(step, acted, sampled, observation, post, active);
   }
-  csv.close();
-  meta["scenario"] = spec.Describe();
-  meta["policy"] = policy->name();
-  meta["seed"] = seed;
-  meta["episode"] = o.episode;
-  meta["anomaly"] = anomaly;
-  meta["num_processes"] = m;
-  meta["num_agents"] = k;
-  meta["stop_action"] = spec.stop_action();
-  std::ofstream((fs::path(o.out_dir) / "episode.json").string()) << meta.dump(1) << "\n";
-  std::fprintf(stderr, "marla render: episode %lld of seed %llu (anomaly: process %d), Bayes risk %.4f; data in %s\n",
-               static_cast<long long>(o.episode), static_cast<unsigned long long>(seed), anomaly,
-               meta.value("bayes_risk", 0.0), o.out_dir.c_str());
-  if (!o.draw) return 0;
-  std::vector<std::string> argv = {"/usr/bin/python3", "render.py", o.out_dir};
+  return outcome;
+}
+
+// render.py on the data in out_dir: 0, or 1 with a message when it cannot run.
+int DrawEpisode(const std::string& out_dir) {
+  std::vector<std::string> argv = {"/usr/bin/python3", "render.py", out_dir};
   try {
     argv[1] = FindScript("render.py");
     ChildProcess draw = ChildProcess::Spawn(argv);
@@ -146,6 +115,55 @@ int RunRenderCommand(const RenderCommandOptions& o) {
     return 1;
   }
   return 0;
+}
+
+}  // namespace
+
+int RunRenderCommand(const RenderCommandOptions& o) {
+  namespace fs = std::filesystem;
+  EnvSpec spec;
+  uint64_t seed = 1;
+  std::unique_ptr<TeamPolicy> policy;
+  try {
+    const ExperimentConfig config = LoadExperimentConfig(o.config_path);
+    spec = MakeEnvSpec(config.env(), o.config_path);
+    seed = o.seed.value_or(config.seed());
+    policy = MakePolicy(o.policy, spec, seed, o.greedy);
+  } catch (const ConfigError& e) {
+    std::cerr << "marla render: " << e.what() << "\n";
+    return 2;
+  } catch (const PolicySpecError& e) {
+    std::cerr << "marla render: " << e.what() << "\n";
+    return 2;
+  }
+  std::error_code ec;
+  fs::create_directories(o.out_dir, ec);
+  if (ec) {
+    std::cerr << "marla render: cannot create " << o.out_dir << ": " << ec.message() << "\n";
+    return 2;
+  }
+  VecEnv env(SpecObservedBy(spec, *policy), 1, seed, 0);
+  env.set_next_episode(o.episode);
+  env.set_max_episodes(o.episode + 1);
+  env.FillIdleSlots();
+  const int anomaly = env.anomaly(0);
+  std::ofstream csv((fs::path(o.out_dir) / "episode.csv").string());
+  nlohmann::json meta = RecordEpisode(env, *policy, csv);
+  csv.close();
+  meta["scenario"] = spec.Describe();
+  meta["policy"] = policy->name();
+  meta["seed"] = seed;
+  meta["episode"] = o.episode;
+  meta["anomaly"] = anomaly;
+  meta["num_processes"] = spec.num_processes;
+  meta["num_agents"] = spec.num_agents;
+  meta["stop_action"] = spec.stop_action();
+  std::ofstream((fs::path(o.out_dir) / "episode.json").string()) << meta.dump(1) << "\n";
+  std::fprintf(stderr, "marla render: episode %lld of seed %llu (anomaly: process %d), Bayes risk %.4f; data in %s\n",
+               static_cast<long long>(o.episode), static_cast<unsigned long long>(seed), anomaly,
+               meta.value("bayes_risk", 0.0), o.out_dir.c_str());
+  if (!o.draw) return 0;
+  return DrawEpisode(o.out_dir);
 }
 
 }  // namespace marla

@@ -2,7 +2,7 @@
 // posterior of every process over time, the action of every step and the noisy measurements.
 // Writes DIR/episode.csv (one row per agent and step) and DIR/episode.json (the scenario, the
 // anomaly, the declarations and the episode's cost), then draws DIR/episode.{png,svg} with
-// deploy/experiments/render.py.
+// reports/render.py.
 #ifndef MARLA_CLI_RENDER_COMMAND_H_
 #define MARLA_CLI_RENDER_COMMAND_H_
 

@@ -12,12 +12,12 @@
 #include "cli/eval_command.h"
 #include "cli/local_cluster.h"
 #include "cli/trainer.h"
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/stop_signal.h"
+#include "comparison/eval_report.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
 #include "learner/run_directory.h"
-#include "rollout_worker/eval_report.h"
-#include "rollout_worker/make_policy.h"
+#include "process/checkpoint_file.h"
+#include "process/stop_signal.h"
 
 namespace marla {
 namespace {

@@ -3,9 +3,10 @@
 #include <cstdio>
 #include <memory>
 
-#include "common/actor.h"
-#include "common/rng.h"
+#include "env/rng.h"
 #include "learner/training_driver.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
 #include "rollout_worker/collector.h"
 
 namespace marla {
@@ -22,7 +23,8 @@ void LogToStderr(LogLevel, const std::string& message) { std::fprintf(stderr, "%
 TrainReport TrainInProcess(const ExperimentConfig& config, const TrainOptions& options) {
   TrainingDriver driver(config, {options.run_dir, options.resume, options.total_steps, "trainer", LogToStderr, {}});
   const PpoConfig& ppo = driver.ppo();
-  RolloutCollector collector(driver.spec(), ppo.rollout_envs(), DeriveSeed(driver.config().seed(), kRolloutStream),
+  RolloutCollector collector(WithObservationModel(driver.spec()), ppo.rollout_envs(),
+                             DeriveSeed(driver.config().seed(), kRolloutStream),
                              static_cast<int64_t>(driver.resumed_next_episode()), ppo.reward_shaping());
   driver.StartClock();
   driver.WriteMetricsFile(driver.MetricsSnapshot(false, 1));

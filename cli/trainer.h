@@ -16,8 +16,8 @@
 #include <optional>
 #include <string>
 
-#include "common/progress.h"
 #include "marla/config.pb.h"
+#include "process/progress.h"
 
 namespace marla {
 

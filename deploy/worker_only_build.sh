@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The worker-only build, as a rollout host without LibTorch makes it: configures build-worker/
 # with MARLA_BUILD_LEARNER=OFF and LibTorch hidden from CMake, builds everything it defines
-# (marla-worker, proto/, common/, rollout_worker/, their tests, env_bench; not the Python
+# (marla-worker, marla-agent, marla-field, every room but learner/ and cli/, their tests, env_bench; not the Python
 # module) and runs its tests.
 # Exit status non-zero if any step fails. .ci/run runs it after the main build.
 set -euo pipefail

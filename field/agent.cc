@@ -11,14 +11,14 @@
 #include <vector>
 #include <zmq.hpp>
 
-#include "common/curve.h"
-#include "common/quoted.h"
-#include "common/rng.h"
-#include "common/scenario_identity.h"
-#include "common/vec_env.h"
+#include "env/rng.h"
+#include "env/scenario_identity.h"
+#include "env/vec_env.h"
 #include "field/field_wire.h"
 #include "field/peer_endpoint.h"
 #include "field/peer_frame.h"
+#include "process/quoted.h"
+#include "wire/curve.h"
 
 namespace marla {
 namespace {
@@ -321,7 +321,7 @@ class Agent {
 
   // The frame decoded for team token `token`, or nullopt with the refusal counted by reason.
   // Under CURVE the sender byte must also be the agent whose key sent it (the ZAP handler's user
-  // id is the client's public key, common/curve.h), so one member cannot speak for another.
+  // id is the client's public key, wire/curve.h), so one member cannot speak for another.
   std::optional<PeerFrame> DecodeFromPeer(const zmq::message_t& frame, uint32_t token) {
     auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, token);
     if (auto* reason = std::get_if<std::string>(&decoded)) {

@@ -1,5 +1,5 @@
 // RunAgent: one agent of a deployed team (marla-agent), a process of its own. It holds its own
-// posterior (a VecEnv in deployed-agent mode, common/vec_env.h), built only from the samples
+// posterior (a VecEnv in deployed-agent mode, env/vec_env.h), built only from the samples
 // the field returns to it and the messages its peers send it, and acts with any decentralized
 // TeamPolicy (a checkpoint's Eigen actor or a classical rule), exactly as that policy acts in
 // the simulator.
@@ -23,8 +23,8 @@
 #include <string>
 #include <vector>
 
-#include "common/env_spec.h"
-#include "common/policy.h"
+#include "env/env_spec.h"
+#include "evaluation/policy.h"
 
 namespace marla {
 
@@ -42,7 +42,7 @@ struct AgentOptions {
   // No word from the field for this long: say AgentHello again (the field may have restarted).
   std::chrono::milliseconds field_silence{30000};
   const std::atomic<bool>* stop = nullptr;
-  // CURVE (common/curve.h), all or nothing: this agent's secret key, the field's public key,
+  // CURVE (wire/curve.h), all or nothing: this agent's secret key, the field's public key,
   // and every agent's public key (index k; this agent's own entry unused). The agent's inbox
   // is a CURVE server admitting only its peers' keys; it reaches the field and each peer as a
   // CURVE client. Empty curve_secret: plaintext.

@@ -6,15 +6,15 @@
 #include <optional>
 #include <zmq.hpp>
 
-#include "common/command_line.h"
-#include "common/config.h"
-#include "common/curve.h"
-#include "common/quoted.h"
-#include "common/stop_signal.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
 #include "field/agent.h"
 #include "field/peer_endpoint.h"
 #include "field/team_keys.h"
-#include "rollout_worker/make_policy.h"
+#include "process/command_line.h"
+#include "process/quoted.h"
+#include "process/stop_signal.h"
+#include "wire/curve.h"
 
 int main(int argc, char** argv) {
   CLI::App app{

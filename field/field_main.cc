@@ -6,14 +6,14 @@
 #include <optional>
 #include <zmq.hpp>
 
-#include "common/command_line.h"
-#include "common/config.h"
-#include "common/curve.h"
-#include "common/stop_signal.h"
+#include "env/config.h"
 #include "field/field_server.h"
 #include "field/replay.h"
 #include "field/results_file.h"
 #include "field/team_keys.h"
+#include "process/command_line.h"
+#include "process/stop_signal.h"
+#include "wire/curve.h"
 
 int main(int argc, char** argv) {
   CLI::App app{

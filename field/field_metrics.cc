@@ -4,7 +4,7 @@
 
 #include <filesystem>
 
-#include "common/checkpoint_file.h"
+#include "process/checkpoint_file.h"
 
 namespace marla {
 namespace {

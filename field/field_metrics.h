@@ -1,7 +1,7 @@
 // The field's metrics file (marla-field --metrics FILE.prom): its counters and gauges in the
-// Prometheus text format (common/prometheus_text.h), for node_exporter's textfile collector to
+// Prometheus text format (process/prometheus_text.h), for node_exporter's textfile collector to
 // serve, as the learner's metrics.prom (docs/metrics.md). The file is replaced atomically
-// (common/checkpoint_file.h) at most every kInterval while episodes are played, and once more
+// (process/checkpoint_file.h) at most every kInterval while episodes are played, and once more
 // when the field ends, with marla_field_finished 1.
 //
 // Every sample carries field="<the file's name without .prom>", so several fields read by one
@@ -16,8 +16,8 @@
 #include <string>
 #include <vector>
 
-#include "common/prometheus_text.h"
 #include "field/field_server.h"
+#include "process/prometheus_text.h"
 
 namespace marla {
 

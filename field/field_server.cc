@@ -9,15 +9,15 @@
 #include <stdexcept>
 #include <zmq.hpp>
 
-#include "common/curve.h"
-#include "common/quoted.h"
-#include "common/rng.h"
-#include "common/scenario_identity.h"
+#include "env/rng.h"
+#include "env/scenario_identity.h"
 #include "field/field_metrics.h"
 #include "field/field_wire.h"
 #include "field/peer_endpoint.h"
 #include "field/replay.h"
 #include "field/results_file.h"
+#include "process/quoted.h"
+#include "wire/curve.h"
 
 namespace marla {
 namespace {
@@ -250,7 +250,7 @@ class Field {
     }
     const std::string id = routing.to_string();
     if (envelope->has_hello()) {
-      // CURVE: the ZAP handler's user id is the client's public key (common/curve.h).
+      // CURVE: the ZAP handler's user id is the client's public key (wire/curve.h).
       const char* key = zap_ ? zmq_msg_gets(payload.handle(), "User-Id") : nullptr;
       HandleHello(id, envelope->hello(), key ? key : "");
     } else if (envelope->has_act()) {

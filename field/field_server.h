@@ -1,6 +1,6 @@
 // RunField: the environment's side of a deployed team (marla-field). It serves the samples of
 // the M processes to agent processes that ask for them, from the simulator's episode streams
-// (common/episode_draws.h: episode n of seed S is the episode `marla eval --seed S` plays), and
+// (env/episode_draws.h: episode n of seed S is the episode `marla eval --seed S` plays), and
 // scores every episode (samples, declarations, Bayes risk) into a results file.
 //
 // With a replay file (FieldOptions::replay) it serves recorded observations instead.
@@ -25,9 +25,9 @@
 #include <string>
 #include <vector>
 
-#include "common/env_spec.h"
-#include "common/episode_draws.h"
-#include "common/eval_stats.h"
+#include "env/env_spec.h"
+#include "env/episode_draws.h"
+#include "evaluation/eval_stats.h"
 
 namespace marla {
 
@@ -53,7 +53,7 @@ struct FieldOptions {
   // Recorded observations instead of the simulator's (field/replay.h): the field plays the
   // file's episodes in ascending order, at most `episodes` of them.
   const ReplaySource* replay = nullptr;
-  // CURVE (common/curve.h): with a secret key the field is a CURVE server that admits only the
+  // CURVE (wire/curve.h): with a secret key the field is a CURVE server that admits only the
   // agents' public keys in `allowed`; empty: plaintext. With `agent_public` (agent k's public
   // key at index k) a hello for seat k is taken only from the process holding k's key, so one
   // team member cannot take another's seat.

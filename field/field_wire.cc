@@ -2,7 +2,7 @@
 
 #include <cerrno>
 
-#include "common/wire.h"
+#include "wire/wire.h"
 
 namespace marla {
 

@@ -28,7 +28,7 @@ std::optional<FieldEnvelope> ParseFieldEnvelope(const zmq::message_t& frame);
 // looks at its stop flag.
 int PollOrInterrupted(zmq::pollitem_t* items, int count, std::chrono::milliseconds timeout);
 
-// ConfigureSocket (common/wire.h) with the field's frame limit; call before bind/connect.
+// ConfigureSocket (wire/wire.h) with the field's frame limit; call before bind/connect.
 void ConfigureFieldSocket(zmq::socket_t& socket);
 
 }  // namespace marla

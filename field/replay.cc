@@ -6,7 +6,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "common/quoted.h"
+#include "process/quoted.h"
 
 namespace marla {
 namespace {

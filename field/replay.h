@@ -20,7 +20,7 @@
 #include <tuple>
 #include <vector>
 
-#include "common/env_spec.h"
+#include "env/env_spec.h"
 
 namespace marla {
 

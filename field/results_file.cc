@@ -13,9 +13,9 @@
 #include <fstream>
 #include <sstream>
 
-#include "common/episode_draws.h"
-#include "common/quoted.h"
+#include "env/episode_draws.h"
 #include "field/field_server.h"
+#include "process/quoted.h"
 
 namespace marla {
 namespace {

@@ -19,7 +19,7 @@
 #include <string>
 #include <vector>
 
-#include "common/env_spec.h"
+#include "env/env_spec.h"
 
 namespace marla {
 

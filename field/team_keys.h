@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "common/curve.h"
+#include "wire/curve.h"
 
 namespace marla {
 

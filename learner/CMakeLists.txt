@@ -3,11 +3,11 @@
 # pay its ~20 s compile time.
 
 add_library(marla_learner STATIC ppo_learner.cc torch_actor.cc fused_ops.cc ppo_loss.cc ppo_math.cc expected_terminal_cost.cc demonstrations.cc run_directory.cc validation.cc training_driver.cc
-            learner_server.cc learner_socket.cc session_table.cc batch_verifier.cc ingest_report.cc rejection_log.cc peer_ledger.cc)
-target_link_libraries(marla_learner PUBLIC marla_common PRIVATE ${TORCH_LIBRARIES} spdlog::spdlog
+            learner_server.cc learner_socket.cc session_table.cc ingest_report.cc rejection_log.cc peer_ledger.cc)
+target_link_libraries(marla_learner PUBLIC marla_batch_check marla_policies marla_wire PRIVATE ${TORCH_LIBRARIES} spdlog::spdlog
                       nlohmann_json::nlohmann_json marla_warnings)
 target_include_directories(marla_learner SYSTEM PRIVATE ${TORCH_INCLUDE_DIRS})
-# metrics.prom: the run's metric families (no sockets, no torch; the format is common/prometheus_text.h).
+# metrics.prom: the run's metric families (no sockets, no torch; the format is process/prometheus_text.h).
 target_sources(marla_learner PRIVATE run_metrics.cc)
 # Tests of the loss terms include ppo_loss.h and need torch too.
 add_library(marla_torch INTERFACE)

@@ -1,12 +1,13 @@
 #include "learner/demonstrations.h"
 
-#include "common/vec_env.h"
+#include "env/vec_env.h"
+#include "policies/observation_model.h"
 
 namespace marla {
 
 Demonstrations CollectDemonstrations(const EnvSpec& spec, TeamPolicy& teacher, int num_envs, uint64_t seed,
                                      int64_t min_rows) {
-  VecEnv env(spec, num_envs, seed, /*max_episodes=*/-1);
+  VecEnv env(WithObservationModel(spec), num_envs, seed, /*max_episodes=*/-1);
   Demonstrations demo;
   demo.observation_size = spec.observation_size();
   demo.num_actions = spec.num_actions();
@@ -17,18 +18,13 @@ Demonstrations CollectDemonstrations(const EnvSpec& spec, TeamPolicy& teacher, i
   bool draining = false;
   while (env.any_live()) {
     teacher.Act(env, actions, declarations);
-    for (int e = 0; e < num_envs; ++e) {
-      if (!env.live(e)) continue;
-      for (int k = 0; k < spec.num_agents; ++k) {
-        const int s = e * spec.num_agents + k;
-        if (!env.active(s)) continue;
-        env.WriteObservation(s, obs.data());
-        env.WriteLegalActions(s, legal.data());
-        demo.observation.insert(demo.observation.end(), obs.begin(), obs.end());
-        demo.legal.insert(demo.legal.end(), legal.begin(), legal.end());
-        demo.action.push_back(actions[s]);
-      }
-    }
+    ForEachActiveSlot(env, [&](int s, int, int) {
+      env.WriteObservation(s, obs.data());
+      env.WriteLegalActions(s, legal.data());
+      demo.observation.insert(demo.observation.end(), obs.begin(), obs.end());
+      demo.legal.insert(demo.legal.end(), legal.begin(), legal.end());
+      demo.action.push_back(actions[s]);
+    });
     env.Step(actions, declarations);
     if (!draining && demo.rows() >= min_rows) {
       draining = true;

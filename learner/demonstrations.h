@@ -9,8 +9,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "common/env_spec.h"
-#include "common/policy.h"
+#include "env/env_spec.h"
+#include "evaluation/policy.h"
 
 namespace marla {
 

@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "common/episode_draws.h"
+#include "env/episode_draws.h"
 
 namespace marla {
 namespace {

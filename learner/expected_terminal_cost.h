@@ -9,7 +9,7 @@
 // posteriors over the prior^(K-1) (their samples are independent given the anomaly).
 //
 // Contract
-// - `batch` is laid out as RolloutCollector writes it and common/wire.h checks it: episodes of
+// - `batch` is laid out as RolloutCollector writes it and batch_check/trajectory_check.h checks it: episodes of
 //   K agent trajectories, agents 0 .. K-1 in order, each ending with its stop step, whose
 //   observation starts with the agent's final normalised posterior; batch.anomaly is filled.
 // - reward (batch.reward's values, or a copy being changed) gets, at the last step of every
@@ -26,8 +26,8 @@
 #include <cstdint>
 #include <span>
 
-#include "common/env_spec.h"
-#include "common/trajectory.h"
+#include "env/env_spec.h"
+#include "wire/trajectory.h"
 
 namespace marla {
 

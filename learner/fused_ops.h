@@ -1,7 +1,7 @@
 // Fused autograd functions for the actor and critic (internal to learner/: includes LibTorch).
 // Each computes what the plain tensor expressions in its comment compute, in one pass forward
 // and one backward instead of one per small op, and with Eigen's tanh (the one the Eigen actor,
-// common/actor.h, acts with), about twice as fast here as LibTorch's. Why they exist: in the PPO
+// policies/actor.h, acts with), about twice as fast here as LibTorch's. Why they exist: in the PPO
 // update of the default actor the time went to these element-wise passes, not to the matrix
 // products (docs/performance.md). A test holds values and gradients to the plain expressions.
 #ifndef MARLA_LEARNER_FUSED_OPS_H_

@@ -6,9 +6,9 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
-#include "common/checkpoint_file.h"
 #include "learner/peer_ledger.h"
 #include "learner/session_table.h"
+#include "process/checkpoint_file.h"
 
 namespace marla {
 namespace {

@@ -11,13 +11,13 @@
 #include <utility>
 #include <zmq.hpp>
 
-#include "common/checkpoint_file.h"
-#include "common/command_line.h"
-#include "common/config.h"
-#include "common/curve.h"
-#include "common/stop_signal.h"
+#include "env/config.h"
 #include "learner/learner_server.h"
 #include "learner/run_directory.h"
+#include "process/checkpoint_file.h"
+#include "process/command_line.h"
+#include "process/stop_signal.h"
+#include "wire/curve.h"
 
 int main(int argc, char** argv) {
   CLI::App app{

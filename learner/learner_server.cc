@@ -14,17 +14,17 @@
 #include <vector>
 #include <zmq.hpp>
 
-#include "common/actor.h"
-#include "common/config.h"
-#include "common/rng.h"
-#include "common/wire.h"
-#include "learner/batch_verifier.h"
+#include "batch_check/batch_verifier.h"
+#include "env/config.h"
+#include "env/rng.h"
 #include "learner/ingest_report.h"
 #include "learner/learner_socket.h"
 #include "learner/peer_ledger.h"
 #include "learner/rejection_log.h"
 #include "learner/session_table.h"
 #include "learner/training_driver.h"
+#include "policies/actor.h"
+#include "wire/wire.h"
 
 namespace marla {
 namespace {

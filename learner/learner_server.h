@@ -9,7 +9,7 @@
 //    runtime.worker_timeout_ms is dropped and its grant goes to others;
 //  - memory is bounded: at most one grant per worker is outstanding, socket queues have
 //    high-water marks, frames above kMaxFrameBytes are refused by ZeroMQ;
-//  - every received message is checked (common/wire.h); bad ones are counted by reason, warned
+//  - every received message is checked (batch_check/); bad ones are counted by reason, warned
 //    about at most every few seconds per sender, and never reach training;
 //  - each batch is accepted at most once: (session, sequence) must increase, sessions are
 //    learner-issued and die with the learner process, so pre-crash data is refused after a
@@ -31,9 +31,9 @@
 #include <stdexcept>
 #include <string>
 
-#include "common/progress.h"
 #include "learner/ingest_report.h"
 #include "marla/config.pb.h"
+#include "process/progress.h"
 
 namespace marla {
 
@@ -49,10 +49,10 @@ struct LearnerOptions {
   // Capacity measurement: accept, check and decode batches as usual, then drop them; never
   // train. (marla-learner --ingest-only; bench/ingest_bench.)
   bool ingest_only = false;
-  // Recompute every batch's behaviour log-probabilities with the granted actor (common/wire.h).
+  // Recompute every batch's behaviour log-probabilities with the granted actor (batch_check/).
   // Off only to measure what the check costs (bench/ingest_bench).
   bool verify_behaviour = true;
-  // CURVE (common/curve.h): the learner's secret key (Z85) and the workers' public keys it
+  // CURVE (wire/curve.h): the learner's secret key (Z85) and the workers' public keys it
   // admits. Empty: plaintext, and then only a loopback endpoint is accepted unless
   // insecure_bind_all is set.
   std::string curve_secret;

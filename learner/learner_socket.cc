@@ -4,9 +4,9 @@
 #include <cstring>
 #include <utility>
 
-#include "common/config.h"
-#include "common/wire.h"
+#include "env/config.h"
 #include "learner/learner_server.h"
+#include "wire/wire.h"
 
 namespace marla {
 

@@ -14,8 +14,8 @@
 #include <vector>
 #include <zmq.hpp>
 
-#include "common/curve.h"
 #include "marla/wire.pb.h"
+#include "wire/curve.h"
 
 namespace marla {
 

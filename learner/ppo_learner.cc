@@ -16,17 +16,17 @@
 #include <string>
 #include <vector>
 
-#include "common/actor.h"
-#include "common/classical_policies.h"
-#include "common/config.h"
-#include "common/eval_stats.h"
-#include "common/policy.h"
-#include "common/rng.h"
+#include "env/config.h"
+#include "env/rng.h"
+#include "evaluation/eval_stats.h"
+#include "evaluation/policy.h"
 #include "learner/expected_terminal_cost.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 #include "learner/torch_actor.h"
+#include "policies/actor.h"
+#include "policies/classical_policies.h"
 
 namespace marla {
 namespace {
@@ -113,6 +113,12 @@ struct PpoLearner::Impl {
     params.insert(params.end(), critic_params.begin(), critic_params.end());
     return params;
   }
+
+  // The steps of one Update (ppo_learner.cc, below it).
+  struct UpdateInputs;
+  UpdateInputs MakeUpdateInputs(const TrajectoryBatch& batch, std::vector<float>& critic_rows, int critic_width,
+                                double* explained_variance);
+  int64_t RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats);
 };
 
 PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) : impl_(std::make_unique<Impl>()) {
@@ -219,9 +225,11 @@ std::vector<float> PpoLearner::ActorLogits(const std::vector<float>& observation
   return std::vector<float>(y.data_ptr<float>(), y.data_ptr<float>() + y.numel());
 }
 
-UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_steps) {
-  Impl& m = *impl_;
-  const EnvSpec& spec = m.spec;
+namespace {
+
+// What Update trains on must be what a VecEnv of `spec` writes: shapes, legal actions, agents
+// and (when the critic sees it) the anomaly. Throws std::invalid_argument.
+void CheckBatchFitsScenario(const EnvSpec& spec, bool sees_anomaly, const TrajectoryBatch& batch) {
   const int64_t n = batch.steps();
   const int obs_size = spec.observation_size(), state_size = spec.global_state_size(), a_size = spec.num_actions();
   const int k_agents = spec.num_agents;
@@ -234,7 +242,6 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
       static_cast<int64_t>(batch.last.size()) != n) {
     throw std::invalid_argument("PpoLearner::Update: batch shapes do not fit the scenario");
   }
-  const bool sees_anomaly = m.ppo.critic_sees_anomaly();
   if (sees_anomaly && static_cast<int64_t>(batch.anomaly.size()) != n) {
     throw std::invalid_argument("PpoLearner::Update: the critic sees the anomaly, but the batch does not carry it");
   }
@@ -246,26 +253,29 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
                                   " has an illegal action, agent or anomaly");
     }
   }
+}
 
-  UpdateStats stats;
-  stats.samples = n;
-  stats.lr = ScheduledLr(m.ppo, agent_steps);
-  for (auto& group : m.optimizer->param_groups()) {
-    static_cast<torch::optim::AdamOptions&>(group.options()).lr(stats.lr);
-  }
-
-  // Critic input: global state followed by the agent's one-hot index (and the anomaly's, and
-  // every agent's posterior as log-odds).
-  const int m_processes = spec.num_processes;
+// The critic's input, one row per step: the global state followed by the agent's one-hot
+// index (and the anomaly's, and every agent's posterior as log-odds).
+struct CriticInput {
+  std::vector<float> rows;
+  int width = 0;
+};
+CriticInput MakeCriticInput(const EnvSpec& spec, const PpoConfig& ppo, const TrajectoryBatch& batch) {
+  const int64_t n = batch.steps();
+  const int obs_size = spec.observation_size(), state_size = spec.global_state_size();
+  const int k_agents = spec.num_agents, m_processes = spec.num_processes;
+  const bool sees_anomaly = ppo.critic_sees_anomaly();
   const int odds_at = state_size + k_agents + (sees_anomaly ? m_processes : 0);
-  const int critic_width = odds_at + (m.ppo.critic_log_odds() ? k_agents * m_processes : 0);
-  std::vector<float> critic_in(static_cast<size_t>(n) * critic_width, 0.0f);
+  CriticInput in;
+  in.width = odds_at + (ppo.critic_log_odds() ? k_agents * m_processes : 0);
+  in.rows.assign(static_cast<size_t>(n) * in.width, 0.0f);
   for (int64_t i = 0; i < n; ++i) {
-    float* row = &critic_in[i * critic_width];
+    float* row = &in.rows[i * in.width];
     std::copy_n(&batch.state[i * state_size], state_size, row);
     row[state_size + batch.agent[i]] = 1.0f;
     if (sees_anomaly) row[state_size + k_agents + batch.anomaly[i]] = 1.0f;
-    if (!m.ppo.critic_log_odds()) continue;
+    if (!ppo.critic_log_odds()) continue;
     for (int k = 0; k < k_agents; ++k) {
       const float* posterior = row + k * obs_size;
       if (std::all_of(posterior, posterior + m_processes, [](float p) { return p == 0.0f; })) continue;  // stopped
@@ -276,84 +286,99 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
       }
     }
   }
-  const auto obs = torch::from_blob(const_cast<float*>(batch.observation.data()), {n, obs_size}, torch::kFloat32);
-  const auto state = torch::from_blob(critic_in.data(), {n, critic_width}, torch::kFloat32);
-  const auto legal =
-      torch::from_blob(const_cast<uint8_t*>(batch.legal.data()), {n, a_size}, torch::kUInt8).to(torch::kBool);
-  const auto actions =
-      torch::from_blob(const_cast<int32_t*>(batch.action.data()), {n}, torch::kInt32).to(torch::kInt64);
-  const auto behaviour_log_prob = torch::from_blob(const_cast<float*>(batch.log_prob.data()), {n}, torch::kFloat32);
+  return in;
+}
 
+}  // namespace
+
+// The batch as tensors, and what the policy and critic before the update make of it.
+struct PpoLearner::Impl::UpdateInputs {
+  torch::Tensor obs, state, legal, actions, behaviour_log_prob;
   torch::Tensor old_values, old_logits;
+  torch::Tensor adv, ret;  // GAE advantages (normalised when asked) and value targets
+};
+
+PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const TrajectoryBatch& batch,
+                                                                  std::vector<float>& critic_rows, int critic_width,
+                                                                  double* explained_variance) {
+  const int64_t n = batch.steps();
+  const int obs_size = spec.observation_size(), a_size = spec.num_actions();
+  UpdateInputs in;
+  in.obs = torch::from_blob(const_cast<float*>(batch.observation.data()), {n, obs_size}, torch::kFloat32);
+  in.state = torch::from_blob(critic_rows.data(), {n, critic_width}, torch::kFloat32);
+  in.legal = torch::from_blob(const_cast<uint8_t*>(batch.legal.data()), {n, a_size}, torch::kUInt8).to(torch::kBool);
+  in.actions = torch::from_blob(const_cast<int32_t*>(batch.action.data()), {n}, torch::kInt32).to(torch::kInt64);
+  in.behaviour_log_prob = torch::from_blob(const_cast<float*>(batch.log_prob.data()), {n}, torch::kFloat32);
   {
     torch::NoGradGuard no_grad;
-    old_values = m.critic->forward(state).squeeze(1).contiguous();
-    old_logits = MaskLogits(m.actor->forward(obs), legal);
+    in.old_values = critic->forward(in.state).squeeze(1).contiguous();
+    in.old_logits = MaskLogits(actor->forward(in.obs), in.legal);
   }
   std::vector<float> reward = batch.reward;
-  if (m.ppo.expected_terminal_cost()) ReplaceTerminalCostsByExpectation(spec, batch, reward);
+  if (ppo.expected_terminal_cost()) ReplaceTerminalCostsByExpectation(spec, batch, reward);
   std::vector<float> advantages, returns;
-  ComputeGae(reward, std::span<const float>(old_values.data_ptr<float>(), n), batch.last, m.ppo.gamma(),
-             m.ppo.gae_lambda(), advantages, returns);
-  auto adv = torch::from_blob(advantages.data(), {n}, torch::kFloat32).clone();
-  const auto ret = torch::from_blob(returns.data(), {n}, torch::kFloat32).clone();
-  if (m.ppo.normalize_advantages() && n > 1) adv = (adv - adv.mean()) / (adv.std() + 1e-8);
-  {
-    const double var_ret = ret.var().item<double>();
-    stats.explained_variance = var_ret > 0 ? 1.0 - (ret - old_values).var().item<double>() / var_ret : 0.0;
-  }
+  ComputeGae(reward, std::span<const float>(in.old_values.data_ptr<float>(), n), batch.last, ppo.gamma(),
+             ppo.gae_lambda(), advantages, returns);
+  in.adv = torch::from_blob(advantages.data(), {n}, torch::kFloat32).clone();
+  in.ret = torch::from_blob(returns.data(), {n}, torch::kFloat32).clone();
+  if (ppo.normalize_advantages() && n > 1) in.adv = (in.adv - in.adv.mean()) / (in.adv.std() + 1e-8);
+  const double var_ret = in.ret.var().item<double>();
+  *explained_variance = var_ret > 0 ? 1.0 - (in.ret - in.old_values).var().item<double>() / var_ret : 0.0;
+  return in;
+}
 
-  const Impl::Saved before = m.Save();
-  const bool critic_only = m.critic_only_updates > 0;
-  if (critic_only) --m.critic_only_updates;
+// The epochs of minibatch steps; returns how many steps were taken and fills the loss sums
+// of *stats (divided by that count by the caller) and its skipped_minibatches.
+int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats) {
   std::vector<int64_t> order(n);
   std::iota(order.begin(), order.end(), 0);
-  std::mt19937_64 shuffle_rng(DeriveSeed(m.seed, 0x5F1E, m.version));
-  const int64_t mb = std::min<int64_t>(m.ppo.minibatch(), n);
-  const auto params = m.Parameters();
+  std::mt19937_64 shuffle_rng(DeriveSeed(seed, 0x5F1E, version));
+  const int64_t mb = std::min<int64_t>(ppo.minibatch(), n);
+  const auto params = Parameters();
   double kl_sum = 0, policy_sum = 0, value_sum = 0, entropy_sum = 0, clip_sum = 0;
   int64_t minibatches = 0;
-  for (int epoch = 0; epoch < m.ppo.epochs(); ++epoch) {
+  for (int epoch = 0; epoch < ppo.epochs(); ++epoch) {
     std::shuffle(order.begin(), order.end(), shuffle_rng);
     for (int64_t start = 0; start + mb <= n || (start == 0 && n < mb); start += mb) {
       const int64_t len = std::min(mb, n - start);
       const auto idx = torch::from_blob(order.data() + start, {len}, torch::kInt64);
-      const auto logits = MaskLogits(m.actor->forward(obs.index_select(0, idx)), legal.index_select(0, idx));
-      const auto adv_mb = adv.index_select(0, idx);
-      const PpoLossTerms terms = ComputePpoLoss(logits, old_logits.index_select(0, idx), actions.index_select(0, idx),
-                                                behaviour_log_prob.index_select(0, idx), adv_mb, m.ppo.clip());
-      const auto values = m.critic->forward(state.index_select(0, idx)).squeeze(1);
-      const auto ret_mb = ret.index_select(0, idx);
+      const auto logits = MaskLogits(actor->forward(in.obs.index_select(0, idx)), in.legal.index_select(0, idx));
+      const auto adv_mb = in.adv.index_select(0, idx);
+      const PpoLossTerms terms =
+          ComputePpoLoss(logits, in.old_logits.index_select(0, idx), in.actions.index_select(0, idx),
+                         in.behaviour_log_prob.index_select(0, idx), adv_mb, ppo.clip());
+      const auto values = critic->forward(in.state.index_select(0, idx)).squeeze(1);
+      const auto ret_mb = in.ret.index_select(0, idx);
       auto value_loss = (values - ret_mb).pow(2);
-      if (m.ppo.value_clip() > 0) {
-        const auto old_v = old_values.index_select(0, idx);
-        const auto clipped = old_v + torch::clamp(values - old_v, -m.ppo.value_clip(), m.ppo.value_clip());
+      if (ppo.value_clip() > 0) {
+        const auto old_v = in.old_values.index_select(0, idx);
+        const auto clipped = old_v + torch::clamp(values - old_v, -ppo.value_clip(), ppo.value_clip());
         value_loss = torch::max(value_loss, (clipped - ret_mb).pow(2));
       }
       const auto value_term = 0.5 * value_loss.mean();
-      const auto loss = critic_only ? m.ppo.vf_coeff() * value_term
-                                    : terms.surrogate + m.kl_coeff * terms.kl + m.ppo.vf_coeff() * value_term -
-                                          m.ppo.entropy_coeff() * terms.entropy;
-      m.optimizer->zero_grad();
+      const auto loss = critic_only ? ppo.vf_coeff() * value_term
+                                    : terms.surrogate + kl_coeff * terms.kl + ppo.vf_coeff() * value_term -
+                                          ppo.entropy_coeff() * terms.entropy;
+      optimizer->zero_grad();
       if (!std::isfinite(loss.item<double>())) {  // bad data in this minibatch: no step
-        ++stats.skipped_minibatches;
+        ++stats->skipped_minibatches;
         if (n < mb) break;
         continue;
       }
       loss.backward();
       // The total gradient norm (clip_grad_norm_ with an infinite bound only measures it).
       const double grad_norm = torch::nn::utils::clip_grad_norm_(
-          params, m.ppo.max_grad_norm() > 0 ? m.ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
+          params, ppo.max_grad_norm() > 0 ? ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
       if (!std::isfinite(grad_norm)) {
-        m.optimizer->zero_grad();
-        ++stats.skipped_minibatches;
+        optimizer->zero_grad();
+        ++stats->skipped_minibatches;
         if (n < mb) break;
         continue;
       }
-      m.optimizer->step();
+      optimizer->step();
       {
         torch::NoGradGuard no_grad;
-        clip_sum += ((terms.ratio - 1.0).abs() > m.ppo.clip()).to(torch::kFloat32).mean().item<double>();
+        clip_sum += ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
       }
       kl_sum += terms.kl.item<double>();
       policy_sum += terms.surrogate.item<double>();
@@ -363,16 +388,41 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
       if (n < mb) break;
     }
   }
+  stats->kl = kl_sum;
+  stats->policy_loss = policy_sum;
+  stats->value_loss = value_sum;
+  stats->entropy = entropy_sum;
+  stats->clip_fraction = clip_sum;
+  return minibatches;
+}
+
+UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_steps) {
+  Impl& m = *impl_;
+  CheckBatchFitsScenario(m.spec, m.ppo.critic_sees_anomaly(), batch);
+  const int64_t n = batch.steps();
+  UpdateStats stats;
+  stats.samples = n;
+  stats.lr = ScheduledLr(m.ppo, agent_steps);
+  for (auto& group : m.optimizer->param_groups()) {
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(stats.lr);
+  }
+  CriticInput critic_in = MakeCriticInput(m.spec, m.ppo, batch);
+  const Impl::UpdateInputs in = m.MakeUpdateInputs(batch, critic_in.rows, critic_in.width, &stats.explained_variance);
+
+  const Impl::Saved before = m.Save();
+  const bool critic_only = m.critic_only_updates > 0;
+  if (critic_only) --m.critic_only_updates;
+  const int64_t minibatches = m.RunEpochs(in, n, critic_only, &stats);
   auto fail = [&](const std::string& why) {
     m.Restore(before);
     throw UpdateError("PpoLearner::Update: " + why + "; the update was undone");
   };
   if (minibatches == 0) fail("every minibatch had a non-finite loss or gradient");
-  stats.kl = kl_sum / minibatches;
-  stats.policy_loss = policy_sum / minibatches;
-  stats.value_loss = value_sum / minibatches;
-  stats.entropy = entropy_sum / minibatches;
-  stats.clip_fraction = clip_sum / minibatches;
+  stats.kl /= minibatches;
+  stats.policy_loss /= minibatches;
+  stats.value_loss /= minibatches;
+  stats.entropy /= minibatches;
+  stats.clip_fraction /= minibatches;
   if (!std::isfinite(stats.kl) || !std::isfinite(stats.policy_loss) || !std::isfinite(stats.value_loss) ||
       !m.ParametersFinite()) {
     fail("the loss or the parameters became non-finite (kl " + std::to_string(stats.kl) + ", value loss " +

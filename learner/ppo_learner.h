@@ -14,11 +14,11 @@
 #include <stdexcept>
 #include <string>
 
-#include "common/env_spec.h"
-#include "common/trajectory.h"
+#include "env/env_spec.h"
 #include "learner/demonstrations.h"
 #include "marla/config.pb.h"
 #include "marla/policy.pb.h"
+#include "wire/trajectory.h"
 
 namespace marla {
 

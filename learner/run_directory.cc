@@ -8,9 +8,9 @@
 #include <stdexcept>
 #include <vector>
 
-#include "common/checkpoint_file.h"
-#include "common/config.h"
+#include "env/config.h"
 #include "learner/training_driver.h"
+#include "process/checkpoint_file.h"
 
 namespace marla {
 namespace fs = std::filesystem;

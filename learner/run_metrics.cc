@@ -5,7 +5,7 @@
 #include <cmath>
 #include <filesystem>
 
-#include "common/checkpoint_file.h"
+#include "process/checkpoint_file.h"
 
 namespace marla {
 namespace {

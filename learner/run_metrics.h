@@ -1,7 +1,7 @@
 // RunMetricsFile: <run_dir>/metrics.prom, the run's counters and gauges in the Prometheus text
-// format (common/prometheus_text.h), for node_exporter's textfile collector to serve
+// format (process/prometheus_text.h), for node_exporter's textfile collector to serve
 // (docs/metrics.md). Both drivers keep it: marla-learner (and so `marla train --workers N`)
-// and the in-process trainer. The file is replaced atomically (common/checkpoint_file.h: a
+// and the in-process trainer. The file is replaced atomically (process/checkpoint_file.h: a
 // temp file "metrics.prom.tmp.PID", which the collector ignores, renamed over the old one), at
 // most every kInterval and once more at the end, so a scrape never sees half a file and
 // writing it costs nothing next to an update.
@@ -19,10 +19,10 @@
 #include <string>
 #include <vector>
 
-#include "common/progress.h"
-#include "common/prometheus_text.h"
 #include "learner/ingest_report.h"
 #include "learner/run_directory.h"
+#include "process/progress.h"
+#include "process/prometheus_text.h"
 
 namespace marla {
 

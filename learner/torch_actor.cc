@@ -4,8 +4,8 @@
 #include <string>
 #include <utility>
 
-#include "common/actor.h"
 #include "learner/fused_ops.h"
+#include "policies/actor.h"
 
 namespace marla {
 namespace {

@@ -1,4 +1,4 @@
-// TorchActor: the shared actor as a LibTorch module, the training twin of common/actor.h's
+// TorchActor: the shared actor as a LibTorch module, the training twin of policies/actor.h's
 // ActorNetwork. Same kinds (MLP, PERMUTATION_EQUIVARIANT), same features, same layer order;
 // Export() writes the weights message ActorNetwork::FromProto reads, and a test holds the two
 // within 1e-5 on random inputs.
@@ -11,7 +11,7 @@
 
 #include <vector>
 
-#include "common/env_spec.h"
+#include "env/env_spec.h"
 #include "marla/config.pb.h"
 #include "marla/policy.pb.h"
 

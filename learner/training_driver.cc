@@ -4,11 +4,11 @@
 
 #include <utility>
 
-#include "common/actor.h"
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/observation_model.h"
+#include "env/config.h"
 #include "learner/ppo_math.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
+#include "process/checkpoint_file.h"
 
 namespace marla {
 

@@ -24,15 +24,15 @@
 #include <optional>
 #include <string>
 
-#include "common/env_spec.h"
-#include "common/progress.h"
-#include "common/trajectory.h"
+#include "env/env_spec.h"
 #include "learner/ppo_learner.h"
 #include "learner/run_directory.h"
 #include "learner/run_metrics.h"
 #include "learner/validation.h"
 #include "marla/config.pb.h"
 #include "marla/policy.pb.h"
+#include "process/progress.h"
+#include "wire/trajectory.h"
 
 namespace marla {
 

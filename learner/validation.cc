@@ -6,10 +6,11 @@
 #include <limits>
 #include <memory>
 
-#include "common/actor.h"
-#include "common/actor_policy.h"
-#include "common/checkpoint_file.h"
-#include "common/rng.h"
+#include "env/rng.h"
+#include "policies/actor.h"
+#include "policies/actor_policy.h"
+#include "policies/observation_model.h"
+#include "process/checkpoint_file.h"
 
 namespace marla {
 
@@ -21,7 +22,7 @@ Validator::Validator(const EnvSpec& spec, const RuntimeConfig& runtime, uint64_t
 
 EvalSummary Validator::Run(const ActorWeights& weights) const {
   auto network = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights));
-  ActorPolicy policy(network, spec_, greedy_, seed_, "validation");
+  ActorPolicy policy(network, WithObservationModel(spec_), greedy_, seed_, "validation");
   EvalOptions options;
   options.episodes = episodes_;
   options.seed = seed_;

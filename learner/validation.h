@@ -15,8 +15,8 @@
 #include <functional>
 #include <optional>
 
-#include "common/env_spec.h"
-#include "common/eval_stats.h"
+#include "env/env_spec.h"
+#include "evaluation/eval_stats.h"
 #include "learner/run_directory.h"
 #include "marla/config.pb.h"
 #include "marla/policy.pb.h"

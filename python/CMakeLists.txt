@@ -1,5 +1,5 @@
 # The Python module `marla` (pybind11): the simulator, the policies and the evaluator of
-# marla_common / marla_rollout, with numpy arrays. Built into build/python/marla (the compiled
+# marla_env, marla_policies and marla_comparison, with numpy arrays. Built into build/python/marla (the compiled
 # _marla extension next to the pure-Python package files), so `PYTHONPATH=build/python` imports
 # it. Optional: without pybind11 or the Python headers the rest of the build goes on without it.
 
@@ -29,32 +29,13 @@ if(NOT pybind11_FOUND)
 endif()
 message(STATUS "marla Python module: building for ${Python_EXECUTABLE} (${Python_VERSION}), pybind11 ${pybind11_VERSION}")
 
-# The static libraries are compiled as position-dependent executables' code (-fPIE), which
-# cannot go into a shared object. Rather than make every target of the project -fPIC, the
-# extension compiles its own position-independent copy of their sources (read from the targets,
-# so the lists are not repeated here); the other targets are untouched.
-set(marla_py_sources)
-foreach(lib marla_proto marla_common marla_rollout)
-  get_target_property(lib_sources ${lib} SOURCES)
-  get_target_property(lib_dir ${lib} SOURCE_DIR)
-  foreach(src ${lib_sources})
-    if(NOT IS_ABSOLUTE ${src})
-      set(src ${lib_dir}/${src})
-    endif()
-    list(APPEND marla_py_sources ${src})
-  endforeach()
-endforeach()
-
-pybind11_add_module(marla_python MODULE NO_EXTRAS bindings.cc ${marla_py_sources})
+# The extension links the same static libraries as the binaries (the top level builds them as
+# position-independent code); it needs no socket library: nothing of wire/ is in it.
+pybind11_add_module(marla_python MODULE NO_EXTRAS bindings.cc)
 set_target_properties(marla_python PROPERTIES
   OUTPUT_NAME _marla
-  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/marla
-  POSITION_INDEPENDENT_CODE ON)
-# The generated protobuf sources come from marla_proto's custom commands.
-add_dependencies(marla_python marla_proto)
-target_include_directories(marla_python PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/proto)
-target_link_libraries(marla_python PRIVATE protobuf::libprotobuf Eigen3::Eigen PkgConfig::ZMQ ZLIB::ZLIB
-                                           nlohmann_json::nlohmann_json spdlog::spdlog)
+  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/marla)
+target_link_libraries(marla_python PRIVATE marla_comparison marla_warnings)
 
 # The pure-Python part of the package, copied next to the extension.
 set(marla_py_files __init__.py parallel_env.py)

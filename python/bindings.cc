@@ -9,23 +9,27 @@
 #include <pybind11/stl.h>
 
 #include <algorithm>
+#include <atomic>
+#include <cmath>
 #include <cstring>
 #include <functional>
 #include <limits>
 #include <map>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <type_traits>
 #include <vector>
 
-#include "common/config.h"
-#include "common/env_spec.h"
-#include "common/eval_stats.h"
-#include "common/policy.h"
-#include "common/vec_env.h"
-#include "rollout_worker/eval_report.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/eval_report.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "env/env_spec.h"
+#include "env/vec_env.h"
+#include "evaluation/eval_stats.h"
+#include "evaluation/policy.h"
+#include "policies/observation_model.h"
 
 namespace py = pybind11;
 
@@ -130,8 +134,36 @@ py::array_t<int32_t> CheckedInt32(const py::array& arr, const std::string& what)
   return NarrowToInt32<int64_t>(arr, what);  // every other integer dtype fits int64
 }
 
+// Held while a VecEnv steps, acts or resets: a second thread that tries the same env meanwhile
+// gets RuntimeError instead of a race on its buffers (each thread should step an env of its own).
+class StepGuard {
+ public:
+  explicit StepGuard(std::atomic<bool>& busy) : busy_(busy) {
+    if (busy_.exchange(true)) {
+      throw std::runtime_error("VecEnv: already stepping in another thread; give each thread a VecEnv of its own");
+    }
+  }
+  ~StepGuard() { busy_.store(false); }
+  StepGuard(const StepGuard&) = delete;
+  StepGuard& operator=(const StepGuard&) = delete;
+
+ private:
+  std::atomic<bool>& busy_;
+};
+
 // Episode indices stay exact as float64 (numpy, JSON) and far from int64's overflow.
 constexpr int64_t kMaxFirstEpisode = int64_t{1} << 53;
+
+// Where each field of a finished-episode record lies (bytes, packed): the numpy dtype and the
+// copy into it both read this.
+struct FinishedLayout {
+  explicit FinishedLayout(int k)
+      : samples(40), declaration(40 + 4 * k), confidence(40 + 8 * k), size(40 + 16 * static_cast<size_t>(k)) {}
+  size_t episode = 0, anomaly = 8, wrong = 12, horizon_stopped = 16, total_samples = 20, terminal_cost = 24,
+         bayes_risk = 32;
+  size_t samples, declaration, confidence;  // K values each
+  size_t size;
+};
 
 class VecEnvHandle {
  public:
@@ -162,6 +194,7 @@ class VecEnvHandle {
   // (default: the seed this env was made with) start afresh; policies' memories of this env end.
   py::object Reset(std::optional<uint64_t> seed, std::optional<int64_t> max_episodes, int64_t first_episode,
                    int num_envs = 0) {
+    const StepGuard guard(stepping_);
     if (first_episode < 0 || first_episode > kMaxFirstEpisode) {
       throw std::invalid_argument("first_episode = " + std::to_string(first_episode) + ": must be 0 to 2**53");
     }
@@ -169,10 +202,10 @@ class VecEnvHandle {
     if (max_episodes) max_episodes_ = *max_episodes;
     if (num_envs == 0) num_envs = env_->num_envs();
     if (first_episode == 0) {
-      env_ = std::make_unique<VecEnv>(config_->spec, num_envs, seed_, max_episodes_);
+      env_ = std::make_unique<VecEnv>(WithObservationModel(config_->spec), num_envs, seed_, max_episodes_);
     } else {
       // Slots start idle, then take episodes on from first_episode (as a resumed collector does).
-      env_ = std::make_unique<VecEnv>(config_->spec, num_envs, seed_, /*max_episodes=*/0);
+      env_ = std::make_unique<VecEnv>(WithObservationModel(config_->spec), num_envs, seed_, /*max_episodes=*/0);
       env_->set_next_episode(first_episode);
       env_->set_max_episodes(max_episodes_);
       env_->FillIdleSlots();
@@ -187,19 +220,26 @@ class VecEnvHandle {
   py::object Step(py::object actions, py::object declarations) {
     const size_t slots = static_cast<size_t>(env_->num_envs()) * env_->num_agents();
     auto a = IntArray(actions, "actions", slots);
-    if (declarations.is_none()) {
-      env_->Step(std::span<const int32_t>(a.data(), slots));
-    } else {
-      auto d = IntArray(declarations, "declarations", slots);
-      env_->Step(std::span<const int32_t>(a.data(), slots), std::span<const int32_t>(d.data(), slots));
+    std::optional<py::array_t<int32_t>> d;
+    if (!declarations.is_none()) d = IntArray(declarations, "declarations", slots);
+    {
+      // The step and the arrays' refresh touch only C++ memory this env owns: other Python
+      // threads run meanwhile. A second step of the same env at once is refused, not raced.
+      const StepGuard guard(stepping_);
+      py::gil_scoped_release release;
+      if (d) {
+        env_->Step(std::span<const int32_t>(a.data(), slots), std::span<const int32_t>(d->data(), slots));
+      } else {
+        env_->Step(std::span<const int32_t>(a.data(), slots));
+      }
+      double* reward = reward_.mutable_data();
+      uint8_t* done = done_bytes_.mutable_data();
+      for (int e = 0; e < env_->num_envs(); ++e) {
+        reward[e] = env_->reward(e);
+        done[e] = env_->done(e) ? 1 : 0;
+      }
+      Refresh();
     }
-    double* reward = reward_.mutable_data();
-    uint8_t* done = done_bytes_.mutable_data();
-    for (int e = 0; e < env_->num_envs(); ++e) {
-      reward[e] = env_->reward(e);
-      done[e] = env_->done(e) ? 1 : 0;
-    }
-    Refresh();
     return Result(Finished());
   }
 
@@ -217,8 +257,13 @@ class VecEnvHandle {
     }
     Acting& acting = it->second;
     const size_t slots = static_cast<size_t>(acting.actions.size());
-    acting.policy->Act(*env_, std::span<int32_t>(acting.actions.mutable_data(), slots),
-                       std::span<int32_t>(acting.declarations.mutable_data(), slots));
+    {
+      // A C++ policy acts without the GIL (a Python callable takes it back for its call).
+      const StepGuard guard(stepping_);
+      py::gil_scoped_release release;
+      acting.policy->Act(*env_, std::span<int32_t>(acting.actions.mutable_data(), slots),
+                         std::span<int32_t>(acting.declarations.mutable_data(), slots));
+    }
     return py::make_tuple(acting.actions, acting.declarations);
   }
 
@@ -295,6 +340,7 @@ class VecEnvHandle {
   // Finished episodes as a numpy structured array, one record per episode (packed layout).
   void MakeFinishedDtype() {
     const int k = config_->spec.num_agents;
+    layout_ = FinishedLayout(k);
     const std::string kk = "(" + std::to_string(k) + ",)";
     py::list names, formats, offsets;
     auto add = [&](const char* name, const std::string& format, size_t offset) {
@@ -302,17 +348,17 @@ class VecEnvHandle {
       formats.append(format);
       offsets.append(offset);
     };
-    add("episode", "<i8", 0);
-    add("anomaly", "<i4", 8);
-    add("wrong", "<i4", 12);
-    add("horizon_stopped", "<i4", 16);
-    add("total_samples", "<i4", 20);
-    add("terminal_cost", "<f8", 24);
-    add("bayes_risk", "<f8", 32);
-    add("samples", kk + "<i4", 40);
-    add("declaration", kk + "<i4", 40 + 4 * k);
-    add("confidence", kk + "<f8", 40 + 8 * k);
-    record_size_ = 40 + 16 * static_cast<size_t>(k);
+    add("episode", "<i8", layout_.episode);
+    add("anomaly", "<i4", layout_.anomaly);
+    add("wrong", "<i4", layout_.wrong);
+    add("horizon_stopped", "<i4", layout_.horizon_stopped);
+    add("total_samples", "<i4", layout_.total_samples);
+    add("terminal_cost", "<f8", layout_.terminal_cost);
+    add("bayes_risk", "<f8", layout_.bayes_risk);
+    add("samples", kk + "<i4", layout_.samples);
+    add("declaration", kk + "<i4", layout_.declaration);
+    add("confidence", kk + "<f8", layout_.confidence);
+    record_size_ = layout_.size;
     py::dict d;
     d["names"] = names;
     d["formats"] = formats;
@@ -327,20 +373,23 @@ class VecEnvHandle {
     if (n == 0) return empty_finished_;
     py::array out(finished_dtype_, std::vector<py::ssize_t>{n});
     auto* base = static_cast<char*>(out.mutable_data());
+    const FinishedLayout& at = layout_;
     for (int f = 0; f < n; ++f) {
       char* r = base + f * record_size_;
       const VecEnv::Finished& fin = env_->finished(f);
-      const int32_t ints[4] = {fin.anomaly, fin.wrong, fin.horizon_stopped, fin.total_samples};
-      std::memcpy(r, &fin.episode, 8);
-      std::memcpy(r + 8, ints, 16);
-      std::memcpy(r + 24, &fin.terminal_cost, 8);
-      std::memcpy(r + 32, &fin.bayes_risk, 8);
+      std::memcpy(r + at.episode, &fin.episode, 8);
+      std::memcpy(r + at.anomaly, &fin.anomaly, 4);
+      std::memcpy(r + at.wrong, &fin.wrong, 4);
+      std::memcpy(r + at.horizon_stopped, &fin.horizon_stopped, 4);
+      std::memcpy(r + at.total_samples, &fin.total_samples, 4);
+      std::memcpy(r + at.terminal_cost, &fin.terminal_cost, 8);
+      std::memcpy(r + at.bayes_risk, &fin.bayes_risk, 8);
       for (int j = 0; j < k; ++j) {
         const int32_t samples = env_->finished_samples(f, j), decl = env_->finished_declaration(f, j);
         const double conf = env_->finished_confidence(f, j);
-        std::memcpy(r + 40 + 4 * j, &samples, 4);
-        std::memcpy(r + 40 + 4 * k + 4 * j, &decl, 4);
-        std::memcpy(r + 40 + 8 * k + 8 * j, &conf, 8);
+        std::memcpy(r + at.samples + 4 * j, &samples, 4);
+        std::memcpy(r + at.declaration + 4 * j, &decl, 4);
+        std::memcpy(r + at.confidence + 8 * j, &conf, 8);
       }
     }
     return out;
@@ -348,6 +397,7 @@ class VecEnvHandle {
 
   ConfigPtr config_;
   uint64_t serial_;
+  std::atomic<bool> stepping_{false};
   uint64_t seed_ = 1;
   int64_t max_episodes_ = -1;
   std::unique_ptr<VecEnv> env_;
@@ -357,6 +407,7 @@ class VecEnvHandle {
   py::array_t<double> reward_;
   py::object result_type_;
   py::dtype finished_dtype_;
+  FinishedLayout layout_{1};
   size_t record_size_ = 0;
   py::object empty_finished_;
   std::map<uint64_t, Acting> policies_;
@@ -367,8 +418,11 @@ class VecEnvHandle {
 // as VecEnv.step's are. Called with the GIL held; Evaluate itself runs without it.
 class CallbackPolicy : public TeamPolicy {
  public:
-  CallbackPolicy(py::object fn, std::string name) : fn_(std::move(fn)), name_(std::move(name)) {}
+  CallbackPolicy(py::object fn, std::string name, const EnvSpec& spec)
+      : fn_(std::move(fn)), name_(std::move(name)), model_(WithObservationModel(spec).peer_evidence_model) {}
   std::string name() const override { return name_; }
+  // It reads the observations, peer evidence included: the scenario's own increments.
+  std::shared_ptr<const PeerEvidenceModel> observation_model() const override { return model_; }
 
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
     py::gil_scoped_acquire gil;
@@ -416,15 +470,47 @@ class CallbackPolicy : public TeamPolicy {
 
   py::object fn_;
   std::string name_;
+  std::shared_ptr<const PeerEvidenceModel> model_;
   py::array_t<float> obs_;
   py::array_t<uint8_t> legal_bytes_, active_bytes_;
   py::array legal_, active_;
 };
 
-// `marla eval --json` for the given policies: one policy gives EvalSummaryToJson plus seed and
-// scenario; several give the sweep object (episodes, sweep, best, best_policy, paired_with).
-std::string EvaluateJson(ConfigPtr config, const std::vector<py::object>& policies, int64_t episodes, uint64_t seed,
-                         int num_envs, bool greedy, const std::string& paired_with) {
+// A JSON value as the Python object json.loads would give (dict, list, str, int, float, bool, None).
+py::object JsonToPython(const nlohmann::json& j) {
+  switch (j.type()) {
+    case nlohmann::json::value_t::object: {
+      py::dict out;
+      for (const auto& [key, value] : j.items()) out[py::str(key)] = JsonToPython(value);
+      return out;
+    }
+    case nlohmann::json::value_t::array: {
+      py::list out;
+      for (const auto& value : j) out.append(JsonToPython(value));
+      return out;
+    }
+    case nlohmann::json::value_t::string:
+      return py::str(j.get<std::string>());
+    case nlohmann::json::value_t::boolean:
+      return py::bool_(j.get<bool>());
+    case nlohmann::json::value_t::number_integer:
+      return py::int_(j.get<int64_t>());
+    case nlohmann::json::value_t::number_unsigned:
+      return py::int_(j.get<uint64_t>());
+    case nlohmann::json::value_t::number_float: {
+      const double v = j.get<double>();
+      if (!std::isfinite(v)) return py::none();  // as the JSON text writes it: null
+      return py::float_(v);
+    }
+    default:
+      return py::none();
+  }
+}
+
+// `marla eval --json` for the given policies, as a dict: one policy gives EvalSummaryToJson plus
+// seed and scenario; several give the sweep object (episodes, sweep, best, best_policy, paired_with).
+py::object EvaluateToPython(ConfigPtr config, const std::vector<py::object>& policies, int64_t episodes, uint64_t seed,
+                            int num_envs, bool greedy, const std::string& paired_with) {
   if (episodes < 1) throw std::invalid_argument("episodes = " + std::to_string(episodes) + ": must be >= 1");
   if (num_envs < 1) throw std::invalid_argument("num_envs = " + std::to_string(num_envs) + ": must be >= 1");
   if (policies.empty()) throw std::invalid_argument("policies: none given");
@@ -437,7 +523,7 @@ std::string EvaluateJson(ConfigPtr config, const std::vector<py::object>& polici
     } else if (!py::isinstance<PolicyHandle>(p) && PyCallable_Check(p.ptr())) {
       const std::string name =
           py::hasattr(p, "name") ? py::str(p.attr("name")).cast<std::string>() : py::repr(p).cast<std::string>();
-      made.push_back(std::make_unique<CallbackPolicy>(p, name));
+      made.push_back(std::make_unique<CallbackPolicy>(p, name, spec));
     } else {
       if (!py::isinstance<PolicyHandle>(p)) {
         throw py::type_error("policies: expected spec strings, marla.Policy objects or callables, got " +
@@ -474,7 +560,7 @@ std::string EvaluateJson(ConfigPtr config, const std::vector<py::object>& polici
     py::gil_scoped_release release;
     rows.push_back(Evaluate(spec, *policy, options));
   }
-  return EvalResultsToJson(spec, rows, episodes, seed, reference).dump();
+  return JsonToPython(EvalResultsToJson(spec, rows, episodes, seed, reference));
 }
 
 }  // namespace
@@ -536,8 +622,9 @@ PYBIND11_MODULE(_marla, m) {
       .def("__repr__",
            [](const ConfigHandle& c) { return "<marla.Config " + c.source + ": " + c.spec.Describe() + ">"; });
 
-  m.def("_load_config_text", &LoadConfigText, py::arg("text"), py::arg("source") = "<string>");
-  m.def("_load_config_file", &LoadConfigFile, py::arg("path"));
+  m.def("_load_config_text", &LoadConfigText, py::arg("text"), py::arg("source") = "<string>",
+        "A validated config from protobuf text (marla.load_config)");
+  m.def("_load_config_file", &LoadConfigFile, py::arg("path"), "A validated config from a file (marla.load_config)");
 
   py::class_<PolicyHandle, std::shared_ptr<PolicyHandle>>(m, "Policy", "A team policy (marla.policy)")
       .def_property_readonly("name", [](const PolicyHandle& p) { return p.name; })
@@ -549,9 +636,11 @@ PYBIND11_MODULE(_marla, m) {
           "kept per (env, policy) and overwritten by the next act(); pass them to env.step().")
       .def("__repr__", [](const PolicyHandle& p) { return "<marla.Policy " + p.name + ">"; });
   m.def("_policy", &MakePolicyHandle, py::arg("spec"), py::arg("config"), py::arg("seed"), py::arg("greedy"),
-        py::arg("refit_observation_model") = false, py::arg("other_scenario") = false);
+        py::arg("refit_observation_model") = false, py::arg("other_scenario") = false,
+        "The policy of a spec string (marla.policy documents it)");
 
-  py::class_<VecEnvHandle>(m, "VecEnv", py::dynamic_attr())
+  py::class_<VecEnvHandle>(m, "VecEnv", py::dynamic_attr(),
+                           "num_envs episodes of one scenario stepped together (marla.VecEnv documents the arrays)")
       .def(py::init<ConfigPtr, int, uint64_t, int64_t, int64_t>(), py::arg("config"), py::arg("num_envs"),
            py::arg("seed"), py::arg("max_episodes") = -1, py::arg("first_episode") = 0)
       .def(
@@ -559,9 +648,17 @@ PYBIND11_MODULE(_marla, m) {
           [](VecEnvHandle& v, std::optional<uint64_t> seed, int64_t first_episode) {
             return v.Reset(seed, std::nullopt, first_episode);
           },
-          py::arg("seed") = py::none(), py::arg("first_episode") = 0)
-      .def("step", &VecEnvHandle::Step, py::arg("actions"), py::arg("declarations") = py::none())
-      .def("fill_idle_slots", &VecEnvHandle::FillIdleSlots)
+          py::arg("seed") = py::none(), py::arg("first_episode") = 0,
+          "Starts episodes first_episode, first_episode + 1, ... of `seed` (default: the env's) afresh and\n"
+          "returns the first StepResult; policies' memories of this env end.")
+      .def("step", &VecEnvHandle::Step, py::arg("actions"), py::arg("declarations") = py::none(),
+           "Applies one action per agent slot (int32; a sampled process, or the stop action) and, under\n"
+           "LEARNED declarations, the declarations (RULE_DECLARATION defers to the rule). Returns the\n"
+           "StepResult; its arrays are the env's own, rewritten by the next step. Runs without the GIL,\n"
+           "so threads stepping envs of their own run in parallel; stepping one env from two threads at\n"
+           "once raises RuntimeError.")
+      .def("fill_idle_slots", &VecEnvHandle::FillIdleSlots,
+           "Starts episodes in slots left idle (after max_episodes was raised)")
       .def_property("max_episodes", &VecEnvHandle::max_episodes, &VecEnvHandle::set_max_episodes)
       .def_property_readonly("next_episode", [](const VecEnvHandle& v) { return v.env().next_episode(); })
       .def_property_readonly("seed", &VecEnvHandle::seed)
@@ -582,18 +679,26 @@ PYBIND11_MODULE(_marla, m) {
       .def_property_readonly("legal", &VecEnvHandle::legal)
       .def_property_readonly("active", &VecEnvHandle::active)
       .def_property_readonly("live", &VecEnvHandle::live)
-      .def("episode_indices",
-           [](const VecEnvHandle& v) { return v.PerEnv<int64_t>([&](int e) { return v.env().episode_index(e); }); })
-      .def("episode_steps",
-           [](const VecEnvHandle& v) { return v.PerEnv<int32_t>([&](int e) { return v.env().steps(e); }); })
+      .def(
+          "episode_indices",
+          [](const VecEnvHandle& v) { return v.PerEnv<int64_t>([&](int e) { return v.env().episode_index(e); }); },
+          "The episode index each env is playing (int64, one per env)")
+      .def(
+          "episode_steps",
+          [](const VecEnvHandle& v) { return v.PerEnv<int32_t>([&](int e) { return v.env().steps(e); }); },
+          "Rounds played so far in each env's episode")
       .def(
           "anomalies",
           [](const VecEnvHandle& v) { return v.PerEnv<int32_t>([&](int e) { return v.env().anomaly(e); }); },
           "Ground truth of each env's episode (for tests and analysis; a policy must not read it)")
-      .def("samples",
-           [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().samples(s); }); })
-      .def("message_symbols",
-           [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().message_symbol(s); }); })
+      .def(
+          "samples",
+          [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().samples(s); }); },
+          "Samples each agent slot has taken in its episode")
+      .def(
+          "message_symbols",
+          [](const VecEnvHandle& v) { return v.PerSlot<int32_t>([&](int s) { return v.env().message_symbol(s); }); },
+          "The message symbol each agent slot sent this round (its sampled process, or M + declaration)")
       .def(
           "received_symbols",
           [](const VecEnvHandle& v) {
@@ -612,6 +717,9 @@ PYBIND11_MODULE(_marla, m) {
           },
           "[slot, peer]: what each agent slot received from each peer this round (-1: nothing, and on the diagonal)");
 
-  m.def("_evaluate", &EvaluateJson, py::arg("config"), py::arg("policies"), py::arg("episodes"), py::arg("seed"),
-        py::arg("num_envs"), py::arg("greedy"), py::arg("paired_with"));
+  m.def("_expand_sweep", &ExpandSweep, py::arg("sweep"),
+        "marla eval --sweep's list: \"threshold:0.9,0.95,fusion:0.9\" (a bare number keeps the kind)");
+  m.def("_evaluate", &EvaluateToPython, py::arg("config"), py::arg("policies"), py::arg("episodes"), py::arg("seed"),
+        py::arg("num_envs"), py::arg("greedy"), py::arg("paired_with"),
+        "What marla eval --json writes, as a dict built in C++ (marla.evaluate documents it); runs without the GIL");
 }

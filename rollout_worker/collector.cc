@@ -43,8 +43,7 @@ TrajectoryBatch RolloutCollector::Collect(const std::shared_ptr<const ActorNetwo
     std::fill(acted_index.begin(), acted_index.end(), -1);
     for (int i = 0; i < policy_->acted(); ++i) acted_index[policy_->slot(i)] = i;
     // Record each acting agent's step with the global state of its env before the step.
-    for (int e = 0; e < env_.num_envs(); ++e) {
-      if (!env_.live(e)) continue;
+    ForEachLiveEnv(env_, [&](int e) {
       std::fill(state.begin(), state.end(), 0.0f);
       for (int k = 0; k < k_agents; ++k) {
         const int i = acted_index[e * k_agents + k];
@@ -59,7 +58,7 @@ TrajectoryBatch RolloutCollector::Collect(const std::shared_ptr<const ActorNetwo
         state_[s].insert(state_[s].end(), state.begin(), state.end());
         legal_[s].insert(legal_[s].end(), policy_->legal(i), policy_->legal(i) + num_actions);
       }
-    }
+    });
     env_.Step(actions, declarations);
     steps_done += policy_->acted();
     for (int e = 0; e < env_.num_envs(); ++e) {

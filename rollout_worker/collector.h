@@ -8,9 +8,9 @@
 #include <memory>
 #include <vector>
 
-#include "common/actor_policy.h"
-#include "common/trajectory.h"
-#include "common/vec_env.h"
+#include "env/vec_env.h"
+#include "policies/actor_policy.h"
+#include "wire/trajectory.h"
 
 namespace marla {
 

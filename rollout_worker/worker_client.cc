@@ -10,12 +10,13 @@
 #include <thread>
 #include <zmq.hpp>
 
-#include "common/actor.h"
-#include "common/actor_policy.h"
-#include "common/config.h"
-#include "common/curve.h"
-#include "common/wire.h"
+#include "env/config.h"
+#include "policies/actor.h"
+#include "policies/actor_policy.h"
+#include "policies/observation_model.h"
 #include "rollout_worker/collector.h"
+#include "wire/curve.h"
+#include "wire/wire.h"
 
 namespace marla {
 namespace {
@@ -197,7 +198,7 @@ class Worker {
     ++report_.joins;
     spdlog::info("joined {} as session {:016x}: {} envs, policy v{}", options_.learner, session, num_envs_,
                  actor->policy_version());
-    RolloutCollector collector(*spec, num_envs_, assignment->stream_seed(), 0, reward_shaping_);
+    RolloutCollector collector(WithObservationModel(*spec), num_envs_, assignment->stream_seed(), 0, reward_shaping_);
     uint64_t sequence = 0;
     // While idle, a heartbeat every heartbeat_ms whatever else arrives (a KeepAlive stream from
     // a busy learner must not silence it: the learner reads the heartbeats when it is back).

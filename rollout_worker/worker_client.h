@@ -26,7 +26,7 @@ struct WorkerOptions {
   int join_retry_ms = 500;  // first Hello retry; doubles up to max_backoff_ms
   int max_backoff_ms = 5000;
   int learner_timeout_ms = 10000;  // silence after which the socket is rebuilt
-  // CURVE (common/curve.h): this worker's secret key and the learner's public key, both Z85.
+  // CURVE (wire/curve.h): this worker's secret key and the learner's public key, both Z85.
   // Empty: plaintext.
   std::string curve_secret, server_public;
 };

@@ -8,10 +8,10 @@
 #include <optional>
 #include <zmq.hpp>
 
-#include "common/command_line.h"
-#include "common/curve.h"
-#include "common/stop_signal.h"
+#include "process/command_line.h"
+#include "process/stop_signal.h"
 #include "rollout_worker/worker_client.h"
+#include "wire/curve.h"
 
 int main(int argc, char** argv) {
   CLI::App app{

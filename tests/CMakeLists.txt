@@ -10,12 +10,26 @@ function(marla_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT ${T_TIMEOUT} LABELS ${T_LABEL})
 endfunction()
 
-marla_test(common_test
-  SOURCES common/config_test.cc common/vec_env_test.cc common/policy_test.cc common/wire_test.cc
-          common/aif_policy_test.cc common/checkpoint_file_test.cc common/quoted_test.cc common/scenario_identity_test.cc
-  LIBS marla_rollout TIMEOUT 120 LABEL unit)
+marla_test(process_test
+  SOURCES process/checkpoint_file_test.cc process/quoted_test.cc
+  LIBS marla_process marla_env TIMEOUT 60 LABEL unit)
+marla_test(env_test
+  SOURCES env/config_test.cc env/scenario_identity_test.cc env/vec_env_test.cc
+  LIBS marla_comparison TIMEOUT 120 LABEL unit)
+marla_test(evaluation_test
+  SOURCES evaluation/evaluate_test.cc
+  LIBS marla_comparison TIMEOUT 120 LABEL unit)
+marla_test(policies_test
+  SOURCES policies/policy_test.cc policies/aif_policy_test.cc
+  LIBS marla_comparison TIMEOUT 120 LABEL unit)
+marla_test(batch_check_test
+  SOURCES batch_check/trajectory_check_test.cc
+  LIBS marla_batch_check marla_rollout TIMEOUT 120 LABEL unit)
+marla_test(comparison_test
+  SOURCES comparison/make_policy_test.cc
+  LIBS marla_comparison TIMEOUT 120 LABEL unit)
 marla_test(rollout_worker_test
-  SOURCES rollout_worker/evaluate_test.cc rollout_worker/collector_test.cc rollout_worker/make_policy_test.cc
+  SOURCES rollout_worker/collector_test.cc
   LIBS marla_rollout TIMEOUT 120 LABEL unit)
 
 marla_test(field_test
@@ -25,19 +39,24 @@ marla_test(field_test
 # The deployed team: marla-agent processes and the field on loopback, against the simulator.
 marla_test(deployed_test
   SOURCES field/deployed_test.cc
-  LIBS marla_field marla_rollout TIMEOUT 300 LABEL integration)
+  LIBS marla_field TIMEOUT 300 LABEL integration)
 target_compile_definitions(deployed_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 add_dependencies(deployed_test marla-agent)
 # The deployed team against a hostile neighbour: bad endpoints, scenarios, results files, frames.
 marla_test(red_team_test
   SOURCES field/red_team_test.cc
-  LIBS marla_field marla_rollout TIMEOUT 300 LABEL integration)
+  LIBS marla_field TIMEOUT 300 LABEL integration)
 target_compile_definitions(red_team_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 add_dependencies(red_team_test marla-agent marla-field)
 
 # The seed corpora's generator (run by hand: build/bin/make_fuzz_seeds tests/fuzz/corpus).
 add_executable(make_fuzz_seeds fuzz/make_seeds.cc)
-target_link_libraries(make_fuzz_seeds PRIVATE marla_rollout marla_warnings)
+target_link_libraries(make_fuzz_seeds PRIVATE marla_rollout marla_batch_check marla_warnings)
+
+# The room map of ARCHITECTURE.md against every include of the tree.
+add_test(NAME architecture_rooms COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/check_rooms.py
+                                         ${PROJECT_SOURCE_DIR})
+set_tests_properties(architecture_rooms PROPERTIES TIMEOUT 60 LABELS unit)
 
 # The container and Kubernetes recipes, as far as they can be checked without a cluster.
 add_test(NAME deploy_manifests COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/check_manifests.py
@@ -72,7 +91,7 @@ add_dependencies(experiment_test marla marla-learner marla-worker)
 # Real marla-learner / marla-worker processes on loopback (the executables are dependencies).
 marla_test(runtime_test
   SOURCES integration/runtime_test.cc integration/fault_proxy.cc
-  LIBS marla_common nlohmann_json::nlohmann_json TIMEOUT 300 LABEL integration)
+  LIBS marla_wire nlohmann_json::nlohmann_json TIMEOUT 300 LABEL integration)
 target_compile_definitions(runtime_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 add_dependencies(runtime_test marla marla-learner marla-worker)
 # A hostile worker that joins properly and sends well-formed batches whose values lie.
@@ -113,9 +132,9 @@ add_test(NAME slurm_recipe COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_test.
 set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 300 LABELS slurm SKIP_RETURN_CODE 77)
 
 # docs/results: every kept suite's report regenerates byte for byte from its kept files.
-add_test(NAME deploy_results_report COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/report_test.py
+add_test(NAME reports_regenerate COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/reports/report_test.py
                                             ${PROJECT_SOURCE_DIR})
-set_tests_properties(deploy_results_report PROPERTIES TIMEOUT 120 LABELS deploy SKIP_RETURN_CODE 77)
+set_tests_properties(reports_regenerate PROPERTIES TIMEOUT 120 LABELS deploy SKIP_RETURN_CODE 77)
 
 # Training several seeds and selecting on held-out episodes (deploy/experiments/best_of_seeds.py).
 add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/best_of_seeds_test.py

@@ -1,4 +1,4 @@
-// Tests' shorthand for evaluating a policy given by its spec string (rollout_worker/make_policy.h)
+// Tests' shorthand for evaluating a policy given by its spec string (comparison/make_policy.h)
 // on `episodes` episodes of `seed`, with `num_envs` environments stepped together.
 #ifndef MARLA_TESTS_EVAL_UTIL_H_
 #define MARLA_TESTS_EVAL_UTIL_H_
@@ -6,8 +6,8 @@
 #include <cstdint>
 #include <string>
 
-#include "common/eval_stats.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/make_policy.h"
+#include "evaluation/eval_stats.h"
 
 namespace marla::testing {
 

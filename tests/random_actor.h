@@ -6,8 +6,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "common/env_spec.h"
-#include "common/rng.h"
+#include "env/env_spec.h"
+#include "env/rng.h"
 #include "marla/policy.pb.h"
 
 namespace marla::testing {

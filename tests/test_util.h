@@ -13,7 +13,7 @@
 #include <thread>
 #include <vector>
 
-#include "common/config.h"
+#include "env/config.h"
 
 namespace marla::testing {
 

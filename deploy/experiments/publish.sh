@@ -9,7 +9,7 @@
 set -eu
 [ $# -eq 2 ] || { echo "usage: $0 SRC DEST" >&2; exit 2; }
 src=$1 dest=$2
-report="$(dirname "$0")/report.py"
+report="$(dirname "$0")/../../reports/report.py"
 [ -f "$src/results.json" ] || { echo "$0: $src/results.json: not a marla experiment output" >&2; exit 1; }
 /usr/bin/python3 "$report" "$src" >/dev/null  # writes (or refreshes) $src/curves.json
 mkdir -p "$dest"

@@ -14,7 +14,6 @@ Build: the normal CMake build makes build/python/marla; use it with PYTHONPATH=b
 See docs/python.md.
 """
 
-import json
 import os
 
 from . import _marla
@@ -58,7 +57,7 @@ def load_config(path_or_text):
 
 
 class VecEnv(_marla.VecEnv):
-    """num_envs episodes of one scenario stepped together (common/vec_env.h).
+    """num_envs episodes of one scenario stepped together (env/vec_env.h).
 
     Agent slot s = e * num_agents + k is agent k of env e. reset() and step() return a
     StepResult of numpy arrays that the env owns and rewrites on every step (copy what you
@@ -104,16 +103,7 @@ def policy(spec, config, seed=None, greedy=False, refit_observation_model=False,
 
 def expand_sweep(sweep):
     """`marla eval --sweep` lists: "threshold:0.9,0.95,fusion:0.9" (a bare number keeps the kind)."""
-    out, kind = [], ""
-    for item in sweep.split(","):
-        if not item:
-            continue
-        if ":" not in item and kind:
-            item = f"{kind}:{item}"
-        elif ":" in item:
-            kind = item.split(":", 1)[0]
-        out.append(item)
-    return out
+    return _marla._expand_sweep(sweep)
 
 
 def evaluate(config, policies, episodes=10000, seed=None, *, num_envs=256, greedy=False, sampling_cost=None,
@@ -138,8 +128,7 @@ def evaluate(config, policies, episodes=10000, seed=None, *, num_envs=256, greed
     for p in policies:
         expanded.extend(expand_sweep(p) if isinstance(p, str) else [p])
     seed = config.seed if seed is None else seed
-    text = _marla._evaluate(config, expanded, int(episodes), seed, int(num_envs), bool(greedy), paired_with or "")
-    return json.loads(text)
+    return _marla._evaluate(config, expanded, int(episodes), seed, int(num_envs), bool(greedy), paired_with or "")
 
 
 from .parallel_env import ParallelEnv  # noqa: E402  (it imports VecEnv from here)

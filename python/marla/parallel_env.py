@@ -85,7 +85,7 @@ class ParallelEnv:
         self._episode = -1
         self.env = None  # the marla.VecEnv of the current episode
         # Observations: the posterior, message one-hots and sample counts lie in [0, 1], the
-        # peer-evidence features in [-5, 5] (common/vec_env.h WriteObservations).
+        # peer-evidence features in [-5, 5] (env/vec_env.h WriteObservations).
         self._observation_space = Box(-5.0, 5.0, (self.config.observation_size,), np.float32)
         self._action_space = Discrete(self.config.num_actions)
 

@@ -8,8 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "rollout_worker/eval_report.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/eval_report.h"
+#include "comparison/make_policy.h"
 #include "tests/eval_util.h"
 #include "tests/test_util.h"
 

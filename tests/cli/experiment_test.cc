@@ -14,8 +14,8 @@
 #include <sstream>
 #include <thread>
 
-#include "common/config.h"
-#include "common/subprocess.h"
+#include "env/config.h"
+#include "process/subprocess.h"
 #include "tests/test_util.h"
 
 namespace marla {

@@ -9,9 +9,9 @@
 #include <string>
 
 #include "cli/trainer.h"
-#include "common/config.h"
-#include "common/eval_stats.h"
-#include "rollout_worker/make_policy.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "evaluation/eval_stats.h"
 #include "tests/test_util.h"
 
 namespace marla {

@@ -12,11 +12,11 @@
 #include <set>
 #include <sstream>
 
-#include "common/checkpoint_file.h"
-#include "common/config.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
 #include "learner/run_directory.h"
 #include "learner/validation.h"
-#include "rollout_worker/make_policy.h"
+#include "process/checkpoint_file.h"
 #include "tests/test_util.h"
 
 namespace marla {

@@ -14,21 +14,21 @@
 #include <vector>
 #include <zmq.hpp>
 
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/curve.h"
-#include "common/episode_draws.h"
-#include "common/subprocess.h"
-#include "common/vec_env.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "env/episode_draws.h"
+#include "env/vec_env.h"
 #include "field/agent.h"
 #include "field/field_server.h"
 #include "field/field_wire.h"
 #include "field/peer_frame.h"
 #include "field/replay.h"
-#include "rollout_worker/make_policy.h"
+#include "process/checkpoint_file.h"
+#include "process/subprocess.h"
 #include "tests/field/deployed_util.h"
 #include "tests/random_actor.h"
 #include "tests/test_util.h"
+#include "wire/curve.h"
 
 namespace marla {
 namespace {
@@ -353,8 +353,19 @@ TEST(DeployedCurve, AnEncryptedTeamPlaysTheSimulatedEpisodesAndStrangersGetNothi
 TEST(DeployedFaults, AnAgentAskedToStopWhileItsScenarioIsFittedExitsAtOnce) {
   const auto dir = TempDir("deployed-stop-fit", true);
   const std::string config = (dir / "config.textproto").string(), log = (dir / "agent.log").string();
-  std::ofstream(config) << "env { num_processes: 100 num_agents: 8 messages: LAST_ACTION peer_evidence: true }";
-  ChildProcess agent = SpawnAgent(config, 0, "tcp://127.0.0.1:9", "fusion:0.9", 1, log);
+  const std::string text = "env { num_processes: 100 num_agents: 8 messages: LAST_ACTION peer_evidence: true }";
+  std::ofstream(config) << text;
+  // An actor that observes peer evidence, from a checkpoint that holds no increments: the agent
+  // fits the scenario's (--refit-observation-model), which takes tens of seconds at this size.
+  // A classical rule fits nothing (it reads the messages itself).
+  Checkpoint checkpoint;
+  *checkpoint.mutable_config() = ParseExperimentConfig(text, "<test>");
+  *checkpoint.mutable_actor() =
+      testing::RandomLinearActor(MakeEnvSpec(checkpoint.config().env(), "<test>"), 3, 1.0, 0.0f);
+  const std::string checkpoint_path = (dir / "no-increments.ckpt").string();
+  WriteCheckpoint(checkpoint_path, checkpoint);
+  ChildProcess agent = SpawnAgent(config, 0, "tcp://127.0.0.1:9", "checkpoint:" + checkpoint_path, 1, log,
+                                  {"--refit-observation-model"});
   ASSERT_TRUE(WaitUntil(
       [&] { return ReadTextFile(log).find("fitting the peer-evidence increments") != std::string::npos; }, 30s))
       << ReadTextFile(log);

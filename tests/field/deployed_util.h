@@ -15,13 +15,13 @@
 #include <thread>
 #include <vector>
 
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/observation_model.h"
-#include "common/subprocess.h"
-#include "common/vec_env.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
+#include "env/vec_env.h"
 #include "field/field_server.h"
-#include "rollout_worker/make_policy.h"
+#include "policies/observation_model.h"
+#include "process/checkpoint_file.h"
+#include "process/subprocess.h"
 #include "tests/random_actor.h"
 #include "tests/test_util.h"
 
@@ -40,7 +40,7 @@ struct Played {
 // Episodes 0 .. n-1 of `seed` as the simulator plays them (what `marla eval` does).
 inline std::vector<Played> Simulate(const EnvSpec& spec, const std::string& policy_spec, uint64_t seed, int64_t n) {
   auto policy = MakePolicy(policy_spec, spec, seed);
-  VecEnv env(spec, 8, seed, n);
+  VecEnv env(SpecObservedBy(spec, *policy), 8, seed, n);
   const size_t slots = static_cast<size_t>(8) * spec.num_agents;
   std::vector<int32_t> actions(slots), declarations(slots);
   std::vector<Played> out(n);

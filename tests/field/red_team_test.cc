@@ -13,13 +13,13 @@
 #include <vector>
 #include <zmq.hpp>
 
-#include "common/curve.h"
-#include "common/scenario_identity.h"
+#include "env/scenario_identity.h"
 #include "field/agent.h"
 #include "field/field_wire.h"
 #include "field/peer_frame.h"
 #include "field/results_file.h"
 #include "tests/field/deployed_util.h"
+#include "wire/curve.h"
 
 namespace marla {
 namespace {

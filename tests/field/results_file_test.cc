@@ -9,7 +9,7 @@
 #include <fstream>
 #include <string>
 
-#include "common/episode_draws.h"
+#include "env/episode_draws.h"
 #include "field/field_server.h"
 #include "tests/test_util.h"
 

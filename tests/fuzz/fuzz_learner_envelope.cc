@@ -4,10 +4,10 @@
 #include <cstdint>
 #include <optional>
 
-#include "common/actor.h"
-#include "common/actor_policy.h"
-#include "common/config.h"
-#include "common/wire.h"
+#include "env/config.h"
+#include "policies/actor.h"
+#include "policies/actor_policy.h"
+#include "wire/wire.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   marla::LearnerEnvelope envelope;

@@ -3,8 +3,9 @@
 #include <cstddef>
 #include <cstdint>
 
-#include "common/config.h"
-#include "common/wire.h"
+#include "batch_check/trajectory_check.h"
+#include "env/config.h"
+#include "wire/wire.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const marla::EnvSpec spec = marla::MakeEnvSpec(marla::EnvConfig());

@@ -5,10 +5,11 @@
 #include <fstream>
 #include <memory>
 
-#include "common/actor.h"
-#include "common/config.h"
-#include "common/wire.h"
+#include "env/config.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
 #include "rollout_worker/collector.h"
+#include "wire/wire.h"
 
 namespace {
 void Write(const std::filesystem::path& path, const std::string& bytes) {
@@ -33,7 +34,7 @@ int main(int argc, char** argv) {
   *weights.add_layer() =
       marla::MakeDenseLayer(spec.observation_size(), spec.num_actions(), w.data(), b.data(), marla::DenseLayer::LINEAR);
   auto actor = std::make_shared<const marla::ActorNetwork>(marla::ActorNetwork::FromProto(weights));
-  marla::RolloutCollector collector(spec, 2, 1);
+  marla::RolloutCollector collector(marla::WithObservationModel(spec), 2, 1);
   marla::WorkerEnvelope batch;
   batch.set_session(7);
   *batch.mutable_trajectories() = marla::ToWire(collector.Collect(actor, 20), 1);

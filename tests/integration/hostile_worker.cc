@@ -2,8 +2,9 @@
 
 #include <stdexcept>
 
-#include "common/config.h"
-#include "common/wire.h"
+#include "env/config.h"
+#include "policies/observation_model.h"
+#include "wire/wire.h"
 
 namespace marla {
 
@@ -24,8 +25,8 @@ HostileWorker::HostileWorker(const std::string& endpoint, const std::string& nam
     session_ = a.session();
     spec_ = MakeEnvSpec(a.config().env(), "assignment");
     actor_ = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(a.weights()));
-    collector_ =
-        std::make_unique<RolloutCollector>(*spec_, 16, a.stream_seed() ^ 0xBAD, 0, a.config().ppo().reward_shaping());
+    collector_ = std::make_unique<RolloutCollector>(WithObservationModel(*spec_), 16, a.stream_seed() ^ 0xBAD, 0,
+                                                    a.config().ppo().reward_shaping());
     return;
   }
   throw std::runtime_error("HostileWorker: no assignment");

@@ -11,11 +11,11 @@
 #include <string>
 #include <zmq.hpp>
 
-#include "common/actor.h"
-#include "common/env_spec.h"
-#include "common/trajectory.h"
+#include "env/env_spec.h"
 #include "marla/wire.pb.h"
+#include "policies/actor.h"
 #include "rollout_worker/collector.h"
+#include "wire/trajectory.h"
 
 namespace marla {
 

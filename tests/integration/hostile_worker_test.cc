@@ -15,14 +15,15 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
-#include "common/actor_policy.h"
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/eval_stats.h"
-#include "common/subprocess.h"
-#include "common/wire.h"
+#include "env/config.h"
+#include "evaluation/eval_stats.h"
 #include "learner/ppo_learner.h"
+#include "policies/actor_policy.h"
+#include "policies/observation_model.h"
+#include "process/checkpoint_file.h"
+#include "process/subprocess.h"
 #include "tests/test_util.h"
+#include "wire/wire.h"
 
 namespace marla {
 namespace {
@@ -106,8 +107,8 @@ class HostileWorkerTest : public ::testing::Test {
   }
 
   EvalSummary EvaluateActor(const ActorWeights& weights, const EnvSpec& spec) const {
-    ActorPolicy policy(std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights)), spec, false, 777,
-                       "actor");
+    ActorPolicy policy(std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(weights)),
+                       WithObservationModel(spec), false, 777, "actor");
     EvalOptions options;
     options.episodes = 20000;
     options.seed = 777;

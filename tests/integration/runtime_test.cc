@@ -19,11 +19,11 @@
 #include <thread>
 #include <zmq.hpp>
 
-#include "common/checkpoint_file.h"
-#include "common/subprocess.h"
-#include "common/wire.h"
+#include "process/checkpoint_file.h"
+#include "process/subprocess.h"
 #include "tests/integration/fault_proxy.h"
 #include "tests/test_util.h"
+#include "wire/wire.h"
 
 namespace marla {
 namespace {

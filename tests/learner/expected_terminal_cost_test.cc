@@ -7,7 +7,8 @@
 #include <stdexcept>
 #include <vector>
 
-#include "common/actor.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
 #include "rollout_worker/collector.h"
 #include "tests/random_actor.h"
 #include "tests/test_util.h"
@@ -82,7 +83,7 @@ void ExpectUnbiasedAndLessNoisy(const std::string& env_text) {
   const EnvSpec spec = SpecFromText(env_text);
   const auto actor =
       std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(testing::RandomLinearActor(spec, 5, 1.0, -1.0f)));
-  RolloutCollector collector(spec, 64, 21);
+  RolloutCollector collector(WithObservationModel(spec), 64, 21);
   const TrajectoryBatch batch = collector.Collect(actor, 400000);
   std::vector<float> reward = batch.reward;
   ASSERT_EQ(ReplaceTerminalCostsByExpectation(spec, batch, reward), batch.episodes);

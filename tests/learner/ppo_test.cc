@@ -7,17 +7,18 @@
 #include <numeric>
 #include <random>
 
-#include "common/actor.h"
-#include "common/actor_policy.h"
-#include "common/checkpoint_file.h"
-#include "common/classical_policies.h"
-#include "common/config.h"
+#include "comparison/make_policy.h"
+#include "env/config.h"
 #include "learner/demonstrations.h"
 #include "learner/ppo_learner.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
+#include "policies/actor.h"
+#include "policies/actor_policy.h"
+#include "policies/classical_policies.h"
+#include "policies/observation_model.h"
+#include "process/checkpoint_file.h"
 #include "rollout_worker/collector.h"
-#include "rollout_worker/make_policy.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -395,7 +396,8 @@ TEST(ImitationTest, TheActorLearnsToActLikeTheTeacher) {
   EXPECT_GT(stats.accuracy, 0.9);  // threshold:0.9 is a function of the agent's own posterior
   EXPECT_EQ(learner.policy_version(), version + 1);
   // The clone plays like the teacher: greedy clone vs teacher on the same 4000 episodes.
-  ActorPolicy clone(std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor())), spec,
+  ActorPolicy clone(std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor())),
+                    WithObservationModel(spec),
                     /*greedy=*/true, 5, "clone");
   EvalOptions options;
   options.episodes = 4000;
@@ -475,7 +477,7 @@ class UpdateGuardTest : public ::testing::Test {
     ppo_ = ValidatedPpoConfig(ppo);
     learner_ = std::make_unique<PpoLearner>(spec_, ppo_, 4);
     auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner_->ExportActor()));
-    RolloutCollector collector(spec_, 16, 9);
+    RolloutCollector collector(WithObservationModel(spec_), 16, 9);
     batch_ = collector.Collect(actor, 1000);
     learner_->Update(batch_, 0);  // Adam has state from here on
   }
@@ -534,7 +536,7 @@ TEST(CriticOptionsTest, EachChangesWhatTheCriticIsFittedOn) {
   auto value_loss = [&](const PpoConfig& ppo) {
     PpoLearner learner(spec, ValidatedPpoConfig(ppo), 4);
     auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
-    RolloutCollector collector(spec, 16, 9);
+    RolloutCollector collector(WithObservationModel(spec), 16, 9);
     const TrajectoryBatch batch = collector.Collect(actor, 1000);
     return learner.Update(batch, 0).value_loss;
   };

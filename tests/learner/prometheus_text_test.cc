@@ -1,6 +1,6 @@
-// The Prometheus text format writer and the run's metric families (common/prometheus_text.h,
+// The Prometheus text format writer and the run's metric families (process/prometheus_text.h,
 // learner/run_metrics.h). Real scrapers reading the file: tests/prometheus/prometheus_test.sh.
-#include "common/prometheus_text.h"
+#include "process/prometheus_text.h"
 
 #include <gtest/gtest.h>
 #include <unistd.h>

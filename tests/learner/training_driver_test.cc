@@ -10,10 +10,10 @@
 #include <string>
 #include <vector>
 
-#include "common/actor.h"
-#include "common/checkpoint_file.h"
-#include "common/config.h"
-#include "common/observation_model.h"
+#include "env/config.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
+#include "process/checkpoint_file.h"
 #include "rollout_worker/collector.h"
 #include "tests/test_util.h"
 
@@ -49,7 +49,7 @@ TEST(TrainingDriverTest, AnUpdateWritesItsRowAndCheckpointAndAdvancesThePolicy) 
   const fs::path dir = TempDir("driver-row");
   TrainingDriver driver(TinyConfig(),
                         {dir.string(), false, std::nullopt, "trainer", [](LogLevel, const std::string&) {}, {}});
-  RolloutCollector collector(driver.spec(), driver.ppo().rollout_envs(), 11);
+  RolloutCollector collector(WithObservationModel(driver.spec()), driver.ppo().rollout_envs(), 11);
   const TrajectoryBatch batch = Collect(collector, driver);
   BatchOrigin origin;
   origin.workers = 3;
@@ -88,7 +88,7 @@ TEST(TrainingDriverTest, ACheckpointThatCannotBeWrittenIsCountedAndTrainingGoesO
   // checkpoints/ becomes a file: every periodic checkpoint write fails, as on a full disk.
   fs::remove_all(dir / "checkpoints");
   std::ofstream(dir / "checkpoints") << "in the way";
-  RolloutCollector collector(driver.spec(), driver.ppo().rollout_envs(), 11);
+  RolloutCollector collector(WithObservationModel(driver.spec()), driver.ppo().rollout_envs(), 11);
   ASSERT_TRUE(driver.Train(Collect(collector, driver), {}));
   ASSERT_TRUE(driver.Train(Collect(collector, driver), {}));
   EXPECT_EQ(driver.updates(), 2u);

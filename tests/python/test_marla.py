@@ -120,6 +120,57 @@ def test_vec_env_steps_the_evaluators_episodes(spec):
     assert all(other[n].tobytes() == records[n].tobytes() for n in range(600))
 
 
+def test_threads_stepping_envs_of_their_own_play_the_same_episodes():
+    # step() and act() run without the GIL: two threads, each with its own env and policy, must
+    # play exactly the episodes one thread plays alone.
+    import threading
+    cfg = marla.load_config(M5)
+    alone = [run_episodes(cfg, "aif:0.9", 8, 300, seed=s) for s in (21, 22)]
+    together = [None, None]
+
+    def play(i):
+        together[i] = run_episodes(cfg, "aif:0.9", 8, 300, seed=21 + i)
+
+    threads = [threading.Thread(target=play, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    for (records, steps), (got, got_steps) in zip(alone, together):
+        assert got_steps == steps and sorted(got) == sorted(records)
+        assert all(got[n].tobytes() == records[n].tobytes() for n in records)
+
+
+def test_one_env_stepped_from_two_threads_at_once_is_refused():
+    # While one thread is inside step() (in C++, without the GIL), a step of the same env from
+    # another thread raises RuntimeError instead of racing on the env's buffers. Both threads
+    # step until one of them has been refused (or a deadline passes).
+    import threading
+    import time
+    cfg = marla.load_config(M5)
+    env = marla.VecEnv(cfg, 4096, seed=3)
+    env.reset()
+    refusals = []
+    stop = threading.Event()
+
+    def step_until_refused():
+        while not stop.is_set():
+            try:
+                env.step(np.argmax(env.legal, axis=1).astype(np.int32))
+            except RuntimeError as e:
+                refusals.append(str(e))
+                stop.set()
+
+    threads = [threading.Thread(target=step_until_refused) for _ in range(2)]
+    for t in threads:
+        t.start()
+    stop.wait(timeout=60)
+    stop.set()
+    for t in threads:
+        t.join(timeout=30)
+    assert refusals and all("another thread" in r for r in refusals)
+
+
 def test_step_returns_the_envs_own_arrays():
     cfg = marla.load_config(M5)
     env = marla.VecEnv(cfg, 3, seed=2)

@@ -6,7 +6,8 @@
 #include <memory>
 #include <vector>
 
-#include "common/actor.h"
+#include "policies/actor.h"
+#include "policies/observation_model.h"
 #include "tests/random_actor.h"
 #include "tests/test_util.h"
 
@@ -25,7 +26,7 @@ std::shared_ptr<const ActorNetwork> RandomActor(const EnvSpec& spec, uint64_t se
 
 TEST(CollectorTest, TrajectoriesAreCompleteAndRewardsSumToMinusTheRisk) {
   const EnvSpec spec = SpecFromText("num_processes: 4 layout: OVERLAP declaration: NOT_MINE sampling_cost: 0.05");
-  RolloutCollector collector(spec, 16, 9);
+  RolloutCollector collector(WithObservationModel(spec), 16, 9);
   const TrajectoryBatch batch = collector.Collect(RandomActor(spec, 2), 3000);
   ASSERT_GE(batch.steps(), 3000);
   ASSERT_EQ(batch.last.back(), 1);
@@ -50,7 +51,8 @@ TEST(CollectorTest, ShapingShiftsEachTrajectoryByItsStartingPotentialOnly) {
   // shaping adds exactly 1 − 1/M to each agent trajectory's reward sum, whatever it did.
   const EnvSpec spec = SpecFromText("num_processes: 5");
   const auto actor = RandomActor(spec, 2);
-  RolloutCollector plain(spec, 16, 9), shaped(spec, 16, 9, 0, /*reward_shaping=*/1.0);
+  RolloutCollector plain(WithObservationModel(spec), 16, 9),
+      shaped(WithObservationModel(spec), 16, 9, 0, /*reward_shaping=*/1.0);
   const TrajectoryBatch a = plain.Collect(actor, 3000), b = shaped.Collect(actor, 3000);
   ASSERT_EQ(a.action, b.action);  // same streams, same actions: only the rewards differ
   double sum_a = 0, sum_b = 0;

@@ -1,0 +1,127 @@
+// EnvSpec: the validated, immutable description of one decentralized active hypothesis
+// testing problem. It is built once from an EnvConfig (see config.h) and shared read-only by
+// environments, policies and the evaluator.
+//
+// Action encoding (per agent, int32):
+//   0 .. M-1            sample process i (legal only when i is in the agent's access set)
+//   M                   stop; the declaration follows `declaration` (ARGMAX_POSTERIOR, NOT_MINE)
+//   M + d, d in [0, M)  stop and declare process d (LEARNED only; replaces the single stop)
+// Declarations are process ids 0 .. M-1, or kNotMine ("not in my area", NOT_MINE only).
+#ifndef MARLA_ENV_ENV_SPEC_H_
+#define MARLA_ENV_ENV_SPEC_H_
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "marla/config.pb.h"
+
+namespace marla {
+
+inline constexpr int32_t kNotMine = -1;
+// Run lengths the peer-evidence increments distinguish (longer runs share the last).
+inline constexpr int kPeerEvidenceMaxRun = 24;
+
+// The peer-evidence increments behind env.peer_evidence: what a peer's staying on (or leaving)
+// process i after a run of r samples of it says about i, in nats, for r = 1 .. kPeerEvidenceMaxRun
+// (index r - 1). Fitted per scenario by playing aif (WithObservationModel,
+// policies/observation_model.h); part of what an agent observes, so a checkpoint carries the
+// ones its actor was trained on.
+struct PeerEvidenceModel {
+  std::vector<double> stay, leave;
+};
+
+// Reads a peer's next sampled process `symbol`, given the process it was on (`previous`, -1
+// before its first message) and the length of that run: updates both and returns the evidence
+// increment about the process it was on (0 for its first message), that process in *judged
+// (-1 when none), the event in *stay and the run-length index in *run_index.
+inline double ReadPeerSample(const PeerEvidenceModel& increments, int symbol, int& previous, int& run, int* judged,
+                             bool* stay, int* run_index) {
+  *judged = previous;
+  if (previous < 0) {
+    previous = symbol;
+    run = 1;
+    return 0.0;
+  }
+  *stay = symbol == previous;
+  *run_index = (run < kPeerEvidenceMaxRun ? run : kPeerEvidenceMaxRun) - 1;
+  const double increment = *stay ? increments.stay[*run_index] : increments.leave[*run_index];
+  run = *stay ? run + 1 : 1;
+  previous = symbol;
+  return increment;
+}
+
+struct EnvSpec {
+  int num_processes = 10;  // M
+  int num_agents = 2;      // K
+  double anomaly_mean = 1.0;
+  double noise_std = 1.5;
+  double sampling_cost = 0.01;
+  std::vector<double> terminal_cost;  // K + 1 values, J(number of wrong declarations)
+  int horizon = 300;
+  double horizon_penalty = 0.0;
+  MessageScheme messages = LAST_ACTION;
+  DeclarationRule declaration = ARGMAX_POSTERIOR;
+  std::vector<std::vector<int>> access;  // per agent, sorted, distinct process ids
+  std::vector<double> prior;             // M values, sum 1
+  bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
+  // LAST_ACTION only; see has_peer_evidence. Off here, on in a config (EnvConfig.peer_evidence).
+  bool peer_evidence = false;
+  // EnvConfig.channel (LAST_ACTION only): probability that one round's message on one link is
+  // lost, and the rounds a delivered message is late.
+  double channel_loss = 0.0;
+  int channel_delay = 0;
+  // The increments env.peer_evidence observes through (has_peer_evidence only): the scenario's
+  // own fit (WithObservationModel) or a checkpoint's when its actor plays (SpecObservedBy,
+  // evaluation/policy.h). A VecEnv is not made from a spec with peer evidence and no model.
+  std::shared_ptr<const PeerEvidenceModel> peer_evidence_model;
+
+  // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
+  std::vector<uint8_t> access_mask;
+
+  int num_actions() const;                           // M + 1, or 2M under LEARNED
+  int stop_action() const { return num_processes; }  // ARGMAX_POSTERIOR / NOT_MINE
+  bool can_sample(int agent, int process) const {
+    return access_mask[static_cast<size_t>(agent) * num_processes + process] != 0;
+  }
+  // Slots of one peer in a received-message vector: one-hot of the process it sampled or
+  // declared, plus a "has stopped" flag. Zero under NONE.
+  int message_width_per_peer() const;
+  // Observation slots of one peer: its message, then (peer_sample_counts) M counts
+  // ln(1 + n_i) / ln(1 + horizon) of its messages "sampled i" received so far.
+  int observation_width_per_peer() const;
+  // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers,
+  // then (has_peer_evidence) M peer-evidence values.
+  int observation_size() const;
+  // Does the channel lose or delay anything? (Without, every message arrives the next step.)
+  bool imperfect_channel() const { return channel_loss > 0.0 || channel_delay > 0; }
+  bool has_peer_evidence() const { return peer_evidence && messages == LAST_ACTION && num_agents > 1; }
+  // Centralised critic input: every agent's observation, zeros for stopped agents.
+  int global_state_size() const { return num_agents * observation_size(); }
+  // Distinct symbols one message can carry and the bits needed to send one (0 under NONE).
+  int message_symbols() const;
+  int message_bits() const;
+  // True when some agent cannot sample every process.
+  bool restricted() const;
+  // Is declaration d by agent k correct when the anomaly is h?
+  bool DeclarationCorrect(int agent, int32_t declaration, int anomaly) const;
+  std::string Describe() const;
+};
+
+// What a belief (unnormalised weights w over the M processes, sum `sum`) says for agent k under
+// the spec's declaration rule. The one place the rule is written: the env's own declarations
+// and the classical policies both use it, so they break ties the same way (lowest id first).
+struct BeliefSummary {
+  double top_probability;  // posterior of the best declarable hypothesis
+  int32_t declaration;     // that hypothesis: a process id, or kNotMine under NOT_MINE
+  int best_accessible;     // accessible process with the largest weight
+};
+BeliefSummary SummarizeBelief(const EnvSpec& spec, int agent, const double* w, double sum);
+
+// Access sets of a preset layout for M processes and K agents (see Layout in config.proto).
+std::vector<std::vector<int>> LayoutAccessSets(Layout layout, int num_processes, int num_agents);
+
+}  // namespace marla
+
+#endif  // MARLA_ENV_ENV_SPEC_H_

@@ -1,0 +1,423 @@
+#include "env/vec_env.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "env/episode_draws.h"
+
+namespace marla {
+namespace {
+
+// Re-base a posterior when its weights leave [e^-kRebaseLog, e^kRebaseLog]: far from overflow
+// and underflow of double, and rare (it costs M exps).
+constexpr double kRebaseLog = 200.0;
+const double kRebaseHigh = std::exp(kRebaseLog);
+const double kRebaseLow = std::exp(-kRebaseLog);
+constexpr uint64_t kChannelStream = 0xC4A7;  // above any agent id, so never an agent's noise stream
+
+}  // namespace
+
+VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_episodes)
+    : spec_(spec),
+      num_envs_(num_envs),
+      k_(spec.num_agents),
+      m_(spec.num_processes),
+      seed_(seed),
+      max_episodes_(max_episodes) {
+  if (num_envs < 1) throw std::invalid_argument("VecEnv: num_envs must be >= 1, got " + std::to_string(num_envs));
+  const double var = spec.noise_std * spec.noise_std;
+  llr_scale_ = spec.anomaly_mean / var;
+  llr_offset_ = spec.anomaly_mean * spec.anomaly_mean / (2.0 * var);
+  for (double p : spec.prior) log_prior_.push_back(std::log(p));
+  prior_cdf_ = PriorCdf(spec);
+
+  const size_t e = num_envs, s = static_cast<size_t>(num_envs) * k_;
+  live_.assign(e, 0);
+  done_.assign(e, 0);
+  episode_.assign(e, -1);
+  steps_.assign(e, 0);
+  anomaly_.assign(e, 0);
+  active_count_.assign(e, 0);
+  reward_.assign(e, 0.0);
+  active_.assign(s, 0);
+  samples_.assign(s, 0);
+  last_sampled_.assign(s, -1);
+  declaration_.assign(s, kRuleDeclaration);
+  message_.assign(s, kNoMessage);
+  last_obs_.assign(s, 0.0);
+  confidence_.assign(s, 0.0);
+  ref_.assign(s, 0.0);
+  weight_sum_.assign(s, 1.0);
+  loglik_.assign(s * m_, 0.0);
+  weight_.assign(s * m_, 0.0);
+  const size_t links = s * k_;
+  received_.assign(links, kNoMessage);
+  in_flight_.assign(links * spec.channel_delay, kNoMessage);
+  if (spec.channel_loss > 0.0) link_rng_.assign(links, Rng());
+  if (spec.peer_sample_counts) {
+    received_count_.assign(links * m_, 0);  // a peer sends at most `horizon` samples
+    for (int n = 0; n <= spec.horizon; ++n) {
+      count_feature_.push_back(static_cast<float>(std::log1p(n) / std::log1p(spec.horizon)));
+    }
+  }
+  if (spec.has_peer_evidence()) {
+    if (!spec.peer_evidence_model) {
+      throw std::invalid_argument("VecEnv: env.peer_evidence is on for " + spec.Describe() +
+                                  " but the spec carries no peer-evidence increments (attach the scenario's with "
+                                  "WithObservationModel, or a policy's with SpecObservedBy)");
+    }
+    evidence_increments_ = spec.peer_evidence_model.get();
+    evidence_.assign(s * m_, 0.0);
+    peer_previous_.assign(s * k_, -1);
+    peer_run_.assign(s * k_, 0);
+  }
+  noise_rng_.assign(s, Rng());
+  finished_.assign(e, Finished{});
+  fin_samples_.assign(s, 0);
+  fin_decl_.assign(s, 0);
+  fin_conf_.assign(s, 0.0);
+  Reset();
+}
+
+void VecEnv::Reset() {
+  next_episode_ = 0;
+  live_count_ = 0;
+  finished_count_ = 0;
+  std::fill(live_.begin(), live_.end(), 0);
+  for (int e = 0; e < num_envs_; ++e) StartEpisode(e);
+}
+
+void VecEnv::FillIdleSlots() {
+  for (int e = 0; e < num_envs_; ++e) {
+    if (!live_[e]) StartEpisode(e);
+  }
+}
+
+void VecEnv::StartEpisode(int e) {
+  if (live_[e]) --live_count_;
+  live_[e] = 0;
+  steps_[e] = 0;
+  active_count_[e] = 0;
+  for (int k = 0; k < k_; ++k) active_[e * k_ + k] = 0;
+  if (max_episodes_ >= 0 && next_episode_ >= max_episodes_) {
+    episode_[e] = -1;
+    return;
+  }
+  const int64_t n = next_episode_++;
+  episode_[e] = n;
+  live_[e] = 1;
+  ++live_count_;
+  anomaly_[e] = DrawAnomaly(prior_cdf_, seed_, n);
+  active_count_[e] = k_;
+  for (int k = 0; k < k_; ++k) {
+    const int s = e * k_ + k;
+    active_[s] = 1;
+    samples_[s] = 0;
+    last_sampled_[s] = -1;
+    last_obs_[s] = 0.0;
+    declaration_[s] = kRuleDeclaration;
+    message_[s] = kNoMessage;
+    confidence_[s] = 0.0;
+    const size_t links = static_cast<size_t>(s) * k_;
+    std::fill_n(received_.begin() + links, k_, kNoMessage);
+    const int delay = spec_.channel_delay;
+    std::fill_n(in_flight_.begin() + links * delay, static_cast<size_t>(k_) * delay, kNoMessage);
+    if (!link_rng_.empty()) {
+      for (int j = 0; j < k_; ++j) {
+        link_rng_[links + j].Seed(
+            DeriveSeed(seed_, static_cast<uint64_t>(n), kChannelStream, static_cast<uint64_t>(k) * k_ + j));
+      }
+    }
+    if (spec_.peer_sample_counts) std::fill_n(received_count_.begin() + links * m_, static_cast<size_t>(k_) * m_, 0);
+    if (evidence_increments_) {
+      std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
+      std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
+      std::fill_n(peer_run_.begin() + static_cast<size_t>(s) * k_, k_, 0);
+    }
+    noise_rng_[s] = NoiseStream(seed_, n, k);
+    std::copy(log_prior_.begin(), log_prior_.end(), loglik_.begin() + static_cast<size_t>(s) * m_);
+    Rebase(s);
+  }
+}
+
+void VecEnv::Rebase(int s) {
+  const double* l = &loglik_[static_cast<size_t>(s) * m_];
+  double* w = &weight_[static_cast<size_t>(s) * m_];
+  const double ref = *std::max_element(l, l + m_);
+  double sum = 0.0;
+  for (int i = 0; i < m_; ++i) {
+    w[i] = std::exp(l[i] - ref);
+    sum += w[i];
+  }
+  ref_[s] = ref;
+  weight_sum_[s] = sum;
+}
+
+void VecEnv::Sample(int s, int process, double o) {
+  const size_t base = static_cast<size_t>(s) * m_;
+  loglik_[base + process] += llr_scale_ * o - llr_offset_;
+  const double w = std::exp(loglik_[base + process] - ref_[s]);
+  weight_[base + process] = w;
+  double sum = 0.0, top = 0.0;
+  const double* ws = &weight_[base];
+  for (int i = 0; i < m_; ++i) {
+    sum += ws[i];
+    top = std::max(top, ws[i]);
+  }
+  weight_sum_[s] = sum;
+  if (top > kRebaseHigh || top < kRebaseLow) Rebase(s);
+  ++samples_[s];
+  last_sampled_[s] = process;
+  last_obs_[s] = o;
+  message_[s] = process;
+}
+
+int32_t VecEnv::RuleDeclaration(int s) const {
+  return SummarizeBelief(spec_, s % k_, weights(s), weight_sum_[s]).declaration;
+}
+
+double VecEnv::DeclarationProbability(int s, int32_t d) const {
+  const double* w = weights(s);
+  if (d != kNotMine) return w[d] / weight_sum_[s];
+  const int k = s % k_;
+  double outside = 0.0;
+  for (int i = 0; i < m_; ++i) {
+    if (!spec_.can_sample(k, i)) outside += w[i];
+  }
+  return outside / weight_sum_[s];
+}
+
+void VecEnv::Stop(int s, int32_t declaration) {
+  const int e = s / k_;
+  active_[s] = 0;
+  --active_count_[e];
+  declaration_[s] = declaration;
+  confidence_[s] = DeclarationProbability(s, declaration);
+  last_sampled_[s] = -1;
+  message_[s] = declaration == kNotMine ? 2 * m_ : m_ + declaration;
+}
+
+void VecEnv::FinishEpisode(int e) {
+  Finished& f = finished_[finished_count_];
+  f.episode = episode_[e];
+  f.anomaly = anomaly_[e];
+  int* samples = &fin_samples_[static_cast<size_t>(finished_count_) * k_];
+  int32_t* declarations = &fin_decl_[static_cast<size_t>(finished_count_) * k_];
+  for (int k = 0; k < k_; ++k) {
+    const int s = e * k_ + k;
+    samples[k] = samples_[s];
+    declarations[k] = declaration_[s];
+    fin_conf_[finished_count_ * k_ + k] = confidence_[s];
+  }
+  const EpisodeScore score =
+      ScoreEpisode(spec_, anomaly_[e], std::span<const int>(samples, k_), std::span<const int32_t>(declarations, k_));
+  f.wrong = score.wrong;
+  f.horizon_stopped = score.horizon_stopped;
+  f.total_samples = score.total_samples;
+  f.terminal_cost = score.terminal_cost;
+  f.bayes_risk = score.bayes_risk;
+  reward_[e] -= f.terminal_cost;
+  done_[e] = 1;
+  ++finished_count_;
+}
+
+void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> declarations) {
+  const size_t slots = static_cast<size_t>(num_envs_) * k_;
+  if (actions.size() != slots) {
+    throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) + " actions, got " +
+                                std::to_string(actions.size()));
+  }
+  if (!declarations.empty() && declarations.size() != slots) {
+    throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) + " declarations, got " +
+                                std::to_string(declarations.size()));
+  }
+  Validate(actions, declarations);
+  finished_count_ = 0;
+  const bool learned = spec_.declaration == LEARNED;
+  for (int e = 0; e < num_envs_; ++e) {
+    done_[e] = 0;
+    reward_[e] = 0.0;
+    if (!live_[e]) continue;
+    ++steps_[e];
+    int sampled = 0;
+    for (int k = 0; k < k_; ++k) {
+      const int s = e * k_ + k;
+      if (!active_[s]) continue;
+      const int32_t a = actions[s];
+      if (a < m_) {
+        if (samples_[s] < spec_.horizon) {
+          Sample(s, a, DrawObservation(spec_, a == anomaly_[e], noise_rng_[s]));
+          ++sampled;
+        } else {
+          Stop(s, RuleDeclaration(s));
+        }
+        continue;
+      }
+      int32_t d = learned ? a - m_ : (declarations.empty() ? kRuleDeclaration : declarations[s]);
+      if (d == kRuleDeclaration) d = RuleDeclaration(s);
+      Stop(s, d);
+    }
+    reward_[e] = -spec_.sampling_cost * sampled;
+    if (spec_.messages == LAST_ACTION) Transmit(e);
+    if (evidence_increments_) ReadPeerSamples(e);
+    if (active_count_[e] == 0) {
+      FinishEpisode(e);
+      StartEpisode(e);
+    }
+  }
+}
+
+// Sends every agent's message of this round (message_, its action this step or its declaration)
+// over each link of env e, and delivers what arrives this round into received_.
+void VecEnv::Transmit(int e) {
+  const int delay = spec_.channel_delay;
+  const double loss = spec_.channel_loss;
+  const int ring = delay > 0 ? steps_[e] % delay : 0;
+  for (int k = 0; k < k_; ++k) {
+    const size_t links = static_cast<size_t>(e * k_ + k) * k_;
+    for (int j = 0; j < k_; ++j) {
+      if (j == k) continue;
+      const size_t link = links + j;
+      int32_t sent = message_[e * k_ + j];
+      // One draw per link and round whatever is sent, so round n's loss is the same draw for
+      // every policy.
+      if (loss > 0.0 && link_rng_[link].Uniform() < loss) sent = kNoMessage;
+      int32_t arrived = sent;
+      if (delay > 0) {
+        int32_t& slot = in_flight_[link * delay + ring];  // holds the message sent `delay` steps ago
+        arrived = slot;
+        slot = sent;
+      }
+      Arrive(link, arrived);
+    }
+  }
+}
+
+void VecEnv::Arrive(size_t link, int32_t symbol) {
+  received_[link] = symbol;
+  if (spec_.peer_sample_counts && symbol >= 0 && symbol < m_) ++received_count_[link * m_ + symbol];
+}
+
+// Each active agent of env e reads the sampling messages its peers' links delivered this round,
+// as aif does: a round with nothing from a peer reads nothing, and the next sample that arrives
+// is read against the last one that did. A declaration ends the peer's sampling.
+void VecEnv::ReadPeerSamples(int e) {
+  for (int k = 0; k < k_; ++k) {
+    const int s = e * k_ + k;
+    if (!active_[s]) continue;
+    for (int j = 0; j < k_; ++j) {
+      if (j == k) continue;
+      const size_t tracker = static_cast<size_t>(s) * k_ + j;
+      const int32_t symbol = received_[tracker];
+      if (symbol == kNoMessage || symbol >= m_) continue;
+      int judged = -1, run_index = 0;
+      bool stay = false;
+      const double increment = ReadPeerSample(*evidence_increments_, symbol, peer_previous_[tracker],
+                                              peer_run_[tracker], &judged, &stay, &run_index);
+      if (judged >= 0) evidence_[static_cast<size_t>(s) * m_ + judged] += increment;
+    }
+  }
+}
+
+// All checks happen before anything changes, so a rejected step leaves the env as it was.
+void VecEnv::Validate(std::span<const int32_t> actions, std::span<const int32_t> declarations) const {
+  for (int e = 0; e < num_envs_; ++e) {
+    if (!live_[e]) continue;
+    for (int k = 0; k < k_; ++k) {
+      const int s = e * k_ + k;
+      if (active_[s]) ValidateSlot(s, actions[s], declarations.empty() ? nullptr : &declarations[s]);
+    }
+  }
+}
+
+void VecEnv::ValidateSlot(int s, int32_t a, const int32_t* declaration) const {
+  const int k = s % k_;
+  const int num_actions = spec_.num_actions();
+  if (a < 0 || a >= num_actions) {
+    throw std::invalid_argument("VecEnv::Step: action " + std::to_string(a) + " of agent " + std::to_string(k) +
+                                " out of range 0.." + std::to_string(num_actions - 1));
+  }
+  if (a < m_) {
+    if (!spec_.can_sample(k, a)) {
+      throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " cannot sample process " +
+                                  std::to_string(a));
+    }
+    return;
+  }
+  if (spec_.declaration == LEARNED || declaration == nullptr) return;
+  const int32_t d = *declaration;
+  if (d == kRuleDeclaration) return;
+  const bool valid = d == kNotMine ? spec_.declaration == NOT_MINE
+                                   : d >= 0 && d < m_ && (spec_.declaration != NOT_MINE || spec_.can_sample(k, d));
+  if (!valid) {
+    throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " declared " + std::to_string(d) +
+                                ", which " + DeclarationRule_Name(spec_.declaration) + " does not allow");
+  }
+}
+
+void VecEnv::WriteObservation(int s, float* out) const {
+  const int k = s % k_;
+  const double* w = weights(s);
+  const double inv = 1.0 / weight_sum_[s];
+  for (int i = 0; i < m_; ++i) out[i] = static_cast<float>(w[i] * inv);
+  if (spec_.messages != LAST_ACTION) return;
+  float* msg = out + m_;
+  const int width = m_ + 1;
+  for (int j = 0; j < k_; ++j) {
+    if (j == k) continue;
+    std::fill(msg, msg + width, 0.0f);
+    const int32_t symbol = received_[static_cast<size_t>(s) * k_ + j];
+    if (symbol >= 0 && symbol < m_) {
+      msg[symbol] = 1.0f;
+    } else if (symbol >= m_ && symbol < 2 * m_) {
+      msg[symbol - m_] = 1.0f;
+      msg[m_] = 1.0f;
+    } else if (symbol == 2 * m_) {
+      msg[m_] = 1.0f;
+    }
+    msg += width;
+    if (!spec_.peer_sample_counts) continue;
+    const int* counts = &received_count_[(static_cast<size_t>(s) * k_ + j) * m_];
+    for (int i = 0; i < m_; ++i) msg[i] = count_feature_[counts[i]];
+    msg += m_;
+  }
+  if (!evidence_increments_) return;
+  const double* evidence = &evidence_[static_cast<size_t>(s) * m_];
+  for (int i = 0; i < m_; ++i) msg[i] = static_cast<float>(std::clamp(evidence[i] / 10.0, -5.0, 5.0));
+}
+
+void VecEnv::WriteObservations(std::span<float> out) const {
+  const size_t obs = spec_.observation_size();
+  if (out.size() != obs * num_envs_ * k_) throw std::invalid_argument("WriteObservations: wrong buffer size");
+  for (int s = 0; s < num_envs_ * k_; ++s) WriteObservation(s, out.data() + s * obs);
+}
+
+void VecEnv::WriteGlobalStates(std::span<float> out) const {
+  const size_t obs = spec_.observation_size();
+  if (out.size() != obs * num_envs_ * k_) throw std::invalid_argument("WriteGlobalStates: wrong buffer size");
+  for (int s = 0; s < num_envs_ * k_; ++s) {
+    float* dst = out.data() + s * obs;  // env e's state is the K observations of its agents
+    if (active_[s]) {
+      WriteObservation(s, dst);
+    } else {
+      std::fill(dst, dst + obs, 0.0f);
+    }
+  }
+}
+
+void VecEnv::WriteLegalActions(std::span<uint8_t> out) const {
+  const size_t a = spec_.num_actions();
+  if (out.size() != a * num_envs_ * k_) throw std::invalid_argument("WriteLegalActions: wrong buffer size");
+  for (int s = 0; s < num_envs_ * k_; ++s) WriteLegalActions(s, out.data() + s * a);
+}
+
+void VecEnv::WriteLegalActions(int s, uint8_t* out) const {
+  const int k = s % k_, a = spec_.num_actions();
+  const bool more = samples_[s] < spec_.horizon;
+  for (int i = 0; i < m_; ++i) out[i] = more && spec_.can_sample(k, i) ? 1 : 0;
+  for (int i = m_; i < a; ++i) out[i] = 1;
+}
+
+}  // namespace marla

@@ -1,0 +1,100 @@
+// ActorNetwork: the shared actor (observation -> logits) evaluated with Eigen, batched, with no
+// LibTorch dependency, so rollout workers and deployed agents stay light.
+//
+// Two kinds (proto/marla/config.proto ActorKind): an MLP on the observation, or a
+// permutation-equivariant network applied to every process with shared weights. Its inputs,
+// with p the agent's posterior, p* = max_i p_i, and for each peer j the message one-hot msg_j
+// and stop flag s_j (the observation layout of EnvSpec):
+//   per process i (kProcessFeatures): p_i, (ln max(p_i, 1e-12) − ln max(p*, 1e-12)) / 10, and
+//     per peer msg_j[i] (1 − s_j) (j samples i) and msg_j[i] s_j (j declared i), and with
+//     peer_sample_counts j's count feature for i as the observation holds it;
+//     and with peer_evidence the evidence e_i (the observation's nats / 10) and the combined
+//     log belief (z_i − max_k z_k) / 10, z_i = ln max(p_i, 1e-12) + 10 e_i;
+//   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, per peer s_j, and with
+//     peer_evidence the combined top probability q* = 1 / Σ_k exp(z_k − max z) and
+//     ln max(1 − q*, 1e-7) / 10.
+// Under LEARNED declarations with declaration_log_posterior, each "declare i" logit also gets
+// ln max(p_i, 1e-12): the declaration given a stop starts from the agent's posterior.
+// Layer 0 sees [f_i, mean_k f_k, g]; every later layer and the per-process head see
+// [h_i, mean_k h_k, max_k h_k]; the stop head sees [mean_k h_k, max_k h_k, g]. The learner's
+// LibTorch module computes the same (a test holds them within 1e-5).
+//
+// FromProto checks everything a weights message could get wrong (layer chaining, byte sizes,
+// finite values, limits) and throws WeightsError naming the problem; a network that was built
+// is always safe to evaluate.
+#ifndef MARLA_POLICIES_ACTOR_H_
+#define MARLA_POLICIES_ACTOR_H_
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "marla/policy.pb.h"
+
+namespace marla {
+
+class WeightsError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+inline constexpr int kMaxLayerWidth = 8192;
+inline constexpr int kMaxLayers = 16;
+
+// Input widths of the permutation-equivariant actor for `peers` = K − 1 message senders
+// (0 without messages), with or without the peers' sample counts in the observation.
+inline int EquivariantProcessFeatures(int peers, bool counts, bool evidence) {
+  return 2 + (counts ? 3 : 2) * peers + (evidence ? 2 : 0);
+}
+inline int EquivariantGlobalFeatures(int peers, bool evidence) { return 2 + peers + (evidence ? 2 : 0); }
+inline int EquivariantFirstLayerInputs(int peers, bool counts, bool evidence) {
+  return 2 * EquivariantProcessFeatures(peers, counts, evidence) + EquivariantGlobalFeatures(peers, evidence);
+}
+
+class ActorNetwork {
+ public:
+  using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+  static ActorNetwork FromProto(const ActorWeights& weights);
+
+  int observation_size() const { return observation_size_; }
+  bool equivariant() const { return equivariant_; }
+  int num_actions() const { return num_actions_; }
+  uint64_t policy_version() const { return policy_version_; }
+
+  // obs: batch rows of observation_size() floats (row-major). Writes batch x num_actions()
+  // logits into `logits` (resized as needed; reuse it to avoid allocation).
+  void Logits(const float* obs, int batch, RowMatrix& logits) const;
+
+ private:
+  struct Layer {
+    RowMatrix weight;  // outputs x inputs
+    Eigen::RowVectorXf bias;
+    bool tanh;
+  };
+  static Layer BuildLayer(const DenseLayer& layer, int inputs, const std::string& what);
+  void MlpLogits(const float* obs, int batch, RowMatrix& logits) const;
+  void EquivariantLogits(const float* obs, int batch, RowMatrix& logits) const;
+  // [mean_k h_k, max_k h_k] for each of `batch` groups of num_processes_ rows of h.
+  void Pool(const RowMatrix& h, int batch, RowMatrix& out) const;
+
+  int observation_size_ = 0, num_actions_ = 0;
+  uint64_t policy_version_ = 0;
+  std::vector<Layer> layers_;
+  // PERMUTATION_EQUIVARIANT only.
+  bool equivariant_ = false;
+  int num_processes_ = 0, peers_ = 0, peer_width_ = 0;  // peer_width_: observation slots per peer
+  bool peer_counts_ = false, peer_evidence_ = false, declaration_log_posterior_ = false;
+  Layer stop_head_;
+  mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
+};
+
+// Builds the message from row-major float arrays (used by the learner's export and tests).
+DenseLayer MakeDenseLayer(int inputs, int outputs, const float* weight, const float* bias,
+                          DenseLayer::Activation activation);
+
+}  // namespace marla
+
+#endif  // MARLA_POLICIES_ACTOR_H_

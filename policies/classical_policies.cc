@@ -1,0 +1,209 @@
+#include "policies/classical_policies.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <vector>
+
+#include "env/rng.h"
+#include "evaluation/policy.h"
+#include "policies/aif_policy.h"
+#include "policies/threshold_decision.h"
+
+namespace marla {
+
+void EpisodeStreams::Sync(const VecEnv& env) {
+  const int k_agents = env.num_agents();
+  const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
+  if (rng_.size() != slots) {
+    rng_.assign(slots, Rng());
+    episode_.assign(env.num_envs(), -1);
+  }
+  ForEachLiveEnv(env, [&](int e) {
+    if (episode_[e] == env.episode_index(e)) return;
+    episode_[e] = env.episode_index(e);
+    for (int k = 0; k < k_agents; ++k) {
+      rng_[e * k_agents + k].Seed(DeriveSeed(seed_, static_cast<uint64_t>(episode_[e]), k, stream_));
+    }
+  });
+}
+
+namespace {
+
+class ThresholdPolicy : public TeamPolicy {
+ public:
+  ThresholdPolicy(std::string name, double p) : name_(std::move(name)), p_(p) {}
+  std::string name() const override { return name_; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    ForEachActiveSlot(env, [&](int s, int, int k) {
+      const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
+      DecideThreshold(env, s, b, p_, actions, declarations);
+    });
+  }
+
+ private:
+  std::string name_;
+  double p_;
+};
+
+class RandomPolicy : public TeamPolicy {
+ public:
+  RandomPolicy(std::string name, double p, uint64_t seed) : name_(std::move(name)), p_(p), streams_(seed, 0x5A3D) {}
+  std::string name() const override { return name_; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    streams_.Sync(env);
+    ForEachActiveSlot(env, [&](int s, int, int k) {
+      const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
+      const auto& access = env.spec().access[k];
+      const int pick = access[streams_.at(s).Below(static_cast<uint32_t>(access.size()))];
+      DecideThreshold(env, s, b, p_, actions, declarations, pick);
+    });
+  }
+
+ private:
+  std::string name_;
+  double p_;
+  EpisodeStreams streams_;
+};
+
+class FusionPolicy : public TeamPolicy {
+ public:
+  FusionPolicy(std::string name, double p, const EnvSpec& spec)
+      : name_(std::move(name)), p_(p), log_confusion_(DeclarationLogConfusion(spec, p)) {}
+  std::string name() const override { return name_; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    const int k_agents = env.num_agents(), m = env.num_processes();
+    const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
+    if (folded_.size() != slots * k_agents) {
+      folded_.assign(slots * k_agents, 0);
+      offset_.assign(slots * m, 0.0);
+      has_offset_.assign(slots, 0);
+      episode_.assign(env.num_envs(), -1);
+      scratch_.assign(m, 0.0);
+    }
+    ForEachLiveEnv(env, [&](int e) {
+      if (episode_[e] == env.episode_index(e)) return;
+      episode_[e] = env.episode_index(e);  // a new episode: forget the last one's declarations
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        has_offset_[s] = 0;
+        std::fill_n(&folded_[static_cast<size_t>(s) * k_agents], k_agents, 0);
+        std::fill_n(&offset_[static_cast<size_t>(s) * m], m, 0.0);
+      }
+    });
+    ForEachActiveSlot(env, [&](int s, int e, int k) {
+      FoldDeclarations(env, e, k);
+      if (!has_offset_[s]) {
+        DecideThreshold(env, s, SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s)), p_, actions,
+                        declarations);
+        return;
+      }
+      const double* l = env.log_likelihood(s);
+      const double* off = &offset_[static_cast<size_t>(s) * m];
+      double top = -INFINITY;
+      for (int i = 0; i < m; ++i) top = std::max(top, l[i] + off[i]);
+      double sum = 0.0;
+      for (int i = 0; i < m; ++i) sum += scratch_[i] = std::exp(l[i] + off[i] - top);
+      DecideThreshold(env, s, SummarizeBelief(env.spec(), k, scratch_.data(), sum), p_, actions, declarations);
+    });
+  }
+
+ private:
+  void FoldDeclarations(const VecEnv& env, int e, int k) {
+    const int k_agents = env.num_agents(), m = env.num_processes();
+    const int s = e * k_agents + k;
+    if (env.spec().messages != LAST_ACTION) return;
+    for (int j = 0; j < k_agents; ++j) {
+      if (j == k || folded_[static_cast<size_t>(s) * k_agents + j]) continue;
+      const int32_t symbol = env.received_symbol(s, j);
+      // Nothing received this round, or a sampling action. A declaration is resent every round,
+      // so one lost on the channel is folded in at the first round it gets through.
+      if (symbol < m) continue;
+      const int d = symbol - m;  // 0..M-1 a process, M "not mine"
+      const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m];
+      double* off = &offset_[static_cast<size_t>(s) * m];
+      for (int h = 0; h < m; ++h) off[h] += lc[h];
+      folded_[static_cast<size_t>(s) * k_agents + j] = 1;
+      has_offset_[s] = 1;
+    }
+  }
+
+  std::string name_;
+  double p_;
+  std::vector<double> log_confusion_;
+  std::vector<uint8_t> folded_, has_offset_;
+  std::vector<double> offset_, scratch_;
+  std::vector<int64_t> episode_;
+};
+
+class PooledPolicy : public TeamPolicy {
+ public:
+  PooledPolicy(std::string name, double p, const EnvSpec& spec) : name_(std::move(name)), p_(p) {
+    for (double q : spec.prior) log_prior_.push_back(std::log(q));
+    shared_.assign(spec.num_processes, 0.0);
+    weights_.assign(spec.num_processes, 0.0);
+  }
+  std::string name() const override { return name_; }
+  bool decentralized() const override { return false; }
+  void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    const int k_agents = env.num_agents(), m = env.num_processes();
+    ForEachLiveEnv(env, [&](int e) {
+      // Observations are independent given the anomaly, so the pooled log posterior is the sum
+      // of the agents' log-likelihoods with the prior counted once.
+      for (int i = 0; i < m; ++i) shared_[i] = -(k_agents - 1) * log_prior_[i];
+      for (int k = 0; k < k_agents; ++k) {
+        const double* l = env.log_likelihood(e * k_agents + k);
+        for (int i = 0; i < m; ++i) shared_[i] += l[i];
+      }
+      const double top = *std::max_element(shared_.begin(), shared_.end());
+      double sum = 0.0;
+      for (int i = 0; i < m; ++i) sum += weights_[i] = std::exp(shared_[i] - top);
+      const double shared_max = 1.0 / sum;  // the largest weight is exp(0) = 1
+      bool any_at_horizon = false;
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        any_at_horizon |= env.active(s) && !env.can_sample_more(s);
+      }
+      for (int k = 0; k < k_agents; ++k) {
+        const int s = e * k_agents + k;
+        if (!env.active(s)) continue;
+        BeliefSummary b = SummarizeBelief(env.spec(), k, weights_.data(), sum);
+        // All stop together: on the shared maximum, whatever this agent may declare.
+        if (shared_max >= p_ || any_at_horizon)
+          b.top_probability = 1.0;
+        else
+          b.top_probability = 0.0;
+        DecideThreshold(env, s, b, p_, actions, declarations);
+      }
+    });
+  }
+
+ private:
+  std::string name_;
+  double p_;
+  std::vector<double> log_prior_, shared_, weights_;
+};
+
+}  // namespace
+
+std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const EnvSpec& spec, uint64_t seed) {
+  const auto colon = text.find(':');
+  const std::string kind = text.substr(0, colon);
+  if (kind == "aif") return MakeAifPolicy(text, spec);
+  if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "pooled") return nullptr;
+  if (colon == std::string::npos || colon + 1 >= text.size()) {
+    throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind + ":0.99");
+  }
+  const std::string p_text = text.substr(colon + 1);
+  char* end = nullptr;
+  const double p = std::strtod(p_text.c_str(), &end);
+  if (end == p_text.c_str() || *end != '\0' || !std::isfinite(p) || p <= 0.0 || p >= 1.0) {
+    throw PolicySpecError("policy '" + text + "': threshold P = '" + p_text + "' must be a number in (0, 1)");
+  }
+  if (kind == "threshold") return std::make_unique<ThresholdPolicy>(text, p);
+  if (kind == "random") return std::make_unique<RandomPolicy>(text, p, seed);
+  if (kind == "fusion") return std::make_unique<FusionPolicy>(text, p, spec);
+  return std::make_unique<PooledPolicy>(text, p, spec);
+}
+
+}  // namespace marla

@@ -1,0 +1,196 @@
+// Statistical tests of the classical policies. Fixed seeds; tolerances are multiples of the
+// standard error, so a correct implementation fails with negligible probability while a wrong
+// belief update or stopping rule (which moves these numbers by many standard errors) fails.
+#include "evaluation/policy.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "comparison/make_policy.h"
+#include "tests/test_util.h"
+
+namespace marla {
+namespace {
+
+using marla::testing::SpecFromText;
+
+EvalSummary EvalRun(const EnvSpec& spec, const std::string& policy, int64_t episodes, uint64_t seed = 1) {
+  auto p = MakePolicy(policy, spec, seed);
+  EvalOptions options;
+  options.episodes = episodes;
+  options.seed = seed;
+  return Evaluate(spec, *p, options);
+}
+
+TEST(PolicyTest, SingleAgentTwoHypothesesMatchesWald) {
+  // M = 2, one agent: every sample adds an i.i.d. N(+-D, 2D) increment to the log posterior
+  // ratio, D = mu^2 / (2 sigma^2), and threshold:P is Wald's SPRT with boundaries +-A,
+  // A = log(P / (1 - P)). Wald's approximation ignores the overshoot R; Lorden's bound
+  // E[R] <= E[X^2] / E[X] = D + 2 bounds it. So with error rate a:
+  //   ((1 - a) A - a (A + R)) / D  <=  E[N]  <=  ((1 - a)(A + R) - a A) / D.
+  const EnvSpec spec = SpecFromText("num_processes: 2 num_agents: 1 messages: NONE horizon: 100000");
+  for (double p : {0.9, 0.99, 0.999}) {
+    SCOPED_TRACE(p);
+    const EvalSummary s = EvalRun(spec, "threshold:" + std::to_string(p), 40000, 3);
+    const double d = 1.0 / (2 * 1.5 * 1.5), a_bound = std::log(p / (1 - p)), r = d + 2;
+    const double alpha = s.agents[0].error_rate.mean;
+    const double wald = (1 - 2 * alpha) * a_bound / d;
+    const double lower = ((1 - alpha) * a_bound - alpha * (a_bound + r)) / d;
+    const double upper = ((1 - alpha) * (a_bound + r) - alpha * a_bound) / d;
+    const double ass = s.agents[0].avg_samples.mean, se = s.agents[0].avg_samples.ci95 / 1.96;
+    std::printf("P=%g: ASS %.2f, Wald %.2f, bounds [%.2f, %.2f], error %.5f\n", p, ass, wald, lower, upper, alpha);
+    EXPECT_GE(ass, std::min(wald, lower) - 4 * se);
+    EXPECT_LE(ass, upper + 4 * se);
+    // Stopping at posterior >= P makes the error probability E[1 - P_declared] <= 1 - P.
+    EXPECT_LE(alpha, (1 - p) + 4 * std::sqrt((1 - p) * p / 40000));
+  }
+}
+
+TEST(PolicyTest, DeclarationsAreCalibrated) {
+  // Among declarations made with posterior q in a bin, the fraction correct is about q. A
+  // short horizon forces declarations at every confidence level.
+  const EnvSpec spec = SpecFromText("num_processes: 5 num_agents: 1 messages: NONE horizon: 12");
+  VecEnv env(spec, 256, 5, 60000);
+  auto policy = MakePolicy("threshold:0.97", spec, 5);
+  std::vector<int32_t> actions(256), decl(256);
+  std::vector<double> conf_sum(10), n(10), correct(10);
+  while (env.any_live()) {
+    policy->Act(env, actions, decl);
+    env.Step(actions, decl);
+    for (int f = 0; f < env.finished_count(); ++f) {
+      const double q = env.finished_confidence(f, 0);
+      const int bin = std::min(9, static_cast<int>(q * 10));
+      conf_sum[bin] += q;
+      n[bin] += 1;
+      correct[bin] += env.finished_declaration(f, 0) == env.finished(f).anomaly;
+    }
+  }
+  int bins_checked = 0;
+  for (int b = 0; b < 10; ++b) {
+    if (n[b] < 300) continue;
+    const double q = conf_sum[b] / n[b], frac = correct[b] / n[b];
+    EXPECT_NEAR(frac, q, 4 * std::sqrt(q * (1 - q) / n[b]) + 1e-3) << "bin " << b << " n " << n[b];
+    ++bins_checked;
+  }
+  EXPECT_GE(bins_checked, 5);
+}
+
+TEST(PolicyTest, ReproducesTheIndependentSimulation) {
+  // Reference: an independent simulation of the same model, 100,000 episodes per point
+  // (M = 10, K = 2 independent, no messages): error / ASS per agent.
+  const EnvSpec spec = SpecFromText("num_processes: 10 messages: NONE");
+  struct Point {
+    double p, error, ass;
+  };
+  const int64_t n = 20000, ref_n = 100000;
+  for (const Point& ref : {Point{0.9, 0.0711, 54.5}, Point{0.99, 0.0083, 70.3}, Point{0.999, 0.0026, 81.2}}) {
+    SCOPED_TRACE(ref.p);
+    const EvalSummary s = EvalRun(spec, "threshold:" + std::to_string(ref.p), n, 11);
+    for (const auto& agent : s.agents) {
+      const double err_se = std::sqrt(ref.error * (1 - ref.error) * (1.0 / n + 1.0 / ref_n));
+      EXPECT_NEAR(agent.error_rate.mean, ref.error, 4 * err_se + 1e-4);
+      const double sd = agent.avg_samples.ci95 / 1.96 * std::sqrt(static_cast<double>(n));
+      EXPECT_NEAR(agent.avg_samples.mean, ref.ass, 4 * sd * std::sqrt(1.0 / n + 1.0 / ref_n));
+    }
+  }
+}
+
+TEST(PolicyTest, FusionAndPoolingSaveSamplesAtEqualThreshold) {
+  const EnvSpec spec = SpecFromText("num_processes: 10");
+  const EvalSummary threshold = EvalRun(spec, "threshold:0.99", 20000);
+  const EvalSummary fusion = EvalRun(spec, "fusion:0.99", 20000);
+  const EvalSummary pooled = EvalRun(spec, "pooled:0.99", 20000);
+  const double t = threshold.agents[0].avg_samples.mean, f = fusion.agents[0].avg_samples.mean,
+               p = pooled.agents[0].avg_samples.mean;
+  // Fusion stops a follower early on its peer's declaration (about a third fewer samples);
+  // pooling halves the samples needed (two observations per step into one posterior).
+  EXPECT_LT(f, 0.75 * t);
+  EXPECT_GT(f, 0.55 * t);
+  EXPECT_LT(p, 0.6 * t);
+  EXPECT_LE(fusion.agents[0].error_rate.mean, 0.01 + fusion.agents[0].error_rate.ci95);
+  EXPECT_LT(pooled.bayes_risk.mean, fusion.bayes_risk.mean);
+  EXPECT_LT(fusion.bayes_risk.mean, threshold.bayes_risk.mean);
+  EXPECT_FALSE(MakePolicy("pooled:0.9", spec, 1)->decentralized());
+  EXPECT_TRUE(MakePolicy("fusion:0.9", spec, 1)->decentralized());
+}
+
+TEST(PolicyTest, PooledAgentsStopTogether) {
+  const EnvSpec spec = SpecFromText("num_processes: 6 num_agents: 3");
+  const EvalSummary s = EvalRun(spec, "pooled:0.99", 5000);
+  EXPECT_DOUBLE_EQ(s.agents[0].avg_samples.mean, s.agents[1].avg_samples.mean);
+  EXPECT_DOUBLE_EQ(s.agents[0].avg_samples.mean, s.agents[2].avg_samples.mean);
+}
+
+TEST(PolicyTest, RandomSamplingNeedsMoreSamples) {
+  const EnvSpec spec = SpecFromText("num_processes: 10 messages: NONE");
+  const EvalSummary threshold = EvalRun(spec, "threshold:0.9", 5000);
+  const EvalSummary random = EvalRun(spec, "random:0.9", 5000);
+  EXPECT_GT(random.agents[0].avg_samples.mean, 1.5 * threshold.agents[0].avg_samples.mean);
+}
+
+TEST(PolicyTest, NotMineLetsRestrictedAgentsStop) {
+  // No overlap, NOT_MINE: the agent without the anomaly learns "not mine"; nobody needs the
+  // horizon. Under ARGMAX_POSTERIOR the same agent can never reach P on one process it cannot
+  // sample, and runs to the horizon.
+  const EnvSpec not_mine = SpecFromText("layout: NO_OVERLAP declaration: NOT_MINE");
+  const EvalSummary s = EvalRun(not_mine, "threshold:0.99", 5000);
+  EXPECT_LT(s.horizon_rate.mean, 0.02);
+  for (const auto& a : s.agents) EXPECT_LT(a.error_rate.mean, 0.02);
+  EXPECT_LT(s.anomaly_missed_rate.mean, 0.02);
+  const EnvSpec argmax = SpecFromText("layout: NO_OVERLAP declaration: ARGMAX_POSTERIOR");
+  EXPECT_GT(EvalRun(argmax, "threshold:0.99", 2000).horizon_rate.mean, 0.9);
+  // Fusion rescues the agent without the anomaly: it adopts its peer's declaration.
+  const EvalSummary fusion = EvalRun(argmax, "fusion:0.99", 2000);
+  EXPECT_LT(fusion.horizon_rate.mean, 0.05);
+  for (const auto& a : fusion.agents) EXPECT_LT(a.error_rate.mean, 0.03);
+}
+
+// With the channel at its defaults (nothing lost, nothing late) the rules play exactly as they
+// did before the channel existed: these numbers were measured without it, to the last bit.
+TEST(PolicyTest, PerfectChannelChangesNothing) {
+  for (const char* channel : {"", "channel { loss: 0 delay: 0 }"}) {
+    SCOPED_TRACE(channel);
+    const EnvSpec spec = SpecFromText(std::string("num_processes: 10 ") + channel);
+    const EvalSummary fusion = EvalRun(spec, "fusion:0.9", 4000, 23);
+    std::printf("fusion:0.9 risk %.17g samples %.17g error %.17g\n", fusion.bayes_risk.mean,
+                fusion.agents[0].avg_samples.mean, fusion.agents[1].error_rate.mean);
+    EXPECT_EQ(fusion.bayes_risk.mean, 0.80223249999999779);
+    EXPECT_EQ(fusion.agents[0].avg_samples.mean, 34.667250000000003);
+    EXPECT_EQ(fusion.agents[1].error_rate.mean, 0.0545);
+  }
+}
+
+// Losses delay when a follower hears its leader's declaration (it is resent every round until
+// it gets through), so fusion's risk rises with the loss, paired on the same episodes (the loss
+// draws never touch the samples), and stays below that of hearing nothing at all.
+TEST(PolicyTest, FusionDegradesWithChannelLossButBeatsNoMessages) {
+  std::vector<EvalSummary> runs;
+  for (const char* env : {"", "channel { loss: 0.5 }", "channel { loss: 0.9 }", "messages: NONE"}) {
+    runs.push_back(EvalRun(SpecFromText(std::string("num_processes: 10 ") + env), "fusion:0.9", 20000, 29));
+  }
+  for (size_t i = 1; i < runs.size(); ++i) {
+    SCOPED_TRACE(i);
+    const MeanCi worse = PairedDifference(runs[i], runs[i - 1]);
+    std::printf("fusion:0.9 risk %.4f +- %.4f; minus the previous %+.4f +- %.4f\n", runs[i].bayes_risk.mean,
+                runs[i].bayes_risk.ci95, worse.mean, worse.ci95);
+    EXPECT_GT(worse.mean - worse.ci95, 0.0);
+  }
+}
+
+TEST(PolicyTest, BadPolicySpecsAreRejected) {
+  const EnvSpec spec = SpecFromText("");
+  for (const char* bad : {"threshold", "threshold:", "threshold:1", "threshold:0", "threshold:abc", "fusion:-0.5",
+                          "pooled:0.9x", "magic:0.9", "threshold:nan"}) {
+    EXPECT_THROW(MakePolicy(bad, spec, 1), PolicySpecError) << bad;
+  }
+  try {
+    MakePolicy("threshold:1.5", spec, 1);
+  } catch (const PolicySpecError& e) {
+    EXPECT_NE(std::string(e.what()).find("1.5"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace marla
