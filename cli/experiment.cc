@@ -83,6 +83,7 @@ bool ClaimOutputDirectory(const ExperimentSuite& suite, const std::string& out_d
                    out_dir.c_str(), previous.name().c_str());
       return false;
     }
+    return true;  // already claimed (array tasks of one suite all get here at once)
   }
   std::string text;
   google::protobuf::TextFormat::PrintToString(suite, &text);
@@ -285,7 +286,8 @@ int RunExperiment(const ExperimentOptions& o) {
   }
   // Found before any training, so a missing script costs nothing but this message.
   std::string report_script;
-  if (o.report) {
+  const bool whole_suite = o.cell < 0 && !o.list_cells;
+  if (o.report && whole_suite) {
     try {
       report_script = FindScript("report.py", o.report_script);
     } catch (const ScriptNotFound& e) {
@@ -299,8 +301,22 @@ int RunExperiment(const ExperimentOptions& o) {
   if (!ClaimOutputDirectory(suite, o.out_dir)) return 2;
   const fs::path out(o.out_dir);
   const auto started = Clock::now();
-  const json classical = ClassicalGrid(suite, out);
   const std::vector<CellKey> cells = ExpandCells(suite, out);
+  if (o.list_cells) {
+    for (size_t i = 0; i < cells.size(); ++i) std::printf("%zu\t%s\n", i, cells[i].Label().c_str());
+    return 0;
+  }
+  if (!whole_suite) {
+    if (o.cell >= static_cast<int>(cells.size())) {
+      std::fprintf(stderr, "marla experiment: --cell %d: the suite has %zu cells (0 to %zu)\n", o.cell, cells.size(),
+                   cells.size() - 1);
+      return 2;
+    }
+    const CellsRun run = RunCells({cells[static_cast<size_t>(o.cell)]}, suite, out, o.stop, started);
+    if (run.failed) return 1;
+    return run.done == 1 ? 0 : 130;
+  }
+  const json classical = ClassicalGrid(suite, out);
   const CellsRun run = RunCells(cells, suite, out, o.stop, started);
   if (run.failed) return 1;
   WriteFileAtomically((out / "results.json").string(),

@@ -9,7 +9,7 @@
 //   OUT/results.json                          everything above in one file, plus the machine
 //
 // Resumable: a cell with a result.json is skipped; a cell whose run has a checkpoint but no
-// result resumes its training. Then report.py (deploy/experiments/, found by FindScript in
+// result resumes its training. Then report.py (reports/, found by FindScript in
 // cli/find_script.h) makes OUT/results.md, OUT/figures/ (PNG and SVG) and OUT/curves.json (the
 // cells' training curves) when python3 with matplotlib is there; a missing script is refused
 // before anything runs. deploy/experiments/publish.sh copies the files that regenerate the
@@ -44,10 +44,16 @@ struct ExperimentOptions {
   // the selected suite, so it cannot be mixed with the whole suite's.
   std::vector<std::string> only_variants;
   std::vector<double> only_costs;
+  // A Slurm array task (deploy/slurm/suite.sbatch): >= 0 runs only the cell of this index in
+  // ExpandCells' order (what --list-cells prints) and writes no results.json and no report;
+  // a run without it afterwards finds every cell done and writes them.
+  int cell = -1;
+  bool list_cells = false;  // claim the output directory, print "index<TAB>label" per cell, run nothing
   const std::atomic<bool>* stop = nullptr;
 };
 
-// Returns the process exit code: 0 when every cell is done, 130 when stopped (rerun to resume),
+// Returns the process exit code: 0 when every cell (or the one of `cell`) is done, 130 when
+// stopped (rerun to resume),
 // 1 when a cell or the report failed, 2 for a bad suite, output directory or report script.
 int RunExperiment(const ExperimentOptions& options);
 

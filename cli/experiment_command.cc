@@ -19,6 +19,11 @@ CLI::App* AddExperimentCommand(CLI::App& app, ExperimentOptions& o) {
                   "configs, seeds and budgets; scenarios without it are left out");
   cmd->add_option("--only-cost", o.only_costs, "Run only this sampling cost of the suite's (repeatable)");
   cmd->add_flag("!--no-report", o.report, "Skip results.md and the figures (reports/report.py)");
+  cmd->add_option("--cell", o.cell,
+                  "Run only the cell of this index (what --list-cells prints; a Slurm array task, "
+                  "deploy/slurm/submit_suite.sh): no results.json or report, which a run without --cell writes")
+      ->check(CLI::NonNegativeNumber);
+  cmd->add_flag("--list-cells", o.list_cells, "Print each cell's index and label and exit (claims --out)");
   cmd->add_option("--report-script", o.report_script,
                   "The report script (default: share/marla/report.py beside the directory of this executable, "
                   "where the build and the install put it)");

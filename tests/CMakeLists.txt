@@ -125,11 +125,11 @@ if(TARGET marla_fuzz)
   endforeach()
 endif()
 
-# The Slurm recipe on a single-node Slurm cluster the test brings up (skipped, exit 77, where
+# The Slurm recipes (a training job; a suite as a job array) on a single-node Slurm cluster the test brings up (skipped, exit 77, where
 # Slurm is not installed or cannot start).
 add_test(NAME slurm_recipe COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_test.sh ${PROJECT_SOURCE_DIR}
                                    ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
-set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 300 LABELS slurm SKIP_RETURN_CODE 77)
+set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 420 LABELS slurm SKIP_RETURN_CODE 77)
 
 # docs/results: every kept suite's report regenerates byte for byte from its kept files.
 add_test(NAME reports_regenerate COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/reports/report_test.py

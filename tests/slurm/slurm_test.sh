@@ -3,7 +3,9 @@
 # (munged, slurmctld, slurmd; state and spool in a temp dir), then
 #   sbatch --wait --ntasks=3 deploy/slurm/marla.sbatch CONFIG RUN_DIR
 # with CURVE keys: a learner and two workers as tasks. Checks that training progressed, both
-# workers contributed and the job ended cleanly; stops the daemons by their pids.
+# workers contributed and the job ended cleanly. Then the smoke suite as a job array
+# (deploy/slurm/submit_suite.sh): every cell done by its own task, the report job after them.
+# Stops the daemons by their pids.
 # Exit 77 (ctest: skipped) with a message where Slurm is not installed or cannot start.
 # Usage: slurm_test.sh SOURCE_DIR BIN_DIR
 set -uo pipefail
@@ -82,4 +84,33 @@ contributors=$(grep -cE '^   "accepted_steps": [1-9]' "$RUN/ingest.json")  # wor
 [ "$contributors" = 2 ] || fail "$contributors workers contributed (want 2): $(cat "$RUN/ingest.json")"
 grep -q '"curve": true' "$RUN/ingest.json" || fail "the job ran without CURVE"
 [ -f "$RUN/final.ckpt" ] || fail "no final checkpoint"
-echo "PASSED: Slurm job with a learner and 2 workers (CURVE): $rows updates, $(tail -n 1 "$RUN/metrics.csv" | cut -d, -f2) agent-steps"
+trained="$rows updates, $(tail -n 1 "$RUN/metrics.csv" | cut -d, -f2) agent-steps"
+
+# A suite as a job array (deploy/slurm/submit_suite.sh): one task per cell of the smoke suite,
+# then the report job, which starts only when every cell task succeeded.
+OUT="$D/suite"
+submitted=$(MARLA_BIN="$BIN" deploy/slurm/submit_suite.sh deploy/experiments/smoke.textproto "$OUT" \
+  --cpus-per-task=1) || fail "submit_suite.sh failed: $submitted"
+report_job=$(echo "$submitted" | awk '/^report/ {print $2}')
+cells=$("$BIN/marla" experiment --suite deploy/experiments/smoke.textproto --out "$OUT" --list-cells | wc -l)
+job_state() { scontrol show job "$1" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | cut -d= -f2; }
+state=""
+for _ in $(seq 1200); do  # at most 240 s
+  state=$(job_state "$report_job")
+  case "$state" in COMPLETED|FAILED|CANCELLED|TIMEOUT|NODE_FAIL|OUT_OF_MEMORY) break ;; esac
+  sleep 0.2
+done
+suite_fail() {
+  echo "FAILED: $*"
+  for f in "$OUT"/slurm-*.out; do echo "--- $f"; tail -n 15 "$f"; done
+  exit 1
+}
+[ "$state" = COMPLETED ] || suite_fail "the report job ended as '$state'"
+done_cells=$(find "$OUT/cells" -name result.json | wc -l)
+[ "$done_cells" = "$cells" ] || suite_fail "$done_cells of $cells cells have a result"
+grep -q '"complete": true' "$OUT/results.json" || suite_fail "results.json is not complete"
+[ -s "$OUT/results.md" ] || suite_fail "no results.md"
+for i in $(seq 0 $((cells - 1))); do
+  grep -q "Bayes risk" "$OUT/slurm-cell-$i.out" || suite_fail "cell task $i did not train its cell"
+done
+echo "PASSED: Slurm job with a learner and 2 workers (CURVE): $trained; the smoke suite as an array of $cells cell tasks and a report job"
