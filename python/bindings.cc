@@ -222,10 +222,11 @@ class VecEnvHandle {
     auto a = IntArray(actions, "actions", slots);
     std::optional<py::array_t<int32_t>> d;
     if (!declarations.is_none()) d = IntArray(declarations, "declarations", slots);
+    // The step and the arrays' refresh touch only C++ memory this env owns: other Python
+    // threads run meanwhile. A second step of the same env at once is refused, not raced, until
+    // the finished episodes are read back too.
+    const StepGuard guard(stepping_);
     {
-      // The step and the arrays' refresh touch only C++ memory this env owns: other Python
-      // threads run meanwhile. A second step of the same env at once is refused, not raced.
-      const StepGuard guard(stepping_);
       py::gil_scoped_release release;
       if (d) {
         env_->Step(std::span<const int32_t>(a.data(), slots), std::span<const int32_t>(d->data(), slots));
