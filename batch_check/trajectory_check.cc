@@ -194,6 +194,11 @@ struct RewardLimits {
   double shaping;       // ppo.reward_shaping
 };
 
+// Scratch the episode checks reuse across the batch (no allocation per agent trajectory).
+struct EpisodeScratch {
+  std::vector<uint8_t> want_legal;  // num_actions entries
+};
+
 // What one agent trajectory of an episode adds up to.
 struct TrajectorySums {
   double total = 0, magnitude = 0;  // the unshaped rewards, and the rounding they may carry
@@ -206,14 +211,14 @@ struct TrajectorySums {
 // last step): samples then one stop, legal masks as the env writes them, rewards a step can pay.
 std::optional<BatchRefusal> CheckAgentTrajectory(const TrajectoryData& data, const EnvSpec& spec,
                                                  const RewardLimits& limits, int k, int32_t anomaly, int64_t* t_io,
-                                                 TrajectorySums* sums) {
+                                                 TrajectorySums* sums, EpisodeScratch* scratch) {
   const int obs = spec.observation_size(), actions = spec.num_actions(), k_agents = spec.num_agents;
   const int m = spec.num_processes;
   const double c = spec.sampling_cost;
   const int64_t steps = data.action_size();
   const std::string& legal = data.legal();
   const std::string& last = data.last();
-  std::vector<uint8_t> want_legal(static_cast<size_t>(actions));
+  std::vector<uint8_t>& want_legal = scratch->want_legal;
   int64_t& t = *t_io;
   for (int64_t n = 0;; ++n, ++t) {
     if (t >= steps) return Invalid("last: the final agent trajectory does not end");
@@ -287,7 +292,7 @@ struct EpisodeTotals {
 // rewards add up to one Bayes risk, whose terminal part is one of J(w), and an anomaly that
 // makes the declarations as wrong as that J says.
 std::optional<BatchRefusal> CheckEpisode(const TrajectoryData& data, const EnvSpec& spec, const RewardLimits& limits,
-                                         int64_t* t, EpisodeTotals* totals) {
+                                         int64_t* t, EpisodeTotals* totals, EpisodeScratch* scratch) {
   const int k_agents = spec.num_agents;
   const int64_t steps = data.action_size();
   const int64_t episode_start = *t;
@@ -300,7 +305,7 @@ std::optional<BatchRefusal> CheckEpisode(const TrajectoryData& data, const EnvSp
       return Invalid("agent: episode at step " + std::to_string(episode_start) + " has " + std::to_string(k) + " of " +
                      std::to_string(k_agents) + " agent trajectories");
     TrajectorySums sums;
-    if (auto refused = CheckAgentTrajectory(data, spec, limits, k, anomaly, t, &sums)) return refused;
+    if (auto refused = CheckAgentTrajectory(data, spec, limits, k, anomaly, t, &sums, scratch)) return refused;
     surely_wrong += sums.surely_wrong;
     maybe_wrong += sums.maybe_wrong;
     episode_samples += sums.samples;
@@ -390,8 +395,9 @@ std::optional<BatchRefusal> CheckTrajectoryData(const TrajectoryData& data, cons
                               spec.num_agents * spec.horizon_penalty),
                             context.reward_shaping};
   EpisodeTotals totals;
+  EpisodeScratch scratch{std::vector<uint8_t>(static_cast<size_t>(spec.num_actions()))};
   for (int64_t t = 0; t < data.action_size();) {
-    if (auto refused = CheckEpisode(data, spec, limits, &t, &totals)) return refused;
+    if (auto refused = CheckEpisode(data, spec, limits, &t, &totals, &scratch)) return refused;
   }
   if (auto refused = CheckEpisodeSums(data, totals)) return refused;
   if (context.behaviour) return CheckBehaviourLogProbs(data, *context.behaviour);

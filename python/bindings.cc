@@ -359,12 +359,11 @@ class VecEnvHandle {
     add("samples", kk + "<i4", layout_.samples);
     add("declaration", kk + "<i4", layout_.declaration);
     add("confidence", kk + "<f8", layout_.confidence);
-    record_size_ = layout_.size;
     py::dict d;
     d["names"] = names;
     d["formats"] = formats;
     d["offsets"] = offsets;
-    d["itemsize"] = record_size_;
+    d["itemsize"] = layout_.size;
     finished_dtype_ = py::dtype::from_args(d);
     empty_finished_ = py::array(finished_dtype_, std::vector<py::ssize_t>{0});
   }
@@ -376,7 +375,7 @@ class VecEnvHandle {
     auto* base = static_cast<char*>(out.mutable_data());
     const FinishedLayout& at = layout_;
     for (int f = 0; f < n; ++f) {
-      char* r = base + f * record_size_;
+      char* r = base + f * layout_.size;
       const VecEnv::Finished& fin = env_->finished(f);
       std::memcpy(r + at.episode, &fin.episode, 8);
       std::memcpy(r + at.anomaly, &fin.anomaly, 4);
@@ -409,7 +408,6 @@ class VecEnvHandle {
   py::object result_type_;
   py::dtype finished_dtype_;
   FinishedLayout layout_{1};
-  size_t record_size_ = 0;
   py::object empty_finished_;
   std::map<uint64_t, Acting> policies_;
 };
