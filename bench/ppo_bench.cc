@@ -7,12 +7,15 @@
 
 #include <memory>
 
+#include "batch_check/trajectory_check.h"
 #include "env/config.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_learner.h"
 #include "policies/actor.h"
+#include "policies/dense_kernels.h"
 #include "policies/observation_model.h"
 #include "rollout_worker/collector.h"
+#include "wire/wire.h"
 
 namespace marla {
 namespace {
@@ -116,6 +119,38 @@ BENCHMARK(BM_Collect)
     ->Args({64, 1, 64})
     ->Args({64, 1, 32})
     ->Args({64, 1, 16})
+    ->Unit(benchmark::kMillisecond);
+
+// What the learner's batch check costs per agent-step on a real batch of the default scenario
+// (M = 10, K = 2, peer evidence, the default equivariant actor): the value checks alone
+// (audit 0) and with every behaviour log-probability recomputed (audit 1), as ingest_bench's
+// learner runs them, without the sockets; with the actor's kernels for the instruction set
+// `kernels` (0 baseline x86-64, 1 AVX2, 2 AVX-512; policies/dense_kernels.h, capped at the
+// CPU's).
+void BM_CheckBatch(benchmark::State& state) {
+  UseKernelLevel(static_cast<KernelLevel>(state.range(1)));
+  state.SetLabel(KernelLevelName(ActiveKernelLevel()));
+  const ExperimentConfig config = ParseExperimentConfig("env { }", "bench");
+  const EnvSpec spec = WithObservationModel(MakeEnvSpec(config.env()));
+  PpoLearner learner(spec, ValidatedPpoConfig(config.ppo()), 1);
+  const ActorNetwork actor = ActorNetwork::FromProto(learner.ExportActor());
+  RolloutCollector collector(spec, 64, 1);
+  const TrajectoryData data = ToWire(collector.Collect(std::make_shared<const ActorNetwork>(actor), 4096), 0);
+  BatchContext context;
+  context.behaviour = state.range(0) ? &actor : nullptr;
+  for (auto _ : state) {
+    const auto refusal = CheckTrajectoryData(data, spec, context);
+    if (refusal) state.SkipWithError(refusal->detail.c_str());
+  }
+  state.SetItemsProcessed(state.iterations() * data.action_size());
+  UseKernelLevel(SupportedKernelLevel());
+}
+BENCHMARK(BM_CheckBatch)
+    ->ArgNames({"audit", "kernels"})
+    ->Args({0, 2})
+    ->Args({1, 0})
+    ->Args({1, 1})
+    ->Args({1, 2})
     ->Unit(benchmark::kMillisecond);
 
 }  // namespace

@@ -5,6 +5,8 @@
 #include <cstring>
 #include <string>
 
+#include "policies/dense_kernels.h"
+
 namespace marla {
 namespace {
 
@@ -38,6 +40,7 @@ ActorNetwork::Layer ActorNetwork::BuildLayer(const DenseLayer& layer, int inputs
   Layer out;
   out.weight = Eigen::Map<const RowMatrix>(weight.data(), layer.outputs(), inputs);
   out.bias = Eigen::Map<const Eigen::RowVectorXf>(bias.data(), layer.outputs());
+  out.weight_t = out.weight.transpose();
   out.tanh = layer.activation() == DenseLayer::TANH;
   return out;
 }
@@ -131,53 +134,49 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
 }
 
 void ActorNetwork::Logits(const float* obs, int batch, RowMatrix& logits) const {
-  if (equivariant_) {
-    EquivariantLogits(obs, batch, logits);
-  } else {
-    MlpLogits(obs, batch, logits);
+  logits.resize(batch, num_actions_);
+  // A pass over at most kRowsPerPass rows keeps its scratch in the core's cache.
+  constexpr int kRowsPerPass = 256;
+  for (int start = 0; start < batch; start += kRowsPerPass) {
+    const int rows = std::min(kRowsPerPass, batch - start);
+    const float* in = obs + static_cast<size_t>(start) * observation_size_;
+    float* out = logits.data() + static_cast<size_t>(start) * num_actions_;
+    if (equivariant_) {
+      EquivariantLogits(in, rows, out);
+    } else {
+      MlpLogits(in, rows, out);
+    }
   }
 }
 
-void ActorNetwork::MlpLogits(const float* obs, int batch, RowMatrix& logits) const {
-  Eigen::Map<const RowMatrix> x(obs, batch, observation_size_);
-  const RowMatrix* in = nullptr;
+void ActorNetwork::MlpLogits(const float* obs, int batch, float* logits) const {
+  const float* in = obs;
+  int inputs = observation_size_;
   for (size_t l = 0; l < layers_.size(); ++l) {
     const Layer& layer = layers_[l];
-    RowMatrix& out = l + 1 == layers_.size() ? logits : (l % 2 == 0 ? scratch_a_ : scratch_b_);
-    out.resize(batch, layer.weight.rows());
-    if (in == nullptr) {
-      out.noalias() = x * layer.weight.transpose();
-    } else {
-      out.noalias() = *in * layer.weight.transpose();
+    const int outputs = static_cast<int>(layer.weight.rows());
+    float* out = logits;
+    if (l + 1 < layers_.size()) {
+      RowMatrix& scratch = l % 2 == 0 ? scratch_a_ : scratch_b_;
+      scratch.resize(batch, outputs);
+      out = scratch.data();
     }
-    out.rowwise() += layer.bias;
-    if (layer.tanh) out = out.array().tanh();
-    in = &out;
+    AffineRows(in, batch, inputs, layer.weight_t.data(), outputs, layer.bias.data(), batch, layer.tanh, out);
+    in = out;
+    inputs = outputs;
   }
 }
 
-void ActorNetwork::Pool(const RowMatrix& h, int batch, RowMatrix& out) const {
-  const int m = num_processes_, width = static_cast<int>(h.cols());
-  out.resize(batch, 2 * width);
-  for (int b = 0; b < batch; ++b) {
-    const auto group = h.middleRows(static_cast<Eigen::Index>(b) * m, m);
-    out.row(b).head(width) = group.colwise().sum() / static_cast<float>(m);
-    out.row(b).tail(width) = group.colwise().maxCoeff();
-  }
-}
-
-void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& logits) const {
+void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
   const int m = num_processes_, f = EquivariantProcessFeatures(peers_, peer_counts_, peer_evidence_),
             g = EquivariantGlobalFeatures(peers_, peer_evidence_), pw = peer_width_, per_peer = peer_counts_ ? 3 : 2;
   const int evidence_feature = 2 + per_peer * peers_, evidence_global = 2 + peers_;
-  // A layer's input row for process i is [own_i, context], the context being the same for all
-  // processes of a sample: so W [own_i, context] + b = W_own own_i + (W_context context + b),
-  // and the second term is computed once per sample, not once per process.
   RowMatrix& own = scratch_a_;
   RowMatrix& context = pooled_;
   own.resize(static_cast<Eigen::Index>(batch) * m, f);
   context.resize(batch, f + g);
   global_.resize(batch, g);
+  log_posterior_.resize(m);
   for (int b = 0; b < batch; ++b) {
     const float* o = obs + static_cast<size_t>(b) * observation_size_;
     float top = o[0];
@@ -187,9 +186,10 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& log
     const float log_top = std::log(std::max(top, 1e-12f));
     for (int j = 0; j < peers_; ++j) global_(b, 2 + j) = o[m + j * pw + m];
     auto rows = own.middleRows(static_cast<Eigen::Index>(b) * m, m);
+    for (int i = 0; i < m; ++i) log_posterior_[i] = std::log(std::max(o[i], 1e-12f));
     for (int i = 0; i < m; ++i) {
       rows(i, 0) = o[i];
-      rows(i, 1) = (std::log(std::max(o[i], 1e-12f)) - log_top) / 10.0f;
+      rows(i, 1) = (log_posterior_[i] - log_top) / 10.0f;
       for (int j = 0; j < peers_; ++j) {
         const float msg = o[m + j * pw + i], stopped = o[m + j * pw + m];
         rows(i, 2 + per_peer * j) = msg * (1.0f - stopped);
@@ -204,12 +204,12 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& log
       float z_top = -INFINITY;
       int arg_top = 0;
       for (int i = 0; i < m; ++i) {
-        const float z = std::log(std::max(o[i], 1e-12f)) + 10.0f * ev[i];
+        const float z = log_posterior_[i] + 10.0f * ev[i];
         if (z > z_top) z_top = z, arg_top = i;
       }
       float rest = 0.0f;
       for (int i = 0; i < m; ++i) {
-        const float z = std::log(std::max(o[i], 1e-12f)) + 10.0f * ev[i] - z_top;
+        const float z = log_posterior_[i] + 10.0f * ev[i] - z_top;
         rows(i, evidence_feature) = ev[i];
         rows(i, evidence_feature + 1) = z / 10.0f;
         if (i != arg_top) rest += std::exp(z);
@@ -220,41 +220,54 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, RowMatrix& log
     context.row(b).head(f) = rows.colwise().sum() / static_cast<float>(m);
     context.row(b).tail(g) = global_.row(b);
   }
+}
+
+void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits) const {
+  const int m = num_processes_;
+  EquivariantFeatures(obs, batch);
+  // A layer's input row for process i is [own_i, context], the context being the same for all
+  // processes of a sample: so W [own_i, context] + b = W_own own_i + (W_context context + b),
+  // and the second term is computed once per sample, not once per process.
+  RowMatrix& own = scratch_a_;
+  RowMatrix& context = pooled_;
   RowMatrix& out = scratch_b_;
+  const int64_t process_rows = static_cast<int64_t>(batch) * m;
   for (size_t l = 0; l < layers_.size(); ++l) {
     const Layer& layer = layers_[l];
-    const Eigen::Index own_width = own.cols(), context_width = context.cols();
-    out.noalias() = own * layer.weight.leftCols(own_width).transpose();
-    context_out_.noalias() = context * layer.weight.rightCols(context_width).transpose();
-    context_out_.rowwise() += layer.bias;
-    for (int b = 0; b < batch; ++b) {
-      out.middleRows(static_cast<Eigen::Index>(b) * m, m).rowwise() += context_out_.row(b);
-    }
-    if (l + 1 == layers_.size()) break;
-    out = out.array().tanh();
-    Pool(out, batch, context);
+    const int outputs = static_cast<int>(layer.weight.rows()), own_width = static_cast<int>(own.cols()),
+              context_width = static_cast<int>(context.cols());
+    const bool hidden = l + 1 < layers_.size();
+    context_out_.resize(batch, outputs);
+    AffineRows(context.data(), batch, context_width, layer.weight_t.data() + static_cast<size_t>(own_width) * outputs,
+               outputs, layer.bias.data(), batch, false, context_out_.data());
+    out.resize(process_rows, outputs);
+    AffineRows(own.data(), process_rows, own_width, layer.weight_t.data(), outputs, context_out_.data(), m, hidden,
+               out.data());
+    if (!hidden) break;
+    context.resize(batch, 2 * outputs);
+    MeanMaxPool(out.data(), batch, m, outputs, context.data());
     own.swap(out);
   }
   const RowMatrix& head = out;
-  logits.resize(batch, num_actions_);
+  const bool learned = num_actions_ == 2 * m;
   for (int b = 0; b < batch; ++b) {
-    for (int i = 0; i < m; ++i) logits(b, i) = head(static_cast<Eigen::Index>(b) * m + i, 0);
-  }
-  if (num_actions_ == 2 * m) {
-    for (int b = 0; b < batch; ++b) {
-      const float* o = obs + static_cast<size_t>(b) * observation_size_;
-      for (int i = 0; i < m; ++i) {
-        const float prior = declaration_log_posterior_ ? std::log(std::max(o[i], 1e-12f)) : 0.0f;
-        logits(b, m + i) = head(static_cast<Eigen::Index>(b) * m + i, 1) + prior;
-      }
+    float* row = logits + static_cast<size_t>(b) * num_actions_;
+    for (int i = 0; i < m; ++i) row[i] = head(static_cast<Eigen::Index>(b) * m + i, 0);
+    if (!learned) continue;
+    const float* o = obs + static_cast<size_t>(b) * observation_size_;
+    for (int i = 0; i < m; ++i) {
+      const float prior = declaration_log_posterior_ ? std::log(std::max(o[i], 1e-12f)) : 0.0f;
+      row[m + i] = head(static_cast<Eigen::Index>(b) * m + i, 1) + prior;
     }
-    return;
   }
+  if (learned) return;
   // The stop head reads [mean_k h_k, max_k h_k, g] of the last hidden layer: `context` then.
   const Eigen::Index pooled_width = context.cols();
+  const int g = static_cast<int>(global_.cols());
   context_out_.noalias() = context * stop_head_.weight.leftCols(pooled_width).transpose();
   context_out_.noalias() += global_ * stop_head_.weight.rightCols(g).transpose();
-  logits.col(m) = context_out_.col(0).array() + stop_head_.bias(0);
+  for (int b = 0; b < batch; ++b)
+    logits[static_cast<size_t>(b) * num_actions_ + m] = context_out_(b, 0) + stop_head_.bias(0);
 }
 
 DenseLayer MakeDenseLayer(int inputs, int outputs, const float* weight, const float* bias,

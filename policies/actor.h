@@ -70,15 +70,18 @@ class ActorNetwork {
 
  private:
   struct Layer {
-    RowMatrix weight;  // outputs x inputs
+    RowMatrix weight;    // outputs x inputs
+    RowMatrix weight_t;  // inputs x outputs: what AffineRows reads (policies/dense_kernels.h)
     Eigen::RowVectorXf bias;
     bool tanh;
   };
   static Layer BuildLayer(const DenseLayer& layer, int inputs, const std::string& what);
-  void MlpLogits(const float* obs, int batch, RowMatrix& logits) const;
-  void EquivariantLogits(const float* obs, int batch, RowMatrix& logits) const;
-  // [mean_k h_k, max_k h_k] for each of `batch` groups of num_processes_ rows of h.
-  void Pool(const RowMatrix& h, int batch, RowMatrix& out) const;
+  // batch x num_actions() logits, row-major, into `logits`.
+  void MlpLogits(const float* obs, int batch, float* logits) const;
+  void EquivariantLogits(const float* obs, int batch, float* logits) const;
+  // The first layer's per-process inputs into scratch_a_, its context into pooled_ and the
+  // global features into global_.
+  void EquivariantFeatures(const float* obs, int batch) const;
 
   int observation_size_ = 0, num_actions_ = 0;
   uint64_t policy_version_ = 0;
@@ -89,6 +92,7 @@ class ActorNetwork {
   bool peer_counts_ = false, peer_evidence_ = false, declaration_log_posterior_ = false;
   Layer stop_head_;
   mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
+  mutable std::vector<float> log_posterior_;  // ln max(p_i, 1e-12) of one sample
 };
 
 // Builds the message from row-major float arrays (used by the learner's export and tests).

@@ -24,7 +24,7 @@ void BehaviourLogProbs(const ActorNetwork& network, const float* observations, c
   const int obs = network.observation_size(), a_size = network.num_actions();
   out.resize(static_cast<size_t>(n));
   ActorNetwork::RowMatrix logits;
-  constexpr int64_t kChunk = 4096;  // bounds the scratch memory of one forward pass
+  constexpr int64_t kChunk = 256;  // bounds the scratch memory of one forward pass
   for (int64_t start = 0; start < n; start += kChunk) {
     const int rows = static_cast<int>(std::min(kChunk, n - start));
     network.Logits(observations + start * obs, rows, logits);

@@ -262,13 +262,13 @@ TEST_F(RuntimeTest, ASlowWorkersBatchesAreTrainedOnNotDroppedAsStale) {
 // join again, and the learner would drop the old session as silent.
 TEST_F(RuntimeTest, AValidationLongerThanTheWorkersTimeoutKeepsItsSession) {
   // An untrained actor that almost never stops, sampling its actions, plays its validation
-  // episodes to the horizon: 60,000 episodes of 2 agents x 20 steps take seconds.
+  // episodes to the horizon: 150,000 episodes of 2 agents x 20 steps take seconds.
   std::ofstream(config_path_, std::ios::trunc) << R"(
 name: "runtime-test-long-validation"
 seed: 5
 env { num_processes: 5 sampling_cost: 0.01 horizon: 20 messages: LAST_ACTION }
 ppo { batch_steps: 2000 rollout_envs: 16 initial_stop_probability: 0.0001 }
-runtime { checkpoint_every: 1 validation_episodes: 60000 validation_greedy: false }
+runtime { checkpoint_every: 1 validation_episodes: 150000 validation_greedy: false }
 )";
   StartLearner(6000);
   StartWorker("alpha", {"--learner-timeout-ms", "1000"});
