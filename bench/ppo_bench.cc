@@ -4,11 +4,18 @@
 // torch threads, actor kind (0 MLP, 1 PERMUTATION_EQUIVARIANT), actor width (both layers).
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
+#include <unistd.h>
 
+#include <chrono>
+#include <cstdio>
 #include <memory>
+#include <string>
+#include <thread>
+#include <vector>
 
 #include "batch_check/trajectory_check.h"
 #include "env/config.h"
+#include "learner/data_parallel.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_learner.h"
 #include "policies/actor.h"
@@ -95,6 +102,54 @@ void BM_ActorLayers(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * b);
 }
 BENCHMARK(BM_ActorLayers)->ArgNames({"fused"})->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
+// One PPO update of the default actor (as BM_PpoUpdate: 4 epochs, minibatch as given) shared by
+// `ranks` data-parallel learner ranks (learner/data_parallel.h), each a thread of this process
+// with one torch thread, joined over a FileStore: items_per_second = samples x epochs per
+// second of the whole group. On this machine's 2 cores, ranks 1 against 2 is the speed-up the
+// update can get from data parallelism here.
+void BM_PpoUpdateRanks(benchmark::State& state) {
+  const int ranks = static_cast<int>(state.range(0));
+  const int minibatch = static_cast<int>(state.range(1));
+  const EnvSpec spec =
+      MakeEnvSpec(ParseExperimentConfig("env { num_processes: 10 peer_evidence: false }", "bench").env());
+  PpoConfig ppo;
+  ppo.set_minibatch(minibatch);
+  ppo.set_epochs(4);
+  ppo = ValidatedPpoConfig(ppo);
+  std::vector<std::unique_ptr<PpoLearner>> learners;
+  for (int r = 0; r < ranks; ++r) learners.push_back(std::make_unique<PpoLearner>(spec, ppo, 1));
+  RolloutCollector collector(WithObservationModel(spec), 64, 1);
+  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learners[0]->ExportActor()));
+  const TrajectoryBatch batch = collector.Collect(actor, 4096);
+  const std::string store = "/tmp/marla-bench-ranks-" + std::to_string(getpid());
+  std::remove(store.c_str());
+  std::vector<std::unique_ptr<DataParallelGroup>> groups(ranks);
+  std::vector<std::thread> joining;
+  for (int r = 0; r < ranks && ranks > 1; ++r) {
+    joining.emplace_back([&, r] {
+      groups[r] = DataParallelGroup::Join("file:" + store, r, ranks, std::chrono::milliseconds(60000));
+      learners[r]->SetDataParallel(groups[r].get());
+    });
+  }
+  for (auto& t : joining) t.join();
+  for (auto _ : state) {
+    std::vector<std::thread> others;
+    for (int r = 1; r < ranks; ++r) others.emplace_back([&, r] { learners[r]->Update(batch, 0); });
+    learners[0]->Update(batch, 0);
+    for (auto& t : others) t.join();
+  }
+  std::remove(store.c_str());
+  state.SetItemsProcessed(state.iterations() * batch.steps() * ppo.epochs());
+}
+BENCHMARK(BM_PpoUpdateRanks)
+    ->ArgNames({"ranks", "minibatch"})
+    ->Args({1, 512})
+    ->Args({2, 512})
+    ->Args({1, 4096})
+    ->Args({2, 4096})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 // Rollout collection with the Eigen actor (inference for every active agent, every step).
 // Arguments: environments, actor kind (0 MLP, 1 PERMUTATION_EQUIVARIANT), actor width.

@@ -42,6 +42,14 @@ std::string ExecutableDirectory() {
 
 namespace {
 
+// Where the learner ranks of a run meet: a FileStore, fresh for each start.
+std::string RankStore(const ClusterOptions& o) { return (fs::path(o.run_dir) / "ranks.store").string(); }
+
+std::vector<std::string> RankArgv(const ClusterOptions& o, int rank) {
+  return {"--ranks",      std::to_string(o.learner_ranks), "--rank", std::to_string(rank),
+          "--rendezvous", "file:" + RankStore(o)};
+}
+
 std::vector<std::string> LearnerArgv(const fs::path& bin, const ClusterOptions& o) {
   std::vector<std::string> argv = {(bin / "marla-learner").string(), "--bind", "tcp://127.0.0.1:0", "--run-dir",
                                    o.run_dir};
@@ -51,6 +59,10 @@ std::vector<std::string> LearnerArgv(const fs::path& bin, const ClusterOptions& 
     argv.insert(argv.end(), {"--config", o.config_path});
   }
   if (o.steps) argv.insert(argv.end(), {"--steps", std::to_string(*o.steps)});
+  if (o.learner_ranks > 1) {
+    const auto rank_argv = RankArgv(o, 0);
+    argv.insert(argv.end(), rank_argv.begin(), rank_argv.end());
+  }
   return argv;
 }
 
@@ -218,8 +230,17 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
   const fs::path endpoint_file = run_dir / "endpoint";
   fs::remove(endpoint_file, ec);  // a stale one from an earlier learner must not be used
 
+  fs::remove(RankStore(o), ec);
+  std::vector<ChildProcess> ranks;  // ranks 1 .. R-1: they end when rank 0 does
   ChildProcess learner;
   try {
+    for (int r = 1; r < o.learner_ranks; ++r) {
+      std::vector<std::string> argv = {(bin / "marla-learner").string()};
+      const auto rank_argv = RankArgv(o, r);
+      argv.insert(argv.end(), rank_argv.begin(), rank_argv.end());
+      ranks.push_back(
+          ChildProcess::Spawn(argv, (run_dir / "logs" / ("learner-rank-" + std::to_string(r) + ".log")).string()));
+    }
     learner = ChildProcess::Spawn(LearnerArgv(bin, o), o.learner_output);
   } catch (const std::exception& e) {
     report.exit_code = 2;
@@ -233,6 +254,10 @@ ClusterReport RunLocalCluster(const ClusterOptions& o) {
   workers.StartAll();
   const bool all_workers_lost = SuperviseUntilLearnerEnds(learner, workers, o, &report);
   workers.StopAll();
+  for (auto& rank : ranks) {
+    if (!rank.WaitFor(std::chrono::seconds(10))) rank.Stop(std::chrono::seconds(2));
+  }
+  fs::remove(RankStore(o), ec);
   const int status = learner.status().value_or(-1);
   if (all_workers_lost) {
     report.exit_code = 1;

@@ -21,6 +21,9 @@ struct ClusterOptions {
   bool resume = false;  // ... or continue run_dir
   std::optional<uint64_t> steps;
   int envs_per_worker = 0;  // 0: the config's ppo.rollout_envs
+  // Data-parallel learner processes: marla-learner --ranks R, rank 0 the learner the workers
+  // talk to, ranks 1 .. R-1 beside it, meeting at <run_dir>/ranks.store.
+  int learner_ranks = 1;
   const std::atomic<bool>* stop = nullptr;
   std::string learner_output;  // a file for the learner's stdout/stderr; empty: this terminal
 };

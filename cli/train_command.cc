@@ -92,6 +92,11 @@ CLI::App* AddTrainCommand(CLI::App& app, TrainCommandOptions& o) {
                   "loop in this process")
       ->capture_default_str()
       ->check(CLI::Range(0, 256));
+  cmd->add_option("--learner-ranks", o.learner_ranks,
+                  "Data-parallel learner processes (with --workers > 0): each takes a shard of every minibatch, "
+                  "the gradients summed over them (torch.distributed Gloo); rank 0 talks to the workers")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
   cmd->add_option("--envs", o.envs_per_worker, "Environments per worker (default: the config's ppo.rollout_envs)")
       ->check(CLI::Range(1, 65536));
   cmd->add_option("--eval-episodes", o.eval_episodes, "Episodes of the final comparison (0: skip)")
@@ -123,6 +128,10 @@ int RunTrainCommand(const TrainCommandOptions& o) {
   std::fprintf(stderr, "marla train: run directory %s\n", options.run_dir.c_str());
   std::string final_checkpoint;
   bool stopped_early = false;
+  if (o.learner_ranks > 1 && o.workers == 0) {
+    std::cerr << "marla train: --learner-ranks " << o.learner_ranks << " needs --workers > 0\n";
+    return 2;
+  }
   if (o.workers > 0) {
     ClusterOptions cluster;
     cluster.workers = o.workers;
@@ -131,8 +140,10 @@ int RunTrainCommand(const TrainCommandOptions& o) {
     cluster.resume = options.resume;
     cluster.steps = o.steps;
     cluster.envs_per_worker = o.envs_per_worker;
+    cluster.learner_ranks = o.learner_ranks;
     cluster.stop = options.stop;
-    std::fprintf(stderr, "marla train: learner + %d workers (worker logs in %s/logs)\n", o.workers,
+    std::fprintf(stderr, "marla train: learner%s + %d workers (worker logs in %s/logs)\n",
+                 o.learner_ranks > 1 ? (" (" + std::to_string(o.learner_ranks) + " ranks)").c_str() : "", o.workers,
                  options.run_dir.c_str());
     const ClusterReport report = RunLocalCluster(cluster);
     if (report.exit_code != 0) {

@@ -19,6 +19,7 @@ struct TrainCommandOptions {
   int64_t eval_episodes = 20000;
   int workers = 0;  // 0: in-process
   int envs_per_worker = 0;
+  int learner_ranks = 1;  // data-parallel marla-learner processes (with workers > 0)
 };
 
 CLI::App* AddTrainCommand(CLI::App& app, TrainCommandOptions& options);

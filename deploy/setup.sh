@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 PACKAGES=(
   cmake g++ make pkg-config
-  libtorch-dev libopenblas0-openmp
+  libtorch-dev libopenblas0-openmp libgloo-dev
   cppzmq-dev libzmq3-dev
   libprotobuf-dev protobuf-compiler zlib1g-dev
   libeigen3-dev libspdlog-dev libfmt-dev

@@ -7,11 +7,14 @@
 #include <atomic>
 #include <filesystem>
 #include <iostream>
+#include <memory>
 #include <optional>
 #include <utility>
 #include <zmq.hpp>
 
 #include "env/config.h"
+#include "learner/data_parallel.h"
+#include "learner/learner_rank.h"
 #include "learner/learner_server.h"
 #include "learner/run_directory.h"
 #include "process/checkpoint_file.h"
@@ -56,7 +59,47 @@ int main(int argc, char** argv) {
   bool ingest_only = false;
   app.add_flag("--ingest-only", ingest_only,
                "Capacity test: accept, check and decode trajectories, never train (stop with Ctrl-C)");
+  int rank = 0, ranks = 1;
+  std::string rendezvous;
+  int rank_timeout_s = 60;
+  app.add_option("--ranks", ranks,
+                 "Data-parallel learner ranks of the run: rank 0 is the learner (workers, run directory, "
+                 "checkpoints); ranks 1 .. R-1 (--rank) take a shard of every minibatch and hold no files")
+      ->check(CLI::Range(1, 256))
+      ->capture_default_str();
+  app.add_option("--rank", rank, "This process's rank (0 .. --ranks - 1); under srun: $SLURM_PROCID")
+      ->check(CLI::Range(0, 255))
+      ->capture_default_str();
+  app.add_option("--rendezvous", rendezvous,
+                 "Where the ranks meet (with --ranks > 1): file:PATH (one host or a shared filesystem; PATH must "
+                 "not exist yet) or tcp:HOST:PORT (rank 0 serves it)");
+  app.add_option("--rank-timeout-s", rank_timeout_s,
+                 "A rank that does not answer for this long has gone: the run stops (resume with any --ranks)")
+      ->check(CLI::Range(5, 3600))
+      ->capture_default_str();
   if (const std::optional<int> status = marla::ParseCommandLine(app, argc, argv)) return *status;
+  if (ranks > 1 && rendezvous.empty()) {
+    std::cerr << "marla-learner: --ranks " << ranks << " needs --rendezvous file:PATH or tcp:HOST:PORT\n";
+    return 2;
+  }
+  if (rank >= ranks) {
+    std::cerr << "marla-learner: --rank " << rank << " is not below --ranks " << ranks << "\n";
+    return 2;
+  }
+  std::unique_ptr<marla::DataParallelGroup> group;
+  if (ranks > 1) {
+    try {
+      group = marla::DataParallelGroup::Join(rendezvous, rank, ranks, std::chrono::seconds(rank_timeout_s));
+      if (rank > 0) {
+        const uint64_t updates = marla::ServeAsLearnerRank(*group);
+        spdlog::info("learner rank {} of {}: {} updates; rank 0 ended the run", rank, ranks, updates);
+        return 0;
+      }
+    } catch (const std::exception& e) {
+      std::cerr << "marla-learner: " << e.what() << "\n";
+      return 1;
+    }
+  }
 
   marla::ExperimentConfig config;
   marla::LearnerOptions options;
@@ -94,6 +137,7 @@ int main(int argc, char** argv) {
   options.bind = bind;
   options.ingest_only = ingest_only;
   options.total_steps = steps;
+  options.ranks = group.get();
   options.stop = &marla::InstallStopOnSignals();
   marla::ProgressLine progress(stderr, isatty(STDERR_FILENO));
   options.on_update = [&](const marla::TrainProgress& p) { progress.Update(p); };
@@ -119,6 +163,11 @@ int main(int argc, char** argv) {
     progress.Finish();
     std::cerr << "marla-learner: " << e.what() << "\n";
     return 2;
+  } catch (const marla::DataParallelError& e) {
+    progress.Finish();
+    std::cerr << "marla-learner: " << e.what() << "; the run stopped at its last checkpoint: continue it with --resume "
+              << options.run_dir << " (any --ranks)\n";
+    return 1;
   } catch (const std::exception& e) {
     progress.Finish();
     std::cerr << "marla-learner: " << e.what() << "\n";

@@ -47,8 +47,13 @@ class Learner {
  public:
   Learner(const ExperimentConfig& config, const LearnerOptions& options)
       : options_(options),
-        driver_(config,
-                {options.run_dir, options.resume, options.total_steps, "learner", {}, [this] { KeepWorkersAlive(); }}),
+        driver_(config, {options.run_dir,
+                         options.resume,
+                         options.total_steps,
+                         "learner",
+                         {},
+                         [this] { KeepWorkersAlive(); },
+                         options.ranks}),
         spec_(driver_.spec()),
         ppo_(driver_.ppo()),
         runtime_(driver_.runtime()),

@@ -37,6 +37,8 @@
 
 namespace marla {
 
+class DataParallelGroup;
+
 struct LearnerOptions {
   std::string bind = "tcp://127.0.0.1:5555";
   std::string run_dir;
@@ -58,6 +60,8 @@ struct LearnerOptions {
   std::string curve_secret;
   std::set<std::string> allowed_keys;
   bool insecure_bind_all = false;
+  // Data-parallel learner ranks (learner/learner_rank.h): this process is rank 0. Not owned.
+  DataParallelGroup* ranks = nullptr;
 };
 
 struct LearnerReport {

@@ -7,6 +7,7 @@
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <mutex>
@@ -20,6 +21,7 @@
 #include "env/rng.h"
 #include "evaluation/eval_stats.h"
 #include "evaluation/policy.h"
+#include "learner/data_parallel.h"
 #include "learner/expected_terminal_cost.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_loss.h"
@@ -119,6 +121,8 @@ struct PpoLearner::Impl {
   UpdateInputs MakeUpdateInputs(const TrajectoryBatch& batch, std::vector<float>& critic_rows, int critic_width,
                                 double* explained_variance);
   int64_t RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats);
+
+  DataParallelGroup* data_parallel = nullptr;  // SetDataParallel; nullptr: one rank
 };
 
 PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) : impl_(std::make_unique<Impl>()) {
@@ -335,13 +339,24 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
   std::mt19937_64 shuffle_rng(DeriveSeed(seed, 0x5F1E, version));
   const int64_t mb = std::min<int64_t>(ppo.minibatch(), n);
   const auto params = Parameters();
+  const bool parallel = data_parallel != nullptr && data_parallel->ranks() > 1;
+  if (parallel && mb < data_parallel->ranks()) {
+    throw std::invalid_argument("PpoLearner::Update: a minibatch of " + std::to_string(mb) +
+                                " rows cannot be shared by " + std::to_string(data_parallel->ranks()) +
+                                " learner ranks");
+  }
+  std::vector<float> reduced;  // parallel: the gradients, then the loss terms, summed over the ranks
   double kl_sum = 0, policy_sum = 0, value_sum = 0, entropy_sum = 0, clip_sum = 0;
   int64_t minibatches = 0;
   for (int epoch = 0; epoch < ppo.epochs(); ++epoch) {
     std::shuffle(order.begin(), order.end(), shuffle_rng);
     for (int64_t start = 0; start + mb <= n || (start == 0 && n < mb); start += mb) {
       const int64_t len = std::min(mb, n - start);
-      const auto idx = torch::from_blob(order.data() + start, {len}, torch::kInt64);
+      // Each rank takes its shard of the minibatch; the shards' losses are scaled to their share
+      // of the minibatch's mean, so their gradients sum to the whole minibatch's.
+      const Shard shard = parallel ? ShardOf(len, data_parallel->rank(), data_parallel->ranks()) : Shard{0, len};
+      const double share = static_cast<double>(shard.end - shard.begin) / static_cast<double>(len);
+      const auto idx = torch::from_blob(order.data() + start + shard.begin, {shard.end - shard.begin}, torch::kInt64);
       const auto logits = MaskLogits(actor->forward(in.obs.index_select(0, idx)), in.legal.index_select(0, idx));
       const auto adv_mb = in.adv.index_select(0, idx);
       const PpoLossTerms terms =
@@ -356,16 +371,57 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
         value_loss = torch::max(value_loss, (clipped - ret_mb).pow(2));
       }
       const auto value_term = 0.5 * value_loss.mean();
-      const auto loss = critic_only ? ppo.vf_coeff() * value_term
-                                    : terms.surrogate + kl_coeff * terms.kl + ppo.vf_coeff() * value_term -
-                                          ppo.entropy_coeff() * terms.entropy;
+      auto loss = critic_only ? ppo.vf_coeff() * value_term
+                              : terms.surrogate + kl_coeff * terms.kl + ppo.vf_coeff() * value_term -
+                                    ppo.entropy_coeff() * terms.entropy;
       optimizer->zero_grad();
-      if (!std::isfinite(loss.item<double>())) {  // bad data in this minibatch: no step
-        ++stats->skipped_minibatches;
-        if (n < mb) break;
-        continue;
+      double clip_fraction = 0.0, loss_value = 0.0;
+      std::array<double, 4> term_values{};  // kl, surrogate, value, entropy
+      if (!parallel) {
+        loss_value = loss.item<double>();
+        if (!std::isfinite(loss_value)) {  // bad data in this minibatch: no step
+          ++stats->skipped_minibatches;
+          if (n < mb) break;
+          continue;
+        }
+        loss.backward();
+      } else {
+        // Every rank must make the same choice: the loss that decides is the sum over the
+        // shards, known only after the all-reduce, so each rank backpropagates first.
+        (loss * share).backward();
+        reduced.clear();
+        for (const auto& p : params) {
+          if (!p.grad().defined()) continue;
+          const auto g = p.grad().contiguous();
+          reduced.insert(reduced.end(), g.data_ptr<float>(), g.data_ptr<float>() + g.numel());
+        }
+        const size_t terms_at = reduced.size();
+        {
+          torch::NoGradGuard no_grad;
+          const double clipped = ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
+          for (const double v : {loss.item<double>(), terms.kl.item<double>(), terms.surrogate.item<double>(),
+                                 value_term.item<double>(), terms.entropy.item<double>(), clipped}) {
+            reduced.push_back(static_cast<float>(v * share));
+          }
+        }
+        data_parallel->AllReduceSum(reduced.data(), static_cast<int64_t>(reduced.size()), "the minibatch gradients");
+        size_t at = 0;
+        for (const auto& p : params) {
+          if (!p.grad().defined()) continue;
+          auto g = p.grad();  // may be a strided view: copied back by shape, not by bytes
+          g.copy_(torch::from_blob(reduced.data() + at, g.sizes(), torch::kFloat32));
+          at += static_cast<size_t>(g.numel());
+        }
+        loss_value = reduced[terms_at];
+        for (int t = 0; t < 4; ++t) term_values[t] = reduced[terms_at + 1 + t];
+        clip_fraction = reduced[terms_at + 5];
+        if (!std::isfinite(loss_value)) {
+          optimizer->zero_grad();
+          ++stats->skipped_minibatches;
+          if (n < mb) break;
+          continue;
+        }
       }
-      loss.backward();
       // The total gradient norm (clip_grad_norm_ with an infinite bound only measures it).
       const double grad_norm = torch::nn::utils::clip_grad_norm_(
           params, ppo.max_grad_norm() > 0 ? ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
@@ -376,14 +432,17 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
         continue;
       }
       optimizer->step();
-      {
+      if (!parallel) {
         torch::NoGradGuard no_grad;
-        clip_sum += ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
+        clip_fraction = ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
+        term_values = {terms.kl.item<double>(), terms.surrogate.item<double>(), value_term.item<double>(),
+                       terms.entropy.item<double>()};
       }
-      kl_sum += terms.kl.item<double>();
-      policy_sum += terms.surrogate.item<double>();
-      value_sum += value_term.item<double>();
-      entropy_sum += terms.entropy.item<double>();
+      clip_sum += clip_fraction;
+      kl_sum += term_values[0];
+      policy_sum += term_values[1];
+      value_sum += term_values[2];
+      entropy_sum += term_values[3];
       ++minibatches;
       if (n < mb) break;
     }
@@ -412,7 +471,13 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
   const Impl::Saved before = m.Save();
   const bool critic_only = m.critic_only_updates > 0;
   if (critic_only) --m.critic_only_updates;
-  const int64_t minibatches = m.RunEpochs(in, n, critic_only, &stats);
+  int64_t minibatches = 0;
+  try {
+    minibatches = m.RunEpochs(in, n, critic_only, &stats);
+  } catch (const DataParallelError&) {  // another rank is gone: leave this one as it was
+    m.Restore(before);
+    throw;
+  }
   auto fail = [&](const std::string& why) {
     m.Restore(before);
     throw UpdateError("PpoLearner::Update: " + why + "; the update was undone");
@@ -432,6 +497,38 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
   stats.kl_coeff = m.kl_coeff;
   ++m.version;
   return stats;
+}
+
+void PpoLearner::SetDataParallel(DataParallelGroup* group) {
+  impl_->data_parallel = group;
+  if (group == nullptr || group->ranks() < 2) return;
+  std::string state;
+  if (group->rank() == 0) {
+    Checkpoint checkpoint;
+    SaveState(checkpoint);
+    state = checkpoint.SerializeAsString();
+  }
+  group->Broadcast(state, "rank 0's parameters and optimiser state");
+  // The minibatches are drawn from the seed: every rank must shuffle as rank 0 does.
+  std::string seed = std::to_string(impl_->seed);
+  group->Broadcast(seed, "rank 0's seed");
+  if (group->rank() == 0) return;
+  Checkpoint checkpoint;
+  if (!checkpoint.ParseFromString(state)) throw DataParallelError("learner ranks: rank 0's state does not parse");
+  LoadState(checkpoint);
+  impl_->seed = std::stoull(seed);
+}
+
+uint64_t PpoLearner::ParameterHash() const {
+  uint64_t hash = 1469598103934665603ull;  // FNV-1a over the bytes of every parameter
+  for (const auto& p : impl_->Parameters()) {
+    const auto c = p.detach().contiguous();
+    const auto* bytes = reinterpret_cast<const unsigned char*>(c.data_ptr<float>());
+    for (int64_t i = 0; i < c.numel() * static_cast<int64_t>(sizeof(float)); ++i) {
+      hash = (hash ^ bytes[i]) * 1099511628211ull;
+    }
+  }
+  return hash;
 }
 
 void PpoLearner::SaveState(Checkpoint& c) const {

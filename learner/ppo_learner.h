@@ -42,6 +42,8 @@ struct ImitationStats {
   std::string teacher;                               // the classical policy imitated
 };
 
+class DataParallelGroup;
+
 class PpoLearner {
  public:
   // `ppo` must come from ValidatedPpoConfig. Weights are initialised from `seed`. The first
@@ -68,6 +70,18 @@ class PpoLearner {
   ActorWeights ExportActor() const;
   uint64_t policy_version() const;
   double kl_coeff() const;
+
+  // Data-parallel updates with the other ranks of `group` (learner/data_parallel.h; not owned,
+  // nullptr: this rank alone). Every rank calls it (a collective): the others take rank 0's
+  // parameters, optimiser state, KL coefficient, version and seed, whatever they held (a fresh
+  // learner, a resumed one, a warm start). Then every rank must call Update with the same
+  // batches and agent_steps; each takes the gradient of its shard of each minibatch, and the
+  // gradients and loss terms are summed over the ranks before each optimiser step, so the ranks
+  // stay equal. A minibatch must have at least one row per rank. A rank that has gone makes
+  // Update throw DataParallelError, with this learner left as before the update.
+  void SetDataParallel(DataParallelGroup* group);
+  // A hash of every parameter's bytes: equal on every rank of a data-parallel run.
+  uint64_t ParameterHash() const;
 
   // Checkpoint state: modules, optimizer, KL coefficient and policy version.
   void SaveState(Checkpoint& checkpoint) const;

@@ -5,6 +5,7 @@
 #include <utility>
 
 #include "env/config.h"
+#include "learner/learner_rank.h"
 #include "learner/ppo_math.h"
 #include "policies/actor.h"
 #include "policies/observation_model.h"
@@ -30,7 +31,13 @@ TrainingDriver::TrainingDriver(TrainingConfig validated, TrainingDriverOptions o
       learner_(spec_, config_.ppo(), config_.seed()),
       run_dir_(options_.run_dir, options_.resume, config_, ResumeOrWarmStart()),
       best_checkpoint_(spec_, config_.runtime(), config_.seed(), resumed_best_risk_),
-      metrics_file_(options_.run_dir) {}
+      metrics_file_(options_.run_dir) {
+  if (options_.ranks != nullptr) {
+    ShareConfig(*options_.ranks, config_);
+    learner_.SetDataParallel(options_.ranks);
+    Log(LogLevel::kInfo, fmt::format("{} learner ranks joined", options_.ranks->ranks()));
+  }
+}
 
 // The run's envs observe through this build's fit for the scenario; a run resumed on another
 // (the fit changed since the checkpoint was written) would train its actor on other inputs.
@@ -96,6 +103,7 @@ double TrainingDriver::wall_seconds() const {
 
 bool TrainingDriver::Train(const TrajectoryBatch& batch, const BatchOrigin& origin) {
   UpdateStats stats;
+  if (options_.ranks != nullptr) ShareBatch(*options_.ranks, batch, agent_steps_);
   try {
     stats = learner_.Update(batch, agent_steps_);
   } catch (const UpdateError& e) {  // the learner is as it was before the update
@@ -104,6 +112,7 @@ bool TrainingDriver::Train(const TrajectoryBatch& batch, const BatchOrigin& orig
     Log(LogLevel::kError, fmt::format("{}: batch of {} agent-steps dropped", e.what(), batch.steps()));
     return false;
   }
+  if (options_.ranks != nullptr) CheckRanksAgree(*options_.ranks, learner_, learner_.policy_version());
   agent_steps_ += static_cast<uint64_t>(batch.steps());
   episodes_ += static_cast<uint64_t>(batch.episodes);
   ++updates_;
@@ -158,7 +167,16 @@ Checkpoint TrainingDriver::Snapshot(std::optional<uint64_t> next_episode) const 
 }
 
 std::string TrainingDriver::SaveFinal(std::optional<uint64_t> next_episode) {
-  return run_dir_.SaveFinal(Snapshot(next_episode));
+  const std::string path = run_dir_.SaveFinal(Snapshot(next_episode));
+  if (options_.ranks != nullptr && !ranks_stopped_) {
+    ranks_stopped_ = true;
+    try {
+      ShareStop(*options_.ranks);
+    } catch (const DataParallelError& e) {
+      Log(LogLevel::kWarning, e.what());
+    }
+  }
+  return path;
 }
 
 TrainProgress TrainingDriver::Progress(int workers) const {

@@ -50,6 +50,8 @@ enum class LogLevel { kInfo, kWarning, kError };
 // checkpoints). Empty: spdlog, as marla-learner logs.
 using TrainingLog = std::function<void(LogLevel, const std::string&)>;
 
+class DataParallelGroup;
+
 struct TrainingDriverOptions {
   std::string run_dir;
   bool resume = false;                  // continue from run_dir's latest checkpoint
@@ -59,6 +61,9 @@ struct TrainingDriverOptions {
   // Called on the training thread, every ~100 ms, while a validation runs on a thread of its
   // own (BestCheckpoint::SaveCheckpoints). Empty: the training thread validates.
   std::function<void()> while_validating;
+  // Data-parallel learner ranks (learner/learner_rank.h); not owned. nullptr: this process
+  // alone. This driver is rank 0: it shares the config, its state and every batch.
+  DataParallelGroup* ranks = nullptr;
 };
 
 // Where a batch came from, for its metrics.csv row and the checkpoint.
@@ -117,6 +122,7 @@ class TrainingDriver {
 
  private:
   using Clock = std::chrono::steady_clock;
+  bool ranks_stopped_ = false;  // the other learner ranks were told the run ended
   TrainingDriver(TrainingConfig validated, TrainingDriverOptions options);
   // Loads the latest checkpoint (resume) or applies ppo.warm_start; returns the updates resumed.
   uint64_t ResumeOrWarmStart();

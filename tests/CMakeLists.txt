@@ -71,7 +71,7 @@ endif()
 marla_test(learner_test
   SOURCES learner/ppo_test.cc learner/fused_ops_test.cc learner/expected_terminal_cost_test.cc learner/peer_ledger_test.cc
           learner/prometheus_text_test.cc
-          learner/session_table_test.cc learner/training_driver_test.cc
+          learner/session_table_test.cc learner/training_driver_test.cc learner/data_parallel_test.cc
   LIBS marla_learner marla_rollout marla_torch TIMEOUT 120 LABEL unit)
 marla_test(cli_test
   SOURCES cli/eval_command_test.cc cli/trainer_test.cc
@@ -103,6 +103,12 @@ add_dependencies(hostile_worker_test marla-learner marla-worker)
 add_executable(checkpoint_writer integration/checkpoint_writer.cc)
 target_link_libraries(checkpoint_writer PRIVATE marla_learner marla_warnings)
 add_dependencies(runtime_test checkpoint_writer)
+# One learner, 16 workers and a schedule of faults (MARLA_SOAK_SECONDS, 45 by default).
+marla_test(soak_test
+  SOURCES integration/soak_test.cc
+  LIBS marla_process marla_env nlohmann_json::nlohmann_json TIMEOUT 420 LABEL soak)
+target_compile_definitions(soak_test PRIVATE MARLA_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+add_dependencies(soak_test marla marla-learner marla-worker)
 
 # Each fuzz target for a fixed number of inputs (10-20 s each here); new inputs go to
 # build/fuzz/corpus-*, never into the source tree. Longer runs: README "Fuzzing".
@@ -129,7 +135,7 @@ endif()
 # Slurm is not installed or cannot start).
 add_test(NAME slurm_recipe COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/slurm_test.sh ${PROJECT_SOURCE_DIR}
                                    ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
-set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 420 LABELS slurm SKIP_RETURN_CODE 77)
+set_tests_properties(slurm_recipe PROPERTIES TIMEOUT 540 LABELS slurm SKIP_RETURN_CODE 77)
 
 # docs/results: every kept suite's report regenerates byte for byte from its kept files.
 add_test(NAME reports_regenerate COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/reports/report_test.py

@@ -3,7 +3,8 @@
 # (munged, slurmctld, slurmd; state and spool in a temp dir), then
 #   sbatch --wait --ntasks=3 deploy/slurm/marla.sbatch CONFIG RUN_DIR
 # with CURVE keys: a learner and two workers as tasks. Checks that training progressed, both
-# workers contributed and the job ended cleanly. Then the smoke suite as a job array
+# workers contributed and the job ended cleanly; again with two data-parallel learner ranks
+# (MARLA_LEARNER_RANKS=2, four tasks). Then the smoke suite as a job array
 # (deploy/slurm/submit_suite.sh): every cell done by its own task, the report job after them.
 # Stops the daemons by their pids.
 # Exit 77 (ctest: skipped) with a message where Slurm is not installed or cannot start.
@@ -86,6 +87,18 @@ grep -q '"curve": true' "$RUN/ingest.json" || fail "the job ran without CURVE"
 [ -f "$RUN/final.ckpt" ] || fail "no final checkpoint"
 trained="$rows updates, $(tail -n 1 "$RUN/metrics.csv" | cut -d, -f2) agent-steps"
 
+# Two data-parallel learner ranks as tasks (MARLA_LEARNER_RANKS), then two workers.
+RUN2="$D/run-ranks"
+MARLA_BIN="$BIN" MARLA_KEYS="$D/keys" MARLA_STEPS=40000 MARLA_PORT=$((PORT + 4)) MARLA_LEARNER_RANKS=2 \
+  timeout 240 sbatch --wait --ntasks=4 --output="$D/job-ranks.out" deploy/slurm/marla.sbatch \
+  deploy/configs/independent-m5-learning.textproto "$RUN2"
+status=$?
+[ "$status" = 0 ] || { cp "$D/job-ranks.out" "$D/job.out"; fail "sbatch --wait (2 learner ranks) returned $status"; }
+[ -f "$RUN2/final.ckpt" ] || { cp "$D/job-ranks.out" "$D/job.out"; fail "no final checkpoint with 2 learner ranks"; }
+grep -q "learner rank 1 of 2: .* updates; rank 0 ended the run" "$D/job-ranks.out" ||
+  { cp "$D/job-ranks.out" "$D/job.out"; fail "learner rank 1 did not train to the end of the run"; }
+ranked="$(($(wc -l < "$RUN2/metrics.csv") - 1)) updates with 2 learner ranks"
+
 # A suite as a job array (deploy/slurm/submit_suite.sh): one task per cell of the smoke suite,
 # then the report job, which starts only when every cell task succeeded.
 OUT="$D/suite"
@@ -113,4 +126,4 @@ grep -q '"complete": true' "$OUT/results.json" || suite_fail "results.json is no
 for i in $(seq 0 $((cells - 1))); do
   grep -q "Bayes risk" "$OUT/slurm-cell-$i.out" || suite_fail "cell task $i did not train its cell"
 done
-echo "PASSED: Slurm job with a learner and 2 workers (CURVE): $trained; the smoke suite as an array of $cells cell tasks and a report job"
+echo "PASSED: Slurm job with a learner and 2 workers (CURVE): $trained; $ranked; the smoke suite as an array of $cells cell tasks and a report job"
