@@ -121,6 +121,9 @@ struct PpoLearner::Impl {
   UpdateInputs MakeUpdateInputs(const TrajectoryBatch& batch, std::vector<float>& critic_rows, int critic_width,
                                 double* explained_variance);
   int64_t RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats);
+  std::array<double, 6> AllReduceMinibatch(const std::vector<torch::Tensor>& params, const torch::Tensor& loss,
+                                           const PpoLossTerms& terms, const torch::Tensor& value_term, double share,
+                                           std::vector<float>& buffer);
 
   DataParallelGroup* data_parallel = nullptr;  // SetDataParallel; nullptr: one rank
 };
@@ -331,6 +334,42 @@ PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const Trajecto
   return in;
 }
 
+// Data-parallel ranks: sums this rank's gradients (already scaled by its share of the
+// minibatch) and its loss terms over the ranks in one all-reduce, writes the sums back as the
+// gradients, and returns the minibatch's loss, KL, surrogate, value term, entropy and clip
+// fraction. `buffer` is scratch reused across minibatches.
+std::array<double, 6> PpoLearner::Impl::AllReduceMinibatch(const std::vector<torch::Tensor>& params,
+                                                           const torch::Tensor& loss, const PpoLossTerms& terms,
+                                                           const torch::Tensor& value_term, double share,
+                                                           std::vector<float>& buffer) {
+  buffer.clear();
+  for (const auto& p : params) {
+    if (!p.grad().defined()) continue;
+    const auto g = p.grad().contiguous();
+    buffer.insert(buffer.end(), g.data_ptr<float>(), g.data_ptr<float>() + g.numel());
+  }
+  const size_t terms_at = buffer.size();
+  {
+    torch::NoGradGuard no_grad;
+    const double clipped = ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
+    for (const double v : {loss.item<double>(), terms.kl.item<double>(), terms.surrogate.item<double>(),
+                           value_term.item<double>(), terms.entropy.item<double>(), clipped}) {
+      buffer.push_back(static_cast<float>(v * share));
+    }
+  }
+  data_parallel->AllReduceSum(buffer.data(), static_cast<int64_t>(buffer.size()), "the minibatch gradients");
+  size_t at = 0;
+  for (const auto& p : params) {
+    if (!p.grad().defined()) continue;
+    auto g = p.grad();  // may be a strided view: copied back by shape, not by bytes
+    g.copy_(torch::from_blob(buffer.data() + at, g.sizes(), torch::kFloat32));
+    at += static_cast<size_t>(g.numel());
+  }
+  std::array<double, 6> sums{};
+  for (size_t t = 0; t < sums.size(); ++t) sums[t] = buffer[terms_at + t];
+  return sums;
+}
+
 // The epochs of minibatch steps; returns how many steps were taken and fills the loss sums
 // of *stats (divided by that count by the caller) and its skipped_minibatches.
 int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats) {
@@ -389,32 +428,10 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
         // Every rank must make the same choice: the loss that decides is the sum over the
         // shards, known only after the all-reduce, so each rank backpropagates first.
         (loss * share).backward();
-        reduced.clear();
-        for (const auto& p : params) {
-          if (!p.grad().defined()) continue;
-          const auto g = p.grad().contiguous();
-          reduced.insert(reduced.end(), g.data_ptr<float>(), g.data_ptr<float>() + g.numel());
-        }
-        const size_t terms_at = reduced.size();
-        {
-          torch::NoGradGuard no_grad;
-          const double clipped = ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
-          for (const double v : {loss.item<double>(), terms.kl.item<double>(), terms.surrogate.item<double>(),
-                                 value_term.item<double>(), terms.entropy.item<double>(), clipped}) {
-            reduced.push_back(static_cast<float>(v * share));
-          }
-        }
-        data_parallel->AllReduceSum(reduced.data(), static_cast<int64_t>(reduced.size()), "the minibatch gradients");
-        size_t at = 0;
-        for (const auto& p : params) {
-          if (!p.grad().defined()) continue;
-          auto g = p.grad();  // may be a strided view: copied back by shape, not by bytes
-          g.copy_(torch::from_blob(reduced.data() + at, g.sizes(), torch::kFloat32));
-          at += static_cast<size_t>(g.numel());
-        }
-        loss_value = reduced[terms_at];
-        for (int t = 0; t < 4; ++t) term_values[t] = reduced[terms_at + 1 + t];
-        clip_fraction = reduced[terms_at + 5];
+        const std::array<double, 6> sums = AllReduceMinibatch(params, loss, terms, value_term, share, reduced);
+        loss_value = sums[0];
+        term_values = {sums[1], sums[2], sums[3], sums[4]};
+        clip_fraction = sums[5];
         if (!std::isfinite(loss_value)) {
           optimizer->zero_grad();
           ++stats->skipped_minibatches;
