@@ -43,8 +43,14 @@ std::unique_ptr<DataParallelGroup> DataParallelGroup::Join(const std::string& re
       if (colon == std::string::npos || colon == 0) {
         throw std::invalid_argument("learner ranks: rendezvous " + rendezvous + " is not tcp:HOST:PORT");
       }
-      const int port = std::stoi(address.substr(colon + 1));
-      if (port < 1 || port > 65535) throw std::invalid_argument("learner ranks: port " + std::to_string(port));
+      const std::string port_text = address.substr(colon + 1);
+      const bool digits =
+          !port_text.empty() && port_text.size() <= 5 && port_text.find_first_not_of("0123456789") == std::string::npos;
+      const int port = digits ? std::stoi(port_text) : 0;
+      if (port < 1 || port > 65535) {
+        throw std::invalid_argument("learner ranks: rendezvous " + rendezvous + ": port '" + port_text +
+                                    "' is not in 1..65535");
+      }
       c10d::TCPStoreOptions options;
       options.port = static_cast<uint16_t>(port);
       options.isServer = rank == 0;

@@ -204,7 +204,7 @@ TEST_F(SoakTest, SixteenWorkersUnderKillsStopsAndALearnerRestartTrainAsWellAsWit
   }
 
   // The same seed without faults, to the same agent-steps.
-  const std::string faulted_dir = run_dir_, untrained_risk_text = std::to_string(rows.front().bayes_risk);
+  const std::string faulted_dir = run_dir_;
   const uint64_t steps = rows.back().agent_steps;
   run_dir_ = (dir_ / "clean").string();
   StartLearner(steps);
@@ -215,8 +215,8 @@ TEST_F(SoakTest, SixteenWorkersUnderKillsStopsAndALearnerRestartTrainAsWellAsWit
   const std::vector<double> risks = PairedRisks(faulted_dir, run_dir_);
   ASSERT_EQ(risks.size(), 4u);
   const double untrained = rows.front().bayes_risk;
-  std::printf("soak: held-out Bayes risk, faulted %.4f, fault-free %.4f, difference %+.4f +- %.4f (first batch %s)\n",
-              risks[0], risks[1], risks[2], risks[3], untrained_risk_text.c_str());
+  std::printf("soak: held-out Bayes risk, faulted %.4f, fault-free %.4f, difference %+.4f +- %.4f (first batch %.4f)\n",
+              risks[0], risks[1], risks[2], risks[3], untrained);
   // Two distributed runs of one seed differ by their episode streams by more than the
   // evaluation's noise (docs/reliability.md), so the faulted team must have gained at least
   // half what the fault-free one did over the first batch's policy.

@@ -151,6 +151,12 @@ TEST(DataParallelJoinTest, AMalformedRendezvousOrRankIsRefusedNamingIt) {
     EXPECT_NE(std::string(e.what()).find("udp:host:1"), std::string::npos) << e.what();
   }
   EXPECT_THROW(DataParallelGroup::Join("tcp:hostonly", 0, 1, seconds(1)), std::invalid_argument);
+  try {
+    DataParallelGroup::Join("tcp:host:http", 0, 1, seconds(1));
+    ADD_FAILURE();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("'http'"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
