@@ -60,6 +60,24 @@ BENCHMARK(BM_PpoUpdate)
     ->Args({512, 2, 1, 64})
     ->Unit(benchmark::kMillisecond);
 
+// One update exactly as the README's main command makes it: the default scenario (M = 10, K = 2,
+// LAST_ACTION with the peer evidence, LEARNED declarations) and every PPO default (the equivariant actor 32-32, 10
+// epochs, minibatches of 512), on a batch of ppo.batch_steps agent-steps from real rollouts of
+// the untrained actor. items = agent-steps of the batch (not multiplied by the epochs), so
+// items_per_second is the training rate the update alone would allow.
+void BM_PpoUpdateDefault(benchmark::State& state) {
+  const ExperimentConfig config = ParseExperimentConfig("env { declaration: LEARNED }", "bench");
+  const EnvSpec spec = WithObservationModel(MakeEnvSpec(config.env()));
+  const PpoConfig ppo = ValidatedPpoConfig(config.ppo());
+  PpoLearner learner(spec, ppo, 1);
+  RolloutCollector collector(spec, ppo.rollout_envs(), 1);
+  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
+  const TrajectoryBatch batch = collector.Collect(actor, ppo.batch_steps());
+  for (auto _ : state) learner.Update(batch, 0);
+  state.SetItemsProcessed(state.iterations() * batch.steps());
+}
+BENCHMARK(BM_PpoUpdateDefault)->Unit(benchmark::kMillisecond);
+
 // The default actor's layers alone (two per-process tanh layers of width 32 and the 2-wide
 // output layer of LEARNED declarations, M = 10, a minibatch of 512), forward and backward:
 // argument 0, the plain LibTorch expressions (one pass per small op, torch::tanh, torch::amax);

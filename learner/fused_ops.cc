@@ -2,6 +2,9 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <vector>
+
+#include "policies/dense_kernels.h"
 
 namespace marla {
 namespace {
@@ -11,19 +14,17 @@ using torch::autograd::variable_list;
 using RowMap = Eigen::Map<Eigen::ArrayXf>;
 using ConstRowMap = Eigen::Map<const Eigen::ArrayXf>;
 
-// own [B, M, W] (contiguous) · weight[:, :W]ᵀ + (context · weight[:, W:]ᵀ + bias) per sample:
-// [B * M, H], contiguous.
+// own [B, M, W] (contiguous) · weight[:, :W]ᵀ + (context · weight[:, W:]ᵀ + bias) per sample,
+// then tanh when asked: [B * M, H], contiguous. The per-process products and the tanh run in the
+// Eigen actor's kernels (policies/dense_kernels.h), the ones it acts with.
 torch::Tensor PerProcessProducts(const torch::Tensor& own, const torch::Tensor& context, const torch::Tensor& weight,
-                                 const torch::Tensor& bias) {
+                                 const torch::Tensor& bias, bool tanh) {
   const int64_t b = own.size(0), m = own.size(1), w = own.size(2), h = weight.size(0);
   const torch::Tensor per_sample = torch::addmm(bias, context, weight.slice(1, w).t()).contiguous();  // [B, H]
-  torch::Tensor out = torch::mm(own.view({b * m, w}), weight.slice(1, 0, w).t()).contiguous();
-  float* o = out.data_ptr<float>();
-  const float* add = per_sample.data_ptr<float>();
-  for (int64_t s = 0; s < b; ++s) {
-    const ConstRowMap term(add + s * h, h);
-    for (int64_t i = 0; i < m; ++i) RowMap(o + (s * m + i) * h, h) += term;
-  }
+  const torch::Tensor weight_t = weight.slice(1, 0, w).t().contiguous();                             // [W, H]
+  torch::Tensor out = torch::empty({b * m, h}, own.options());
+  AffineRows(own.data_ptr<float>(), b * m, static_cast<int>(w), weight_t.data_ptr<float>(), static_cast<int>(h),
+             per_sample.data_ptr<float>(), m, tanh, out.data_ptr<float>());
   return out;
 }
 
@@ -37,6 +38,40 @@ variable_list LayerGradients(AutogradContext* ctx, const torch::Tensor& own, con
   if (ctx->needs_input_grad(0)) d_own = torch::mm(dz, weight.slice(1, 0, w)).view({b, m, w});
   if (ctx->needs_input_grad(1)) d_context = torch::mm(dsum, weight.slice(1, w));
   return {d_own, d_context, d_weight, dsum.sum(0)};
+}
+
+// The loops of a per-process tanh layer's backward pass, compiled for AVX-512, AVX2 and baseline
+// x86-64 (target_clones: the loader picks what the CPU runs). For each sample s, unit u and
+// process i: dz = (dy + dpool_mean / M + [i is the first process whose y equals the pooled max]
+// dpool_max) (1 - y²), and dsum = sum_i dz. y [B, M, H], pooled [B, 2H] ([mean, max]).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#endif
+void PerProcessTanhLayerBackward(const float* __restrict y, const float* __restrict pooled,
+                                 const float* __restrict dy, const float* __restrict dpool, int64_t b, int m, int h,
+                                 float* __restrict dz, float* __restrict dsum) {
+  std::vector<float> share(h);
+  std::vector<int32_t> claimed(h);
+  for (int64_t s = 0; s < b; ++s) {
+    const float *mean_grad = dpool + s * 2 * h, *max_grad = mean_grad + h, *top = pooled + s * 2 * h + h;
+    float* total = dsum + s * h;
+    for (int u = 0; u < h; ++u) {
+      share[u] = mean_grad[u] / static_cast<float>(m);
+      claimed[u] = 0;
+      total[u] = 0;
+    }
+    for (int i = 0; i < m; ++i) {
+      const int64_t r = (s * m + i) * h;
+      for (int u = 0; u < h; ++u) {
+        const float yv = y[r + u];
+        const int32_t hit = (claimed[u] == 0) & (yv == top[u]);
+        claimed[u] |= hit;
+        const float d = (dy[r + u] + share[u] + (hit ? max_grad[u] : 0.0f)) * (1.0f - yv * yv);
+        dz[r + u] = d;
+        total[u] += d;
+      }
+    }
+  }
 }
 
 class TanhFunction : public torch::autograd::Function<TanhFunction> {
@@ -65,66 +100,24 @@ class PerProcessTanhLayerFunction : public torch::autograd::Function<PerProcessT
                                const torch::Tensor& weight, const torch::Tensor& bias) {
     const torch::Tensor own = own_in.contiguous();
     const int64_t b = own.size(0), m = own.size(1), h = weight.size(0);
-    const torch::Tensor hidden = PerProcessProducts(own, context, weight, bias).view({b, m, h});
+    const torch::Tensor hidden = PerProcessProducts(own, context, weight, bias, true).view({b, m, h});
     torch::Tensor pooled = torch::empty({b, 2 * h}, own.options());
-    // The first process attaining each unit's max, as floats so that the select vectorizes
-    // (which process is largest is unpredictable: a branch would mispredict half the time).
-    torch::Tensor argmax = torch::empty({b, h}, own.options());
-    float *out = hidden.data_ptr<float>(), *pool = pooled.data_ptr<float>(), *arg = argmax.data_ptr<float>();
-    for (int64_t s = 0; s < b; ++s) {
-      RowMap mean(pool + s * 2 * h, h), top(pool + s * 2 * h + h, h), where(arg + s * h, h);
-      for (int64_t i = 0; i < m; ++i) {
-        RowMap r(out + (s * m + i) * h, h);
-        r = r.tanh();
-        if (i == 0) {
-          mean = r;
-          top = r;
-          where.setZero();
-        } else {
-          mean += r;
-          where = (r > top).select(static_cast<float>(i), where);
-          top = top.max(r);
-        }
-      }
-      mean /= static_cast<float>(m);
-    }
-    ctx->save_for_backward({own, context, weight, hidden});
-    ctx->saved_data["argmax"] = argmax;
+    MeanMaxPool(hidden.data_ptr<float>(), b, static_cast<int>(m), static_cast<int>(h), pooled.data_ptr<float>());
+    ctx->save_for_backward({own, context, weight, hidden, pooled});
     return {hidden, pooled};
   }
 
   static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
     const auto saved = ctx->get_saved_variables();
     const torch::Tensor &own = saved[0], &context = saved[1], &weight = saved[2], &hidden = saved[3];
-    const torch::Tensor argmax = ctx->saved_data["argmax"].toTensor();
+    const torch::Tensor& pooled = saved[4];
     const int64_t b = own.size(0), m = own.size(1), h = weight.size(0);
     const torch::Tensor dy = grad_outputs[0].contiguous(), dpool = grad_outputs[1].contiguous();
-    // dz = (dhidden + the pool's share of dpooled) * tanh', and its sum over the processes.
     torch::Tensor dz = torch::empty({b * m, h}, dy.options());
     torch::Tensor dsum = torch::empty({b, h}, dy.options());
-    const float *g = dy.data_ptr<float>(), *gp = dpool.data_ptr<float>(), *y = hidden.data_ptr<float>();
-    const float* arg = argmax.data_ptr<float>();
-    float *dzp = dz.data_ptr<float>(), *sum = dsum.data_ptr<float>();
-    Eigen::ArrayXf share(h);
-    for (int64_t s = 0; s < b; ++s) {
-      share = ConstRowMap(gp + s * 2 * h, h) / static_cast<float>(m);
-      RowMap total(sum + s * h, h);
-      total.setZero();
-      for (int64_t i = 0; i < m; ++i) {
-        const int64_t r = (s * m + i) * h;
-        const ConstRowMap yr(y + r, h);
-        RowMap dr(dzp + r, h);
-        dr = (ConstRowMap(g + r, h) + share) * (1.0f - yr * yr);
-        total += dr;
-      }
-      const float* gmax = gp + s * 2 * h + h;
-      for (int64_t u = 0; u < h; ++u) {
-        const int64_t at = (s * m + static_cast<int64_t>(arg[s * h + u])) * h + u;
-        const float d = gmax[u] * (1.0f - y[at] * y[at]);
-        dzp[at] += d;
-        sum[s * h + u] += d;
-      }
-    }
+    PerProcessTanhLayerBackward(hidden.data_ptr<float>(), pooled.data_ptr<float>(), dy.data_ptr<float>(),
+                                dpool.data_ptr<float>(), b, static_cast<int>(m), static_cast<int>(h),
+                                dz.data_ptr<float>(), dsum.data_ptr<float>());
     return LayerGradients(ctx, own, context, weight, dz, dsum);
   }
 };
@@ -137,7 +130,7 @@ class PerProcessLinearFunction : public torch::autograd::Function<PerProcessLine
                                const torch::Tensor& weight, const torch::Tensor& bias) {
     const torch::Tensor own = own_in.contiguous();
     const int64_t b = own.size(0), m = own.size(1), h = weight.size(0);
-    const torch::Tensor out = PerProcessProducts(own, context, weight, bias);
+    const torch::Tensor out = PerProcessProducts(own, context, weight, bias, false);
     ctx->save_for_backward({own, context, weight});
     return out.view({b, m, h});
   }

@@ -23,6 +23,7 @@
 #include "evaluation/policy.h"
 #include "learner/data_parallel.h"
 #include "learner/expected_terminal_cost.h"
+#include "learner/fused_adam.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
@@ -301,7 +302,9 @@ CriticInput MakeCriticInput(const EnvSpec& spec, const PpoConfig& ppo, const Tra
 // The batch as tensors, and what the policy and critic before the update make of it.
 struct PpoLearner::Impl::UpdateInputs {
   torch::Tensor obs, state, legal, actions, behaviour_log_prob;
-  torch::Tensor old_values, old_logits;
+  ActorInputs actor_inputs;  // what the actor computes from obs before its parameters
+  torch::Tensor old_values;
+  OldPolicy old_policy;
   torch::Tensor adv, ret;  // GAE advantages (normalised when asked) and value targets
 };
 
@@ -319,7 +322,8 @@ PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const Trajecto
   {
     torch::NoGradGuard no_grad;
     in.old_values = critic->forward(in.state).squeeze(1).contiguous();
-    in.old_logits = MaskLogits(actor->forward(in.obs), in.legal);
+    in.actor_inputs = actor->Prepare(in.obs);
+    in.old_policy = OldPolicy::FromMaskedLogits(MaskLogits(actor->Forward(in.actor_inputs), in.legal));
   }
   std::vector<float> reward = batch.reward;
   if (ppo.expected_terminal_cost()) ReplaceTerminalCostsByExpectation(spec, batch, reward);
@@ -351,9 +355,8 @@ std::array<double, 6> PpoLearner::Impl::AllReduceMinibatch(const std::vector<tor
   const size_t terms_at = buffer.size();
   {
     torch::NoGradGuard no_grad;
-    const double clipped = ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
     for (const double v : {loss.item<double>(), terms.kl.item<double>(), terms.surrogate.item<double>(),
-                           value_term.item<double>(), terms.entropy.item<double>(), clipped}) {
+                           value_term.item<double>(), terms.entropy.item<double>(), terms.clip_fraction.item<double>()}) {
       buffer.push_back(static_cast<float>(v * share));
     }
   }
@@ -387,6 +390,7 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
   std::vector<float> reduced;  // parallel: the gradients, then the loss terms, summed over the ranks
   double kl_sum = 0, policy_sum = 0, value_sum = 0, entropy_sum = 0, clip_sum = 0;
   int64_t minibatches = 0;
+  optimizer->zero_grad();  // from here each minibatch leaves the gradients at zero
   for (int epoch = 0; epoch < ppo.epochs(); ++epoch) {
     std::shuffle(order.begin(), order.end(), shuffle_rng);
     for (int64_t start = 0; start + mb <= n || (start == 0 && n < mb); start += mb) {
@@ -396,11 +400,11 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
       const Shard shard = parallel ? ShardOf(len, data_parallel->rank(), data_parallel->ranks()) : Shard{0, len};
       const double share = static_cast<double>(shard.end - shard.begin) / static_cast<double>(len);
       const auto idx = torch::from_blob(order.data() + start + shard.begin, {shard.end - shard.begin}, torch::kInt64);
-      const auto logits = MaskLogits(actor->forward(in.obs.index_select(0, idx)), in.legal.index_select(0, idx));
-      const auto adv_mb = in.adv.index_select(0, idx);
-      const PpoLossTerms terms =
-          ComputePpoLoss(logits, in.old_logits.index_select(0, idx), in.actions.index_select(0, idx),
-                         in.behaviour_log_prob.index_select(0, idx), adv_mb, ppo.clip());
+      const auto logits = actor->Forward(in.actor_inputs.Rows(idx));
+      const PpoLossTerms terms = ComputePpoLoss(logits, in.legal.index_select(0, idx), in.old_policy.Rows(idx),
+                                                in.actions.index_select(0, idx),
+                                                in.behaviour_log_prob.index_select(0, idx), in.adv.index_select(0, idx),
+                                                ppo.clip());
       const auto values = critic->forward(in.state.index_select(0, idx)).squeeze(1);
       const auto ret_mb = in.ret.index_select(0, idx);
       auto value_loss = (values - ret_mb).pow(2);
@@ -413,7 +417,6 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
       auto loss = critic_only ? ppo.vf_coeff() * value_term
                               : terms.surrogate + kl_coeff * terms.kl + ppo.vf_coeff() * value_term -
                                     ppo.entropy_coeff() * terms.entropy;
-      optimizer->zero_grad();
       double clip_fraction = 0.0, loss_value = 0.0;
       std::array<double, 4> term_values{};  // kl, surrogate, value, entropy
       if (!parallel) {
@@ -439,19 +442,18 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
           continue;
         }
       }
-      // The total gradient norm (clip_grad_norm_ with an infinite bound only measures it).
-      const double grad_norm = torch::nn::utils::clip_grad_norm_(
-          params, ppo.max_grad_norm() > 0 ? ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
+      // Clips, steps and zeroes the gradients for the next minibatch; a non-finite gradient
+      // changes nothing (an infinite bound only measures the norm).
+      const double grad_norm = ClippedAdamStep(
+          *optimizer, ppo.max_grad_norm() > 0 ? ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
       if (!std::isfinite(grad_norm)) {
-        optimizer->zero_grad();
         ++stats->skipped_minibatches;
         if (n < mb) break;
         continue;
       }
-      optimizer->step();
       if (!parallel) {
         torch::NoGradGuard no_grad;
-        clip_fraction = ((terms.ratio - 1.0).abs() > ppo.clip()).to(torch::kFloat32).mean().item<double>();
+        clip_fraction = terms.clip_fraction.item<double>();
         term_values = {terms.kl.item<double>(), terms.surrogate.item<double>(), value_term.item<double>(),
                        terms.entropy.item<double>()};
       }

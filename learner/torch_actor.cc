@@ -64,9 +64,24 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
   }
 }
 
-torch::Tensor TorchActorImpl::forward(const torch::Tensor& obs) {
-  if (equivariant_) return EquivariantForward(obs);
-  torch::Tensor x = obs;
+ActorInputs ActorInputs::Rows(const torch::Tensor& index) const {
+  auto rows = [&](const torch::Tensor& t) { return t.defined() ? t.index_select(0, index) : t; };
+  return {rows(observation), rows(own), rows(context), rows(global), rows(log_posterior)};
+}
+
+torch::Tensor TorchActorImpl::forward(const torch::Tensor& obs) { return Forward(Prepare(obs)); }
+
+ActorInputs TorchActorImpl::Prepare(const torch::Tensor& obs) const {
+  torch::NoGradGuard no_grad;  // nothing here depends on a parameter
+  if (equivariant_) return EquivariantInputs(obs);
+  ActorInputs in;
+  in.observation = obs;
+  return in;
+}
+
+torch::Tensor TorchActorImpl::Forward(const ActorInputs& in) {
+  if (equivariant_) return EquivariantForward(in);
+  torch::Tensor x = in.observation;
   for (size_t l = 0; l < layers_.size(); ++l) {
     x = layers_[l]->forward(x);
     if (l + 1 < layers_.size()) x = Tanh(x);
@@ -74,7 +89,7 @@ torch::Tensor TorchActorImpl::forward(const torch::Tensor& obs) {
   return x;
 }
 
-torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
+ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
   const int m = num_processes_;
   const auto p = obs.slice(1, 0, m);
   const auto top = p.amax(1, true);
@@ -102,9 +117,16 @@ torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
     global.push_back(1.0 / (1.0 + rest));
     global.push_back((rest / (1.0 + rest)).clamp_min(1e-7).log() / 10.0);
   }
-  const auto f = torch::stack(features, 2);  // [B, M, F]
-  const auto g = torch::cat(global, 1);      // [B, G]
-  torch::Tensor own = f, context = torch::cat({f.mean(1), g}, 1);
+  ActorInputs in;
+  in.own = torch::stack(features, 2);  // [B, M, F]
+  in.global = torch::cat(global, 1);   // [B, G]
+  in.context = torch::cat({in.own.mean(1), in.global}, 1);
+  if (declare_from_posterior_) in.log_posterior = p.clamp_min(1e-12).log();
+  return in;
+}
+
+torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in) {
+  torch::Tensor own = in.own, context = in.context;
   for (size_t l = 0; l + 1 < layers_.size(); ++l) {
     PerProcessLayerOutput out = PerProcessTanhLayer(own, context, layers_[l]->weight, layers_[l]->bias);
     own = std::move(out.hidden);
@@ -113,9 +135,9 @@ torch::Tensor TorchActorImpl::EquivariantForward(const torch::Tensor& obs) {
   const auto head = PerProcessLinear(own, context, layers_.back()->weight, layers_.back()->bias);  // [B, M, 1 or 2]
   if (!stop_head_) {
     const auto declare = head.select(2, 1);
-    return torch::cat({head.select(2, 0), declare_from_posterior_ ? declare + p.clamp_min(1e-12).log() : declare}, 1);
+    return torch::cat({head.select(2, 0), declare_from_posterior_ ? declare + in.log_posterior : declare}, 1);
   }
-  return torch::cat({head.select(2, 0), stop_head_->forward(torch::cat({context, g}, 1))}, 1);
+  return torch::cat({head.select(2, 0), stop_head_->forward(torch::cat({context, in.global}, 1))}, 1);
 }
 
 void TorchActorImpl::SetStopBias(double bias) {

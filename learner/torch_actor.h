@@ -21,13 +21,32 @@ namespace marla {
 // LibTorch's default init). The actor's and the critic's layers are all made here.
 torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double gain);
 
+// What the actor computes from an observation before its first layer, which its parameters do
+// not change: computed once for a whole batch and then taken row by row for each minibatch.
+// MLP: the observation. Equivariant: the per-process features, the first layer's context (their
+// mean over the processes, then the global features), the global features again (for the stop
+// head) and ln p_i of the declaration logits; the ones a kind does not use stay undefined.
+struct ActorInputs {
+  torch::Tensor observation;  // [B, observation_size], MLP
+  torch::Tensor own;          // [B, M, F]
+  torch::Tensor context;      // [B, F + G]
+  torch::Tensor global;       // [B, G]
+  torch::Tensor log_posterior;  // [B, M], with declare_from_posterior
+
+  // The rows `index` (int64) of each defined tensor.
+  ActorInputs Rows(const torch::Tensor& index) const;
+};
+
 class TorchActorImpl : public torch::nn::Module {
  public:
   // ppo.actor picks the kind, ppo.actor_hidden the hidden widths (validated config).
   TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo);
 
-  // obs [B, observation_size] -> logits [B, num_actions] (unmasked).
+  // obs [B, observation_size] -> logits [B, num_actions] (unmasked). The same as
+  // Forward(Prepare(obs)).
   torch::Tensor forward(const torch::Tensor& obs);
+  ActorInputs Prepare(const torch::Tensor& obs) const;
+  torch::Tensor Forward(const ActorInputs& inputs);
 
   // Sets the output bias of the stop actions (the stop logit, or every "declare m" logit).
   void SetStopBias(double bias);
@@ -40,7 +59,8 @@ class TorchActorImpl : public torch::nn::Module {
   ActorWeights Export() const;
 
  private:
-  torch::Tensor EquivariantForward(const torch::Tensor& obs);
+  ActorInputs EquivariantInputs(const torch::Tensor& obs) const;
+  torch::Tensor EquivariantForward(const ActorInputs& in);
 
   bool equivariant_, peer_counts_, peer_evidence_, declare_from_posterior_ = false;
   int num_processes_, peers_, peer_width_, observation_size_, num_actions_;

@@ -56,14 +56,61 @@ TEST(PpoLossTest, MatchesHandComputedNumbers) {
   const auto actions = torch::tensor({0, 0}, torch::kInt64);
   const auto behaviour = torch::tensor({std::log(0.25f), std::log(0.75f)});
   const auto adv = torch::tensor({1.0f, -2.0f});
-  const PpoLossTerms t = ComputePpoLoss(logits, old_logits, actions, behaviour, adv, 0.2);
+  const auto legal = torch::ones({2, 2}, torch::kBool);
+  const OldPolicy old = OldPolicy::FromMaskedLogits(old_logits);
+  const PpoLossTerms t = ComputePpoLoss(logits, legal, old, actions, behaviour, adv, 0.2);
   EXPECT_NEAR(t.surrogate.item<float>(), 0.4f, 1e-5);
   EXPECT_NEAR(t.kl.item<float>(), 0.065406f, 1e-5);
   EXPECT_NEAR(t.entropy.item<float>(), 0.627741f, 1e-5);
   // Negative advantage with a large ratio is not clipped (the pessimistic bound).
-  const PpoLossTerms neg = ComputePpoLoss(logits.slice(0, 0, 1), old_logits.slice(0, 0, 1), actions.slice(0, 0, 1),
-                                          behaviour.slice(0, 0, 1), torch::tensor({-1.0f}), 0.2);
+  EXPECT_NEAR(t.clip_fraction.item<float>(), 0.5f, 1e-6);  // step 1's ratio 2
+  const auto first = torch::tensor({0}, torch::kInt64);
+  const PpoLossTerms neg = ComputePpoLoss(logits.slice(0, 0, 1), legal.slice(0, 0, 1), old.Rows(first),
+                                          actions.slice(0, 0, 1), behaviour.slice(0, 0, 1), torch::tensor({-1.0f}), 0.2);
   EXPECT_NEAR(neg.surrogate.item<float>(), 2.0f, 1e-5);
+}
+
+// The loss as separate LibTorch expressions, what ComputePpoLoss fuses.
+std::vector<torch::Tensor> PlainPpoLoss(const torch::Tensor& logits, const torch::Tensor& legal,
+                                        const torch::Tensor& old_logits, const torch::Tensor& actions,
+                                        const torch::Tensor& behaviour, const torch::Tensor& adv, double clip) {
+  const auto log_p = torch::log_softmax(MaskLogits(logits, legal), -1);
+  const auto old_log_p = torch::log_softmax(MaskLogits(old_logits, legal), -1);
+  const auto ratio = torch::exp(log_p.gather(1, actions.unsqueeze(1)).squeeze(1) - behaviour);
+  const auto surrogate = -torch::min(ratio * adv, torch::clamp(ratio, 1.0 - clip, 1.0 + clip) * adv).mean();
+  const auto kl = (torch::exp(old_log_p) * (old_log_p - log_p)).sum(-1).mean();
+  const auto entropy = -(torch::exp(log_p) * log_p).sum(-1).mean();
+  return {surrogate, kl, entropy};
+}
+
+TEST(PpoLossTest, FusedLossMatchesThePlainExpressionsInValueAndGradient) {
+  torch::manual_seed(31);
+  const int64_t n = 700, a = 20;
+  const auto logits = (torch::randn({n, a}) * 2).requires_grad_();
+  const auto legal = torch::rand({n, a}) > 0.2;
+  const auto actions = torch::multinomial(legal.to(torch::kFloat32) + 1e-9, 1).squeeze(1);  // a legal action
+  const auto old_logits = (logits.detach() + torch::randn({n, a}) * 0.3);
+  // Behaviour log-probabilities near the old policy's, so ratios land on both sides of the clip.
+  const auto behaviour = torch::log_softmax(MaskLogits(old_logits, legal), -1).gather(1, actions.unsqueeze(1)).squeeze(1) +
+                         torch::randn({n}) * 0.2;
+  const auto adv = torch::randn({n});
+  const double clip = 0.2;
+  const std::vector<double> weights = {1.0, 0.7, -0.3};  // surrogate + 0.7 kl - 0.3 entropy
+  const auto plain = PlainPpoLoss(logits, legal, old_logits, actions, behaviour, adv, clip);
+  const auto want = torch::autograd::grad({plain[0] * weights[0] + plain[1] * weights[1] + plain[2] * weights[2]},
+                                          {logits})[0];
+  const PpoLossTerms t =
+      ComputePpoLoss(logits, legal, OldPolicy::FromMaskedLogits(MaskLogits(old_logits, legal)), actions, behaviour, adv, clip);
+  EXPECT_NEAR(t.surrogate.item<double>(), plain[0].item<double>(), 1e-6);
+  EXPECT_NEAR(t.kl.item<double>(), plain[1].item<double>(), 1e-6);
+  EXPECT_NEAR(t.entropy.item<double>(), plain[2].item<double>(), 1e-5);
+  const double clipped = t.clip_fraction.item<double>();
+  EXPECT_GT(clipped, 0.05);
+  EXPECT_LT(clipped, 0.95);
+  const auto got =
+      torch::autograd::grad({t.surrogate * weights[0] + t.kl * weights[1] + t.entropy * weights[2]}, {logits})[0];
+  EXPECT_LE((got - want).abs().max().item<double>(), 1e-6);
+  EXPECT_EQ(got.masked_select(legal.logical_not()).abs().max().item<float>(), 0.0f) << "illegal logits got a gradient";
 }
 
 TEST(PpoLossTest, MaskingGivesIllegalActionsNoProbability) {
