@@ -16,3 +16,6 @@ target_include_directories(marla_torch SYSTEM INTERFACE ${TORCH_INCLUDE_DIRS})
 
 add_executable(marla-learner learner_main.cc)
 target_link_libraries(marla-learner PRIVATE marla_learner CLI11::CLI11 spdlog::spdlog marla_warnings)
+# The fused functions' own loops (target_clones, one version per instruction set): -O3 and
+# -fno-math-errno so that GCC vectorises them, the sqrt of Adam's step included.
+set_source_files_properties(fused_ops.cc fused_adam.cc PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno")

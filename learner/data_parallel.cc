@@ -29,12 +29,24 @@ DataParallelGroup::DataParallelGroup(std::unique_ptr<Impl> impl, int rank, int r
 DataParallelGroup::~DataParallelGroup() = default;
 
 std::unique_ptr<DataParallelGroup> DataParallelGroup::Join(const std::string& rendezvous, int rank, int ranks,
-                                                           std::chrono::milliseconds timeout) {
+                                                           std::chrono::milliseconds timeout,
+                                                           const std::string& interface) {
   if (ranks < 1 || rank < 0 || rank >= ranks) {
     throw std::invalid_argument("learner ranks: rank " + std::to_string(rank) + " of " + std::to_string(ranks));
   }
   auto impl = std::make_unique<Impl>();
   try {
+    // The device first: a wrong interface is named at once, not after the store's timeout.
+    auto gloo_options = c10d::ProcessGroupGloo::Options::create(timeout);
+    if (interface.empty()) {
+      gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+    } else {
+      try {
+        gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(interface));
+      } catch (const std::exception& e) {
+        throw std::runtime_error("network interface '" + interface + "' is not usable here: " + e.what());
+      }
+    }
     if (rendezvous.rfind("file:", 0) == 0 && rendezvous.size() > 5) {
       impl->store = c10::make_intrusive<c10d::FileStore>(rendezvous.substr(5), ranks);
     } else if (rendezvous.rfind("tcp:", 0) == 0) {
@@ -62,9 +74,7 @@ std::unique_ptr<DataParallelGroup> DataParallelGroup::Join(const std::string& re
                                   "' is neither file:PATH nor tcp:HOST:PORT");
     }
     impl->store->setTimeout(timeout);
-    auto options = c10d::ProcessGroupGloo::Options::create(timeout);
-    options->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
-    impl->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl->store, rank, ranks, options);
+    impl->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl->store, rank, ranks, gloo_options);
   } catch (const std::invalid_argument&) {
     throw;
   } catch (const std::exception& e) {

@@ -29,8 +29,12 @@ class DataParallelGroup {
  public:
   // Blocks until all `ranks` ranks have joined (or `timeout` passes: DataParallelError).
   // Throws std::invalid_argument for a rank outside [0, ranks) or a malformed rendezvous.
+  // `interface` is the network interface (e.g. "eth1") this rank's gradients travel on; empty:
+  // ProcessGroupGloo's default device (the address this host's name resolves to), which a
+  // multi-homed host may resolve to another network than the one the ranks share. An interface
+  // that does not exist here is a DataParallelError that names it, before the rendezvous.
   static std::unique_ptr<DataParallelGroup> Join(const std::string& rendezvous, int rank, int ranks,
-                                                 std::chrono::milliseconds timeout);
+                                                 std::chrono::milliseconds timeout, const std::string& interface = "");
   ~DataParallelGroup();
 
   int rank() const { return rank_; }

@@ -26,6 +26,47 @@ torch::optim::AdamParamState& StateOf(torch::optim::Adam& optimizer, const torch
   return static_cast<torch::optim::AdamParamState&>(*found->second);
 }
 
+// The two loops over a parameter, compiled for AVX-512, AVX2 and baseline x86-64 (target_clones:
+// the loader picks what the CPU runs; -fno-math-errno on this file lets the sqrt vectorise).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define MARLA_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define MARLA_CLONES
+#endif
+
+// The sum of g_i², in 16 float lanes (the order torch's vectorised norm also sums in lanes), the
+// lanes added in double.
+MARLA_CLONES double SumOfSquares(const float* __restrict g, int64_t n) {
+  constexpr int kLanes = 16;
+  float lanes[kLanes] = {};
+  int64_t i = 0;
+  for (; i + kLanes <= n; i += kLanes) {
+    for (int k = 0; k < kLanes; ++k) lanes[k] += g[i + k] * g[i + k];
+  }
+  double sum = 0;
+  for (; i < n; ++i) sum += static_cast<double>(g[i]) * g[i];
+  for (float lane : lanes) sum += lane;
+  return sum;
+}
+
+struct AdamCoefficients {
+  float clip, beta1, rest1, beta2, rest2, root_correction2, eps, step_size;
+};
+
+// Adam's moment and parameter updates for gradients scaled by c.clip, in the order of
+// operations of torch::optim::Adam::step; then the gradient is zeroed.
+MARLA_CLONES void AdamLoop(float* __restrict w, float* __restrict g, float* __restrict m, float* __restrict v,
+                           int64_t n, AdamCoefficients c) {
+  for (int64_t i = 0; i < n; ++i) {
+    const float gi = g[i] * c.clip;
+    m[i] = m[i] * c.beta1 + gi * c.rest1;
+    v[i] = v[i] * c.beta2 + gi * gi * c.rest2;
+    w[i] -= c.step_size * (m[i] / (std::sqrt(v[i]) / c.root_correction2 + c.eps));
+    g[i] = 0.0f;
+  }
+}
+#undef MARLA_CLONES
+
 }  // namespace
 
 double ClippedAdamStep(torch::optim::Adam& optimizer, double max_norm) {
@@ -47,8 +88,7 @@ double ClippedAdamStep(torch::optim::Adam& optimizer, double max_norm) {
       TORCH_CHECK(p.scalar_type() == torch::kFloat32 && grad.scalar_type() == torch::kFloat32 && p.is_contiguous() &&
                       grad.is_contiguous(),
                   "ClippedAdamStep: float32 contiguous parameters and gradients only");
-      const float* g = grad.data_ptr<float>();
-      for (int64_t i = 0; i < grad.numel(); ++i) sum_squares += static_cast<double>(g[i]) * g[i];
+      sum_squares += SumOfSquares(grad.data_ptr<float>(), grad.numel());
       entries.push_back({p, grad, &options});
     }
   }
@@ -60,24 +100,21 @@ double ClippedAdamStep(torch::optim::Adam& optimizer, double max_norm) {
       state.step(state.step() + 1);
       const double beta1 = std::get<0>(e.options->betas()), beta2 = std::get<1>(e.options->betas());
       const double correction1 = 1 - std::pow(beta1, state.step()), correction2 = 1 - std::pow(beta2, state.step());
-      const float b1 = static_cast<float>(beta1), rest1 = static_cast<float>(1 - beta1);
-      const float b2 = static_cast<float>(beta2), rest2 = static_cast<float>(1 - beta2);
-      const float root_correction2 = static_cast<float>(std::sqrt(correction2));
-      const float eps = static_cast<float>(e.options->eps());
-      const float step_size = static_cast<float>(e.options->lr() / correction1);
+      AdamCoefficients c;
+      c.clip = clip;
+      c.beta1 = static_cast<float>(beta1);
+      c.rest1 = static_cast<float>(1 - beta1);
+      c.beta2 = static_cast<float>(beta2);
+      c.rest2 = static_cast<float>(1 - beta2);
+      c.root_correction2 = static_cast<float>(std::sqrt(correction2));
+      c.eps = static_cast<float>(e.options->eps());
+      c.step_size = static_cast<float>(e.options->lr() / correction1);
       TORCH_CHECK(state.exp_avg().is_contiguous() && state.exp_avg_sq().is_contiguous(),
                   "ClippedAdamStep: the optimizer's moments are not contiguous");
-      float* w = e.param.data_ptr<float>();
-      const float* g = e.grad.data_ptr<float>();
-      float* m = state.exp_avg().data_ptr<float>();
-      float* v = state.exp_avg_sq().data_ptr<float>();
-      for (int64_t i = 0; i < e.param.numel(); ++i) {
-        const float gi = g[i] * clip;
-        m[i] = m[i] * b1 + gi * rest1;
-        v[i] = v[i] * b2 + gi * gi * rest2;
-        w[i] -= step_size * (m[i] / (std::sqrt(v[i]) / root_correction2 + eps));
-      }
+      AdamLoop(e.param.data_ptr<float>(), e.grad.data_ptr<float>(), state.exp_avg().data_ptr<float>(),
+               state.exp_avg_sq().data_ptr<float>(), e.param.numel(), c);
     }
+    return norm;
   }
   for (Entry& e : entries) std::fill_n(e.grad.data_ptr<float>(), e.grad.numel(), 0.0f);
   return norm;

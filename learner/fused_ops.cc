@@ -21,10 +21,22 @@ torch::Tensor PerProcessProducts(const torch::Tensor& own, const torch::Tensor& 
                                  const torch::Tensor& bias, bool tanh) {
   const int64_t b = own.size(0), m = own.size(1), w = own.size(2), h = weight.size(0);
   const torch::Tensor per_sample = torch::addmm(bias, context, weight.slice(1, w).t()).contiguous();  // [B, H]
-  const torch::Tensor weight_t = weight.slice(1, 0, w).t().contiguous();                             // [W, H]
+  const torch::Tensor weight_t = weight.slice(1, 0, w).t().contiguous();                              // [W, H]
   torch::Tensor out = torch::empty({b * m, h}, own.options());
   AffineRows(own.data_ptr<float>(), b * m, static_cast<int>(w), weight_t.data_ptr<float>(), static_cast<int>(h),
              per_sample.data_ptr<float>(), m, tanh, out.data_ptr<float>());
+  return out;
+}
+
+// x [R, I] · y [I, O] (y contiguous) -> [R, O], through the Eigen actor's kernel: with one
+// dimension in the thousands and the others tens, faster here than LibTorch's mm.
+torch::Tensor RowsTimes(const torch::Tensor& x_in, const torch::Tensor& y) {
+  const torch::Tensor x = x_in.contiguous();
+  const int64_t rows = x.size(0), inputs = x.size(1), outputs = y.size(1);
+  const std::vector<float> zero(static_cast<size_t>(outputs), 0.0f);
+  torch::Tensor out = torch::empty({rows, outputs}, x.options());
+  AffineRows(x.data_ptr<float>(), rows, static_cast<int>(inputs), y.data_ptr<float>(), static_cast<int>(outputs),
+             zero.data(), rows, false, out.data_ptr<float>());
   return out;
 }
 
@@ -35,7 +47,7 @@ variable_list LayerGradients(AutogradContext* ctx, const torch::Tensor& own, con
   const int64_t b = own.size(0), m = own.size(1), w = own.size(2);
   const torch::Tensor d_weight = torch::cat({torch::mm(dz.t(), own.view({b * m, w})), torch::mm(dsum.t(), context)}, 1);
   torch::Tensor d_own, d_context;
-  if (ctx->needs_input_grad(0)) d_own = torch::mm(dz, weight.slice(1, 0, w)).view({b, m, w});
+  if (ctx->needs_input_grad(0)) d_own = RowsTimes(dz, weight.slice(1, 0, w).contiguous()).view({b, m, w});
   if (ctx->needs_input_grad(1)) d_context = torch::mm(dsum, weight.slice(1, w));
   return {d_own, d_context, d_weight, dsum.sum(0)};
 }
@@ -91,6 +103,34 @@ class TanhFunction : public torch::autograd::Function<TanhFunction> {
     const ConstRowMap yv(y.data_ptr<float>(), y.numel());
     RowMap(dx.data_ptr<float>(), dx.numel()) = ConstRowMap(dy.data_ptr<float>(), dy.numel()) * (1.0f - yv * yv);
     return {dx};
+  }
+};
+
+class DenseTanhFunction : public torch::autograd::Function<DenseTanhFunction> {
+ public:
+  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& x_in, const torch::Tensor& weight,
+                               const torch::Tensor& bias_in) {
+    const torch::Tensor x = x_in.contiguous(), bias = bias_in.contiguous();
+    const int64_t b = x.size(0), inputs = x.size(1), outputs = weight.size(0);
+    const torch::Tensor weight_t = weight.t().contiguous();  // [I, O]
+    torch::Tensor y = torch::empty({b, outputs}, x.options());
+    AffineRows(x.data_ptr<float>(), b, static_cast<int>(inputs), weight_t.data_ptr<float>(), static_cast<int>(outputs),
+               bias.data_ptr<float>(), b, true, y.data_ptr<float>());
+    ctx->save_for_backward({x, weight, y});
+    return y;
+  }
+
+  static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    const torch::Tensor &x = saved[0], &weight = saved[1], &y = saved[2];
+    const torch::Tensor dy = grad_outputs[0].contiguous();
+    torch::Tensor dz = torch::empty_like(y);
+    const float *g = dy.data_ptr<float>(), *yv = y.data_ptr<float>();
+    float* d = dz.data_ptr<float>();
+    for (int64_t i = 0; i < y.numel(); ++i) d[i] = g[i] * (1.0f - yv[i] * yv[i]);
+    torch::Tensor d_x;
+    if (ctx->needs_input_grad(0)) d_x = RowsTimes(dz, weight.contiguous());
+    return {d_x, torch::mm(dz.t(), x), dz.sum(0)};
   }
 };
 
@@ -162,6 +202,16 @@ void CheckLayerInputs(const char* what, const torch::Tensor& own, const torch::T
 torch::Tensor Tanh(const torch::Tensor& x) {
   TORCH_CHECK(x.scalar_type() == torch::kFloat32, "Tanh: float32 only, got ", x.scalar_type());
   return TanhFunction::apply(x);
+}
+
+torch::Tensor DenseTanh(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) {
+  TORCH_CHECK(x.dim() == 2 && weight.dim() == 2 && bias.dim() == 1 && weight.size(1) == x.size(1) &&
+                  bias.size(0) == weight.size(0) && x.size(0) > 0,
+              "DenseTanh: the shapes do not fit: x ", x.sizes(), ", weight ", weight.sizes(), ", bias ", bias.sizes());
+  TORCH_CHECK(x.scalar_type() == torch::kFloat32 && weight.scalar_type() == torch::kFloat32 &&
+                  bias.scalar_type() == torch::kFloat32,
+              "DenseTanh: float32 only");
+  return DenseTanhFunction::apply(x, weight, bias);
 }
 
 torch::Tensor PerProcessLinear(const torch::Tensor& own, const torch::Tensor& context, const torch::Tensor& weight,

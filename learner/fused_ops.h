@@ -14,6 +14,10 @@ namespace marla {
 // tanh(x), element-wise, any shape; the gradient is dy * (1 - tanh(x)^2).
 torch::Tensor Tanh(const torch::Tensor& x);
 
+// tanh(x · weightᵀ + bias): x [B, I], weight [O, I], bias [O] -> [B, O]. A Linear layer and its
+// tanh in one pass each way: the critic's hidden layers and the MLP actor's.
+torch::Tensor DenseTanh(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias);
+
 // own_i · weight[:, :W]ᵀ + context · weight[:, W:]ᵀ + bias for every process i: own [B, M, W],
 // context [B, C], weight [H, W + C], bias [H] -> [B, M, H]. The actor's output layer.
 torch::Tensor PerProcessLinear(const torch::Tensor& own, const torch::Tensor& context, const torch::Tensor& weight,

@@ -73,6 +73,11 @@ int main(int argc, char** argv) {
   app.add_option("--rendezvous", rendezvous,
                  "Where the ranks meet (with --ranks > 1): file:PATH (one host or a shared filesystem; PATH must "
                  "not exist yet) or tcp:HOST:PORT (rank 0 serves it)");
+  std::string rank_interface;
+  app.add_option("--rank-interface", rank_interface,
+                 "Network interface the ranks' gradients travel on (e.g. eth1; under Slurm $MARLA_RANK_INTERFACE); "
+                 "default: the address this host's name resolves to, which on a multi-homed host may be another "
+                 "network than the one the ranks share");
   app.add_option("--rank-timeout-s", rank_timeout_s,
                  "A rank that does not answer for this long has gone: the run stops (resume with any --ranks)")
       ->check(CLI::Range(5, 3600))
@@ -89,7 +94,8 @@ int main(int argc, char** argv) {
   std::unique_ptr<marla::DataParallelGroup> group;
   if (ranks > 1) {
     try {
-      group = marla::DataParallelGroup::Join(rendezvous, rank, ranks, std::chrono::seconds(rank_timeout_s));
+      group =
+          marla::DataParallelGroup::Join(rendezvous, rank, ranks, std::chrono::seconds(rank_timeout_s), rank_interface);
       if (rank > 0) {
         const uint64_t updates = marla::ServeAsLearnerRank(*group);
         spdlog::info("learner rank {} of {}: {} updates; rank 0 ended the run", rank, ranks, updates);
@@ -165,7 +171,9 @@ int main(int argc, char** argv) {
     return 2;
   } catch (const marla::DataParallelError& e) {
     progress.Finish();
-    std::cerr << "marla-learner: " << e.what() << "; the run stopped at its last checkpoint: continue it with --resume "
+    std::cerr << "marla-learner: " << e.what()
+              << "; the run stopped at its last checkpoint (its last update, unless the log says the final checkpoint "
+                 "failed): continue it with --resume "
               << options.run_dir << " (any --ranks)\n";
     return 1;
   } catch (const std::exception& e) {

@@ -50,6 +50,19 @@ torch::nn::Sequential MakeMlp(int inputs, const google::protobuf::RepeatedField<
   return net;
 }
 
+// The critic's forward pass, each hidden Linear layer and the tanh after it fused (DenseTanh):
+// the same function as critic->forward(x).
+torch::Tensor CriticForward(const torch::nn::Sequential& critic, const torch::Tensor& x) {
+  torch::Tensor y = x;
+  const auto layers = critic->children();
+  for (size_t i = 0; i < layers.size(); ++i) {
+    auto* linear = layers[i]->as<torch::nn::Linear>();
+    if (linear == nullptr) continue;  // a tanh, fused into the layer before it
+    y = i + 1 < layers.size() ? DenseTanh(y, linear->weight, linear->bias) : linear->forward(y);
+  }
+  return y;
+}
+
 // An update allocates and frees tensors of a few hundred KiB thousands of times a second. Past
 // glibc's default threshold (128 KiB, then adapting) each is a fresh mmap whose pages fault in
 // on first touch and are unmapped again on free: a tenth of the default actor's update time
@@ -321,7 +334,7 @@ PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const Trajecto
   in.behaviour_log_prob = torch::from_blob(const_cast<float*>(batch.log_prob.data()), {n}, torch::kFloat32);
   {
     torch::NoGradGuard no_grad;
-    in.old_values = critic->forward(in.state).squeeze(1).contiguous();
+    in.old_values = CriticForward(critic, in.state).squeeze(1).contiguous();
     in.actor_inputs = actor->Prepare(in.obs);
     in.old_policy = OldPolicy::FromMaskedLogits(MaskLogits(actor->Forward(in.actor_inputs), in.legal));
   }
@@ -355,8 +368,9 @@ std::array<double, 6> PpoLearner::Impl::AllReduceMinibatch(const std::vector<tor
   const size_t terms_at = buffer.size();
   {
     torch::NoGradGuard no_grad;
-    for (const double v : {loss.item<double>(), terms.kl.item<double>(), terms.surrogate.item<double>(),
-                           value_term.item<double>(), terms.entropy.item<double>(), terms.clip_fraction.item<double>()}) {
+    for (const double v :
+         {loss.item<double>(), terms.kl.item<double>(), terms.surrogate.item<double>(), value_term.item<double>(),
+          terms.entropy.item<double>(), terms.clip_fraction.item<double>()}) {
       buffer.push_back(static_cast<float>(v * share));
     }
   }
@@ -401,11 +415,10 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
       const double share = static_cast<double>(shard.end - shard.begin) / static_cast<double>(len);
       const auto idx = torch::from_blob(order.data() + start + shard.begin, {shard.end - shard.begin}, torch::kInt64);
       const auto logits = actor->Forward(in.actor_inputs.Rows(idx));
-      const PpoLossTerms terms = ComputePpoLoss(logits, in.legal.index_select(0, idx), in.old_policy.Rows(idx),
-                                                in.actions.index_select(0, idx),
-                                                in.behaviour_log_prob.index_select(0, idx), in.adv.index_select(0, idx),
-                                                ppo.clip());
-      const auto values = critic->forward(in.state.index_select(0, idx)).squeeze(1);
+      const PpoLossTerms terms = ComputePpoLoss(
+          logits, in.legal.index_select(0, idx), in.old_policy.Rows(idx), in.actions.index_select(0, idx),
+          in.behaviour_log_prob.index_select(0, idx), in.adv.index_select(0, idx), ppo.clip());
+      const auto values = CriticForward(critic, in.state.index_select(0, idx)).squeeze(1);
       const auto ret_mb = in.ret.index_select(0, idx);
       auto value_loss = (values - ret_mb).pow(2);
       if (ppo.value_clip() > 0) {

@@ -16,8 +16,8 @@ class PpoLossFunction : public torch::autograd::Function<PpoLossFunction> {
  public:
   static variable_list forward(AutogradContext* ctx, const torch::Tensor& logits_in, const torch::Tensor& legal_in,
                                const torch::Tensor& old_log_prob_in, const torch::Tensor& old_prob_in,
-                               const torch::Tensor& actions_in,
-                               const torch::Tensor& behaviour_in, const torch::Tensor& advantages_in, double clip) {
+                               const torch::Tensor& actions_in, const torch::Tensor& behaviour_in,
+                               const torch::Tensor& advantages_in, double clip) {
     const torch::Tensor logits = logits_in.contiguous(), legal = legal_in.contiguous();
     const torch::Tensor old_log_prob = old_log_prob_in.contiguous(), old_prob = old_prob_in.contiguous();
     const torch::Tensor actions = actions_in.contiguous();
@@ -139,15 +139,13 @@ PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& le
                             const torch::Tensor& advantages, double clip) {
   const int64_t n = logits.size(0);
   TORCH_CHECK(logits.dim() == 2 && legal.sizes() == logits.sizes() && old.log_prob.sizes() == logits.sizes() &&
-                  old.prob.sizes() == logits.sizes() &&
-                  actions.dim() == 1 && actions.size(0) == n && behaviour_log_prob.sizes() == actions.sizes() &&
-                  advantages.sizes() == actions.sizes() && n > 0,
+                  old.prob.sizes() == logits.sizes() && actions.dim() == 1 && actions.size(0) == n &&
+                  behaviour_log_prob.sizes() == actions.sizes() && advantages.sizes() == actions.sizes() && n > 0,
               "ComputePpoLoss: the shapes do not fit: logits ", logits.sizes(), ", legal ", legal.sizes(),
               ", old log-probabilities ", old.log_prob.sizes(), ", actions ", actions.sizes(), ", behaviour ",
               behaviour_log_prob.sizes(), ", advantages ", advantages.sizes());
   TORCH_CHECK(logits.scalar_type() == torch::kFloat32 && old.log_prob.scalar_type() == torch::kFloat32 &&
-                  old.prob.scalar_type() == torch::kFloat32 &&
-                  behaviour_log_prob.scalar_type() == torch::kFloat32 &&
+                  old.prob.scalar_type() == torch::kFloat32 && behaviour_log_prob.scalar_type() == torch::kFloat32 &&
                   advantages.scalar_type() == torch::kFloat32 && legal.scalar_type() == torch::kBool &&
                   actions.scalar_type() == torch::kInt64,
               "ComputePpoLoss: float32 logits and log-probabilities, bool legal and int64 actions only");

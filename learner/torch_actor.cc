@@ -82,11 +82,8 @@ ActorInputs TorchActorImpl::Prepare(const torch::Tensor& obs) const {
 torch::Tensor TorchActorImpl::Forward(const ActorInputs& in) {
   if (equivariant_) return EquivariantForward(in);
   torch::Tensor x = in.observation;
-  for (size_t l = 0; l < layers_.size(); ++l) {
-    x = layers_[l]->forward(x);
-    if (l + 1 < layers_.size()) x = Tanh(x);
-  }
-  return x;
+  for (size_t l = 0; l + 1 < layers_.size(); ++l) x = DenseTanh(x, layers_[l]->weight, layers_[l]->bias);
+  return layers_.back()->forward(x);
 }
 
 ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {

@@ -27,10 +27,10 @@ torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double ga
 // mean over the processes, then the global features), the global features again (for the stop
 // head) and ln p_i of the declaration logits; the ones a kind does not use stay undefined.
 struct ActorInputs {
-  torch::Tensor observation;  // [B, observation_size], MLP
-  torch::Tensor own;          // [B, M, F]
-  torch::Tensor context;      // [B, F + G]
-  torch::Tensor global;       // [B, G]
+  torch::Tensor observation;    // [B, observation_size], MLP
+  torch::Tensor own;            // [B, M, F]
+  torch::Tensor context;        // [B, F + G]
+  torch::Tensor global;         // [B, G]
   torch::Tensor log_posterior;  // [B, M], with declare_from_posterior
 
   // The rows `index` (int64) of each defined tensor.

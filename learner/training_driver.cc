@@ -103,14 +103,30 @@ double TrainingDriver::wall_seconds() const {
 
 bool TrainingDriver::Train(const TrajectoryBatch& batch, const BatchOrigin& origin) {
   UpdateStats stats;
-  if (options_.ranks != nullptr) ShareBatch(*options_.ranks, batch, agent_steps_);
   try {
+    if (options_.ranks != nullptr) ShareBatch(*options_.ranks, batch, agent_steps_);
     stats = learner_.Update(batch, agent_steps_);
   } catch (const UpdateError& e) {  // the learner is as it was before the update
     ++counters_.dropped_updates;
     counters_.dropped_update_steps += batch.steps();
     Log(LogLevel::kError, fmt::format("{}: batch of {} agent-steps dropped", e.what(), batch.steps()));
     return false;
+  } catch (const DataParallelError& e) {
+    // Another rank is gone and the learner is as it was before this batch: every update so far
+    // goes into a final checkpoint, so that --resume loses only the batch in flight. The group
+    // is broken, so no stop is shared with it.
+    ++counters_.dropped_updates;
+    counters_.dropped_update_steps += batch.steps();
+    ranks_stopped_ = true;
+    try {
+      SaveFinal(origin.next_episode);
+      Log(LogLevel::kError,
+          fmt::format("{}: final checkpoint at update {}, the batch in flight ({} agent-steps) dropped", e.what(),
+                      updates_, batch.steps()));
+    } catch (const std::exception& save) {
+      Log(LogLevel::kError, fmt::format("{}; the final checkpoint failed: {}", e.what(), save.what()));
+    }
+    throw;
   }
   if (options_.ranks != nullptr) CheckRanksAgree(*options_.ranks, learner_, learner_.policy_version());
   agent_steps_ += static_cast<uint64_t>(batch.steps());

@@ -7,7 +7,8 @@
 # Environment (optional): MARLA_BIN (default $SLURM_SUBMIT_DIR/build/bin), MARLA_PORT (5555),
 # MARLA_STEPS (agent-steps, default the config's), MARLA_LEARNER_RANKS (1; R > 1: the first R
 # tasks are data-parallel learner ranks, rank 0 on the first node, meeting at its port
-# MARLA_PORT + 1; the workers are the tasks left), MARLA_KEYS: a directory with learner.secret,
+# MARLA_PORT + 1; the workers are the tasks left; MARLA_RANK_INTERFACE: the network interface the
+# ranks' gradients travel on, where the nodes' names resolve to another network), MARLA_KEYS: a directory with learner.secret,
 # learner.public, worker.secret and allow/ (the admitted *.public): then every connection is
 # CURVE-encrypted and authenticated. Without MARLA_KEYS the learner listens unauthenticated on
 # all interfaces (--insecure-bind-all): only on a trusted cluster network.
@@ -37,6 +38,7 @@ if [ -n "${MARLA_STEPS:-}" ]; then learner_args+=(--steps "$MARLA_STEPS"); fi
 rank_args=()
 if [ "$RANKS" -gt 1 ]; then
   rank_args=(--ranks "$RANKS" --rendezvous "tcp:$LEARNER_HOST:$((PORT + 1))")
+  if [ -n "${MARLA_RANK_INTERFACE:-}" ]; then rank_args+=(--rank-interface "$MARLA_RANK_INTERFACE"); fi
   learner_args+=("${rank_args[@]}" --rank 0)
 fi
 

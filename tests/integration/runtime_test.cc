@@ -234,6 +234,12 @@ TEST_F(RuntimeTest, KilledLearnerResumesAndWorkersCarryOnWithoutCountingTwice) {
 }
 
 TEST_F(RuntimeTest, AKilledLearnerRankStopsTheRunWhichResumesWithAnotherNumberOfRanks) {
+  // No periodic checkpoints in this run: what the resume finds is rank 0's final checkpoint.
+  std::string config = config_text_;
+  const std::string every = "checkpoint_every: 2 ";
+  ASSERT_NE(config.find(every), std::string::npos);
+  config.replace(config.find(every), every.size(), "checkpoint_every: 100000 ");
+  std::ofstream(config_path_, std::ios::trunc) << config;
   const std::string store = "file:" + (dir_ / "ranks.store").string();
   ChildProcess rank1 = ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/marla-learner", "--ranks", "2", "--rank",
                                             "1", "--rendezvous", store, "--rank-timeout-s", "10"},
@@ -255,8 +261,13 @@ TEST_F(RuntimeTest, AKilledLearnerRankStopsTheRunWhichResumesWithAnotherNumberOf
   EXPECT_NE(text.find("learner ranks:"), std::string::npos) << text;
   EXPECT_NE(text.find("--resume"), std::string::npos) << text;
   std::printf("rank 0 stopped %.2f s after rank 1 was killed\n", stopped_after);
+  // Rank 0 kept every update it made in a final checkpoint, not only the last periodic one.
   const Checkpoint checkpoint = ReadLatestCheckpoint(run_dir_);
   ASSERT_GE(checkpoint.updates(), 10u);
+  ASSERT_TRUE(std::filesystem::exists(std::filesystem::path(run_dir_) / "final.ckpt"));
+  const std::vector<Row> before = Metrics();
+  ASSERT_FALSE(before.empty());
+  EXPECT_EQ(checkpoint.updates(), before.back().update) << "updates lost with the rank";
 
   // One rank now: the run continues from its checkpoint, the rows consecutive.
   StartLearner(50'000'000, endpoint, /*resume=*/true);
@@ -827,6 +838,7 @@ class MultiHostTest : public RuntimeTest {
       ASSERT_EQ(Run("ip -n " + learner_ns_ + " link set " + left + " up"), 0);
       ASSERT_EQ(Run("ip -n " + ns + " link set " + right + " up"), 0);
       ASSERT_EQ(Run("ip -n " + ns + " link set lo up"), 0);
+      learner_link_.push_back(left);
       worker_link_.push_back(right);
       learner_address_.push_back("tcp://" + net + "1:5555");
     }
@@ -840,7 +852,7 @@ class MultiHostTest : public RuntimeTest {
   std::vector<std::string> In(const std::string& ns) const { return {"/usr/sbin/ip", "netns", "exec", ns}; }
 
   std::string learner_ns_;
-  std::vector<std::string> worker_ns_, worker_link_, learner_address_;
+  std::vector<std::string> worker_ns_, learner_link_, worker_link_, learner_address_;
   bool created_ = false;
 };
 
@@ -883,6 +895,48 @@ TEST_F(MultiHostTest, WorkersOnTwoHostsTrainOverCurveAndOneRejoinsAfterItsLinkIs
   learner_.Signal(SIGTERM);
   ASSERT_TRUE(learner_.WaitFor(seconds(15)));
   EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
+// Two learner ranks on two hosts: rank 0 in the learner's namespace, rank 1 in host a's, meeting
+// at a TCPStore on 10.77.1.1, their gradients on the veth link between them, named with
+// --rank-interface as on a multi-homed cluster node; a worker on host b.
+TEST_F(MultiHostTest, LearnerRanksOnTwoHostsTrainTogetherAndStopTogether) {
+  const std::string rendezvous = "tcp:10.77.1.1:5556";
+  std::vector<std::string> rank1_argv = In(worker_ns_[0]);
+  rank1_argv.insert(rank1_argv.end(),
+                    {std::string(MARLA_BIN_DIR) + "/marla-learner", "--ranks", "2", "--rank", "1", "--rendezvous",
+                     rendezvous, "--rank-interface", worker_link_[0], "--rank-timeout-s", "20"});
+  ChildProcess rank1 = ChildProcess::Spawn(rank1_argv, (dir_ / "rank1.log").string());
+  learner_prefix_ = In(learner_ns_);
+  StartLearner(50'000'000, "tcp://*:5555", false,
+               {"--insecure-bind-all", "--ranks", "2", "--rank", "0", "--rendezvous", rendezvous, "--rank-interface",
+                learner_link_[0], "--rank-timeout-s", "20"});
+  StartWorker("b", {}, In(worker_ns_[1]), learner_address_[1]);
+  // Past update 10 the ranks have compared their parameters once (learner/learner_rank.h).
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("updates") >= 12 || !rank1.running(); }, seconds(120)))
+      << Ingest().dump();
+  ASSERT_TRUE(rank1.running()) << "rank 1 ended early: " << DescribeWaitStatus(*rank1.status());
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(20)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status())) << DescribeWaitStatus(*learner_.status());
+  ASSERT_TRUE(rank1.WaitFor(seconds(20))) << "rank 1 went on after rank 0 stopped";
+  EXPECT_TRUE(ExitedCleanly(*rank1.status())) << DescribeWaitStatus(*rank1.status());
+  std::ifstream log(dir_ / "rank1.log");
+  const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("rank 0 ended the run"), std::string::npos) << text;
+}
+
+TEST_F(MultiHostTest, AnInterfaceThatDoesNotExistIsNamed) {
+  std::vector<std::string> argv = In(learner_ns_);
+  argv.insert(argv.end(), {std::string(MARLA_BIN_DIR) + "/marla-learner", "--config", config_path_, "--run-dir",
+                           run_dir_, "--ranks", "2", "--rank", "0", "--rendezvous", "tcp:10.77.1.1:5557",
+                           "--rank-interface", "nosuch0", "--rank-timeout-s", "5"});
+  ChildProcess rank0 = ChildProcess::Spawn(argv, (dir_ / "rank0.log").string());
+  ASSERT_TRUE(rank0.WaitFor(seconds(30)));
+  EXPECT_EQ(WEXITSTATUS(*rank0.status()), 1) << DescribeWaitStatus(*rank0.status());
+  std::ifstream log(dir_ / "rank0.log");
+  const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("network interface 'nosuch0'"), std::string::npos) << text;
 }
 
 }  // namespace

@@ -30,7 +30,8 @@ std::vector<torch::Tensor> Copies(const std::vector<torch::Tensor>& params) {
 void Backward(const std::vector<torch::Tensor>& params, int step, double scale) {
   torch::manual_seed(100 + step);
   torch::Tensor loss = torch::zeros({});
-  for (size_t i = 0; i + 1 < params.size(); ++i) loss = loss + (params[i].tanh() * torch::randn(params[i].sizes())).sum();
+  for (size_t i = 0; i + 1 < params.size(); ++i)
+    loss = loss + (params[i].tanh() * torch::randn(params[i].sizes())).sum();
   (loss * scale).backward();
 }
 

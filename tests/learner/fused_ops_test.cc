@@ -53,6 +53,25 @@ TEST(FusedOpsTest, TanhMatchesLibTorchInValueAndGradient) {
   ExpectClose(g_fused, g_plain, 1e-5, "d tanh");
 }
 
+TEST(FusedOpsTest, DenseTanhMatchesLinearThenTanhInValueAndGradient) {
+  torch::manual_seed(13);
+  for (const int64_t outputs : {64, 7}) {  // a width with a kernel of its own, and one without
+    const auto x = torch::randn({300, 45}).requires_grad_();
+    const auto weight = (torch::randn({outputs, 45}) * 0.3).requires_grad_();
+    const auto bias = torch::randn({outputs}).requires_grad_();
+    const auto fused = DenseTanh(x, weight, bias);
+    const auto plain = torch::tanh(torch::addmm(bias, x, weight.t()));
+    ExpectClose(fused, plain, 1e-5, "value");
+    const auto upstream = torch::randn(plain.sizes());
+    const auto g_fused = torch::autograd::grad({(fused * upstream).sum()}, {x, weight, bias});
+    const auto g_plain = torch::autograd::grad({(plain * upstream).sum()}, {x, weight, bias});
+    ExpectClose(g_fused[0], g_plain[0], 1e-4, "d x");
+    ExpectClose(g_fused[1], g_plain[1], 1e-4, "d weight");
+    ExpectClose(g_fused[2], g_plain[2], 1e-4, "d bias");
+  }
+  EXPECT_THROW(DenseTanh(torch::randn({3, 4}), torch::randn({5, 6}), torch::randn({5})), c10::Error);
+}
+
 TEST(FusedOpsTest, PerProcessLayerMatchesThePlainExpressions) {
   const LayerInputs in = RandomLayer(/*b=*/37, /*m=*/7, /*w=*/5, /*c=*/9, /*h=*/6);
   const PerProcessLayerOutput fused = PerProcessTanhLayer(in.own, in.context, in.weight, in.bias);

@@ -65,8 +65,9 @@ TEST(PpoLossTest, MatchesHandComputedNumbers) {
   // Negative advantage with a large ratio is not clipped (the pessimistic bound).
   EXPECT_NEAR(t.clip_fraction.item<float>(), 0.5f, 1e-6);  // step 1's ratio 2
   const auto first = torch::tensor({0}, torch::kInt64);
-  const PpoLossTerms neg = ComputePpoLoss(logits.slice(0, 0, 1), legal.slice(0, 0, 1), old.Rows(first),
-                                          actions.slice(0, 0, 1), behaviour.slice(0, 0, 1), torch::tensor({-1.0f}), 0.2);
+  const PpoLossTerms neg =
+      ComputePpoLoss(logits.slice(0, 0, 1), legal.slice(0, 0, 1), old.Rows(first), actions.slice(0, 0, 1),
+                     behaviour.slice(0, 0, 1), torch::tensor({-1.0f}), 0.2);
   EXPECT_NEAR(neg.surrogate.item<float>(), 2.0f, 1e-5);
 }
 
@@ -91,16 +92,17 @@ TEST(PpoLossTest, FusedLossMatchesThePlainExpressionsInValueAndGradient) {
   const auto actions = torch::multinomial(legal.to(torch::kFloat32) + 1e-9, 1).squeeze(1);  // a legal action
   const auto old_logits = (logits.detach() + torch::randn({n, a}) * 0.3);
   // Behaviour log-probabilities near the old policy's, so ratios land on both sides of the clip.
-  const auto behaviour = torch::log_softmax(MaskLogits(old_logits, legal), -1).gather(1, actions.unsqueeze(1)).squeeze(1) +
-                         torch::randn({n}) * 0.2;
+  const auto behaviour =
+      torch::log_softmax(MaskLogits(old_logits, legal), -1).gather(1, actions.unsqueeze(1)).squeeze(1) +
+      torch::randn({n}) * 0.2;
   const auto adv = torch::randn({n});
   const double clip = 0.2;
   const std::vector<double> weights = {1.0, 0.7, -0.3};  // surrogate + 0.7 kl - 0.3 entropy
   const auto plain = PlainPpoLoss(logits, legal, old_logits, actions, behaviour, adv, clip);
-  const auto want = torch::autograd::grad({plain[0] * weights[0] + plain[1] * weights[1] + plain[2] * weights[2]},
-                                          {logits})[0];
-  const PpoLossTerms t =
-      ComputePpoLoss(logits, legal, OldPolicy::FromMaskedLogits(MaskLogits(old_logits, legal)), actions, behaviour, adv, clip);
+  const auto want =
+      torch::autograd::grad({plain[0] * weights[0] + plain[1] * weights[1] + plain[2] * weights[2]}, {logits})[0];
+  const PpoLossTerms t = ComputePpoLoss(logits, legal, OldPolicy::FromMaskedLogits(MaskLogits(old_logits, legal)),
+                                        actions, behaviour, adv, clip);
   EXPECT_NEAR(t.surrogate.item<double>(), plain[0].item<double>(), 1e-6);
   EXPECT_NEAR(t.kl.item<double>(), plain[1].item<double>(), 1e-6);
   EXPECT_NEAR(t.entropy.item<double>(), plain[2].item<double>(), 1e-5);
