@@ -24,7 +24,8 @@ CLI::App* AddRenderCommand(CLI::App& app, RenderCommandOptions& o) {
   cmd->add_option("--config", o.config_path, "Experiment config (protobuf text format)")
       ->required()
       ->check(CLI::ExistingFile);
-  cmd->add_option("--policy", o.policy, "threshold:P | fusion:P | aif:P | pooled:P | random:P | checkpoint:PATH")
+  cmd->add_option("--policy", o.policy,
+                  "threshold:P | fusion:P | aif:P | aif-echo:P | pooled:P | random:P | checkpoint:PATH")
       ->capture_default_str();
   cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
   cmd->add_option("--episode", o.episode, "Which episode of that seed")

@@ -25,7 +25,7 @@ namespace {
 // The trained team against the classical baselines, on held-out episodes (seed + 1000):
 // final.ckpt acting greedily (the deployed team) and sampling (as it trained), best.ckpt when
 // validation chose it; the table's paired column is against the best decentralized classical
-// rule, and a verdict line per trained policy against the best fusion and the best aif.
+// rule, and a verdict line per trained policy against the best fusion, aif and aif-echo.
 void PrintComparison(const ExperimentConfig& config, const std::string& final_checkpoint, int64_t episodes) {
   const EnvSpec spec = MakeEnvSpec(config.env());
   struct Entry {
@@ -40,7 +40,9 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   }
   const size_t trained = policies.size();
   std::string classical = "threshold:0.7,0.8,0.9,0.95,0.99";
-  if (spec.messages == LAST_ACTION) classical += ",fusion:0.7,0.8,0.9,0.95,0.99,aif:0.9,0.95,0.97,0.99";
+  if (spec.messages == LAST_ACTION) {
+    classical += ",fusion:0.7,0.8,0.9,0.95,0.99,aif:0.9,0.95,0.97,0.99,aif-echo:0.9,0.93,0.95,0.97,0.99";
+  }
   for (const auto& p : ExpandSweep(classical + ",pooled:0.8,0.9,0.95,0.99")) policies.push_back({p, false});
   std::vector<EvalSummary> rows;
   for (const auto& [name, greedy] : policies) {
@@ -54,10 +56,11 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   const int reference = BestDecentralized(rows, trained);
   std::cout << FormatEvalTable(spec, rows, BestByBayesRisk(rows), reference);
   if (reference < 0) return;
-  // A verdict against the best P of each rule that talks (fusion, the paper's bar, and aif, the
-  // best decentralized rule here), or else the best decentralized rule (threshold without messages).
+  // A verdict against the best P of each rule that talks (fusion, the paper's bar; aif; and
+  // aif-echo, the best decentralized rule here), or else the best decentralized rule (threshold
+  // without messages).
   std::vector<int> bars;
-  for (const char* kind : {"fusion", "aif"}) {
+  for (const char* kind : {"fusion", "aif", "aif-echo"}) {
     if (const int bar = BestOfKind(rows, kind, trained); bar >= 0) bars.push_back(bar);
   }
   if (bars.empty()) bars.push_back(reference);

@@ -119,6 +119,11 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   }
   spec.peer_sample_counts = env.peer_sample_counts();
   spec.peer_evidence = env.peer_evidence() && spec.messages == LAST_ACTION;
+  if (env.peer_evidence_echo() && !spec.peer_evidence) {
+    Fail(source, "peer_evidence_echo", "true",
+         "reads the peer evidence: needs peer_evidence: true and messages: LAST_ACTION");
+  }
+  spec.peer_evidence_echo = env.peer_evidence_echo();
   if (env.has_channel()) {
     const ChannelConfig& channel = env.channel();
     // Loss 1 would be no channel at all, which messages: NONE says without the dead inputs.

@@ -48,7 +48,8 @@ std::string EnvSpec::Describe() const {
       << " c=" << sampling_cost << " J=[";
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
-      << (peer_sample_counts ? "+counts" : "") << (has_peer_evidence() ? "+evidence" : "");
+      << (peer_sample_counts ? "+counts" : "")
+      << (has_peer_evidence() ? (peer_evidence_echo ? "+echo-evidence" : "+evidence") : "");
   if (imperfect_channel()) out << " channel=loss:" << channel_loss << ",delay:" << channel_delay;
   out << " declaration=" << DeclarationRule_Name(declaration) << " access=";
   for (size_t k = 0; k < access.size(); ++k) {

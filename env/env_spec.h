@@ -28,9 +28,28 @@ inline constexpr int kPeerEvidenceMaxRun = 24;
 // (index r - 1). Fitted per scenario by playing aif (WithObservationModel,
 // policies/observation_model.h); part of what an agent observes, so a checkpoint carries the
 // ones its actor was trained on.
+//
+// Echo-aware models (env.peer_evidence_echo; the aif-echo rule) also hold echo_stay and
+// echo_leave, [bin * kPeerEvidenceMaxRun + r - 1]: the increments of the events whose process
+// the peer had itself read `bin` of from the reader's own sampling messages
+// (PeerEvidenceEchoBin). The reader replays that from its own actions with stay/leave (its
+// "mirror"), as its peers read it. Without them (empty) every event reads stay/leave.
 struct PeerEvidenceModel {
   std::vector<double> stay, leave;
+  std::vector<double> echo_stay, echo_leave;
+  bool echo() const { return !echo_stay.empty(); }
 };
+
+// Echo bins of what a peer had read of a process from the reader (nats): below the first
+// edge, between consecutive edges, at or above the last.
+inline constexpr double kPeerEvidenceEchoEdges[] = {-1.0, -0.25, 0.25, 1.0, 2.0};
+inline constexpr int kPeerEvidenceEchoBins = 6;
+inline constexpr int kPeerEvidenceEchoTable = kPeerEvidenceEchoBins * kPeerEvidenceMaxRun;
+inline int PeerEvidenceEchoBin(double read) {
+  int bin = 0;
+  while (bin < kPeerEvidenceEchoBins - 1 && read >= kPeerEvidenceEchoEdges[bin]) ++bin;
+  return bin;
+}
 
 // Reads a peer's next sampled process `symbol`, given the process it was on (`previous`, -1
 // before its first message) and the length of that run: updates both and returns the evidence
@@ -68,6 +87,8 @@ struct EnvSpec {
   bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
   // LAST_ACTION only; see has_peer_evidence. Off here, on in a config (EnvConfig.peer_evidence).
   bool peer_evidence = false;
+  // With peer_evidence: the scenario's own model is fitted echo-aware (EnvConfig.peer_evidence_echo).
+  bool peer_evidence_echo = false;
   // EnvConfig.channel (LAST_ACTION only): probability that one round's message on one link is
   // lost, and the rounds a delivered message is late.
   double channel_loss = 0.0;

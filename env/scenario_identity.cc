@@ -59,6 +59,7 @@ std::string ScenarioIdentity(const EnvSpec& spec) {
       {"prior", List(spec.prior)},
       {"peer_sample_counts", spec.peer_sample_counts ? "true" : "false"},
       {"peer_evidence", spec.has_peer_evidence() ? "true" : "false"},
+      {"peer_evidence_echo", spec.has_peer_evidence() && spec.peer_evidence_echo ? "true" : "false"},
       {"channel_loss", Number(spec.channel_loss)},
       {"channel_delay", std::to_string(spec.channel_delay)},
   };

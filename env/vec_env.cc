@@ -72,6 +72,17 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
     evidence_.assign(s * m_, 0.0);
     peer_previous_.assign(s * k_, -1);
     peer_run_.assign(s * k_, 0);
+    if (evidence_increments_->echo()) {
+      const auto& model = *evidence_increments_;
+      if (model.echo_stay.size() != kPeerEvidenceEchoTable || model.echo_leave.size() != kPeerEvidenceEchoTable) {
+        throw std::invalid_argument("VecEnv: the peer-evidence model's echo tables need " +
+                                    std::to_string(kPeerEvidenceEchoTable) + " values each");
+      }
+      mirror_.assign(s * m_, 0.0);
+      own_previous_.assign(s, -1);
+      own_run_.assign(s, 0);
+      own_pending_.assign(s, -1);
+    }
   }
   noise_rng_.assign(s, Rng());
   finished_.assign(e, Finished{});
@@ -135,6 +146,12 @@ void VecEnv::StartEpisode(int e) {
       std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
       std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
       std::fill_n(peer_run_.begin() + static_cast<size_t>(s) * k_, k_, 0);
+    }
+    if (!mirror_.empty()) {
+      std::fill_n(mirror_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
+      own_previous_[s] = -1;
+      own_run_[s] = 0;
+      own_pending_[s] = -1;
     }
     noise_rng_[s] = NoiseStream(seed_, n, k);
     std::copy(log_prior_.begin(), log_prior_.end(), loglik_.begin() + static_cast<size_t>(s) * m_);
@@ -249,6 +266,7 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       if (a < m_) {
         if (samples_[s] < spec_.horizon) {
           Sample(s, a, DrawObservation(spec_, a == anomaly_[e], noise_rng_[s]));
+          if (!mirror_.empty()) own_pending_[s] = a;
           ++sampled;
         } else {
           Stop(s, RuleDeclaration(s));
@@ -262,6 +280,9 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
     reward_[e] = -spec_.sampling_cost * sampled;
     if (spec_.messages == LAST_ACTION) Transmit(e);
     if (evidence_increments_) ReadPeerSamples(e);
+    if (!mirror_.empty()) {
+      for (int k = 0; k < k_; ++k) MirrorOwnSample(e * k_ + k);
+    }
     if (active_count_[e] == 0) {
       FinishEpisode(e);
       StartEpisode(e);
@@ -314,11 +335,33 @@ void VecEnv::ReadPeerSamples(int e) {
       if (symbol == kNoMessage || symbol >= m_) continue;
       int judged = -1, run_index = 0;
       bool stay = false;
-      const double increment = ReadPeerSample(*evidence_increments_, symbol, peer_previous_[tracker],
-                                              peer_run_[tracker], &judged, &stay, &run_index);
-      if (judged >= 0) evidence_[static_cast<size_t>(s) * m_ + judged] += increment;
+      double increment = ReadPeerSample(*evidence_increments_, symbol, peer_previous_[tracker], peer_run_[tracker],
+                                        &judged, &stay, &run_index);
+      if (judged < 0) continue;
+      if (!mirror_.empty()) {
+        // The peer chose `symbol` having read this agent's samples up to the one before this
+        // round's (mirror_ holds those until MirrorOwnSample folds this round's in).
+        const size_t at = static_cast<size_t>(PeerEvidenceEchoBin(mirror_[static_cast<size_t>(s) * m_ + judged])) *
+                              kPeerEvidenceMaxRun +
+                          run_index;
+        increment = stay ? evidence_increments_->echo_stay[at] : evidence_increments_->echo_leave[at];
+      }
+      evidence_[static_cast<size_t>(s) * m_ + judged] += increment;
     }
   }
+}
+
+// Folds slot s's sample of this round, if any, into what its peers have read from it, as they
+// read it (the model's stay/leave, every message assumed to arrive).
+void VecEnv::MirrorOwnSample(int s) {
+  const int32_t process = own_pending_[s];
+  if (process < 0) return;
+  own_pending_[s] = -1;
+  int judged = -1, run_index = 0;
+  bool stay = false;
+  const double increment =
+      ReadPeerSample(*evidence_increments_, process, own_previous_[s], own_run_[s], &judged, &stay, &run_index);
+  if (judged >= 0) mirror_[static_cast<size_t>(s) * m_ + judged] += increment;
 }
 
 // All checks happen before anything changes, so a rejected step leaves the env as it was.

@@ -140,6 +140,9 @@ class VecEnv {
   // read from the sampling messages received so far (ReadPeerSample with the spec's
   // peer_evidence_model), in nats / 10, clipped to [-5, 5]; a round with nothing received
   // from j reads nothing, and j's next sample that arrives is read against its last one that did.
+  // With an echo-aware model each event is read with the increments of its echo bin: the bin of
+  // what j had read of that process from this agent's own samples (replayed with stay/leave,
+  // every message assumed delivered) up to the round before j chose.
   void WriteObservations(std::span<float> out) const;
   void WriteObservation(int s, float* out) const;
   // Writes E global states of global_state_size() floats: each agent's observation, zeros for
@@ -216,6 +219,12 @@ class VecEnv {
   const PeerEvidenceModel* evidence_increments_ = nullptr;
   std::vector<double> evidence_;
   std::vector<int> peer_previous_, peer_run_;
+  // Echo-aware models only, per slot: what its peers have read of each process from its own
+  // sampling messages ([s * M + i]), its own last process and run as they read them, and this
+  // round's sample not yet folded in (-1: none).
+  std::vector<double> mirror_;
+  std::vector<int> own_previous_, own_run_, own_pending_;
+  void MirrorOwnSample(int s);
   void ReadPeerSamples(int e);
   std::vector<int32_t> declaration_, message_;
   std::vector<double> last_obs_, confidence_, ref_, weight_sum_;

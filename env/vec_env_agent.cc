@@ -47,6 +47,10 @@ void VecEnv::PlayAgentAction(const AgentAction& action, double observation) {
   ++steps_[0];
   if (action.sample) {
     Sample(agent_, action.process_or_declaration, observation);
+    if (!mirror_.empty()) {
+      MirrorOwnSample(agent_);  // a round whose messages were never handed over
+      own_pending_[agent_] = action.process_or_declaration;
+    }
   } else {
     Stop(agent_, action.process_or_declaration);
   }
@@ -69,6 +73,7 @@ void VecEnv::ReceiveFromPeers(std::span<const int32_t> symbols) {
     Arrive(static_cast<size_t>(agent_) * k_ + j, symbol);
   }
   if (evidence_increments_) ReadPeerSamples(0);
+  if (!mirror_.empty()) MirrorOwnSample(agent_);
 }
 
 }  // namespace marla

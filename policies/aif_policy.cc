@@ -18,7 +18,8 @@ namespace {
 
 constexpr uint64_t kFitStream = 0xA1F5EED;
 
-// Counts of stay/leave events by run length and by whether the run's process was the anomaly.
+// Counts of stay/leave events by run length and by whether the run's process was the anomaly,
+// for one context (all events, or those of one echo bin).
 struct EventCounts {
   std::vector<double> stay_anomalous, leave_anomalous, stay_normal, leave_normal;
   EventCounts()
@@ -27,6 +28,19 @@ struct EventCounts {
         stay_normal(kAifMaxRun, 0),
         leave_normal(kAifMaxRun, 0) {}
 };
+
+// log P(stay | anomalous) - log P(stay | normal) per run length, and the same for a leave,
+// shrunk by lambda (Laplace-smoothed).
+void FitFromCounts(const EventCounts& counts, double lambda, std::vector<double>& stay, std::vector<double>& leave) {
+  stay.assign(kAifMaxRun, 0.0);
+  leave.assign(kAifMaxRun, 0.0);
+  for (int r = 0; r < kAifMaxRun; ++r) {
+    const double stay_a = (counts.stay_anomalous[r] + 1) / (counts.stay_anomalous[r] + counts.leave_anomalous[r] + 2);
+    const double stay_n = (counts.stay_normal[r] + 1) / (counts.stay_normal[r] + counts.leave_normal[r] + 2);
+    stay[r] = lambda * std::log(stay_a / stay_n);
+    leave[r] = lambda * std::log((1 - stay_a) / (1 - stay_n));
+  }
+}
 
 class AifPolicy : public TeamPolicy {
  public:
@@ -37,6 +51,7 @@ class AifPolicy : public TeamPolicy {
         log_confusion_(DeclarationLogConfusion(spec, parameters.p)) {}
 
   std::string name() const override { return name_; }
+  // Fitting: events are counted into counts[0] (all) and counts[1 + bin] (echo bins).
   void set_recorder(EventCounts* counts) { counts_ = counts; }
 
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
@@ -47,6 +62,10 @@ class AifPolicy : public TeamPolicy {
       previous_.assign(slots * k_agents, -1);
       run_.assign(slots * k_agents, 0);
       folded_.assign(slots * k_agents, 0);
+      own_previous_.assign(slots, -1);
+      own_run_.assign(slots, 0);
+      mirror_.assign(slots * m, 0.0);
+      mirror_lag_.assign(slots * m, 0.0);
       episode_.assign(env.num_envs(), -1);
       belief_.assign(m, 0.0);
     }
@@ -60,11 +79,16 @@ class AifPolicy : public TeamPolicy {
         std::fill_n(&previous_[s * k_agents], k_agents, -1);
         std::fill_n(&run_[s * k_agents], k_agents, 0);
         std::fill_n(&folded_[s * k_agents], k_agents, 0);
+        own_previous_[s] = -1;
+        own_run_[s] = 0;
+        std::fill_n(&mirror_[s * m], m, 0.0);
+        std::fill_n(&mirror_lag_[s * m], m, 0.0);
       }
     });
     ForEachActiveSlot(env, [&](int s, int e, int k) {
       if (messages) Read(env, e, k);
       Decide(env, s, actions, declarations);
+      if (messages && parameters_.echo) Mirror(env, s, actions[s]);
     });
   }
 
@@ -86,13 +110,24 @@ class AifPolicy : public TeamPolicy {
       } else if (symbol < m) {
         int judged = -1, r = 0;
         bool stay = false;
-        const double increment = ReadPeerSample(increments_, symbol, previous_[sj], run_[sj], &judged, &stay, &r);
+        double increment = ReadPeerSample(increments_, symbol, previous_[sj], run_[sj], &judged, &stay, &r);
         if (judged < 0) continue;
+        // The peer chose `symbol` holding what it had read of `judged` from this agent's own
+        // messages (mirror_lag_: up to the step before it chose): the more that was, the more
+        // a stay or leave says about this agent's samples rather than the peer's own.
+        const int bin = parameters_.echo ? PeerEvidenceEchoBin(mirror_lag_[s * m + judged]) : -1;
+        if (bin >= 0) {
+          const size_t at = static_cast<size_t>(bin) * kAifMaxRun + r;
+          increment = stay ? increments_.echo_stay[at] : increments_.echo_leave[at];
+        }
         evidence[judged] += increment;
         if (counts_) {
           const bool anomalous = judged == env.anomaly(e);  // fitting only: its own episodes
-          (stay ? (anomalous ? counts_->stay_anomalous : counts_->stay_normal)
-                : (anomalous ? counts_->leave_anomalous : counts_->leave_normal))[r] += 1;
+          for (EventCounts* counts : {&counts_[0], bin >= 0 ? &counts_[1 + bin] : nullptr}) {
+            if (!counts) continue;
+            (stay ? (anomalous ? counts->stay_anomalous : counts->stay_normal)
+                  : (anomalous ? counts->leave_anomalous : counts->leave_normal))[r] += 1;
+          }
         }
       } else if (symbol >= m && !folded_[sj]) {
         const int d = symbol - m;  // 0..M-1 a process, M "not mine"
@@ -101,6 +136,20 @@ class AifPolicy : public TeamPolicy {
         folded_[sj] = 1;
       }
     }
+  }
+
+  // What the peers read from this slot's sampling action `action` (they get it next round and
+  // read it as this rule reads theirs, with the pooled increments): mirror_, and mirror_lag_
+  // what they had read one action earlier.
+  void Mirror(const VecEnv& env, int s, int32_t action) {
+    const int m = env.num_processes();
+    double* mirror = &mirror_[static_cast<size_t>(s) * m];
+    std::copy_n(mirror, m, &mirror_lag_[static_cast<size_t>(s) * m]);
+    if (action >= m) return;
+    int judged = -1, r = 0;
+    bool stay = false;
+    const double increment = ReadPeerSample(increments_, action, own_previous_[s], own_run_[s], &judged, &stay, &r);
+    if (judged >= 0) mirror[judged] += increment;
   }
 
   void Decide(const VecEnv& env, int s, std::span<int32_t> actions, std::span<int32_t> declarations) {
@@ -125,9 +174,11 @@ class AifPolicy : public TeamPolicy {
   AifParameters parameters_;
   AifIncrements increments_;
   std::vector<double> log_confusion_;
-  EventCounts* counts_ = nullptr;
-  std::vector<double> evidence_, belief_;  // evidence_: [slot * M + i], the peers' evidence
-  std::vector<int> previous_, run_;        // [slot * K + j]: peer j's last process and its run
+  EventCounts* counts_ = nullptr;            // [2], fitting only
+  std::vector<double> evidence_, belief_;    // evidence_: [slot * M + i], the peers' evidence
+  std::vector<int> previous_, run_;          // [slot * K + j]: peer j's last process and its run
+  std::vector<int> own_previous_, own_run_;  // [slot]: its own last process and run, as peers read them
+  std::vector<double> mirror_, mirror_lag_;  // [slot * M + i]: what its peers read of i from it
   std::vector<uint8_t> folded_;
   std::vector<int64_t> episode_;
 };
@@ -152,14 +203,17 @@ double DefaultAifLambda(const EnvSpec& spec) { return spec.num_agents <= 2 ? 0.7
 AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& parameters_in) {
   AifParameters parameters = parameters_in;
   if (parameters.lambda < 0) parameters.lambda = DefaultAifLambda(spec_in);
-  AifIncrements increments{std::vector<double>(kAifMaxRun, 0.0), std::vector<double>(kAifMaxRun, 0.0)};
+  AifIncrements increments;
+  increments.stay.assign(kAifMaxRun, 0.0);
+  increments.leave.assign(kAifMaxRun, 0.0);
+  if (parameters.echo) increments.echo_stay = increments.echo_leave = std::vector<double>(kAifEchoTable, 0.0);
   if (spec_in.messages != LAST_ACTION || spec_in.num_agents < 2) return increments;  // nothing to read
   EnvSpec spec = spec_in;
   spec.peer_evidence = false;  // the rule needs no observation feature (and fitting needs none)
   for (int round = 0; round < kAifFitRounds; ++round) {
     AifPolicy policy("aif-fit", spec, parameters, increments);
-    EventCounts counts;
-    policy.set_recorder(&counts);
+    EventCounts counts[1 + kAifEchoBins];
+    policy.set_recorder(counts);
     EvalOptions options;
     options.episodes = kAifFitEpisodes;
     options.seed = DeriveSeed(kFitStream, static_cast<uint64_t>(round));
@@ -169,11 +223,14 @@ AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& para
     } catch (const Interrupted&) {
       throw Interrupted("stopped while fitting the aif increments for " + spec_in.Describe());
     }
-    for (int r = 0; r < kAifMaxRun; ++r) {
-      const double stay_a = (counts.stay_anomalous[r] + 1) / (counts.stay_anomalous[r] + counts.leave_anomalous[r] + 2);
-      const double stay_n = (counts.stay_normal[r] + 1) / (counts.stay_normal[r] + counts.leave_normal[r] + 2);
-      increments.stay[r] = parameters.lambda * std::log(stay_a / stay_n);
-      increments.leave[r] = parameters.lambda * std::log((1 - stay_a) / (1 - stay_n));
+    FitFromCounts(counts[0], parameters.lambda, increments.stay, increments.leave);
+    if (parameters.echo) {
+      for (int b = 0; b < kAifEchoBins; ++b) {
+        std::vector<double> stay, leave;
+        FitFromCounts(counts[1 + b], parameters.lambda, stay, leave);
+        std::copy(stay.begin(), stay.end(), increments.echo_stay.begin() + b * kAifMaxRun);
+        std::copy(leave.begin(), leave.end(), increments.echo_leave.begin() + b * kAifMaxRun);
+      }
     }
   }
   return increments;
@@ -193,6 +250,7 @@ const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec) {
                  spec.Describe().c_str(), kAifFitRounds, kAifFitEpisodes);
     AifParameters parameters;
     parameters.p = 0.95;
+    parameters.echo = spec.peer_evidence_echo;
     it = cache.emplace(key, FitAifIncrements(spec, parameters)).first;
   }
   return it->second;
@@ -200,8 +258,10 @@ const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec) {
 
 std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec, const AifParameters& parameters,
                                           const AifIncrements& increments) {
+  const size_t echo_size = parameters.echo ? kAifEchoTable : 0;
   if (static_cast<int>(increments.stay.size()) != kAifMaxRun ||
-      static_cast<int>(increments.leave.size()) != kAifMaxRun) {
+      static_cast<int>(increments.leave.size()) != kAifMaxRun || increments.echo_stay.size() != echo_size ||
+      increments.echo_leave.size() != echo_size) {
     throw PolicySpecError("policy '" + name + "': increments for " + std::to_string(kAifMaxRun) +
                           " run lengths needed");
   }
@@ -216,12 +276,15 @@ std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& text, const EnvSpec
     if (colon == std::string::npos) break;
     start = colon + 1;
   }
+  const std::string& kind = parts[0];
   if (parts.size() != 2 && parts.size() != 4) {
-    throw PolicySpecError("policy '" + text + "': expected aif:P or aif:P:LAMBDA:KAPPA, e.g. aif:0.9");
+    throw PolicySpecError("policy '" + text + "': expected " + kind + ":P or " + kind + ":P:LAMBDA:KAPPA, e.g. " +
+                          kind + ":0.9");
   }
   AifParameters parameters;
+  parameters.echo = kind == "aif-echo";
   parameters.p = ParseNumber(text, parts[1], "threshold P", 0.0, 1.0, /*open=*/true);
-  if (parts.size() == 4) {
+  if (parts.size() >= 4) {
     parameters.lambda = ParseNumber(text, parts[2], "LAMBDA", 0.0, 2.0, false);
     parameters.kappa = ParseNumber(text, parts[3], "KAPPA", 0.0, 2.0, false);
   }

@@ -26,6 +26,14 @@
 // new evidence (echo); unshrunk increments make both agents pile onto each other's guesses.
 // Fitting reads the true anomaly of its own simulated episodes, never of the episodes it is
 // then evaluated on. Construction costs about kFitEpisodes x kFitRounds episodes.
+//
+// aif-echo:P reads the echo instead of only shrinking it. Each agent replays what its peers
+// have read from its own sampling messages (they read them as it reads theirs), so it knows, for
+// each process, how much of a peer's belief about it came from itself. A peer's stay or leave is
+// then read with increments fitted on the events of that amount's bin alone: a peer that stays
+// on a process this agent has been telling it about says less about the peer's own samples than
+// one that stays where this agent said nothing. The replay assumes every message arrived; on a
+// lossy channel the fitted bins price the difference.
 #ifndef MARLA_POLICIES_AIF_POLICY_H_
 #define MARLA_POLICIES_AIF_POLICY_H_
 
@@ -41,15 +49,21 @@ namespace marla {
 inline constexpr int kAifMaxRun = kPeerEvidenceMaxRun;
 inline constexpr int kAifFitRounds = 3;
 inline constexpr int kAifFitEpisodes = 20000;
+inline constexpr int kAifEchoBins = kPeerEvidenceEchoBins;
+inline constexpr int kAifEchoTable = kPeerEvidenceEchoTable;
 
 struct AifParameters {
   double p = 0.9;      // stopping threshold on the combined belief
   double lambda = -1;  // shrinkage of the fitted increments; < 0: DefaultAifLambda
   double kappa = 0.6;  // weight of the peer evidence in the sampling choice
+  // aif-echo: a peer's event about process i is read with increments fitted on the events of
+  // its echo bin, the bin of what the peer had itself read of i from this agent's messages
+  // (PeerEvidenceEchoBin).
+  bool echo = false;
 };
 
-// Increments in nats for run lengths 1 .. kAifMaxRun (index r - 1; the last pools longer runs):
-// the rule's own, and what env.peer_evidence observes through.
+// Increments in nats for run lengths 1 .. kAifMaxRun (index r - 1; the last pools longer runs),
+// with the echo tables for aif-echo: the rule's own, and what env.peer_evidence observes through.
 using AifIncrements = PeerEvidenceModel;
 
 // The shrinkage used unless one is given: 0.7 for two agents, 0.35 for more (each agent's
@@ -60,12 +74,12 @@ double DefaultAifLambda(const EnvSpec& spec);
 // Fits the increments for `spec` as the header says.
 AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& parameters);
 // The increments behind env.peer_evidence: fitted with the default parameters at P = 0.95,
-// once per scenario and process (thread-safe). The scenario's own observation model: training
-// observes through it, and a checkpoint records it (`ObservationModelOf`).
+// echo-aware when spec.peer_evidence_echo, once per scenario and process (thread-safe). The scenario's own observation
+// model: training observes through it, and a checkpoint records it (`ObservationModelOf`).
 const AifIncrements& PeerEvidenceIncrements(const EnvSpec& spec);
 
-// "aif:P" or "aif:P:LAMBDA:KAPPA" (P in (0, 1), lambda in [0, 2], kappa in [0, 2]); fits its
-// increments. Throws PolicySpecError naming the bad part.
+// "aif:P" or "aif:P:LAMBDA:KAPPA" (P in (0, 1), lambda in [0, 2], kappa in [0, 2]), and the
+// same with "aif-echo"; fits its increments. Throws PolicySpecError naming the bad part.
 std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& text, const EnvSpec& spec);
 // The policy with given increments (for tests, and the fitting rounds).
 std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& name, const EnvSpec& spec, const AifParameters& parameters,

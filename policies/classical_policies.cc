@@ -189,7 +189,7 @@ class PooledPolicy : public TeamPolicy {
 std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const EnvSpec& spec, uint64_t seed) {
   const auto colon = text.find(':');
   const std::string kind = text.substr(0, colon);
-  if (kind == "aif") return MakeAifPolicy(text, spec);
+  if (kind == "aif" || kind == "aif-echo") return MakeAifPolicy(text, spec);
   if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "pooled") return nullptr;
   if (colon == std::string::npos || colon + 1 >= text.size()) {
     throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind + ":0.99");

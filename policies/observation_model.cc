@@ -28,14 +28,16 @@ ObservationModel ObservationModelOf(const EnvSpec& spec) {
   const PeerEvidenceModel& model = ObservedPeerEvidence(spec);
   for (double v : model.stay) out.add_peer_evidence_stay(v);
   for (double v : model.leave) out.add_peer_evidence_leave(v);
+  for (double v : model.echo_stay) out.add_peer_evidence_echo_stay(v);
+  for (double v : model.echo_leave) out.add_peer_evidence_echo_leave(v);
   return out;
 }
 
 std::shared_ptr<const PeerEvidenceModel> PeerEvidenceModelFromProto(const ObservationModel& model) {
-  const auto take = [](const google::protobuf::RepeatedField<double>& values, const char* name) {
-    if (values.size() != kPeerEvidenceMaxRun) {
+  const auto take = [](const google::protobuf::RepeatedField<double>& values, const char* name, int want) {
+    if (values.size() != want) {
       throw std::invalid_argument(std::string("observation_model.") + name + " has " + std::to_string(values.size()) +
-                                  " values, want " + std::to_string(kPeerEvidenceMaxRun));
+                                  " values, want " + std::to_string(want));
     }
     std::vector<double> out(values.begin(), values.end());
     for (size_t r = 0; r < out.size(); ++r) {
@@ -47,14 +49,23 @@ std::shared_ptr<const PeerEvidenceModel> PeerEvidenceModelFromProto(const Observ
     return out;
   };
   auto out = std::make_shared<PeerEvidenceModel>();
-  out->stay = take(model.peer_evidence_stay(), "peer_evidence_stay");
-  out->leave = take(model.peer_evidence_leave(), "peer_evidence_leave");
+  out->stay = take(model.peer_evidence_stay(), "peer_evidence_stay", kPeerEvidenceMaxRun);
+  out->leave = take(model.peer_evidence_leave(), "peer_evidence_leave", kPeerEvidenceMaxRun);
+  // Echo tables: none (a plain model, as every checkpoint before them) or both whole.
+  const bool echo = model.peer_evidence_echo_stay_size() > 0 || model.peer_evidence_echo_leave_size() > 0;
+  if (echo) {
+    out->echo_stay = take(model.peer_evidence_echo_stay(), "peer_evidence_echo_stay", kPeerEvidenceEchoTable);
+    out->echo_leave = take(model.peer_evidence_echo_leave(), "peer_evidence_echo_leave", kPeerEvidenceEchoTable);
+  }
   return out;
 }
 
 std::string PeerEvidenceDifference(const PeerEvidenceModel& ours, const PeerEvidenceModel& theirs) {
   const std::pair<const char*, std::pair<const std::vector<double>*, const std::vector<double>*>> parts[] = {
-      {"stay", {&ours.stay, &theirs.stay}}, {"leave", {&ours.leave, &theirs.leave}}};
+      {"stay", {&ours.stay, &theirs.stay}},
+      {"leave", {&ours.leave, &theirs.leave}},
+      {"echo_stay", {&ours.echo_stay, &theirs.echo_stay}},
+      {"echo_leave", {&ours.echo_leave, &theirs.echo_leave}}};
   for (const auto& [name, pair] : parts) {
     const auto& [a, b] = pair;
     if (a->size() != b->size()) return std::string(name) + ": different lengths";

@@ -29,8 +29,8 @@ const PeerEvidenceModel& ObservedPeerEvidence(const EnvSpec& spec);
 // empty message otherwise.
 ObservationModel ObservationModelOf(const EnvSpec& spec);
 
-// A checkpoint's model, checked (kPeerEvidenceMaxRun finite values each); throws
-// std::invalid_argument naming what is wrong.
+// A checkpoint's model, checked (kPeerEvidenceMaxRun finite values each, and either no echo
+// tables or kPeerEvidenceEchoTable values in each); throws std::invalid_argument naming what is wrong.
 std::shared_ptr<const PeerEvidenceModel> PeerEvidenceModelFromProto(const ObservationModel& model);
 
 // "" when the two models are equal, else the first run length at which they differ and both

@@ -134,5 +134,54 @@ TEST(MakePolicyTest, AnActorRefusesAnEnvThatObservesThroughOtherIncrements) {
   }
 }
 
+// An echo-aware checkpoint (env.peer_evidence_echo) stores its echo tables and plays on them:
+// the same episodes as by hand through its model, other episodes through its stay/leave alone.
+TEST(MakePolicyTest, AnEchoAwareCheckpointPlaysOnItsEchoTables) {
+  const std::string scenario =
+      "seed: 4 env { num_processes: 4 agent { } agent { } messages: LAST_ACTION peer_evidence: true "
+      "peer_evidence_echo: true }";
+  const ExperimentConfig config = ParseExperimentConfig(scenario, "<test>");
+  const EnvSpec spec = MakeEnvSpec(config.env(), "<test>");
+  const PeerEvidenceModel& fit = ObservedPeerEvidence(spec);
+  ASSERT_TRUE(fit.echo());
+  const ObservationModel stored = ObservationModelOf(WithObservationModel(spec));
+  EXPECT_EQ(stored.peer_evidence_echo_stay_size(), kPeerEvidenceEchoTable);
+  EXPECT_EQ(PeerEvidenceDifference(*PeerEvidenceModelFromProto(stored), fit), "");
+
+  const auto path = testing::TempDir("make-policy", true) / "echo.ckpt";
+  Checkpoint checkpoint;
+  *checkpoint.mutable_config() = config;
+  *checkpoint.mutable_actor() = Actor();
+  *checkpoint.mutable_observation_model() = stored;
+  marla::WriteCheckpoint(path.string(), checkpoint);
+  auto policy = MakePolicy("checkpoint:" + path.string(), spec, 7);
+  ASSERT_TRUE(policy->observation_model());
+  EXPECT_EQ(PeerEvidenceDifference(*policy->observation_model(), fit), "");
+  const std::vector<double> played = Play(spec, *policy);
+  const auto network = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(Actor()));
+  ActorPolicy by_hand(network, WithObservationModel(spec), false, DeriveSeed(7, 0xE7A1), "by hand");
+  EXPECT_EQ(Play(spec, by_hand), played);
+  EnvSpec plain = spec;
+  PeerEvidenceModel without = fit;
+  without.echo_stay.clear();
+  without.echo_leave.clear();
+  plain.peer_evidence_model = std::make_shared<PeerEvidenceModel>(without);
+  ActorPolicy unechoed(network, plain, false, DeriveSeed(7, 0xE7A1), "stay/leave alone");
+  EXPECT_NE(Play(plain, unechoed), played) << "the echo tables should change what the actor observes";
+}
+
+TEST(MakePolicyTest, AnEchoTableOfTheWrongSizeIsRefusedNamingIt) {
+  ObservationModel model = ObservationModelOf(WithObservationModel(Spec()));
+  for (int i = 0; i < 5; ++i) model.add_peer_evidence_echo_stay(0.1);
+  try {
+    PeerEvidenceModelFromProto(model);
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("observation_model.peer_evidence_echo_stay has 5 values, want 144"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace marla

@@ -113,6 +113,8 @@ INSTANTIATE_TEST_SUITE_P(
         BadConfig{"num_processes: 2 prior: [0.5, 0.6]", "prior", "sum 1.1"},
         BadConfig{"num_processes: 2 prior: [1, 0]", "prior[1]", "0"},
         BadConfig{"messages: NONE peer_sample_counts: true", "peer_sample_counts", "true"},
+        BadConfig{"peer_evidence: false peer_evidence_echo: true", "peer_evidence_echo", "true"},
+        BadConfig{"messages: NONE peer_evidence_echo: true", "peer_evidence_echo", "true"},
         BadConfig{"channel { loss: 1 }", "channel.loss", "1"},
         BadConfig{"channel { loss: -0.1 }", "channel.loss", "-0.1"},
         BadConfig{"channel { loss: nan }", "channel.loss", "nan"},

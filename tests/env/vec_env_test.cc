@@ -159,21 +159,29 @@ TEST(VecEnvTest, PeerSampleCountsAreTheRunningTallyOfThePeersMessages) {
 }
 
 // The peer evidence in an agent's observation is what the agent itself can compute from the
-// messages its observations held: replayed from the observations alone with ReadPeerSample, it
-// comes out the same, step after step, across episode boundaries. A peer block with nothing
-// received reads nothing, as the contract says.
+// messages its observations held (and, echo-aware, its own actions): replayed from the
+// observations and actions alone with ReadPeerSample, it comes out the same, step after step,
+// across episode boundaries. A peer block with nothing received reads nothing, as the contract
+// says; echo-aware, an event is read with its echo bin's increments, the bin of what the peer had
+// read of that process from this agent's samples up to the round before the peer chose.
 void ExpectPeerEvidenceReplaysFromObservations(const std::string& env_text) {
   const EnvSpec spec = ScenarioSpec(env_text);
   ASSERT_EQ(spec.observation_size(), 5 + 2 * 6 + 5);
   const AifIncrements& increments = PeerEvidenceIncrements(spec);
+  ASSERT_EQ(increments.echo(), spec.peer_evidence_echo);
   const int envs = 4, k_agents = 3, m = 5, o = spec.observation_size(), slots = envs * k_agents;
   VecEnv env(spec, envs, 12);
   auto policy = MakeClassicalPolicy("fusion:0.99", spec, 1);
   std::vector<float> obs(static_cast<size_t>(slots) * o);
   std::vector<int> previous(slots * k_agents, -1), run(slots * k_agents, 0);
   std::vector<double> evidence(static_cast<size_t>(slots) * m, 0.0);
+  // Echo-aware: what the peers have read from slot s (mirror), its own last process and run,
+  // and its sample of the last round not yet folded in.
+  std::vector<double> mirror(static_cast<size_t>(slots) * m, 0.0);
+  std::vector<int> own_previous(slots, -1), own_run(slots, 0), own_pending(slots, -1);
   std::vector<int32_t> actions(slots), declarations(slots);
-  int checked = 0, nonzero = 0, episodes = 0;
+  int checked = 0, nonzero = 0, episodes = 0, echo_bins_used = 0;
+  std::vector<int> bins_seen(kPeerEvidenceEchoBins, 0);
   for (int step = 0; step < 400; ++step) {
     env.WriteObservations(obs);
     for (int s = 0; s < slots; ++s) {
@@ -186,9 +194,23 @@ void ExpectPeerEvidenceReplaysFromObservations(const std::string& env_text) {
         if (block[sampled] != 1.0f) continue;  // nothing received this round
         int judged = -1, r = 0;
         bool stay = false;
-        const double inc =
+        double inc =
             ReadPeerSample(increments, sampled, previous[s * k_agents + p], run[s * k_agents + p], &judged, &stay, &r);
-        if (judged >= 0) evidence[static_cast<size_t>(s) * m + judged] += inc;
+        if (judged < 0) continue;
+        if (increments.echo()) {
+          const int bin = PeerEvidenceEchoBin(mirror[static_cast<size_t>(s) * m + judged]);
+          ++bins_seen[bin];
+          const size_t at = static_cast<size_t>(bin) * kPeerEvidenceMaxRun + r;
+          inc = stay ? increments.echo_stay[at] : increments.echo_leave[at];
+        }
+        evidence[static_cast<size_t>(s) * m + judged] += inc;
+      }
+      if (increments.echo() && own_pending[s] >= 0) {
+        int judged = -1, r = 0;
+        bool stay = false;
+        const double inc = ReadPeerSample(increments, own_pending[s], own_previous[s], own_run[s], &judged, &stay, &r);
+        if (judged >= 0) mirror[static_cast<size_t>(s) * m + judged] += inc;
+        own_pending[s] = -1;
       }
       for (int i = 0; i < m; ++i) {
         const float want = static_cast<float>(std::clamp(evidence[static_cast<size_t>(s) * m + i] / 10.0, -5.0, 5.0));
@@ -198,6 +220,9 @@ void ExpectPeerEvidenceReplaysFromObservations(const std::string& env_text) {
       }
     }
     policy->Act(env, actions, declarations);
+    for (int s = 0; s < slots; ++s) {
+      own_pending[s] = env.live(s / k_agents) && env.active(s) && actions[s] < m ? actions[s] : -1;
+    }
     env.Step(actions, declarations);
     for (int e = 0; e < envs; ++e) {
       if (!env.done(e)) continue;
@@ -206,11 +231,17 @@ void ExpectPeerEvidenceReplaysFromObservations(const std::string& env_text) {
         const int s = e * k_agents + k;
         std::fill_n(&previous[s * k_agents], k_agents, -1);
         std::fill_n(&evidence[static_cast<size_t>(s) * m], m, 0.0);
+        std::fill_n(&mirror[static_cast<size_t>(s) * m], m, 0.0);
+        own_previous[s] = own_pending[s] = -1;
       }
     }
   }
   EXPECT_GT(episodes, 10);
   EXPECT_GT(nonzero, checked / 10);  // the feature is not all zeros
+  for (int b = 0; b < kPeerEvidenceEchoBins; ++b) echo_bins_used += bins_seen[b] > 0;
+  if (increments.echo()) {
+    EXPECT_GE(echo_bins_used, 3) << "the replay exercised too few echo bins";
+  }
 }
 
 TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
@@ -220,6 +251,67 @@ TEST(VecEnvTest, PeerEvidenceIsReadFromTheMessagesReceived) {
 TEST(VecEnvTest, PeerEvidenceOnALossyChannelIsReadFromWhatArrived) {
   ExpectPeerEvidenceReplaysFromObservations(
       "num_processes: 5 num_agents: 3 peer_evidence: true channel { loss: 0.3 delay: 2 }");
+}
+
+TEST(VecEnvTest, EchoAwarePeerEvidenceIsReadFromTheMessagesReceivedAndOwnActions) {
+  ExpectPeerEvidenceReplaysFromObservations(
+      "num_processes: 5 num_agents: 3 peer_evidence: true peer_evidence_echo: true");
+  ExpectPeerEvidenceReplaysFromObservations(
+      "num_processes: 5 num_agents: 3 peer_evidence: true peer_evidence_echo: true channel { loss: 0.3 delay: 2 }");
+}
+
+// A deployed agent's env (VecEnv's agent mode), handed its own samples and what its peers sent,
+// observes what its slot in the whole team's env observes, step by step, peer evidence included
+// (plain and echo-aware: the agent replays what its peers read of it from its own actions).
+void ExpectAgentEnvsObserveAsTheTeam(const std::string& env_text) {
+  const EnvSpec spec = ScenarioSpec(env_text);
+  const int k_agents = spec.num_agents, o = spec.observation_size();
+  int compared = 0;
+  for (int64_t episode = 0; episode < 12; ++episode) {
+    auto policy = MakeClassicalPolicy("fusion:0.99", spec, 1);  // a fresh env starts at episode 0 again
+    VecEnv team(spec, 1, 40 + episode);
+    std::vector<VecEnv> agents;
+    for (int k = 0; k < k_agents; ++k) {
+      agents.emplace_back(spec, 1, 0);
+      agents.back().BeginAgentEpisode(k, 0);
+    }
+    std::vector<int32_t> actions(k_agents), declarations(k_agents);
+    std::vector<float> want(o), got(o);
+    for (int step = 0; step < spec.horizon && !team.done(0); ++step) {
+      policy->Act(team, actions, declarations);
+      std::vector<uint8_t> acting(k_agents);
+      std::vector<VecEnv::AgentAction> resolved(k_agents);
+      for (int k = 0; k < k_agents; ++k) {
+        acting[k] = team.active(k);
+        if (acting[k]) resolved[k] = agents[k].ResolveAgentAction(actions[k], declarations[k]);
+      }
+      team.Step(actions, declarations);
+      if (team.done(0)) break;
+      for (int k = 0; k < k_agents; ++k) {
+        if (!acting[k]) continue;
+        agents[k].PlayAgentAction(resolved[k], team.last_observation(k));
+        std::vector<int32_t> received(k_agents, kNoMessage);
+        for (int j = 0; j < k_agents; ++j) {
+          if (j != k) received[j] = team.received_symbol(k, j);
+        }
+        if (!team.active(k)) continue;
+        agents[k].ReceiveFromPeers(received);
+        team.WriteObservation(k, want.data());
+        agents[k].WriteObservation(k, got.data());
+        for (int i = 0; i < o; ++i) {
+          ASSERT_FLOAT_EQ(got[i], want[i])
+              << "episode " << episode << " step " << step << " agent " << k << " slot " << i;
+        }
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GT(compared, 100);
+}
+
+TEST(VecEnvTest, AnAgentsEnvObservesAsItsSlotInTheTeam) {
+  ExpectAgentEnvsObserveAsTheTeam("num_processes: 5 num_agents: 3 peer_evidence: true");
+  ExpectAgentEnvsObserveAsTheTeam("num_processes: 5 num_agents: 3 peer_evidence: true peer_evidence_echo: true");
 }
 
 // Every agent samples a process that shows where the message came from and when: slot s

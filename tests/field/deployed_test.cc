@@ -51,14 +51,17 @@ using testing::WriteRandomActorCheckpoint;
 struct Team {
   int agents;
   std::string policy;  // "checkpoint" for a random-actor checkpoint
+  bool echo = false;   // env.peer_evidence_echo: the agents replay what their peers read of them
 };
 
 class DeployedEqualsSimulated : public ::testing::TestWithParam<Team> {};
 
 TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   const Team team = GetParam();
-  const auto dir = TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5), true);
-  const std::string config_text = ConfigText(team.agents), config = (dir / "config.textproto").string();
+  const auto dir =
+      TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) + (team.echo ? "-echo" : ""), true);
+  const std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : ""),
+                    config = (dir / "config.textproto").string();
   std::ofstream(config) << config_text;
   const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
   std::string policy = team.policy;
@@ -88,10 +91,15 @@ TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
 
 INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
                          ::testing::Values(Team{2, "fusion:0.9"}, Team{3, "fusion:0.9"}, Team{2, "checkpoint"},
-                                           Team{3, "checkpoint"}),
+                                           Team{3, "checkpoint"}, Team{2, "checkpoint", true},
+                                           Team{3, "checkpoint", true}, Team{2, "aif-echo:0.9"}),
                          [](const ::testing::TestParamInfo<Team>& team) {
                            std::string name = std::to_string(team.param.agents);
-                           name.append(team.param.policy == "checkpoint" ? "AgentsCheckpoint" : "AgentsFusion");
+                           const std::string& policy = team.param.policy;
+                           name.append(policy == "checkpoint"             ? "AgentsCheckpoint"
+                                       : policy.rfind("aif-echo", 0) == 0 ? "AgentsAifEcho"
+                                                                          : "AgentsFusion");
+                           if (team.param.echo) name.append("OnEchoAwareEvidence");
                            return name;
                          });
 

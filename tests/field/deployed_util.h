@@ -59,10 +59,11 @@ inline std::vector<Played> Simulate(const EnvSpec& spec, const std::string& poli
   return out;
 }
 
-inline std::string ConfigText(int agents) {
+inline std::string ConfigText(int agents, const std::string& env_extra = "") {
   std::string text =
       "seed: 5 env { num_processes: 6 anomaly_mean: 1.0 noise_std: 1.5 sampling_cost: 0.01 horizon: 300 "
-      "messages: LAST_ACTION declaration: LEARNED";
+      "messages: LAST_ACTION declaration: LEARNED " +
+      env_extra;
   for (int k = 0; k < agents; ++k) text += " agent { }";
   return text + " }";
 }

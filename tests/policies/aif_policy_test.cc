@@ -1,6 +1,7 @@
 // aif:P, the action-inference rule: its fitted increments have the meaning they should, it
 // reduces to threshold:P when nothing is received, and it beats fusion on the paper's scenario
-// (fixed seeds; the paired difference's 95% interval must exclude zero).
+// (fixed seeds; the paired difference's 95% interval must exclude zero); aif-echo:P's echo bins
+// mean what they should and it beats aif there.
 #include "policies/aif_policy.h"
 
 #include <gtest/gtest.h>
@@ -91,7 +92,9 @@ TEST(AifPolicyTest, DegradesWithChannelLossButBeatsNoMessages) {
 // steps) and, in *received, whether agent 0 received agent 1's message after each step.
 int AifStopStep(int (*script)(int), std::vector<bool>* received) {
   const EnvSpec spec = SpecFromText("num_processes: 4 num_agents: 2 anomaly_mean: 0.01 channel { loss: 0.5 }");
-  const AifIncrements increments{std::vector<double>(kAifMaxRun, 50.0), std::vector<double>(kAifMaxRun, 0.0)};
+  AifIncrements increments;
+  increments.stay.assign(kAifMaxRun, 50.0);
+  increments.leave.assign(kAifMaxRun, 0.0);
   auto policy = MakeAifPolicy("aif-test", spec, AifParameters{0.95, 1.0, 0.6}, increments);
   VecEnv env(SpecObservedBy(spec, *policy), 1, 17, 1);
   std::vector<int32_t> actions(2), declarations(2);
@@ -133,9 +136,50 @@ TEST(AifPolicyTest, ReadsEventsBetweenTheSamplesThatArrive) {
   }
 }
 
+// aif-echo's bins mean what they should: after one sample of i, a peer that stays on i says
+// less about its own samples when it had read much of i from this agent (the top bin, >= 2
+// nats) than when it had read nothing of it (the middle bin); and where no peer can sample what
+// this agent samples (disjoint access sets) there is no echo and the rule is aif.
+TEST(AifEchoTest, AStayOnWhatIToldThePeerSaysLess) {
+  const EnvSpec spec = SpecFromText("num_processes: 10 terminal_cost: [0, 1, 2]");
+  AifParameters parameters;
+  parameters.echo = true;
+  parameters.lambda = DefaultAifLambda(spec);
+  const AifIncrements inc = FitAifIncrements(spec, parameters);
+  ASSERT_EQ(static_cast<int>(inc.echo_stay.size()), kAifEchoTable);
+  const double told = inc.echo_stay[(kAifEchoBins - 1) * kAifMaxRun], untold = inc.echo_stay[2 * kAifMaxRun];
+  std::printf("stay after one sample: %.4f where the peer read >= 2 nats from me, %.4f where it read none\n", told,
+              untold);
+  EXPECT_GT(untold, 0.1);
+  EXPECT_LT(told, untold - 0.025);
+  const AifIncrements again = FitAifIncrements(spec, parameters);
+  EXPECT_EQ(again.echo_stay, inc.echo_stay);
+  EXPECT_EQ(again.echo_leave, inc.echo_leave);
+
+  const EnvSpec disjoint = SpecFromText(
+      "num_processes: 6 declaration: NOT_MINE agent { processes: [0, 1, 2] } agent { processes: [3, 4, 5] }");
+  const EvalSummary aif = EvalPolicy(disjoint, "aif:0.9", 5000, 3);
+  const EvalSummary echo = EvalPolicy(disjoint, "aif-echo:0.9", 5000, 3);
+  EXPECT_EQ(echo.bayes_risk.mean, aif.bayes_risk.mean);
+}
+
+// On the paper's scenario aif-echo beats aif, each at its best P of {0.9, 0.93, 0.95, 0.97}
+// (measured: 0.93 and 0.95), on 100,000 episodes; the paired 95% interval must exclude zero.
+TEST(AifEchoTest, BeatsAifOnThePapersScenario) {
+  const EnvSpec spec = SpecFromText("num_processes: 10 sampling_cost: 0.01 terminal_cost: [0, 1, 2]");
+  const EvalSummary aif = EvalPolicy(spec, "aif:0.95", 100000, 41);
+  const EvalSummary echo = EvalPolicy(spec, "aif-echo:0.93", 100000, 41);
+  const MeanCi paired = PairedDifference(echo, aif);
+  std::printf("aif-echo:0.93 %.4f, aif:0.95 %.4f, difference %+.4f +- %.4f\n", echo.bayes_risk.mean,
+              aif.bayes_risk.mean, paired.mean, paired.ci95);
+  EXPECT_LT(paired.mean + paired.ci95, 0.0);
+  EXPECT_TRUE(MakePolicy("aif-echo:0.9", spec, 1)->decentralized());
+}
+
 TEST(AifPolicyTest, BadSpecsNameThePart) {
   const EnvSpec spec = SpecFromText("num_processes: 4");
-  for (const char* bad : {"aif", "aif:", "aif:1", "aif:0.9:0.5", "aif:0.9:3:0.5", "aif:0.9:0.5:x"}) {
+  for (const char* bad : {"aif", "aif:", "aif:1", "aif:0.9:0.5", "aif:0.9:3:0.5", "aif:0.9:0.5:x", "aif-echo",
+                          "aif-echo:1.5", "aif-echo:0.9:0.5:0.5:0.5"}) {
     EXPECT_THROW(MakePolicy(bad, spec, 1), PolicySpecError) << bad;
   }
   try {
