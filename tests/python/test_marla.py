@@ -32,7 +32,8 @@ def cli_eval(tmp_path, config, *args):
 
 # --- the same numbers as `marla eval --json` ---------------------------------------------------
 
-@pytest.mark.parametrize("spec", ["threshold:0.9", "random:0.9", "fusion:0.9", "aif:0.9", "pooled:0.9"])
+@pytest.mark.parametrize("spec", ["threshold:0.9", "random:0.9", "fusion:0.9", "aif:0.9", "aif-echo:0.9",
+                                  "pooled:0.9"])
 def test_evaluate_equals_cli(tmp_path, spec):
     expected = cli_eval(tmp_path, M5, "--policy", spec, "--episodes", "3000", "--seed", "7")
     got = marla.evaluate(M5, spec, episodes=3000, seed=7)
