@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "learner/vector_clones.h"
+
 namespace marla {
 namespace {
 
@@ -26,17 +28,12 @@ torch::optim::AdamParamState& StateOf(torch::optim::Adam& optimizer, const torch
   return static_cast<torch::optim::AdamParamState&>(*found->second);
 }
 
-// The two loops over a parameter, compiled for AVX-512, AVX2 and baseline x86-64 (target_clones:
-// the loader picks what the CPU runs; -fno-math-errno on this file lets the sqrt vectorise).
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define MARLA_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
-#else
-#define MARLA_CLONES
-#endif
+// The two loops over a parameter, compiled for AVX-512, AVX2 and baseline x86-64
+// (MARLA_VECTOR_CLONES; -fno-math-errno on this file lets the sqrt vectorise).
 
 // The sum of g_i², in 16 float lanes (the order torch's vectorised norm also sums in lanes), the
 // lanes added in double.
-MARLA_CLONES double SumOfSquares(const float* __restrict g, int64_t n) {
+MARLA_VECTOR_CLONES double SumOfSquares(const float* __restrict g, int64_t n) {
   constexpr int kLanes = 16;
   float lanes[kLanes] = {};
   int64_t i = 0;
@@ -55,8 +52,8 @@ struct AdamCoefficients {
 
 // Adam's moment and parameter updates for gradients scaled by c.clip, in the order of
 // operations of torch::optim::Adam::step; then the gradient is zeroed.
-MARLA_CLONES void AdamLoop(float* __restrict w, float* __restrict g, float* __restrict m, float* __restrict v,
-                           int64_t n, AdamCoefficients c) {
+MARLA_VECTOR_CLONES void AdamLoop(float* __restrict w, float* __restrict g, float* __restrict m, float* __restrict v,
+                                  int64_t n, AdamCoefficients c) {
   for (int64_t i = 0; i < n; ++i) {
     const float gi = g[i] * c.clip;
     m[i] = m[i] * c.beta1 + gi * c.rest1;
@@ -65,7 +62,6 @@ MARLA_CLONES void AdamLoop(float* __restrict w, float* __restrict g, float* __re
     g[i] = 0.0f;
   }
 }
-#undef MARLA_CLONES
 
 }  // namespace
 

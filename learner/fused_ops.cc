@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "learner/vector_clones.h"
 #include "policies/dense_kernels.h"
 
 namespace marla {
@@ -53,15 +54,13 @@ variable_list LayerGradients(AutogradContext* ctx, const torch::Tensor& own, con
 }
 
 // The loops of a per-process tanh layer's backward pass, compiled for AVX-512, AVX2 and baseline
-// x86-64 (target_clones: the loader picks what the CPU runs). For each sample s, unit u and
+// x86-64 (MARLA_VECTOR_CLONES). For each sample s, unit u and
 // process i: dz = (dy + dpool_mean / M + [i is the first process whose y equals the pooled max]
 // dpool_max) (1 - y²), and dsum = sum_i dz. y [B, M, H], pooled [B, 2H] ([mean, max]).
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
-#endif
-void PerProcessTanhLayerBackward(const float* __restrict y, const float* __restrict pooled,
-                                 const float* __restrict dy, const float* __restrict dpool, int64_t b, int m, int h,
-                                 float* __restrict dz, float* __restrict dsum) {
+MARLA_VECTOR_CLONES
+void PerProcessTanhLayerBackward(const float* __restrict y, const float* __restrict pooled, const float* __restrict dy,
+                                 const float* __restrict dpool, int64_t b, int m, int h, float* __restrict dz,
+                                 float* __restrict dsum) {
   std::vector<float> share(h);
   std::vector<int32_t> claimed(h);
   for (int64_t s = 0; s < b; ++s) {

@@ -93,6 +93,9 @@ void TrainingDriver::Log(LogLevel level, const std::string& message) const {
 }
 
 void TrainingDriver::StartClock() {
+  // The scenario's observation model, which the first checkpoint records, is fitted now (once per
+  // process, about a second at M = 10) rather than inside the first checkpoint's update.
+  if (spec_.has_peer_evidence()) ObservedPeerEvidence(spec_);
   start_ = Clock::now();
   steps_at_start_ = agent_steps_;
 }

@@ -104,7 +104,8 @@ class TrainingDriver {
   double risk_avg() const { return risk_avg_; }
   uint64_t metrics_write_failures() const { return run_dir_.metrics_write_failures(); }
 
-  // Starts the run's clock (wall seconds continue a resumed run's) and its throughput count.
+  // Fits the scenario's observation model if this process has not yet (peer evidence only), then
+  // starts the run's clock (wall seconds continue a resumed run's) and its throughput count.
   void StartClock();
   double wall_seconds() const;
 
