@@ -198,11 +198,14 @@ double ParseNumber(const std::string& text, const std::string& part, const char*
 
 }  // namespace
 
-double DefaultAifLambda(const EnvSpec& spec) { return spec.num_agents <= 2 ? 0.7 : 0.35; }
+double DefaultAifLambda(const EnvSpec& spec, bool echo) {
+  if (spec.num_agents <= 2) return 0.7;
+  return echo ? 0.45 : 0.35;
+}
 
 AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& parameters_in) {
   AifParameters parameters = parameters_in;
-  if (parameters.lambda < 0) parameters.lambda = DefaultAifLambda(spec_in);
+  if (parameters.lambda < 0) parameters.lambda = DefaultAifLambda(spec_in, parameters.echo);
   AifIncrements increments;
   increments.stay.assign(kAifMaxRun, 0.0);
   increments.leave.assign(kAifMaxRun, 0.0);
@@ -288,7 +291,7 @@ std::unique_ptr<TeamPolicy> MakeAifPolicy(const std::string& text, const EnvSpec
     parameters.lambda = ParseNumber(text, parts[2], "LAMBDA", 0.0, 2.0, false);
     parameters.kappa = ParseNumber(text, parts[3], "KAPPA", 0.0, 2.0, false);
   }
-  if (parameters.lambda < 0) parameters.lambda = DefaultAifLambda(spec);
+  if (parameters.lambda < 0) parameters.lambda = DefaultAifLambda(spec, parameters.echo);
   return MakeAifPolicy(text, spec, parameters, FitAifIncrements(spec, parameters));
 }
 

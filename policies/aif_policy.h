@@ -69,7 +69,12 @@ using AifIncrements = PeerEvidenceModel;
 // The shrinkage used unless one is given: 0.7 for two agents, 0.35 for more (each agent's
 // actions then echo through more peers). Chosen on M = 10, c = 0.01, seed 777 episodes: K = 2
 // did best near 0.6-0.7; K = 3 and 4 did best at 0.35 of {0.23, 0.35, 0.4-0.49, 0.7}.
-double DefaultAifLambda(const EnvSpec& spec);
+//
+// aif-echo reads the echo rather than only shrinking it, so it needs less shrinkage with more
+// agents: 0.45 for K > 2 (of 0.25, 0.4, 0.5 and 0.7 at P = 0.95 on M = 10, c = 0.01, 50,000
+// episodes of seeds 1 and 2: 0.5 did best at K = 3, 0.4 at K = 4; 0.25 and 0.7 were worse than
+// aif).
+double DefaultAifLambda(const EnvSpec& spec, bool echo = false);
 
 // Fits the increments for `spec` as the header says.
 AifIncrements FitAifIncrements(const EnvSpec& spec, const AifParameters& parameters);

@@ -144,7 +144,7 @@ TEST(AifEchoTest, AStayOnWhatIToldThePeerSaysLess) {
   const EnvSpec spec = SpecFromText("num_processes: 10 terminal_cost: [0, 1, 2]");
   AifParameters parameters;
   parameters.echo = true;
-  parameters.lambda = DefaultAifLambda(spec);
+  parameters.lambda = DefaultAifLambda(spec, /*echo=*/true);
   const AifIncrements inc = FitAifIncrements(spec, parameters);
   ASSERT_EQ(static_cast<int>(inc.echo_stay.size()), kAifEchoTable);
   const double told = inc.echo_stay[(kAifEchoBins - 1) * kAifMaxRun], untold = inc.echo_stay[2 * kAifMaxRun];
