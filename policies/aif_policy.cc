@@ -174,7 +174,7 @@ class AifPolicy : public TeamPolicy {
   AifParameters parameters_;
   AifIncrements increments_;
   std::vector<double> log_confusion_;
-  EventCounts* counts_ = nullptr;            // [2], fitting only
+  EventCounts* counts_ = nullptr;            // [1 + kAifEchoBins], fitting only
   std::vector<double> evidence_, belief_;    // evidence_: [slot * M + i], the peers' evidence
   std::vector<int> previous_, run_;          // [slot * K + j]: peer j's last process and its run
   std::vector<int> own_previous_, own_run_;  // [slot]: its own last process and run, as peers read them
