@@ -71,6 +71,22 @@ inline double ReadPeerSample(const PeerEvidenceModel& increments, int symbol, in
   return increment;
 }
 
+// Echo-aware models: the increment of a peer's event (stay or leave, run index as ReadPeerSample
+// gives it) about a process the peer had read `read` nats of from the reader.
+inline double EchoIncrement(const PeerEvidenceModel& model, double read, bool stay, int run_index) {
+  const size_t at = static_cast<size_t>(PeerEvidenceEchoBin(read)) * kPeerEvidenceMaxRun + run_index;
+  return stay ? model.echo_stay[at] : model.echo_leave[at];
+}
+
+// Folds an agent's own sample of `process` into `mirror` (M values: what its peers have read of
+// each process from it), as its peers read it: ReadPeerSample with stay/leave on its own run.
+inline void MirrorOwnSample(const PeerEvidenceModel& model, int process, int& previous, int& run, double* mirror) {
+  int judged = -1, run_index = 0;
+  bool stay = false;
+  const double increment = ReadPeerSample(model, process, previous, run, &judged, &stay, &run_index);
+  if (judged >= 0) mirror[judged] += increment;
+}
+
 struct EnvSpec {
   int num_processes = 10;  // M
   int num_agents = 2;      // K

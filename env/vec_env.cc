@@ -76,7 +76,9 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
       const auto& model = *evidence_increments_;
       if (model.echo_stay.size() != kPeerEvidenceEchoTable || model.echo_leave.size() != kPeerEvidenceEchoTable) {
         throw std::invalid_argument("VecEnv: the peer-evidence model's echo tables need " +
-                                    std::to_string(kPeerEvidenceEchoTable) + " values each");
+                                    std::to_string(kPeerEvidenceEchoTable) + " values each, got " +
+                                    std::to_string(model.echo_stay.size()) + " and " +
+                                    std::to_string(model.echo_leave.size()));
       }
       mirror_.assign(s * m_, 0.0);
       own_previous_.assign(s, -1);
@@ -341,10 +343,8 @@ void VecEnv::ReadPeerSamples(int e) {
       if (!mirror_.empty()) {
         // The peer chose `symbol` having read this agent's samples up to the one before this
         // round's (mirror_ holds those until MirrorOwnSample folds this round's in).
-        const size_t at = static_cast<size_t>(PeerEvidenceEchoBin(mirror_[static_cast<size_t>(s) * m_ + judged])) *
-                              kPeerEvidenceMaxRun +
-                          run_index;
-        increment = stay ? evidence_increments_->echo_stay[at] : evidence_increments_->echo_leave[at];
+        increment =
+            EchoIncrement(*evidence_increments_, mirror_[static_cast<size_t>(s) * m_ + judged], stay, run_index);
       }
       evidence_[static_cast<size_t>(s) * m_ + judged] += increment;
     }
@@ -357,11 +357,8 @@ void VecEnv::MirrorOwnSample(int s) {
   const int32_t process = own_pending_[s];
   if (process < 0) return;
   own_pending_[s] = -1;
-  int judged = -1, run_index = 0;
-  bool stay = false;
-  const double increment =
-      ReadPeerSample(*evidence_increments_, process, own_previous_[s], own_run_[s], &judged, &stay, &run_index);
-  if (judged >= 0) mirror_[static_cast<size_t>(s) * m_ + judged] += increment;
+  marla::MirrorOwnSample(*evidence_increments_, process, own_previous_[s], own_run_[s],
+                         &mirror_[static_cast<size_t>(s) * m_]);
 }
 
 // All checks happen before anything changes, so a rejected step leaves the env as it was.

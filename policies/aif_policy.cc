@@ -64,8 +64,8 @@ class AifPolicy : public TeamPolicy {
       folded_.assign(slots * k_agents, 0);
       own_previous_.assign(slots, -1);
       own_run_.assign(slots, 0);
+      own_pending_.assign(slots, -1);
       mirror_.assign(slots * m, 0.0);
-      mirror_lag_.assign(slots * m, 0.0);
       episode_.assign(env.num_envs(), -1);
       belief_.assign(m, 0.0);
     }
@@ -81,14 +81,15 @@ class AifPolicy : public TeamPolicy {
         std::fill_n(&folded_[s * k_agents], k_agents, 0);
         own_previous_[s] = -1;
         own_run_[s] = 0;
+        own_pending_[s] = -1;
         std::fill_n(&mirror_[s * m], m, 0.0);
-        std::fill_n(&mirror_lag_[s * m], m, 0.0);
       }
     });
     ForEachActiveSlot(env, [&](int s, int e, int k) {
       if (messages) Read(env, e, k);
+      if (messages && parameters_.echo) FoldOwnSample(s, env.num_processes());
       Decide(env, s, actions, declarations);
-      if (messages && parameters_.echo) Mirror(env, s, actions[s]);
+      if (messages && parameters_.echo) own_pending_[s] = actions[s] < env.num_processes() ? actions[s] : -1;
     });
   }
 
@@ -113,13 +114,12 @@ class AifPolicy : public TeamPolicy {
         double increment = ReadPeerSample(increments_, symbol, previous_[sj], run_[sj], &judged, &stay, &r);
         if (judged < 0) continue;
         // The peer chose `symbol` holding what it had read of `judged` from this agent's own
-        // messages (mirror_lag_: up to the step before it chose): the more that was, the more
-        // a stay or leave says about this agent's samples rather than the peer's own.
-        const int bin = parameters_.echo ? PeerEvidenceEchoBin(mirror_lag_[s * m + judged]) : -1;
-        if (bin >= 0) {
-          const size_t at = static_cast<size_t>(bin) * kAifMaxRun + r;
-          increment = stay ? increments_.echo_stay[at] : increments_.echo_leave[at];
-        }
+        // messages (mirror_: up to the step before it chose; this agent's last sample is folded
+        // in after the read): the more that was, the more a stay or leave says about this
+        // agent's samples rather than the peer's own.
+        const double read = parameters_.echo ? mirror_[s * m + judged] : 0.0;
+        const int bin = parameters_.echo ? PeerEvidenceEchoBin(read) : -1;
+        if (bin >= 0) increment = EchoIncrement(increments_, read, stay, r);
         evidence[judged] += increment;
         if (counts_) {
           const bool anomalous = judged == env.anomaly(e);  // fitting only: its own episodes
@@ -138,18 +138,11 @@ class AifPolicy : public TeamPolicy {
     }
   }
 
-  // What the peers read from this slot's sampling action `action` (they get it next round and
-  // read it as this rule reads theirs, with the pooled increments): mirror_, and mirror_lag_
-  // what they had read one action earlier.
-  void Mirror(const VecEnv& env, int s, int32_t action) {
-    const int m = env.num_processes();
-    double* mirror = &mirror_[static_cast<size_t>(s) * m];
-    std::copy_n(mirror, m, &mirror_lag_[static_cast<size_t>(s) * m]);
-    if (action >= m) return;
-    int judged = -1, r = 0;
-    bool stay = false;
-    const double increment = ReadPeerSample(increments_, action, own_previous_[s], own_run_[s], &judged, &stay, &r);
-    if (judged >= 0) mirror[judged] += increment;
+  // Folds this slot's sample of the last step, which its peers read this round, into mirror_.
+  void FoldOwnSample(int s, int m) {
+    if (own_pending_[s] < 0) return;
+    MirrorOwnSample(increments_, own_pending_[s], own_previous_[s], own_run_[s], &mirror_[static_cast<size_t>(s) * m]);
+    own_pending_[s] = -1;
   }
 
   void Decide(const VecEnv& env, int s, std::span<int32_t> actions, std::span<int32_t> declarations) {
@@ -174,11 +167,13 @@ class AifPolicy : public TeamPolicy {
   AifParameters parameters_;
   AifIncrements increments_;
   std::vector<double> log_confusion_;
-  EventCounts* counts_ = nullptr;            // [1 + kAifEchoBins], fitting only
-  std::vector<double> evidence_, belief_;    // evidence_: [slot * M + i], the peers' evidence
-  std::vector<int> previous_, run_;          // [slot * K + j]: peer j's last process and its run
-  std::vector<int> own_previous_, own_run_;  // [slot]: its own last process and run, as peers read them
-  std::vector<double> mirror_, mirror_lag_;  // [slot * M + i]: what its peers read of i from it
+  EventCounts* counts_ = nullptr;          // [1 + kAifEchoBins], fitting only
+  std::vector<double> evidence_, belief_;  // evidence_: [slot * M + i], the peers' evidence
+  std::vector<int> previous_, run_;        // [slot * K + j]: peer j's last process and its run
+  // [slot]: its own last process and run, as peers read them, and its sample of the last step
+  // not yet folded into mirror_ (-1: none).
+  std::vector<int> own_previous_, own_run_, own_pending_;
+  std::vector<double> mirror_;  // [slot * M + i]: what its peers have read of i from it
   std::vector<uint8_t> folded_;
   std::vector<int64_t> episode_;
 };
