@@ -32,7 +32,7 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
     sum += o[i];
   }
   if (std::abs(sum - 1.0) > 1e-3) return "posterior sums to " + std::to_string(sum);
-  if (spec.messages != LAST_ACTION) return std::nullopt;
+  if (spec.messages == NONE) return std::nullopt;
   const float* peer = o + m;
   for (int j = 0; j < spec.num_agents - 1; ++j) {
     int hot = 0;
@@ -50,7 +50,7 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
     }
     peer += m;
   }
-  if (!spec.has_peer_evidence()) return std::nullopt;
+  if (!spec.observes_peer_evidence()) return std::nullopt;
   for (int i = 0; i < m; ++i) {
     if (!(peer[i] >= -5.0f && peer[i] <= 5.0f))
       return "peer evidence " + std::to_string(i) + " is " + std::to_string(peer[i]);

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <sstream>
 
 #include "comparison/eval_report.h"
 #include "comparison/make_policy.h"
@@ -41,10 +42,19 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
   cmd->add_option("--channel-loss", o.channel_loss,
                   "Override env.channel.loss: each message lost on each link with this probability, in [0, 1) "
                   "(a checkpoint trained on another channel plays on this one)");
+  cmd->add_option("--messages", o.messages,
+                  "Override env.messages: NONE, LAST_ACTION or QUANTIZED_EVIDENCE (with --evidence-bits), to compare "
+                  "schemes on the same episodes");
+  cmd->add_option("--evidence-bits", o.evidence_bits,
+                  "Override env.evidence_bits: the bits of each sample a QUANTIZED_EVIDENCE message carries, 1 to 4");
   cmd->add_option("--envs", o.envs, "Episodes stepped together (speed only; results do not depend on it)")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
   cmd->add_option("--json", o.json_path, "Also write the results as JSON to this file");
+  cmd->add_option("--episode-risks", o.episode_risks_path,
+                  "Also write each episode's Bayes risk to this CSV file (a column per policy, a row per episode, "
+                  "in episode order), to pair policies across configs run on the same --seed, e.g. two message "
+                  "schemes");
   cmd->add_flag("--greedy", o.greedy, "Learned policies: take the most likely action instead of sampling");
   cmd->add_flag("--refit-observation-model", o.checkpoint_play.refit_observation_model,
                 "Play a checkpoint that holds no peer-evidence increments (written before checkpoints carried "
@@ -70,6 +80,42 @@ std::string JoinPolicies(const std::vector<std::string>& policies) {
   return out;
 }
 
+// Writes `contents` to `path` through a temporary file, so a reader never sees half of it.
+bool WriteAtomically(const std::string& path, const std::string& contents) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp);
+    out << contents;
+    if (!out) return false;
+  }
+  return std::rename(tmp.c_str(), path.c_str()) == 0;
+}
+
+// RFC 4180: a field with a comma, quote or line break is quoted, its quotes doubled.
+std::string QuotedCsvField(const std::string& field) {
+  if (field.find_first_of(",\"\r\n") == std::string::npos) return field;
+  std::string out = "\"";
+  for (char c : field) out += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return out + "\"";
+}
+
+std::string EpisodeRisksCsv(const std::vector<EvalSummary>& rows) {
+  std::ostringstream out;
+  out << "episode";
+  for (const EvalSummary& r : rows) out << "," << QuotedCsvField(r.policy);
+  out << "\n";
+  char number[32];
+  for (size_t n = 0; n < rows.front().episode_bayes_risk.size(); ++n) {
+    out << n;
+    for (const EvalSummary& r : rows) {
+      std::snprintf(number, sizeof(number), ",%.10g", r.episode_bayes_risk[n]);
+      out << number;
+    }
+    out << "\n";
+  }
+  return out.str();
+}
+
 }  // namespace
 
 int RunEvalCommand(const EvalCommandOptions& o) {
@@ -81,6 +127,14 @@ int RunEvalCommand(const EvalCommandOptions& o) {
     ExperimentConfig config = LoadExperimentConfig(o.config_path);
     if (o.sampling_cost) config.mutable_env()->set_sampling_cost(*o.sampling_cost);
     if (o.channel_loss) config.mutable_env()->mutable_channel()->set_loss(*o.channel_loss);
+    if (!o.messages.empty()) {
+      MessageScheme scheme;
+      if (!MessageScheme_Parse(o.messages, &scheme) || scheme == MESSAGES_UNSPECIFIED) {
+        throw ConfigError("--messages '" + o.messages + "': choose NONE, LAST_ACTION or QUANTIZED_EVIDENCE");
+      }
+      config.mutable_env()->set_messages(scheme);
+    }
+    if (o.evidence_bits) config.mutable_env()->set_evidence_bits(*o.evidence_bits);
     spec = MakeEnvSpec(config.env(), o.config_path);
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");
@@ -126,21 +180,14 @@ int RunEvalCommand(const EvalCommandOptions& o) {
   const int best = rows.size() > 1 ? BestByBayesRisk(rows) : -1;
   std::cout << FormatEvalTable(spec, rows, best, reference, o.wide ? TableColumns::kWide : TableColumns::kCompact);
 
-  if (!o.json_path.empty()) {
-    const nlohmann::json j = EvalResultsToJson(spec, rows, o.episodes, seed, reference);
-    const std::string tmp = o.json_path + ".tmp";
-    {
-      std::ofstream out(tmp);
-      out << j.dump(2) << "\n";
-      if (!out) {
-        std::cerr << "marla eval: cannot write --json " << o.json_path << "\n";
-        return 1;
-      }
-    }
-    if (std::rename(tmp.c_str(), o.json_path.c_str()) != 0) {
-      std::cerr << "marla eval: cannot write --json " << o.json_path << "\n";
-      return 1;
-    }
+  if (!o.json_path.empty() &&
+      !WriteAtomically(o.json_path, EvalResultsToJson(spec, rows, o.episodes, seed, reference).dump(2) + "\n")) {
+    std::cerr << "marla eval: cannot write --json " << o.json_path << "\n";
+    return 1;
+  }
+  if (!o.episode_risks_path.empty() && !WriteAtomically(o.episode_risks_path, EpisodeRisksCsv(rows))) {
+    std::cerr << "marla eval: cannot write --episode-risks " << o.episode_risks_path << "\n";
+    return 1;
   }
   return 0;
 }

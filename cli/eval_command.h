@@ -21,7 +21,10 @@ struct EvalCommandOptions {
   std::optional<double> sampling_cost;
   std::optional<double> channel_loss;  // overrides env.channel.loss
   int envs = 256;
+  std::string messages;              // --messages: the scheme's name, empty for the config's
+  std::optional<int> evidence_bits;  // --evidence-bits
   std::string json_path;
+  std::string episode_risks_path;  // --episode-risks: each episode's Bayes risk per policy (CSV)
   bool greedy = false;
   CheckpointPlay checkpoint_play;  // --refit-observation-model, --other-scenario
   bool wide = false;               // every column of the table

@@ -40,7 +40,7 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   }
   const size_t trained = policies.size();
   std::string classical = "threshold:0.7,0.8,0.9,0.95,0.99";
-  if (spec.messages == LAST_ACTION) {
+  if (spec.messages != NONE) {
     classical += ",fusion:0.7,0.8,0.9,0.95,0.99,aif:0.9,0.95,0.97,0.99,aif-echo:0.9,0.93,0.95,0.97,0.99";
   }
   for (const auto& p : ExpandSweep(classical + ",pooled:0.8,0.9,0.95,0.99")) policies.push_back({p, false});

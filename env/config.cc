@@ -112,7 +112,22 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   spec.horizon_penalty = env.horizon_penalty();
   spec.messages = env.messages();
   if (spec.messages == MESSAGES_UNSPECIFIED) {
-    Fail(source, "messages", "MESSAGES_UNSPECIFIED", "choose NONE or LAST_ACTION");
+    Fail(source, "messages", "MESSAGES_UNSPECIFIED", "choose NONE, LAST_ACTION or QUANTIZED_EVIDENCE");
+  }
+  if (env.has_evidence_bits() && spec.messages != QUANTIZED_EVIDENCE) {
+    Fail(source, "evidence_bits", Show(env.evidence_bits()),
+         "is the bits of a sample a message carries: needs messages: QUANTIZED_EVIDENCE");
+  }
+  if (spec.messages == QUANTIZED_EVIDENCE) {
+    if (env.evidence_bits() < 1 || env.evidence_bits() > kMaxEvidenceBits) {
+      Fail(source, "evidence_bits", Show(env.evidence_bits()), "must be 1 to " + Show(kMaxEvidenceBits));
+    }
+    SetEvidenceBins(spec, env.evidence_bits());
+    if (spec.symbol_bound() > 65536) {
+      Fail(source, "evidence_bits", Show(env.evidence_bits()),
+           "gives " + Show(spec.symbol_bound()) + " symbols at num_processes " + Show(m) +
+               ", more than the 16 bits a deployed agent's frame carries");
+    }
   }
   if (env.peer_sample_counts() && spec.messages != LAST_ACTION) {
     Fail(source, "peer_sample_counts", "true", "counts what peers' messages said: needs messages: LAST_ACTION");
@@ -133,9 +148,9 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
     if (channel.delay() < 0 || channel.delay() > kMaxChannelDelay) {
       Fail(source, "channel.delay", Show(channel.delay()), "must be 0 to " + Show(kMaxChannelDelay) + " rounds");
     }
-    if ((channel.loss() > 0.0 || channel.delay() > 0) && spec.messages != LAST_ACTION) {
+    if ((channel.loss() > 0.0 || channel.delay() > 0) && spec.messages == NONE) {
       Fail(source, "channel", "{ loss: " + Show(channel.loss()) + " delay: " + Show(channel.delay()) + " }",
-           "loses or delays messages: needs messages: LAST_ACTION");
+           "loses or delays messages: needs messages other than NONE");
     }
     spec.channel_loss = channel.loss();
     spec.channel_delay = channel.delay();

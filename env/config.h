@@ -29,6 +29,7 @@ inline constexpr int kMaxProcesses = 4096;
 inline constexpr int kMaxAgents = 64;
 inline constexpr int kMaxHorizon = 10'000'000;
 inline constexpr int kMaxChannelDelay = 16;  // env.channel.delay, in rounds
+inline constexpr int kMaxEvidenceBits = 4;   // env.evidence_bits under QUANTIZED_EVIDENCE
 
 // Parses protobuf text format into *message; throws ConfigError naming `source` and the first
 // error's line and column.

@@ -8,20 +8,21 @@ namespace marla {
 
 int EnvSpec::num_actions() const { return declaration == LEARNED ? 2 * num_processes : num_processes + 1; }
 
-int EnvSpec::message_width_per_peer() const { return messages == LAST_ACTION ? num_processes + 1 : 0; }
+int EnvSpec::message_width_per_peer() const { return messages != NONE ? num_processes + 1 : 0; }
 
 int EnvSpec::observation_width_per_peer() const {
   return message_width_per_peer() + (messages == LAST_ACTION && peer_sample_counts ? num_processes : 0);
 }
 
 int EnvSpec::observation_size() const {
-  return num_processes + (num_agents - 1) * observation_width_per_peer() + (has_peer_evidence() ? num_processes : 0);
+  return num_processes + (num_agents - 1) * observation_width_per_peer() +
+         (observes_peer_evidence() ? num_processes : 0);
 }
 
 int EnvSpec::message_symbols() const {
   if (messages == NONE) return 0;
-  // "sampled i" for every process, "declared d" for every process, and "not mine".
-  return 2 * num_processes + (declaration == NOT_MINE ? 1 : 0);
+  // "sampled i" in each bin for every process, "declared d" for every process, and "not mine".
+  return (message_levels() + 1) * num_processes + (declaration == NOT_MINE ? 1 : 0);
 }
 
 int EnvSpec::message_bits() const {
@@ -49,7 +50,8 @@ std::string EnvSpec::Describe() const {
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
       << (peer_sample_counts ? "+counts" : "")
-      << (has_peer_evidence() ? (peer_evidence_echo ? "+echo-evidence" : "+evidence") : "");
+      << (has_peer_evidence() ? (peer_evidence_echo ? "+echo-evidence" : "+evidence") : "")
+      << (messages == QUANTIZED_EVIDENCE ? ":" + std::to_string(evidence_bits) + "bits" : "");
   if (imperfect_channel()) out << " channel=loss:" << channel_loss << ",delay:" << channel_delay;
   out << " declaration=" << DeclarationRule_Name(declaration) << " access=";
   for (size_t k = 0; k < access.size(); ++k) {
@@ -95,6 +97,43 @@ BeliefSummary SummarizeBelief(const EnvSpec& spec, int k, const double* w, doubl
     out.top_probability = top / sum;
   }
   return out;
+}
+
+namespace {
+
+double NormalCdf(double z) { return 0.5 * std::erfc(-z / std::sqrt(2.0)); }
+
+// z with NormalCdf(z) = q, q in (0, 1), by bisection (to the last bit of a double).
+double NormalQuantile(double q) {
+  double lo = -40.0, hi = 40.0;
+  for (int i = 0; i < 200; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (NormalCdf(mid) < q ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+}  // namespace
+
+void SetEvidenceBins(EnvSpec& spec, int bits) {
+  const int bins = 1 << bits;
+  const double mu = spec.anomaly_mean, sigma = spec.noise_std;
+  spec.evidence_bits = bits;
+  spec.evidence_edges.clear();
+  spec.evidence_bin_llr.clear();
+  for (int b = 1; b < bins; ++b) {
+    spec.evidence_edges.push_back(mu / 2.0 + sigma * NormalQuantile(static_cast<double>(b) / bins));
+  }
+  for (int b = 0; b < bins; ++b) {
+    const double lo = b == 0 ? -INFINITY : spec.evidence_edges[b - 1];
+    const double hi = b == bins - 1 ? INFINITY : spec.evidence_edges[b];
+    // Each tail computed from its own side, so no bin's mass is a difference of two numbers near 1.
+    auto mass = [&](double mean) {
+      const double a = (lo - mean) / sigma, c = (hi - mean) / sigma;
+      return c <= 0.0 ? NormalCdf(c) - NormalCdf(a) : NormalCdf(-a) - NormalCdf(-c);
+    };
+    spec.evidence_bin_llr.push_back(std::log(mass(mu) / mass(0.0)));
+  }
 }
 
 std::vector<std::vector<int>> LayoutAccessSets(Layout layout, int m, int k) {

@@ -7,6 +7,13 @@
 //   M                   stop; the declaration follows `declaration` (ARGMAX_POSTERIOR, NOT_MINE)
 //   M + d, d in [0, M)  stop and declare process d (LEARNED only; replaces the single stop)
 // Declarations are process ids 0 .. M-1, or kNotMine ("not in my area", NOT_MINE only).
+//
+// Message symbols (VecEnv::message_symbol), with L = message_levels() (1, or 2^Q under
+// QUANTIZED_EVIDENCE):
+//   b M + i, b in [0, L)  sampled process i, the sample in bin b (b = 0 under LAST_ACTION)
+//   L M + d               declared process d
+//   L M + M               declared "not mine"
+// Read them with the Symbol* helpers, never by their numbers.
 #ifndef MARLA_ENV_ENV_SPEC_H_
 #define MARLA_ENV_ENV_SPEC_H_
 
@@ -101,11 +108,17 @@ struct EnvSpec {
   std::vector<std::vector<int>> access;  // per agent, sorted, distinct process ids
   std::vector<double> prior;             // M values, sum 1
   bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
+  // QUANTIZED_EVIDENCE only (else 0): Q, the bits of each sample a message carries; the L - 1
+  // bin edges in observation units, ascending; and per bin its log-likelihood ratio
+  // ln P(bin | anomalous) / P(bin | normal), in nats.
+  int evidence_bits = 0;
+  std::vector<double> evidence_edges;
+  std::vector<double> evidence_bin_llr;
   // LAST_ACTION only; see has_peer_evidence. Off here, on in a config (EnvConfig.peer_evidence).
   bool peer_evidence = false;
   // With peer_evidence: the scenario's own model is fitted echo-aware (EnvConfig.peer_evidence_echo).
   bool peer_evidence_echo = false;
-  // EnvConfig.channel (LAST_ACTION only): probability that one round's message on one link is
+  // EnvConfig.channel (any scheme but NONE): probability that one round's message on one link is
   // lost, and the rounds a delivered message is late.
   double channel_loss = 0.0;
   int channel_delay = 0;
@@ -123,17 +136,48 @@ struct EnvSpec {
     return access_mask[static_cast<size_t>(agent) * num_processes + process] != 0;
   }
   // Slots of one peer in a received-message vector: one-hot of the process it sampled or
-  // declared, plus a "has stopped" flag. Zero under NONE.
+  // declared, plus a "has stopped" flag (a sample's bin is read into the peer evidence). Zero
+  // under NONE.
   int message_width_per_peer() const;
   // Observation slots of one peer: its message, then (peer_sample_counts) M counts
   // ln(1 + n_i) / ln(1 + horizon) of its messages "sampled i" received so far.
   int observation_width_per_peer() const;
   // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers,
-  // then (has_peer_evidence) M peer-evidence values.
+  // then (observes_peer_evidence) M peer-evidence values.
   int observation_size() const;
   // Does the channel lose or delay anything? (Without, every message arrives the next step.)
   bool imperfect_channel() const { return channel_loss > 0.0 || channel_delay > 0; }
+  // The peer evidence read from sampling actions with a fitted model (env.peer_evidence).
   bool has_peer_evidence() const { return peer_evidence && messages == LAST_ACTION && num_agents > 1; }
+  // The peer evidence read exactly from the bins of the samples received (QUANTIZED_EVIDENCE).
+  bool has_quantized_evidence() const { return messages == QUANTIZED_EVIDENCE && num_agents > 1; }
+  // Does the observation end with M peer-evidence values (either kind)?
+  bool observes_peer_evidence() const { return has_peer_evidence() || has_quantized_evidence(); }
+
+  // The message alphabet (see the top of this file).
+  int message_levels() const { return messages == QUANTIZED_EVIDENCE ? 1 << evidence_bits : 1; }
+  int32_t SampleSymbol(int process, int bin) const { return bin * num_processes + process; }
+  int32_t DeclarationSymbol(int32_t declared) const {
+    return message_levels() * num_processes + (declared == kNotMine ? num_processes : declared);
+  }
+  // Symbols 0 .. symbol_bound() - 1 are in the alphabet (kNoMessage and the rest are not).
+  int32_t symbol_bound() const { return (message_levels() + 1) * num_processes + 1; }
+  // The process a sampling symbol names, or -1 for a declaration or nothing.
+  int SymbolProcess(int32_t symbol) const {
+    return symbol >= 0 && symbol < message_levels() * num_processes ? symbol % num_processes : -1;
+  }
+  int SymbolBin(int32_t symbol) const { return symbol / num_processes; }  // a sampling symbol's bin
+  // A declaration symbol's declaration as 0 .. M-1, or M for "not mine"; -1 for anything else.
+  int SymbolDeclarationIndex(int32_t symbol) const {
+    const int32_t base = message_levels() * num_processes;
+    return symbol >= base && symbol < symbol_bound() ? symbol - base : -1;
+  }
+  // The bin of an observed value (0 unless QUANTIZED_EVIDENCE).
+  int EvidenceBin(double observation) const {
+    int bin = 0;
+    while (bin < static_cast<int>(evidence_edges.size()) && observation >= evidence_edges[bin]) ++bin;
+    return bin;
+  }
   // Centralised critic input: every agent's observation, zeros for stopped agents.
   int global_state_size() const { return num_agents * observation_size(); }
   // Distinct symbols one message can carry and the bits needed to send one (0 under NONE).
@@ -155,6 +199,10 @@ struct BeliefSummary {
   int best_accessible;     // accessible process with the largest weight
 };
 BeliefSummary SummarizeBelief(const EnvSpec& spec, int agent, const double* w, double sum);
+
+// QUANTIZED_EVIDENCE with Q bits: the bin edges and each bin's log-likelihood ratio for samples
+// N(mu, sigma^2) against N(0, sigma^2), into spec.evidence_edges and spec.evidence_bin_llr.
+void SetEvidenceBins(EnvSpec& spec, int bits);
 
 // Access sets of a preset layout for M processes and K agents (see Layout in config.proto).
 std::vector<std::vector<int>> LayoutAccessSets(Layout layout, int num_processes, int num_agents);

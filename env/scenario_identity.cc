@@ -65,6 +65,8 @@ std::string ScenarioIdentity(const EnvSpec& spec) {
   };
   std::string identity;
   for (const auto& [name, value] : fields) identity += std::string(name) + "=" + value + "\n";
+  // Only where it means something, so the identities of the other schemes stay as they were.
+  if (spec.messages == QUANTIZED_EVIDENCE) identity += "evidence_bits=" + std::to_string(spec.evidence_bits) + "\n";
   return identity;
 }
 

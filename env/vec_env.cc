@@ -62,6 +62,7 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
       count_feature_.push_back(static_cast<float>(std::log1p(n) / std::log1p(spec.horizon)));
     }
   }
+  if (spec.observes_peer_evidence()) evidence_.assign(s * m_, 0.0);
   if (spec.has_peer_evidence()) {
     if (!spec.peer_evidence_model) {
       throw std::invalid_argument("VecEnv: env.peer_evidence is on for " + spec.Describe() +
@@ -69,7 +70,6 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
                                   "WithObservationModel, or a policy's with SpecObservedBy)");
     }
     evidence_increments_ = spec.peer_evidence_model.get();
-    evidence_.assign(s * m_, 0.0);
     peer_previous_.assign(s * k_, -1);
     peer_run_.assign(s * k_, 0);
     if (evidence_increments_->echo()) {
@@ -144,8 +144,8 @@ void VecEnv::StartEpisode(int e) {
       }
     }
     if (spec_.peer_sample_counts) std::fill_n(received_count_.begin() + links * m_, static_cast<size_t>(k_) * m_, 0);
+    if (!evidence_.empty()) std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
     if (evidence_increments_) {
-      std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
       std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
       std::fill_n(peer_run_.begin() + static_cast<size_t>(s) * k_, k_, 0);
     }
@@ -190,7 +190,7 @@ void VecEnv::Sample(int s, int process, double o) {
   ++samples_[s];
   last_sampled_[s] = process;
   last_obs_[s] = o;
-  message_[s] = process;
+  message_[s] = spec_.SampleSymbol(process, spec_.EvidenceBin(o));
 }
 
 int32_t VecEnv::RuleDeclaration(int s) const {
@@ -215,7 +215,7 @@ void VecEnv::Stop(int s, int32_t declaration) {
   declaration_[s] = declaration;
   confidence_[s] = DeclarationProbability(s, declaration);
   last_sampled_[s] = -1;
-  message_[s] = declaration == kNotMine ? 2 * m_ : m_ + declaration;
+  message_[s] = spec_.DeclarationSymbol(declaration);
 }
 
 void VecEnv::FinishEpisode(int e) {
@@ -280,8 +280,9 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       Stop(s, d);
     }
     reward_[e] = -spec_.sampling_cost * sampled;
-    if (spec_.messages == LAST_ACTION) Transmit(e);
+    if (spec_.messages != NONE) Transmit(e);
     if (evidence_increments_) ReadPeerSamples(e);
+    if (spec_.has_quantized_evidence()) ReadPeerBins(e);
     if (!mirror_.empty()) {
       for (int k = 0; k < k_; ++k) MirrorOwnSample(e * k_ + k);
     }
@@ -351,6 +352,22 @@ void VecEnv::ReadPeerSamples(int e) {
   }
 }
 
+// Each active agent of env e adds the log-likelihood ratio of each sample's bin its peers' links
+// delivered this round to its evidence about the process sampled.
+void VecEnv::ReadPeerBins(int e) {
+  for (int k = 0; k < k_; ++k) {
+    const int s = e * k_ + k;
+    if (!active_[s]) continue;
+    for (int j = 0; j < k_; ++j) {
+      if (j == k) continue;
+      const int32_t symbol = received_[static_cast<size_t>(s) * k_ + j];
+      const int process = spec_.SymbolProcess(symbol);
+      if (process < 0) continue;
+      evidence_[static_cast<size_t>(s) * m_ + process] += spec_.evidence_bin_llr[spec_.SymbolBin(symbol)];
+    }
+  }
+}
+
 // Folds slot s's sample of this round, if any, into what its peers have read from it, as they
 // read it (the model's stay/leave, every message assumed to arrive).
 void VecEnv::MirrorOwnSample(int s) {
@@ -402,19 +419,17 @@ void VecEnv::WriteObservation(int s, float* out) const {
   const double* w = weights(s);
   const double inv = 1.0 / weight_sum_[s];
   for (int i = 0; i < m_; ++i) out[i] = static_cast<float>(w[i] * inv);
-  if (spec_.messages != LAST_ACTION) return;
+  if (spec_.messages == NONE) return;
   float* msg = out + m_;
   const int width = m_ + 1;
   for (int j = 0; j < k_; ++j) {
     if (j == k) continue;
     std::fill(msg, msg + width, 0.0f);
     const int32_t symbol = received_[static_cast<size_t>(s) * k_ + j];
-    if (symbol >= 0 && symbol < m_) {
-      msg[symbol] = 1.0f;
-    } else if (symbol >= m_ && symbol < 2 * m_) {
-      msg[symbol - m_] = 1.0f;
-      msg[m_] = 1.0f;
-    } else if (symbol == 2 * m_) {
+    if (const int process = spec_.SymbolProcess(symbol); process >= 0) {
+      msg[process] = 1.0f;
+    } else if (const int declared = spec_.SymbolDeclarationIndex(symbol); declared >= 0) {
+      if (declared < m_) msg[declared] = 1.0f;  // m_: "not mine"
       msg[m_] = 1.0f;
     }
     msg += width;
@@ -423,7 +438,7 @@ void VecEnv::WriteObservation(int s, float* out) const {
     for (int i = 0; i < m_; ++i) msg[i] = count_feature_[counts[i]];
     msg += m_;
   }
-  if (!evidence_increments_) return;
+  if (evidence_.empty()) return;
   const double* evidence = &evidence_[static_cast<size_t>(s) * m_];
   for (int i = 0; i < m_; ++i) msg[i] = static_cast<float>(std::clamp(evidence[i] / 10.0, -5.0, 5.0));
 }

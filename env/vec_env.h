@@ -16,7 +16,8 @@
 //   so after Step() the per-slot state refers to the new episode.
 // - Team reward of a step, identical for every agent: -c per agent that sampled, and at the end
 //   -(J(wrong) + horizon_penalty * agents stopped by the horizon).
-// - Messages (LAST_ACTION): what agent j did at step n (sampled i / declared d) is its message of
+// - Messages (LAST_ACTION, QUANTIZED_EVIDENCE): what agent j did at step n (sampled i, with the
+//   bin of the value it saw under QUANTIZED_EVIDENCE / declared d) is its message of
 //   round n, sent to every peer k over the link (k, j); after j stopped it resends its
 //   declaration every round. Each link delivers its round-n message with probability
 //   1 - channel_loss, channel_delay rounds late: k reads it after step n + channel_delay (before
@@ -102,8 +103,9 @@ class VecEnv {
   // Process sampled and value observed in the last step (-1 / 0 if it did not sample).
   int last_sampled(int s) const { return last_sampled_[s]; }
   double last_observation(int s) const { return last_obs_[s]; }
-  // What agent slot s broadcast last: kNoMessage, i (sampled i), M + d (declared d),
-  // 2M (declared "not mine"). What a peer got of it is received_symbol.
+  // What agent slot s broadcast last: kNoMessage, or a symbol of the spec's alphabet (sampled i,
+  // with its sample's bin under QUANTIZED_EVIDENCE; declared d; declared "not mine";
+  // env/env_spec.h). What a peer got of it is received_symbol.
   int32_t message_symbol(int s) const { return message_[s]; }
   // What agent slot s = e * K + k received from peer j (0 <= j < K, j != k) this round, in
   // message_symbol's alphabet; kNoMessage when nothing arrived on that link this round.
@@ -117,7 +119,9 @@ class VecEnv {
   // - ResolveAgentAction says what an action means now (a sample of `process`, or a stop with
   //   `declaration`: a sample action past the horizon is a stop by the rule, as in Step) and the
   //   symbol the agent broadcasts for it this round; it throws std::invalid_argument for an
-  //   illegal action or declaration, as Step does.
+  //   illegal action or declaration, as Step does. A sample's symbol under QUANTIZED_EVIDENCE
+  //   depends on the value observed: it is kNoMessage here, and message_symbol(agent()) after
+  //   PlayAgentAction.
   // - PlayAgentAction plays it, with the observation the field returned for a sample.
   // - ReceiveFromPeers hands the agent what arrived from each peer this round (K entries,
   //   kNoMessage for nothing; its own entry is ignored) before it acts again.
@@ -142,7 +146,9 @@ class VecEnv {
   // from j reads nothing, and j's next sample that arrives is read against its last one that did.
   // With an echo-aware model each event is read with the increments of its echo bin: the bin of
   // what j had read of that process from this agent's own samples (replayed with stay/leave,
-  // every message assumed delivered) up to the round before j chose.
+  // every message assumed delivered) up to the round before j chose. Under QUANTIZED_EVIDENCE
+  // the last M values are instead the sum of the log-likelihood ratios of the bins received
+  // about each process (EnvSpec::evidence_bin_llr), in nats / 10, clipped to [-5, 5].
   void WriteObservations(std::span<float> out) const;
   void WriteObservation(int s, float* out) const;
   // Writes E global states of global_state_size() floats: each agent's observation, zeros for
@@ -214,8 +220,9 @@ class VecEnv {
   // [(s * K + j) * M + i]: messages "j sampled i" slot s received (peer_sample_counts only).
   std::vector<int> received_count_;
   std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon
-  // has_peer_evidence only: [s * M + i] what slot s read from its peers' sampling about i (nats),
-  // and [s * K + j] peer j's last sampled process and its run, as slot s received them.
+  // observes_peer_evidence only: [s * M + i] what slot s read from its peers' messages about i
+  // (nats); has_peer_evidence only: [s * K + j] peer j's last sampled process and its run, as
+  // slot s received them.
   const PeerEvidenceModel* evidence_increments_ = nullptr;
   std::vector<double> evidence_;
   std::vector<int> peer_previous_, peer_run_;
@@ -226,6 +233,7 @@ class VecEnv {
   std::vector<int> own_previous_, own_run_, own_pending_;
   void MirrorOwnSample(int s);
   void ReadPeerSamples(int e);
+  void ReadPeerBins(int e);
   std::vector<int32_t> declaration_, message_;
   std::vector<double> last_obs_, confidence_, ref_, weight_sum_;
   std::vector<double> loglik_, weight_;  // [s * M + i]

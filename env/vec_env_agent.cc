@@ -30,7 +30,7 @@ VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t action, int32_t declarati
   if (action < m_ && samples_[agent_] < spec_.horizon) {
     resolved.sample = true;
     resolved.process_or_declaration = action;
-    resolved.symbol = action;
+    resolved.symbol = spec_.messages == QUANTIZED_EVIDENCE ? kNoMessage : spec_.SampleSymbol(action, 0);
     return resolved;
   }
   int32_t d = kRuleDeclaration;
@@ -38,7 +38,7 @@ VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t action, int32_t declarati
   if (d == kRuleDeclaration) d = RuleDeclaration(agent_);
   resolved.sample = false;
   resolved.process_or_declaration = d;
-  resolved.symbol = d == kNotMine ? 2 * m_ : m_ + d;
+  resolved.symbol = spec_.DeclarationSymbol(d);
   return resolved;
 }
 
@@ -62,7 +62,7 @@ void VecEnv::ReceiveFromPeers(std::span<const int32_t> symbols) {
     throw std::invalid_argument("VecEnv::ReceiveFromPeers: expected " + std::to_string(k_) + " symbols, got " +
                                 std::to_string(symbols.size()));
   }
-  const int32_t alphabet = 2 * m_ + 1;
+  const int32_t alphabet = spec_.symbol_bound();
   for (int j = 0; j < k_; ++j) {
     if (j == agent_) continue;
     const int32_t symbol = symbols[j];
@@ -73,6 +73,7 @@ void VecEnv::ReceiveFromPeers(std::span<const int32_t> symbols) {
     Arrive(static_cast<size_t>(agent_) * k_ + j, symbol);
   }
   if (evidence_increments_) ReadPeerSamples(0);
+  if (spec_.has_quantized_evidence()) ReadPeerBins(0);
   if (!mirror_.empty()) MirrorOwnSample(agent_);
 }
 

@@ -11,9 +11,12 @@
 //   random:P     sample an accessible process uniformly; same stopping and declaration.
 //   fusion:P     threshold:P on a belief that also folds in each peer's declaration when it
 //                arrives, by Bayes' rule with the peer's confusion probabilities
-//                P(declares d | h) = P if d is h's declaration, (1 - P) / (|D| - 1) otherwise.
+//                P(declares d | h) = P if d is h's declaration, (1 - P) / (|D| - 1) otherwise;
+//                under QUANTIZED_EVIDENCE also each received sample's bin, by its exact
+//                log-likelihood ratio (EnvSpec::evidence_bin_llr).
 //   aif:P        fusion:P plus what the peers' sampling actions reveal of their beliefs
-//                (policies/aif_policy.h; "aif:P:LAMBDA:KAPPA" sets its two other constants).
+//                (policies/aif_policy.h; "aif:P:LAMBDA:KAPPA" sets its two other constants);
+//                under QUANTIZED_EVIDENCE the bins exactly as fusion, and the actions as well.
 //   pooled:P     all agents pool their raw observations in one shared posterior; each samples
 //                its accessible process with the largest shared posterior; all stop together
 //                when the shared maximum reaches P (the full-information reference).

@@ -206,7 +206,8 @@ class Agent {
     const Clock::time_point decided_from = Clock::now();
     policy_.Act(env_, actions_, declarations_);
     const VecEnv::AgentAction action = env_.ResolveAgentAction(actions_[o_.agent], declarations_[o_.agent]);
-    SendToPeers(round, action.symbol);
+    // A sample's symbol under QUANTIZED_EVIDENCE carries the value's bin: sent once it is known.
+    if (action.symbol != kNoMessage) SendToPeers(round, action.symbol);
     AgentEnvelope envelope;
     AgentAct& act = *envelope.mutable_act();
     act.set_episode(n);
@@ -226,7 +227,9 @@ class Agent {
       return;
     }
     const std::optional<double> value = AwaitObservation(n, r);
-    if (value) env_.PlayAgentAction(action, *value);
+    if (!value) return;
+    env_.PlayAgentAction(action, *value);
+    if (action.symbol == kNoMessage) SendToPeers(round, env_.message_symbol(o_.agent));
   }
 
   // Waits for the field's answer to this round's sample; other field messages are handled (a
@@ -323,7 +326,7 @@ class Agent {
   // Under CURVE the sender byte must also be the agent whose key sent it (the ZAP handler's user
   // id is the client's public key, wire/curve.h), so one member cannot speak for another.
   std::optional<PeerFrame> DecodeFromPeer(const zmq::message_t& frame, uint32_t token) {
-    auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, m_, token);
+    auto decoded = DecodePeerFrame(frame.data(), frame.size(), o_.agent, k_, o_.spec.symbol_bound(), token);
     if (auto* reason = std::get_if<std::string>(&decoded)) {
       ++report_.refused[*reason];
       return std::nullopt;

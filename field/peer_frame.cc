@@ -29,7 +29,7 @@ std::array<uint8_t, kPeerFrameBytes> EncodePeerFrame(const PeerFrame& frame) {
 uint32_t ReadTeamToken(const uint8_t* frame) { return static_cast<uint32_t>(Get(&frame[12], 4)); }
 
 std::variant<PeerFrame, std::string> DecodePeerFrame(const void* data, size_t size, int self, int num_agents,
-                                                     int num_processes, uint32_t token) {
+                                                     int32_t symbol_bound, uint32_t token) {
   if (size != kPeerFrameBytes) return std::string("size");
   const auto* in = static_cast<const uint8_t*>(data);
   if (in[0] != kPeerFrameVersion) return std::string("version");
@@ -39,7 +39,7 @@ std::variant<PeerFrame, std::string> DecodePeerFrame(const void* data, size_t si
   frame.sender = in[1];
   if (frame.sender >= num_agents || frame.sender == self) return std::string("sender");
   frame.symbol = static_cast<int32_t>(Get(&in[2], 2));
-  if (frame.symbol > 2 * num_processes) return std::string("symbol");
+  if (frame.symbol >= symbol_bound) return std::string("symbol");
   frame.round = static_cast<uint32_t>(Get(&in[4], 4));
   frame.episode = static_cast<uint32_t>(Get(&in[8], 4));
   if (frame.round == 0) return std::string("round");

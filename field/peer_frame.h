@@ -1,7 +1,8 @@
 // PeerFrame: one agent's message of one round to one peer, as it travels between marla-agent
-// processes. The scheme's message is one symbol of 2M + 1 (VecEnv::message_symbol: sampled i,
-// declared d, declared "not mine"), ceil(log2(2M + 1)) bits; the frame adds what a receiver
-// needs to place it and to refuse what is not its team's (EnvSpec::message_bits): 16 bytes, little-endian,
+// processes. The scheme's message is one symbol below EnvSpec::symbol_bound() (VecEnv::message_symbol:
+// sampled i, with its bin under QUANTIZED_EVIDENCE; declared d; declared "not mine"), and the
+// bits the scheme counts for it (EnvSpec::message_bits); the frame adds what a receiver
+// needs to place it and to refuse what is not its team's: 16 bytes, little-endian,
 //   [0] version (1)  [1] sender agent  [2..3] symbol  [4..7] round  [8..11] episode
 //   [12..15] team token (from the field; a process outside the team does not know it).
 // DecodePeerFrame refuses anything else with a reason, so garbage is counted, never a crash.
@@ -32,11 +33,11 @@ std::array<uint8_t, kPeerFrameBytes> EncodePeerFrame(const PeerFrame& frame);
 // The team token of a kPeerFrameBytes frame, unchecked.
 uint32_t ReadTeamToken(const uint8_t* frame);
 
-// What a receiver (agent `self` of a K-agent team on M processes, team token `token`) makes of
-// received bytes: the frame, or why it is refused ("size", "version", "team", "sender",
-// "symbol").
+// What a receiver (agent `self` of a K-agent team whose scheme's symbols are 0 .. symbol_bound - 1,
+// team token `token`) makes of received bytes: the frame, or why it is refused ("size",
+// "version", "team", "sender", "symbol").
 std::variant<PeerFrame, std::string> DecodePeerFrame(const void* data, size_t size, int self, int num_agents,
-                                                     int num_processes, uint32_t token);
+                                                     int32_t symbol_bound, uint32_t token);
 
 }  // namespace marla
 

@@ -594,7 +594,7 @@ std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t
   // and imitating fusion's sampling alone was measured worse than the threshold rule (M = 10).
   // aif is a candidate beside fusion: it reads the peers' sampling too, and a copy of aif is the
   // start that PPO improved on (docs/learning.md, "A longer budget, and a warm start from aif").
-  const bool reads_channel = spec.messages == LAST_ACTION && spec.num_agents > 1 && spec.declaration == LEARNED;
+  const bool reads_channel = spec.messages != NONE && spec.num_agents > 1 && spec.declaration == LEARNED;
   const std::vector<std::string> kinds =
       reads_channel ? std::vector<std::string>{"fusion", "aif"} : std::vector<std::string>{"threshold"};
   EvalOptions eval;

@@ -100,7 +100,7 @@ class PpoLearner {
 // policy string is not a classical policy for this scenario.
 std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed);
 // The classical policy ppo.warm_start names: "" for none ("" or "none"); for "auto", the best
-// of fusion:P and aif:P (LAST_ACTION, K > 1, LEARNED declarations) or else threshold:P, over P
+// of fusion:P and aif:P (messages, K > 1, LEARNED declarations) or else threshold:P, over P
 // in {0.7 .. 0.99}, on 2,000 episodes of seeds of their own; else the string itself.
 std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t seed);
 

@@ -32,9 +32,9 @@ torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double ga
 TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
     : equivariant_(ppo.actor() == PERMUTATION_EQUIVARIANT),
       peer_counts_(spec.messages == LAST_ACTION && spec.peer_sample_counts),
-      peer_evidence_(spec.has_peer_evidence()),
+      peer_evidence_(spec.observes_peer_evidence()),
       num_processes_(spec.num_processes),
-      peers_(spec.messages == LAST_ACTION ? spec.num_agents - 1 : 0),
+      peers_(spec.messages != NONE ? spec.num_agents - 1 : 0),
       peer_width_(spec.observation_width_per_peer()),
       observation_size_(spec.observation_size()),
       num_actions_(spec.num_actions()) {

@@ -69,7 +69,7 @@ class AifPolicy : public TeamPolicy {
       episode_.assign(env.num_envs(), -1);
       belief_.assign(m, 0.0);
     }
-    const bool messages = env.spec().messages == LAST_ACTION;
+    const bool messages = env.spec().messages != NONE;
     ForEachLiveEnv(env, [&](int e) {
       if (episode_[e] == env.episode_index(e)) return;
       episode_[e] = env.episode_index(e);  // a new episode: forget the last one's evidence
@@ -99,6 +99,7 @@ class AifPolicy : public TeamPolicy {
   // leave) are read between consecutive sampling messages that arrived: a round with nothing
   // received changes nothing, and the next sample that arrives is compared with the last one.
   void Read(const VecEnv& env, int e, int k) {
+    const EnvSpec& spec = env.spec();
     const int k_agents = env.num_agents(), m = env.num_processes();
     const size_t s = static_cast<size_t>(e) * k_agents + k;
     double* evidence = &evidence_[s * m];
@@ -108,10 +109,12 @@ class AifPolicy : public TeamPolicy {
       const size_t sj = s * k_agents + j;
       if (symbol == kNoMessage) {
         continue;  // lost or late: the event is read at the next sample that arrives
-      } else if (symbol < m) {
+      } else if (const int process = spec.SymbolProcess(symbol); process >= 0) {
+        // QUANTIZED_EVIDENCE: the sample's bin is read exactly, the action as under LAST_ACTION.
+        if (spec.messages == QUANTIZED_EVIDENCE) evidence[process] += spec.evidence_bin_llr[spec.SymbolBin(symbol)];
         int judged = -1, r = 0;
         bool stay = false;
-        double increment = ReadPeerSample(increments_, symbol, previous_[sj], run_[sj], &judged, &stay, &r);
+        double increment = ReadPeerSample(increments_, process, previous_[sj], run_[sj], &judged, &stay, &r);
         if (judged < 0) continue;
         // The peer chose `symbol` holding what it had read of `judged` from this agent's own
         // messages (mirror_: up to the step before it chose; this agent's last sample is folded
@@ -129,8 +132,7 @@ class AifPolicy : public TeamPolicy {
                   : (anomalous ? counts->leave_anomalous : counts->leave_normal))[r] += 1;
           }
         }
-      } else if (symbol >= m && !folded_[sj]) {
-        const int d = symbol - m;  // 0..M-1 a process, M "not mine"
+      } else if (const int d = spec.SymbolDeclarationIndex(symbol); d >= 0 && !folded_[sj]) {
         const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m];
         for (int h = 0; h < m; ++h) evidence[h] += lc[h];
         folded_[sj] = 1;
@@ -194,6 +196,7 @@ double ParseNumber(const std::string& text, const std::string& part, const char*
 }  // namespace
 
 double DefaultAifLambda(const EnvSpec& spec, bool echo) {
+  if (spec.messages == QUANTIZED_EVIDENCE) return 0.3;
   if (spec.num_agents <= 2) return 0.7;
   return echo ? 0.45 : 0.35;
 }
@@ -205,7 +208,7 @@ AifIncrements FitAifIncrements(const EnvSpec& spec_in, const AifParameters& para
   increments.stay.assign(kAifMaxRun, 0.0);
   increments.leave.assign(kAifMaxRun, 0.0);
   if (parameters.echo) increments.echo_stay = increments.echo_leave = std::vector<double>(kAifEchoTable, 0.0);
-  if (spec_in.messages != LAST_ACTION || spec_in.num_agents < 2) return increments;  // nothing to read
+  if (spec_in.messages == NONE || spec_in.num_agents < 2) return increments;  // nothing to read
   EnvSpec spec = spec_in;
   spec.peer_evidence = false;  // the rule needs no observation feature (and fitting needs none)
   for (int round = 0; round < kAifFitRounds; ++round) {

@@ -34,6 +34,10 @@
 // on a process this agent has been telling it about says less about the peer's own samples than
 // one that stays where this agent said nothing. The replay assumes every message arrived; on a
 // lossy channel the fitted bins price the difference.
+//
+// Under QUANTIZED_EVIDENCE a peer's sampling message also carries the bin of the value it saw:
+// aif folds each bin in exactly (as fusion does) and reads the actions as above, with increments
+// fitted on that scheme's own play (they price what the actions add to the bins).
 #ifndef MARLA_POLICIES_AIF_POLICY_H_
 #define MARLA_POLICIES_AIF_POLICY_H_
 
@@ -74,6 +78,10 @@ using AifIncrements = PeerEvidenceModel;
 // agents: 0.45 for K > 2 (of 0.25, 0.4, 0.5 and 0.7 at P = 0.95 on M = 10, c = 0.01, 50,000
 // episodes of seeds 1 and 2: 0.5 did best at K = 3, 0.4 at K = 4; 0.25 and 0.7 were worse than
 // aif).
+//
+// Under QUANTIZED_EVIDENCE the bins already carry most of what a peer's actions would tell, so
+// the actions are worth less: 0.3 (of 0.1, 0.2, 0.3 and 0.45 at P = 0.97, kappa 0.6, 1 bit,
+// M = 10, K = 2, c = 0.01, 5,000 episodes of seed 7: 0.3 did best, 0.1 was level with fusion).
 double DefaultAifLambda(const EnvSpec& spec, bool echo = false);
 
 // Fits the increments for `spec` as the header says.

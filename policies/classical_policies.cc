@@ -92,7 +92,7 @@ class FusionPolicy : public TeamPolicy {
       }
     });
     ForEachActiveSlot(env, [&](int s, int e, int k) {
-      FoldDeclarations(env, e, k);
+      FoldReceived(env, e, k);
       if (!has_offset_[s]) {
         DecideThreshold(env, s, SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s)), p_, actions,
                         declarations);
@@ -109,17 +109,25 @@ class FusionPolicy : public TeamPolicy {
   }
 
  private:
-  void FoldDeclarations(const VecEnv& env, int e, int k) {
+  // Folds what agent k of env e received this round into its offset: a declaration once (it is
+  // resent every round, so one lost on the channel is folded in at the first round it gets
+  // through), and under QUANTIZED_EVIDENCE each sample's bin, exactly.
+  void FoldReceived(const VecEnv& env, int e, int k) {
+    const EnvSpec& spec = env.spec();
     const int k_agents = env.num_agents(), m = env.num_processes();
     const int s = e * k_agents + k;
-    if (env.spec().messages != LAST_ACTION) return;
+    if (spec.messages == NONE) return;
     for (int j = 0; j < k_agents; ++j) {
       if (j == k || folded_[static_cast<size_t>(s) * k_agents + j]) continue;
       const int32_t symbol = env.received_symbol(s, j);
-      // Nothing received this round, or a sampling action. A declaration is resent every round,
-      // so one lost on the channel is folded in at the first round it gets through.
-      if (symbol < m) continue;
-      const int d = symbol - m;  // 0..M-1 a process, M "not mine"
+      if (const int process = spec.SymbolProcess(symbol); process >= 0) {
+        if (spec.messages != QUANTIZED_EVIDENCE) continue;
+        offset_[static_cast<size_t>(s) * m + process] += spec.evidence_bin_llr[spec.SymbolBin(symbol)];
+        has_offset_[s] = 1;
+        continue;
+      }
+      const int d = spec.SymbolDeclarationIndex(symbol);  // 0..M-1 a process, M "not mine"
+      if (d < 0) continue;                                // nothing received this round
       const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m];
       double* off = &offset_[static_cast<size_t>(s) * m];
       for (int h = 0; h < m; ++h) off[h] += lc[h];

@@ -4,6 +4,7 @@
 #include <signal.h>
 
 #include <atomic>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <future>
@@ -50,18 +51,24 @@ using testing::WriteRandomActorCheckpoint;
 
 struct Team {
   int agents;
-  std::string policy;  // "checkpoint" for a random-actor checkpoint
-  bool echo = false;   // env.peer_evidence_echo: the agents replay what their peers read of them
+  std::string policy;      // "checkpoint" for a random-actor checkpoint
+  bool echo = false;       // env.peer_evidence_echo: the agents replay what their peers read of them
+  bool quantized = false;  // messages: QUANTIZED_EVIDENCE, 2 bits: a sample's message waits for its value
 };
 
 class DeployedEqualsSimulated : public ::testing::TestWithParam<Team> {};
 
 TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   const Team team = GetParam();
-  const auto dir =
-      TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) + (team.echo ? "-echo" : ""), true);
-  const std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : ""),
-                    config = (dir / "config.textproto").string();
+  const auto dir = TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) +
+                               (team.echo ? "-echo" : "") + (team.quantized ? "-quantized" : ""),
+                           true);
+  std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : "");
+  if (team.quantized) {
+    const size_t at = config_text.find("messages: LAST_ACTION");
+    config_text.replace(at, std::strlen("messages: LAST_ACTION"), "messages: QUANTIZED_EVIDENCE evidence_bits: 2");
+  }
+  const std::string config = (dir / "config.textproto").string();
   std::ofstream(config) << config_text;
   const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
   std::string policy = team.policy;
@@ -92,14 +99,18 @@ TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
 INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
                          ::testing::Values(Team{2, "fusion:0.9"}, Team{3, "fusion:0.9"}, Team{2, "checkpoint"},
                                            Team{3, "checkpoint"}, Team{2, "checkpoint", true},
-                                           Team{3, "checkpoint", true}, Team{2, "aif-echo:0.9"}),
+                                           Team{3, "checkpoint", true}, Team{2, "aif-echo:0.9"},
+                                           Team{2, "fusion:0.9", false, true}, Team{3, "checkpoint", false, true},
+                                           Team{2, "aif:0.9", false, true}),
                          [](const ::testing::TestParamInfo<Team>& team) {
                            std::string name = std::to_string(team.param.agents);
                            const std::string& policy = team.param.policy;
                            name.append(policy == "checkpoint"             ? "AgentsCheckpoint"
                                        : policy.rfind("aif-echo", 0) == 0 ? "AgentsAifEcho"
+                                       : policy.rfind("aif", 0) == 0      ? "AgentsAif"
                                                                           : "AgentsFusion");
                            if (team.param.echo) name.append("OnEchoAwareEvidence");
+                           if (team.param.quantized) name.append("OnQuantizedEvidence");
                            return name;
                          });
 

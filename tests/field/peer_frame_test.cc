@@ -9,17 +9,18 @@ namespace marla {
 namespace {
 
 constexpr int kAgents = 3, kProcesses = 10;
+constexpr int32_t kSymbols = 2 * kProcesses + 1;  // LAST_ACTION's alphabet
 constexpr uint32_t kToken = 0x1234567;
 
 std::string Refusal(const std::array<uint8_t, kPeerFrameBytes>& bytes, int self = 0, size_t size = kPeerFrameBytes) {
-  const auto decoded = DecodePeerFrame(bytes.data(), size, self, kAgents, kProcesses, kToken);
+  const auto decoded = DecodePeerFrame(bytes.data(), size, self, kAgents, kSymbols, kToken);
   return std::holds_alternative<std::string>(decoded) ? std::get<std::string>(decoded) : "";
 }
 
 TEST(PeerFrameTest, RoundTripsEveryField) {
   const PeerFrame sent{2, 2 * kProcesses, 41, 123456, kToken};
   const auto bytes = EncodePeerFrame(sent);
-  const auto decoded = DecodePeerFrame(bytes.data(), bytes.size(), 0, kAgents, kProcesses, kToken);
+  const auto decoded = DecodePeerFrame(bytes.data(), bytes.size(), 0, kAgents, kSymbols, kToken);
   ASSERT_TRUE(std::holds_alternative<PeerFrame>(decoded)) << std::get<std::string>(decoded);
   const PeerFrame& got = std::get<PeerFrame>(decoded);
   EXPECT_EQ(got.sender, 2);

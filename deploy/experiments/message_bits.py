@@ -1,0 +1,150 @@
+#!/usr/bin/python3
+"""Bayes risk against bits per message: each message scheme's best classical rule on the same episodes.
+
+Usage: message_bits.py --config C --out DIR [--cost c ...] [--checkpoint SCHEME=PATH ...] [options]
+
+For each cost and scheme (NONE: 0 bits; LAST_ACTION; QUANTIZED_EVIDENCE with 1 to 4 bits of each
+sample), runs `marla eval --config C --sampling-cost c --messages S [--evidence-bits Q] --sweep
+<the scheme's rules> --episode-risks DIR/episode-risks/c<c>-<scheme>.csv --json DIR/c<c>-<scheme>.json`
+on the
+same --episodes episodes (--seed): the same anomalies and noise streams under every scheme. Each
+rule is taken at its best P; every scheme's best rule is then paired, episode by episode, with
+the best LAST_ACTION rule (the paper's scheme). pooled, which needs no channel, is the bound.
+Writes DIR/results.md (the table, with each command) and DIR/figures/bayes_risk_vs_bits.{png,svg}.
+An evaluation whose two files are present is not rerun, so an interrupted run resumes where it
+stopped (the episode files are large and not kept in git: a fresh clone reruns them all).
+"""
+import argparse
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+
+P = "0.7,0.8,0.9,0.95,0.97,0.99,0.995"
+SCHEMES = [  # name, --messages, --evidence-bits, the rules that read it
+    ("none", "NONE", None, ["threshold"]),
+    ("last-action", "LAST_ACTION", None, ["fusion", "aif", "aif-echo"]),
+    ("quantized-1", "QUANTIZED_EVIDENCE", 1, ["fusion", "aif"]),
+    ("quantized-2", "QUANTIZED_EVIDENCE", 2, ["fusion", "aif"]),
+    ("quantized-3", "QUANTIZED_EVIDENCE", 3, ["fusion", "aif"]),
+    ("quantized-4", "QUANTIZED_EVIDENCE", 4, ["fusion", "aif"]),
+]
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", required=True, help="experiment config (protobuf text)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--cost", action="append", default=[], help="sampling cost c; repeat (default 0.01 and 0.001)")
+    p.add_argument("--episodes", type=int, default=20000)
+    p.add_argument("--seed", type=int, default=1001)
+    p.add_argument("--marla", default=os.path.join(os.path.dirname(__file__), "..", "..", "build", "bin", "marla"))
+    return p.parse_args(argv)
+
+
+def paired(a, b):
+    """Mean and 95% half-width of a - b, episode by episode."""
+    d = [x - y for x, y in zip(a, b)]
+    n = len(d)
+    mean = sum(d) / n
+    var = sum((x - mean) ** 2 for x in d) / (n - 1)
+    return mean, 1.96 * math.sqrt(var / n)
+
+
+def main(argv):
+    a = parse_args(argv)
+    costs = a.cost or ["0.01", "0.001"]
+    os.makedirs(os.path.join(a.out, "figures"), exist_ok=True)
+    os.makedirs(os.path.join(a.out, "episode-risks"), exist_ok=True)
+    results, risks, commands = {}, {}, {}
+    for c in costs:
+        for name, messages, bits, kinds in SCHEMES:
+            sweep = ",".join(f"{k}:{P}" for k in kinds + (["pooled"] if name == "last-action" else []))
+            stem = os.path.join(a.out, f"c{c}-{name}")
+            episodes_csv = os.path.join(a.out, "episode-risks", f"c{c}-{name}.csv")
+            cmd = [a.marla, "eval", "--config", a.config, "--sampling-cost", c, "--messages", messages,
+                   "--episodes", str(a.episodes), "--seed", str(a.seed), "--sweep", sweep,
+                   "--json", stem + ".json", "--episode-risks", episodes_csv]
+            if bits:
+                cmd[cmd.index("--episodes"):cmd.index("--episodes")] = ["--evidence-bits", str(bits)]
+            commands[(c, name)] = "build/bin/marla " + " ".join(cmd[1:])
+            if not (os.path.exists(stem + ".json") and os.path.exists(episodes_csv)):
+                print("+ " + " ".join(cmd), file=sys.stderr, flush=True)
+                subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+            with open(stem + ".json") as f:
+                results[(c, name)] = json.load(f)
+            with open(episodes_csv) as f:
+                rows = list(csv.reader(f))
+            risks[(c, name)] = {col: [float(r[i]) for r in rows[1:]] for i, col in enumerate(rows[0]) if i > 0}
+
+    def best_of(c, name, kind):
+        rows = [r for r in results[(c, name)]["sweep"] if r["policy"].split(":")[0] == kind]
+        return min(rows, key=lambda r: r["bayes_risk"])
+
+    table = {}  # (c, scheme) -> (bits, [(kind, row)], best row)
+    for c in costs:
+        for name, _, _, kinds in SCHEMES:
+            rules = [(k, best_of(c, name, k)) for k in kinds]
+            table[(c, name)] = (results[(c, name)]["sweep"][0]["message_bits"], rules, min((r for _, r in rules), key=lambda r: r["bayes_risk"]))
+    lines = [f"# Bayes risk against bits per message ({os.path.basename(a.config)})", "",
+             f"{a.episodes} held-out episodes per rule (seed {a.seed}), the same under every scheme; each rule at "
+             f"its best P of {P}; ± is a 95% CI. The paired column is the scheme's best rule minus the best "
+             "LAST_ACTION rule, episode by episode. Gap closed: the share of the fusion (LAST_ACTION) → pooled gap.",
+             ""]
+    for c in costs:
+        la_best = table[(c, "last-action")][2]
+        fusion = best_of(c, "last-action", "fusion")["bayes_risk"]
+        pooled = best_of(c, "last-action", "pooled")
+        lines += [f"## c = {c}", "",
+                  "| scheme | bits | rule (best P) | Bayes risk | best rule − best LAST_ACTION rule (paired) | gap closed |",
+                  "|---|---|---|---|---|---|"]
+        for name, _, _, _ in SCHEMES:
+            bits, rules, best = table[(c, name)]
+            d = paired(risks[(c, name)][best["policy"]], risks[(c, "last-action")][la_best["policy"]])
+            for kind, r in rules:
+                is_best = r is best
+                lines.append(f"| {name} | {bits} | `{r['policy']}`{' (best)' if is_best and len(rules) > 1 else ''} | "
+                             f"{r['bayes_risk']:.4f} ± {r['bayes_risk_ci95']:.4f} | "
+                             + (f"{d[0]:+.4f} ± {d[1]:.4f}" if is_best else "") + " | "
+                             + (f"{(fusion - r['bayes_risk']) / (fusion - pooled['bayes_risk']):.0%}" if name != "none" else "")
+                             + " |")
+        lines += [f"| pooled (no channel; the bound) | — | `{pooled['policy']}` | "
+                  f"{pooled['bayes_risk']:.4f} ± {pooled['bayes_risk_ci95']:.4f} | | 100% |", ""]
+    lines += ["Commands (`message_bits.py` runs them):", ""]
+    lines += [f"- `{commands[k]}`" for k in sorted(commands)]
+    lines += ["", "![Bayes risk against bits per message](figures/bayes_risk_vs_bits.png)", ""]
+    with open(os.path.join(a.out, "results.md"), "w") as f:
+        f.write("\n".join(lines))
+
+    import matplotlib
+    matplotlib.use("Agg")
+    matplotlib.rcParams["svg.hashsalt"] = "marla"  # stable SVG ids
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(costs), figsize=(5.5 * len(costs), 4), squeeze=False)
+    for ax, c in zip(axes[0], costs):
+        quantized = [n for n, m, _, _ in SCHEMES if m == "QUANTIZED_EVIDENCE"]
+        for label, names, marker in (("QUANTIZED_EVIDENCE, best rule", quantized, "o"),
+                                     ("LAST_ACTION, best rule", ["last-action"], "s"),
+                                     ("NONE (threshold)", ["none"], "^")):
+            x = [table[(c, n)][0] for n in names]
+            y = [table[(c, n)][2]["bayes_risk"] for n in names]
+            e = [table[(c, n)][2]["bayes_risk_ci95"] for n in names]
+            ax.errorbar(x, y, yerr=e, marker=marker, capsize=3, label=label)
+        pooled = best_of(c, "last-action", "pooled")["bayes_risk"]
+        ax.axhline(pooled, color="gray", linestyle="--", label="pooled (bound)")
+        ax.set_xlabel("bits per message")
+        ax.set_ylabel("Bayes risk")
+        ax.set_title(f"{os.path.basename(a.config)}, c = {c}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    for ext in ("png", "svg"):
+        fig.savefig(os.path.join(a.out, "figures", f"bayes_risk_vs_bits.{ext}"),
+                    metadata={"Date": None} if ext == "svg" else {"Software": None})
+    print(os.path.join(a.out, "results.md"))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
