@@ -39,21 +39,23 @@ CLI::App* AddRenderCommand(CLI::App& app, RenderCommandOptions& o) {
 
 namespace {
 
-// Plays the env's one episode with `policy`, writing each step's actions, samples and every
-// agent's posterior to csv; returns the episode's outcome (bayes_risk, wrong, total_samples,
+// Plays the env's one episode with `policy`, writing each step's actions, samples, the symbol
+// each agent broadcast (VecEnv::message_symbol, -1 for none or at the episode's last step) and
+// every agent's posterior to csv; returns the episode's outcome (bayes_risk, wrong, total_samples,
 // declarations, samples).
 nlohmann::json RecordEpisode(VecEnv& env, TeamPolicy& policy, std::ofstream& csv) {
   const EnvSpec& spec = env.spec();
   const int k = spec.num_agents, m = spec.num_processes;
   csv.precision(9);
-  csv << "step,agent,active,action,sampled,observation";
+  csv << "step,agent,active,action,sampled,observation,message";
   for (int i = 0; i < m; ++i) csv << ",posterior_" << i;
   csv << "\n";
   auto write_posteriors = [&](int step, const std::vector<int>& action, const std::vector<int>& sampled,
-                              const std::vector<double>& observation, const std::vector<std::vector<double>>& post,
-                              const std::vector<int>& active) {
+                              const std::vector<double>& observation, const std::vector<int32_t>& message,
+                              const std::vector<std::vector<double>>& post, const std::vector<int>& active) {
     for (int a = 0; a < k; ++a) {
-      csv << step << "," << a << "," << active[a] << "," << action[a] << "," << sampled[a] << "," << observation[a];
+      csv << step << "," << a << "," << active[a] << "," << action[a] << "," << sampled[a] << "," << observation[a]
+          << "," << message[a];
       for (int i = 0; i < m; ++i) csv << "," << post[a][i];
       csv << "\n";
     }
@@ -67,7 +69,8 @@ nlohmann::json RecordEpisode(VecEnv& env, TeamPolicy& policy, std::ofstream& csv
   };
   snapshot();
   std::vector<int> active(k, 1);
-  write_posteriors(0, std::vector<int>(k, -1), std::vector<int>(k, -1), std::vector<double>(k, 0.0), post, active);
+  write_posteriors(0, std::vector<int>(k, -1), std::vector<int>(k, -1), std::vector<double>(k, 0.0),
+                   std::vector<int32_t>(k, kNoMessage), post, active);
   nlohmann::json outcome;
   for (int step = 1; env.any_live() && step <= spec.horizon + 1; ++step) {
     policy.Act(env, actions, declarations);
@@ -76,10 +79,12 @@ nlohmann::json RecordEpisode(VecEnv& env, TeamPolicy& policy, std::ofstream& csv
     env.Step(actions, declarations);
     std::vector<int> sampled(k, -1);
     std::vector<double> observation(k, 0.0);
+    std::vector<int32_t> message(k, kNoMessage);
     if (env.finished_count() == 0) {
       for (int a = 0; a < k; ++a) {
         sampled[a] = env.last_sampled(a);
         observation[a] = env.last_observation(a);
+        message[a] = env.message_symbol(a);
         active[a] = env.active(a) ? 1 : 0;
       }
       snapshot();
@@ -94,7 +99,7 @@ nlohmann::json RecordEpisode(VecEnv& env, TeamPolicy& policy, std::ofstream& csv
         active[a] = 0;
       }
     }
-    write_posteriors(step, acted, sampled, observation, post, active);
+    write_posteriors(step, acted, sampled, observation, message, post, active);
   }
   return outcome;
 }

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Bayes risk against bits per message: each message scheme's best classical rule on the same episodes.
 
-Usage: message_bits.py --config C --out DIR [--cost c ...] [--checkpoint SCHEME=PATH ...] [options]
+Usage: message_bits.py --config C --out DIR [--cost c ...] [--team SCHEME=PATH ...] [options]
 
 For each cost and scheme (NONE: 0 bits; LAST_ACTION; QUANTIZED_EVIDENCE with 1 to 4 bits of each
 sample), runs `marla eval --config C --sampling-cost c --messages S [--evidence-bits Q] --sweep
@@ -10,6 +10,9 @@ on the
 same --episodes episodes (--seed): the same anomalies and noise streams under every scheme. Each
 rule is taken at its best P; every scheme's best rule is then paired, episode by episode, with
 the best LAST_ACTION rule (the paper's scheme). pooled, which needs no channel, is the bound.
+A --team (a checkpoint or run directory trained on SCHEME, one of the names below, at the first
+--cost) is played there, greedy and sampled, on the same episodes, and paired with both its
+scheme's best rule and the best LAST_ACTION rule.
 Writes DIR/results.md (the table, with each command) and DIR/figures/bayes_risk_vs_bits.{png,svg}.
 An evaluation whose two files are present is not rerun, so an interrupted run resumes where it
 stopped (the episode files are large and not kept in git: a fresh clone reruns them all).
@@ -22,14 +25,14 @@ import os
 import subprocess
 import sys
 
-P = "0.7,0.8,0.9,0.95,0.97,0.99,0.995"
+P = "0.7,0.8,0.9,0.95,0.97,0.99,0.995,0.998"
 SCHEMES = [  # name, --messages, --evidence-bits, the rules that read it
     ("none", "NONE", None, ["threshold"]),
     ("last-action", "LAST_ACTION", None, ["fusion", "aif", "aif-echo"]),
-    ("quantized-1", "QUANTIZED_EVIDENCE", 1, ["fusion", "aif"]),
-    ("quantized-2", "QUANTIZED_EVIDENCE", 2, ["fusion", "aif"]),
-    ("quantized-3", "QUANTIZED_EVIDENCE", 3, ["fusion", "aif"]),
-    ("quantized-4", "QUANTIZED_EVIDENCE", 4, ["fusion", "aif"]),
+    ("quantized-1", "QUANTIZED_EVIDENCE", 1, ["fusion", "aif", "aif-echo"]),
+    ("quantized-2", "QUANTIZED_EVIDENCE", 2, ["fusion", "aif", "aif-echo"]),
+    ("quantized-3", "QUANTIZED_EVIDENCE", 3, ["fusion", "aif", "aif-echo"]),
+    ("quantized-4", "QUANTIZED_EVIDENCE", 4, ["fusion", "aif", "aif-echo"]),
 ]
 
 
@@ -38,6 +41,7 @@ def parse_args(argv):
     p.add_argument("--config", required=True, help="experiment config (protobuf text)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--cost", action="append", default=[], help="sampling cost c; repeat (default 0.01 and 0.001)")
+    p.add_argument("--team", action="append", default=[], help="SCHEME=PATH: a trained team to add; repeat")
     p.add_argument("--episodes", type=int, default=20000)
     p.add_argument("--seed", type=int, default=1001)
     p.add_argument("--marla", default=os.path.join(os.path.dirname(__file__), "..", "..", "build", "bin", "marla"))
@@ -79,6 +83,34 @@ def main(argv):
                 rows = list(csv.reader(f))
             risks[(c, name)] = {col: [float(r[i]) for r in rows[1:]] for i, col in enumerate(rows[0]) if i > 0}
 
+    teams = []  # (cost, scheme, label, policy row, episode risks)
+    for i, text in enumerate(a.team):
+        scheme, _, path = text.partition("=")
+        known = {n: (m, b) for n, m, b, _ in SCHEMES}
+        if scheme not in known or not path:
+            raise SystemExit(f"--team {text!r}: expected SCHEME=PATH, SCHEME one of {', '.join(known)}")
+        messages, bits = known[scheme]
+        for c in costs[:1]:
+            for mode in ("greedy", "sampled"):
+                stem = os.path.join(a.out, f"c{c}-{scheme}-team{i + 1}-{mode}")
+                episodes_csv = os.path.join(a.out, "episode-risks", os.path.basename(stem) + ".csv")
+                cmd = [a.marla, "eval", "--config", a.config, "--sampling-cost", c, "--messages", messages,
+                       "--episodes", str(a.episodes), "--seed", str(a.seed), "--policy", "checkpoint:" + path,
+                       "--json", stem + ".json", "--episode-risks", episodes_csv]
+                if bits:
+                    cmd[cmd.index("--episodes"):cmd.index("--episodes")] = ["--evidence-bits", str(bits)]
+                if mode == "greedy":
+                    cmd.append("--greedy")
+                commands[(c, f"{scheme}-team{i + 1}-{mode}")] = "build/bin/marla " + " ".join(cmd[1:])
+                if not (os.path.exists(stem + ".json") and os.path.exists(episodes_csv)):
+                    print("+ " + " ".join(cmd), file=sys.stderr, flush=True)
+                    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+                with open(stem + ".json") as f:
+                    row = json.load(f)
+                with open(episodes_csv) as f:
+                    values = [float(r[1]) for r in list(csv.reader(f))[1:]]
+                teams.append((c, scheme, f"team {i + 1} ({mode})", row, values))
+
     def best_of(c, name, kind):
         rows = [r for r in results[(c, name)]["sweep"] if r["policy"].split(":")[0] == kind]
         return min(rows, key=lambda r: r["bayes_risk"])
@@ -91,27 +123,39 @@ def main(argv):
     lines = [f"# Bayes risk against bits per message ({os.path.basename(a.config)})", "",
              f"{a.episodes} held-out episodes per rule (seed {a.seed}), the same under every scheme; each rule at "
              f"its best P of {P}; ± is a 95% CI. The paired column is the scheme's best rule minus the best "
-             "LAST_ACTION rule, episode by episode. Gap closed: the share of the fusion (LAST_ACTION) → pooled gap.",
+             "LAST_ACTION rule, episode by episode; a trained team is also paired with its own scheme's best rule. "
+             "Gap closed: the share of the fusion (LAST_ACTION) → pooled gap.",
              ""]
     for c in costs:
         la_best = table[(c, "last-action")][2]
         fusion = best_of(c, "last-action", "fusion")["bayes_risk"]
         pooled = best_of(c, "last-action", "pooled")
+        la_risks = risks[(c, "last-action")][la_best["policy"]]
+        gap = lambda risk: f"{(fusion - risk) / (fusion - pooled['bayes_risk']):.0%}"
         lines += [f"## c = {c}", "",
-                  "| scheme | bits | rule (best P) | Bayes risk | best rule − best LAST_ACTION rule (paired) | gap closed |",
-                  "|---|---|---|---|---|---|"]
+                  "| scheme | bits | policy | Bayes risk | minus the best LAST_ACTION rule (paired) | "
+                  "minus the scheme's best rule (paired) | gap closed |",
+                  "|---|---|---|---|---|---|---|"]
         for name, _, _, _ in SCHEMES:
             bits, rules, best = table[(c, name)]
-            d = paired(risks[(c, name)][best["policy"]], risks[(c, "last-action")][la_best["policy"]])
+            d = paired(risks[(c, name)][best["policy"]], la_risks)
             for kind, r in rules:
                 is_best = r is best
+                versus = "(reference)" if name == "last-action" else f"{d[0]:+.4f} ± {d[1]:.4f}"
                 lines.append(f"| {name} | {bits} | `{r['policy']}`{' (best)' if is_best and len(rules) > 1 else ''} | "
                              f"{r['bayes_risk']:.4f} ± {r['bayes_risk_ci95']:.4f} | "
-                             + (f"{d[0]:+.4f} ± {d[1]:.4f}" if is_best else "") + " | "
-                             + (f"{(fusion - r['bayes_risk']) / (fusion - pooled['bayes_risk']):.0%}" if name != "none" else "")
+                             + (versus if is_best else "") + " | | " + (gap(r["bayes_risk"]) if name != "none" else "")
                              + " |")
+            for tc, scheme, label, row, values in teams:
+                if tc != c or scheme != name:
+                    continue
+                d_la = paired(values, la_risks)
+                d_own = paired(values, risks[(c, name)][best["policy"]])
+                lines.append(f"| {name} | {bits} | {label} | {row['bayes_risk']:.4f} ± {row['bayes_risk_ci95']:.4f} | "
+                             f"{d_la[0]:+.4f} ± {d_la[1]:.4f} | {d_own[0]:+.4f} ± {d_own[1]:.4f} | "
+                             f"{gap(row['bayes_risk'])} |")
         lines += [f"| pooled (no channel; the bound) | — | `{pooled['policy']}` | "
-                  f"{pooled['bayes_risk']:.4f} ± {pooled['bayes_risk_ci95']:.4f} | | 100% |", ""]
+                  f"{pooled['bayes_risk']:.4f} ± {pooled['bayes_risk_ci95']:.4f} | | | 100% |", ""]
     lines += ["Commands (`message_bits.py` runs them):", ""]
     lines += [f"- `{commands[k]}`" for k in sorted(commands)]
     lines += ["", "![Bayes risk against bits per message](figures/bayes_risk_vs_bits.png)", ""]

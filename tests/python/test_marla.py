@@ -41,6 +41,18 @@ def test_evaluate_equals_cli(tmp_path, spec):
     assert got["episodes"] == 3000 and got["seed"] == 7
 
 
+@pytest.mark.parametrize("spec", ["fusion:0.9", "aif:0.9"])
+def test_evaluate_equals_cli_on_quantized_evidence(tmp_path, spec):
+    config = tmp_path / "quantized.textproto"
+    config.write_text(open(M5).read().replace("messages: LAST_ACTION",
+                                              "messages: QUANTIZED_EVIDENCE evidence_bits: 2"))
+    assert marla.load_config(str(config)).messages == "QUANTIZED_EVIDENCE"
+    expected = cli_eval(tmp_path, str(config), "--policy", spec, "--episodes", "3000", "--seed", "7")
+    got = marla.evaluate(str(config), spec, episodes=3000, seed=7)
+    assert got == expected
+    assert got["message_bits"] == 5  # 4 bins x 5 processes + 5 declarations = 25 symbols
+
+
 def test_evaluate_sweep_equals_cli(tmp_path):
     expected = cli_eval(tmp_path, NO_OVERLAP, "--sweep", "threshold:0.9,0.99,fusion:0.9", "--episodes", "2000",
                         "--seed", "3", "--paired-with", "fusion:0.9", "--sampling-cost", "0.02")
