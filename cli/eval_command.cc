@@ -133,6 +133,7 @@ int RunEvalCommand(const EvalCommandOptions& o) {
         throw ConfigError("--messages '" + o.messages + "': choose NONE, LAST_ACTION or QUANTIZED_EVIDENCE");
       }
       config.mutable_env()->set_messages(scheme);
+      if (scheme != QUANTIZED_EVIDENCE) config.mutable_env()->clear_evidence_bits();  // the config's mean nothing here
     }
     if (o.evidence_bits) config.mutable_env()->set_evidence_bits(*o.evidence_bits);
     spec = MakeEnvSpec(config.env(), o.config_path);

@@ -160,7 +160,10 @@ ExperimentConfig CellConfig(const CellKey& cell) {
   config.set_seed(static_cast<uint64_t>(cell.seed));
   EnvConfig& env = *config.mutable_env();
   env.set_sampling_cost(cell.cost);
-  if (cell.variant->has_messages()) env.set_messages(cell.variant->messages());
+  if (cell.variant->has_messages()) {
+    env.set_messages(cell.variant->messages());
+    if (env.messages() != QUANTIZED_EVIDENCE) env.clear_evidence_bits();  // the scenario's bits mean nothing here
+  }
   if (cell.variant->agents() > 0 && env.agent_size() > cell.variant->agents()) {
     while (env.agent_size() > cell.variant->agents()) env.mutable_agent()->RemoveLast();
     // J has K + 1 entries; keep the first ones (J(w) for w up to the new K).

@@ -42,6 +42,8 @@ def parse_args(argv):
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--cost", action="append", default=[], help="sampling cost c; repeat (default 0.01 and 0.001)")
     p.add_argument("--team", action="append", default=[], help="SCHEME=PATH: a trained team to add; repeat")
+    p.add_argument("--about", action="append", default=[],
+                   help="a line for results.md saying where a team comes from (repeat)")
     p.add_argument("--episodes", type=int, default=20000)
     p.add_argument("--seed", type=int, default=1001)
     p.add_argument("--marla", default=os.path.join(os.path.dirname(__file__), "..", "..", "build", "bin", "marla"))
@@ -125,7 +127,7 @@ def main(argv):
              f"its best P of {P}; ± is a 95% CI. The paired column is the scheme's best rule minus the best "
              "LAST_ACTION rule, episode by episode; a trained team is also paired with its own scheme's best rule. "
              "Gap closed: the share of the fusion (LAST_ACTION) → pooled gap.",
-             ""]
+             ""] + [f"- {t}" for t in a.about] + ([""] if a.about else [])
     for c in costs:
         la_best = table[(c, "last-action")][2]
         fusion = best_of(c, "last-action", "fusion")["bayes_risk"]
@@ -170,19 +172,33 @@ def main(argv):
     for ax, c in zip(axes[0], costs):
         quantized = [n for n, m, _, _ in SCHEMES if m == "QUANTIZED_EVIDENCE"]
         for label, names, marker in (("QUANTIZED_EVIDENCE, best rule", quantized, "o"),
-                                     ("LAST_ACTION, best rule", ["last-action"], "s"),
-                                     ("NONE (threshold)", ["none"], "^")):
+                                     ("LAST_ACTION, best rule", ["last-action"], "s")):
             x = [table[(c, n)][0] for n in names]
             y = [table[(c, n)][2]["bayes_risk"] for n in names]
             e = [table[(c, n)][2]["bayes_risk_ci95"] for n in names]
             ax.errorbar(x, y, yerr=e, marker=marker, capsize=3, label=label)
+        for mode, marker in (("greedy", "x"), ("sampled", "+")):
+            points = [(table[(c, scheme)][0], row) for tc, scheme, label, row, _ in teams
+                      if tc == c and label.endswith(f"({mode})")]
+            if points:
+                shift = -0.15 if mode == "greedy" else 0.15  # beside the rule's point, not on it
+                ax.errorbar([b + shift for b, _ in points], [r["bayes_risk"] for _, r in points],
+                            yerr=[r["bayes_risk_ci95"] for _, r in points], marker=marker, linestyle="none",
+                            capsize=3, label=f"trained teams ({mode})")
         pooled = best_of(c, "last-action", "pooled")["bayes_risk"]
         ax.axhline(pooled, color="gray", linestyle="--", label="pooled (bound)")
+        # NONE sits far above the rest: named in words, so the axis can show the differences that matter.
+        none = table[(c, "none")][2]
+        top = table[(c, "last-action")][2]["bayes_risk"]
+        ax.set_ylim(pooled - 0.15 * (top - pooled), top + 0.6 * (top - pooled))
+        ax.set_xlim(-0.5, 8.5)
+        ax.annotate(f"NONE (0 bits), {none['policy']}: {none['bayes_risk']:.3f}", xy=(0, top + 0.5 * (top - pooled)),
+                    fontsize=8)
         ax.set_xlabel("bits per message")
         ax.set_ylabel("Bayes risk")
         ax.set_title(f"{os.path.basename(a.config)}, c = {c}")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     for ext in ("png", "svg"):
         fig.savefig(os.path.join(a.out, "figures", f"bayes_risk_vs_bits.{ext}"),

@@ -79,6 +79,15 @@ TEST(EvalCommandTest, EpisodeRisksPairSchemesRunOnTheSameSeed) {
   EXPECT_EQ(run("LAST_ACTION", 2, "bad"), 2);  // evidence_bits without QUANTIZED_EVIDENCE
   ASSERT_EQ(run("QUANTIZED_EVIDENCE", 2, "quantized"), 0);
   ASSERT_EQ(run("LAST_ACTION", std::nullopt, "last"), 0);
+  {  // a quantized config played under another scheme: its evidence_bits are dropped, not refused
+    EvalCommandOptions o;
+    o.config_path = (dir / "quantized.textproto").string();
+    std::ofstream(o.config_path) << "env { num_processes: 5 messages: QUANTIZED_EVIDENCE evidence_bits: 3 }";
+    o.policy = "fusion:0.9";
+    o.episodes = 100;
+    o.messages = "NONE";
+    EXPECT_EQ(RunEvalCommand(o), 0);
+  }
   auto column = [&](const std::string& name, int c) {
     std::ifstream in(dir / (name + ".csv"));
     std::string line;
