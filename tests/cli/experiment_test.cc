@@ -270,12 +270,16 @@ TEST(RenderTest, AnEpisodeIsWrittenStepByStepAndTheSameSeedGivesTheSameEpisode) 
     std::vector<double> f;
     std::stringstream ss(line);
     for (std::string cell; std::getline(ss, cell, ',');) f.push_back(std::stod(cell));
-    ASSERT_EQ(f.size(), static_cast<size_t>(6 + m)) << line;
-    const int agent = static_cast<int>(f[1]), action = static_cast<int>(f[3]);
+    ASSERT_EQ(f.size(), static_cast<size_t>(7 + m)) << line;
+    const int agent = static_cast<int>(f[1]), action = static_cast<int>(f[3]), process = static_cast<int>(f[4]);
     if (action >= 0 && action < m) ++sampled[agent];
     if (action >= m) ++stops[agent];
+    // LAST_ACTION: a sample's message is the process sampled.
+    if (process >= 0) {
+      EXPECT_EQ(static_cast<int>(f[6]), process) << line;
+    }
     double sum = 0;
-    for (int i = 0; i < m; ++i) sum += f[6 + i];
+    for (int i = 0; i < m; ++i) sum += f[7 + i];
     EXPECT_NEAR(sum, 1.0, 1e-6) << line;
     ++rows;
   }
