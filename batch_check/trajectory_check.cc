@@ -34,6 +34,19 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
   if (std::abs(sum - 1.0) > 1e-3) return "posterior sums to " + std::to_string(sum);
   if (spec.messages == NONE) return std::nullopt;
   const float* peer = o + m;
+  if (spec.messages == LEARNED_SYMBOLS) {  // per peer, the one-hot of the symbol received (or zeros)
+    const int symbols = spec.learned_symbols();
+    for (int j = 0; j < spec.num_agents - 1; ++j, peer += symbols) {
+      int hot = 0;
+      for (int i = 0; i < symbols; ++i) {
+        if (peer[i] != 0.0f && peer[i] != 1.0f)
+          return "peer " + std::to_string(j) + " symbol slot " + std::to_string(i) + " is " + std::to_string(peer[i]);
+        hot += peer[i] == 1.0f;
+      }
+      if (hot > 1) return "peer " + std::to_string(j) + " message names " + std::to_string(hot) + " symbols";
+    }
+    return std::nullopt;
+  }
   for (int j = 0; j < spec.num_agents - 1; ++j) {
     int hot = 0;
     for (int i = 0; i <= m; ++i) {
@@ -228,12 +241,15 @@ std::optional<BatchRefusal> CheckAgentTrajectory(const TrajectoryData& data, con
     }
     if (n > spec.horizon) return Invalid("action: agent trajectory" + At(t) + " longer than horizon + 1 steps");
     const bool is_last = last[static_cast<size_t>(t)] == 1;
-    const int32_t a = data.action(static_cast<int>(t));
+    const int32_t a = spec.BaseAction(data.action(static_cast<int>(t)));  // the symbol is the agent's own
     if (is_last != (a >= m)) {
       return Invalid("action: " + std::to_string(a) + At(t) +
                      (is_last ? " ends a trajectory without stopping" : " stops before the trajectory ends"));
     }
-    for (int i = 0; i < actions; ++i) want_legal[i] = i >= m || (n < spec.horizon && spec.can_sample(k, i));
+    for (int i = 0; i < actions; ++i) {
+      const int base = spec.BaseAction(i);
+      want_legal[i] = base >= m || (n < spec.horizon && spec.can_sample(k, base));
+    }
     if (!std::equal(want_legal.begin(), want_legal.end(), legal.begin() + t * actions,
                     [](uint8_t w, char l) { return w == static_cast<uint8_t>(l); })) {
       return Invalid("legal: mask" + At(t) + " is not agent " + std::to_string(k) + "'s after " + std::to_string(n) +

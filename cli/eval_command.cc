@@ -43,10 +43,12 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
                   "Override env.channel.loss: each message lost on each link with this probability, in [0, 1) "
                   "(a checkpoint trained on another channel plays on this one)");
   cmd->add_option("--messages", o.messages,
-                  "Override env.messages: NONE, LAST_ACTION or QUANTIZED_EVIDENCE (with --evidence-bits), to compare "
-                  "schemes on the same episodes");
+                  "Override env.messages: NONE, LAST_ACTION, QUANTIZED_EVIDENCE (with --evidence-bits) or "
+                  "LEARNED_SYMBOLS (with --symbol-bits), to compare schemes on the same episodes");
   cmd->add_option("--evidence-bits", o.evidence_bits,
                   "Override env.evidence_bits: the bits of each sample a QUANTIZED_EVIDENCE message carries, 1 to 4");
+  cmd->add_option("--symbol-bits", o.symbol_bits,
+                  "Override env.symbol_bits: the bits of the symbol a LEARNED_SYMBOLS agent chooses, 1 to 8");
   cmd->add_option("--envs", o.envs, "Episodes stepped together (speed only; results do not depend on it)")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
@@ -130,12 +132,16 @@ int RunEvalCommand(const EvalCommandOptions& o) {
     if (!o.messages.empty()) {
       MessageScheme scheme;
       if (!MessageScheme_Parse(o.messages, &scheme) || scheme == MESSAGES_UNSPECIFIED) {
-        throw ConfigError("--messages '" + o.messages + "': choose NONE, LAST_ACTION or QUANTIZED_EVIDENCE");
+        throw ConfigError("--messages '" + o.messages +
+                          "': choose NONE, LAST_ACTION, QUANTIZED_EVIDENCE or LEARNED_SYMBOLS");
       }
       config.mutable_env()->set_messages(scheme);
-      if (scheme != QUANTIZED_EVIDENCE) config.mutable_env()->clear_evidence_bits();  // the config's mean nothing here
+      // The config's bits of another scheme mean nothing here.
+      if (scheme != QUANTIZED_EVIDENCE) config.mutable_env()->clear_evidence_bits();
+      if (scheme != LEARNED_SYMBOLS) config.mutable_env()->clear_symbol_bits();
     }
     if (o.evidence_bits) config.mutable_env()->set_evidence_bits(*o.evidence_bits);
+    if (o.symbol_bits) config.mutable_env()->set_symbol_bits(*o.symbol_bits);
     spec = MakeEnvSpec(config.env(), o.config_path);
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");

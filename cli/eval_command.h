@@ -23,6 +23,7 @@ struct EvalCommandOptions {
   int envs = 256;
   std::string messages;              // --messages: the scheme's name, empty for the config's
   std::optional<int> evidence_bits;  // --evidence-bits
+  std::optional<int> symbol_bits;    // --symbol-bits
   std::string json_path;
   std::string episode_risks_path;  // --episode-risks: each episode's Bayes risk per policy (CSV)
   bool greedy = false;

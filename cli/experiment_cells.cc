@@ -162,7 +162,9 @@ ExperimentConfig CellConfig(const CellKey& cell) {
   env.set_sampling_cost(cell.cost);
   if (cell.variant->has_messages()) {
     env.set_messages(cell.variant->messages());
-    if (env.messages() != QUANTIZED_EVIDENCE) env.clear_evidence_bits();  // the scenario's bits mean nothing here
+    // The scenario's bits of another scheme mean nothing here.
+    if (env.messages() != QUANTIZED_EVIDENCE) env.clear_evidence_bits();
+    if (env.messages() != LEARNED_SYMBOLS) env.clear_symbol_bits();
   }
   if (cell.variant->agents() > 0 && env.agent_size() > cell.variant->agents()) {
     while (env.agent_size() > cell.variant->agents()) env.mutable_agent()->RemoveLast();

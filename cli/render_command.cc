@@ -75,7 +75,7 @@ nlohmann::json RecordEpisode(VecEnv& env, TeamPolicy& policy, std::ofstream& csv
   for (int step = 1; env.any_live() && step <= spec.horizon + 1; ++step) {
     policy.Act(env, actions, declarations);
     std::vector<int> acted(k, -1);
-    for (int a = 0; a < k; ++a) acted[a] = env.active(a) ? actions[a] : -1;
+    for (int a = 0; a < k; ++a) acted[a] = env.active(a) ? spec.BaseAction(actions[a]) : -1;  // symbol: `message`
     env.Step(actions, declarations);
     std::vector<int> sampled(k, -1);
     std::vector<double> observation(k, 0.0);

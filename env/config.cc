@@ -112,7 +112,7 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   spec.horizon_penalty = env.horizon_penalty();
   spec.messages = env.messages();
   if (spec.messages == MESSAGES_UNSPECIFIED) {
-    Fail(source, "messages", "MESSAGES_UNSPECIFIED", "choose NONE, LAST_ACTION or QUANTIZED_EVIDENCE");
+    Fail(source, "messages", "MESSAGES_UNSPECIFIED", "choose NONE, LAST_ACTION, QUANTIZED_EVIDENCE or LEARNED_SYMBOLS");
   }
   if (env.has_evidence_bits() && spec.messages != QUANTIZED_EVIDENCE) {
     Fail(source, "evidence_bits", Show(env.evidence_bits()),
@@ -128,6 +128,16 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
            "gives " + Show(spec.symbol_bound()) + " symbols at num_processes " + Show(m) +
                ", more than the 16 bits a deployed agent's frame carries");
     }
+  }
+  if (env.has_symbol_bits() && spec.messages != LEARNED_SYMBOLS) {
+    Fail(source, "symbol_bits", Show(env.symbol_bits()),
+         "is the bits of the symbol an agent chooses: needs messages: LEARNED_SYMBOLS");
+  }
+  if (spec.messages == LEARNED_SYMBOLS) {
+    if (env.symbol_bits() < 1 || env.symbol_bits() > kMaxSymbolBits) {
+      Fail(source, "symbol_bits", Show(env.symbol_bits()), "must be 1 to " + Show(kMaxSymbolBits));
+    }
+    spec.symbol_bits = env.symbol_bits();
   }
   if (env.peer_sample_counts() && spec.messages != LAST_ACTION) {
     Fail(source, "peer_sample_counts", "true", "counts what peers' messages said: needs messages: LAST_ACTION");

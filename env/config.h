@@ -30,6 +30,7 @@ inline constexpr int kMaxAgents = 64;
 inline constexpr int kMaxHorizon = 10'000'000;
 inline constexpr int kMaxChannelDelay = 16;  // env.channel.delay, in rounds
 inline constexpr int kMaxEvidenceBits = 4;   // env.evidence_bits under QUANTIZED_EVIDENCE
+inline constexpr int kMaxSymbolBits = 8;     // env.symbol_bits under LEARNED_SYMBOLS
 
 // Parses protobuf text format into *message; throws ConfigError naming `source` and the first
 // error's line and column.

@@ -6,9 +6,12 @@
 
 namespace marla {
 
-int EnvSpec::num_actions() const { return declaration == LEARNED ? 2 * num_processes : num_processes + 1; }
+int EnvSpec::base_actions() const { return declaration == LEARNED ? 2 * num_processes : num_processes + 1; }
 
-int EnvSpec::message_width_per_peer() const { return messages != NONE ? num_processes + 1 : 0; }
+int EnvSpec::message_width_per_peer() const {
+  if (messages == LEARNED_SYMBOLS) return learned_symbols();
+  return messages != NONE ? num_processes + 1 : 0;
+}
 
 int EnvSpec::observation_width_per_peer() const {
   return message_width_per_peer() + (messages == LAST_ACTION && peer_sample_counts ? num_processes : 0);
@@ -21,6 +24,7 @@ int EnvSpec::observation_size() const {
 
 int EnvSpec::message_symbols() const {
   if (messages == NONE) return 0;
+  if (messages == LEARNED_SYMBOLS) return learned_symbols();
   // "sampled i" in each bin for every process, "declared d" for every process, and "not mine".
   return (message_levels() + 1) * num_processes + (declaration == NOT_MINE ? 1 : 0);
 }
@@ -51,7 +55,8 @@ std::string EnvSpec::Describe() const {
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
       << (peer_sample_counts ? "+counts" : "")
       << (has_peer_evidence() ? (peer_evidence_echo ? "+echo-evidence" : "+evidence") : "")
-      << (messages == QUANTIZED_EVIDENCE ? ":" + std::to_string(evidence_bits) + "bits" : "");
+      << (messages == QUANTIZED_EVIDENCE ? ":" + std::to_string(evidence_bits) + "bits" : "")
+      << (messages == LEARNED_SYMBOLS ? ":" + std::to_string(symbol_bits) + "bits" : "");
   if (imperfect_channel()) out << " channel=loss:" << channel_loss << ",delay:" << channel_delay;
   out << " declaration=" << DeclarationRule_Name(declaration) << " access=";
   for (size_t k = 0; k < access.size(); ++k) {

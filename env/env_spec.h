@@ -7,12 +7,16 @@
 //   M                   stop; the declaration follows `declaration` (ARGMAX_POSTERIOR, NOT_MINE)
 //   M + d, d in [0, M)  stop and declare process d (LEARNED only; replaces the single stop)
 // Declarations are process ids 0 .. M-1, or kNotMine ("not in my area", NOT_MINE only).
+// Under LEARNED_SYMBOLS an action is a pair: action = symbol * A + a, A = base_actions() the
+// base action above and symbol in [0, 2^B) the one the agent sends this round (so a base
+// action alone, as the classical rules write it, sends symbol 0).
 //
 // Message symbols (VecEnv::message_symbol), with L = message_levels() (1, or 2^Q under
 // QUANTIZED_EVIDENCE):
 //   b M + i, b in [0, L)  sampled process i, the sample in bin b (b = 0 under LAST_ACTION)
 //   L M + d               declared process d
 //   L M + M               declared "not mine"
+// Under LEARNED_SYMBOLS the alphabet is the 2^B chosen symbols alone.
 // Read them with the Symbol* helpers, never by their numbers.
 #ifndef MARLA_ENV_ENV_SPEC_H_
 #define MARLA_ENV_ENV_SPEC_H_
@@ -112,6 +116,7 @@ struct EnvSpec {
   // bin edges in observation units, ascending; and per bin its log-likelihood ratio
   // ln P(bin | anomalous) / P(bin | normal), in nats.
   int evidence_bits = 0;
+  int symbol_bits = 0;  // LEARNED_SYMBOLS only (else 0): B, EnvConfig.symbol_bits
   std::vector<double> evidence_edges;
   std::vector<double> evidence_bin_llr;
   // LAST_ACTION only; see has_peer_evidence. Off here, on in a config (EnvConfig.peer_evidence).
@@ -130,8 +135,14 @@ struct EnvSpec {
   // Per agent, per process: may agent k sample process i? Row-major [k * M + i].
   std::vector<uint8_t> access_mask;
 
-  int num_actions() const;                           // M + 1, or 2M under LEARNED
+  int base_actions() const;  // M + 1, or 2M under LEARNED declarations
+  int num_actions() const { return base_actions() * learned_symbols(); }
   int stop_action() const { return num_processes; }  // ARGMAX_POSTERIOR / NOT_MINE
+  // LEARNED_SYMBOLS: the symbols an agent chooses from (1 under any other scheme), and the two
+  // parts of an action.
+  int learned_symbols() const { return messages == LEARNED_SYMBOLS ? 1 << symbol_bits : 1; }
+  int32_t BaseAction(int32_t action) const { return action % base_actions(); }
+  int32_t ActionSymbol(int32_t action) const { return action / base_actions(); }
   bool can_sample(int agent, int process) const {
     return access_mask[static_cast<size_t>(agent) * num_processes + process] != 0;
   }
@@ -161,14 +172,18 @@ struct EnvSpec {
     return message_levels() * num_processes + (declared == kNotMine ? num_processes : declared);
   }
   // Symbols 0 .. symbol_bound() - 1 are in the alphabet (kNoMessage and the rest are not).
-  int32_t symbol_bound() const { return (message_levels() + 1) * num_processes + 1; }
-  // The process a sampling symbol names, or -1 for a declaration or nothing.
+  int32_t symbol_bound() const {
+    return messages == LEARNED_SYMBOLS ? learned_symbols() : (message_levels() + 1) * num_processes + 1;
+  }
+  // The process a sampling symbol names, or -1 for a declaration or nothing (or a learned symbol).
   int SymbolProcess(int32_t symbol) const {
+    if (messages == LEARNED_SYMBOLS) return -1;
     return symbol >= 0 && symbol < message_levels() * num_processes ? symbol % num_processes : -1;
   }
   int SymbolBin(int32_t symbol) const { return symbol / num_processes; }  // a sampling symbol's bin
   // A declaration symbol's declaration as 0 .. M-1, or M for "not mine"; -1 for anything else.
   int SymbolDeclarationIndex(int32_t symbol) const {
+    if (messages == LEARNED_SYMBOLS) return -1;
     const int32_t base = message_levels() * num_processes;
     return symbol >= base && symbol < symbol_bound() ? symbol - base : -1;
   }

@@ -190,7 +190,7 @@ void VecEnv::Sample(int s, int process, double o) {
   ++samples_[s];
   last_sampled_[s] = process;
   last_obs_[s] = o;
-  message_[s] = spec_.SampleSymbol(process, spec_.EvidenceBin(o));
+  if (spec_.messages != LEARNED_SYMBOLS) message_[s] = spec_.SampleSymbol(process, spec_.EvidenceBin(o));
 }
 
 int32_t VecEnv::RuleDeclaration(int s) const {
@@ -215,7 +215,7 @@ void VecEnv::Stop(int s, int32_t declaration) {
   declaration_[s] = declaration;
   confidence_[s] = DeclarationProbability(s, declaration);
   last_sampled_[s] = -1;
-  message_[s] = spec_.DeclarationSymbol(declaration);
+  if (spec_.messages != LEARNED_SYMBOLS) message_[s] = spec_.DeclarationSymbol(declaration);
 }
 
 void VecEnv::FinishEpisode(int e) {
@@ -255,6 +255,7 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
   Validate(actions, declarations);
   finished_count_ = 0;
   const bool learned = spec_.declaration == LEARNED;
+  const bool learned_symbols = spec_.messages == LEARNED_SYMBOLS;
   for (int e = 0; e < num_envs_; ++e) {
     done_[e] = 0;
     reward_[e] = 0.0;
@@ -263,8 +264,9 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
     int sampled = 0;
     for (int k = 0; k < k_; ++k) {
       const int s = e * k_ + k;
-      if (!active_[s]) continue;
-      const int32_t a = actions[s];
+      if (!active_[s]) continue;  // it resends its last message
+      const int32_t a = spec_.BaseAction(actions[s]);
+      if (learned_symbols) message_[s] = spec_.ActionSymbol(actions[s]);
       if (a < m_) {
         if (samples_[s] < spec_.horizon) {
           Sample(s, a, DrawObservation(spec_, a == anomaly_[e], noise_rng_[s]));
@@ -389,13 +391,14 @@ void VecEnv::Validate(std::span<const int32_t> actions, std::span<const int32_t>
   }
 }
 
-void VecEnv::ValidateSlot(int s, int32_t a, const int32_t* declaration) const {
+void VecEnv::ValidateSlot(int s, int32_t action, const int32_t* declaration) const {
   const int k = s % k_;
   const int num_actions = spec_.num_actions();
-  if (a < 0 || a >= num_actions) {
-    throw std::invalid_argument("VecEnv::Step: action " + std::to_string(a) + " of agent " + std::to_string(k) +
+  if (action < 0 || action >= num_actions) {
+    throw std::invalid_argument("VecEnv::Step: action " + std::to_string(action) + " of agent " + std::to_string(k) +
                                 " out of range 0.." + std::to_string(num_actions - 1));
   }
+  const int32_t a = spec_.BaseAction(action);
   if (a < m_) {
     if (!spec_.can_sample(k, a)) {
       throw std::invalid_argument("VecEnv::Step: agent " + std::to_string(k) + " cannot sample process " +
@@ -421,6 +424,17 @@ void VecEnv::WriteObservation(int s, float* out) const {
   for (int i = 0; i < m_; ++i) out[i] = static_cast<float>(w[i] * inv);
   if (spec_.messages == NONE) return;
   float* msg = out + m_;
+  if (spec_.messages == LEARNED_SYMBOLS) {
+    const int symbols = spec_.learned_symbols();
+    for (int j = 0; j < k_; ++j) {
+      if (j == k) continue;
+      std::fill(msg, msg + symbols, 0.0f);
+      const int32_t symbol = received_[static_cast<size_t>(s) * k_ + j];
+      if (symbol >= 0 && symbol < symbols) msg[symbol] = 1.0f;
+      msg += symbols;
+    }
+    return;
+  }
   const int width = m_ + 1;
   for (int j = 0; j < k_; ++j) {
     if (j == k) continue;
@@ -469,10 +483,12 @@ void VecEnv::WriteLegalActions(std::span<uint8_t> out) const {
 }
 
 void VecEnv::WriteLegalActions(int s, uint8_t* out) const {
-  const int k = s % k_, a = spec_.num_actions();
+  const int k = s % k_, a = spec_.base_actions();
   const bool more = samples_[s] < spec_.horizon;
   for (int i = 0; i < m_; ++i) out[i] = more && spec_.can_sample(k, i) ? 1 : 0;
   for (int i = m_; i < a; ++i) out[i] = 1;
+  // Every symbol may go with every base action.
+  for (int symbol = 1; symbol < spec_.learned_symbols(); ++symbol) std::copy(out, out + a, out + symbol * a);
 }
 
 }  // namespace marla

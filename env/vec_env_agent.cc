@@ -23,14 +23,18 @@ void VecEnv::BeginAgentEpisode(int agent, int64_t episode) {
   active_count_[0] = 1;
 }
 
-VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t action, int32_t declaration) const {
+VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t joint_action, int32_t declaration) const {
   if (agent_ < 0 || !active_[agent_]) throw std::logic_error("VecEnv: no active agent to act");
-  ValidateSlot(agent_, action, &declaration);
+  ValidateSlot(agent_, joint_action, &declaration);
+  const int32_t action = spec_.BaseAction(joint_action);
+  const bool learned_symbols = spec_.messages == LEARNED_SYMBOLS;
   AgentAction resolved{};
   if (action < m_ && samples_[agent_] < spec_.horizon) {
     resolved.sample = true;
     resolved.process_or_declaration = action;
-    resolved.symbol = spec_.messages == QUANTIZED_EVIDENCE ? kNoMessage : spec_.SampleSymbol(action, 0);
+    resolved.symbol = learned_symbols                        ? spec_.ActionSymbol(joint_action)
+                      : spec_.messages == QUANTIZED_EVIDENCE ? kNoMessage
+                                                             : spec_.SampleSymbol(action, 0);
     return resolved;
   }
   int32_t d = kRuleDeclaration;
@@ -38,7 +42,7 @@ VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t action, int32_t declarati
   if (d == kRuleDeclaration) d = RuleDeclaration(agent_);
   resolved.sample = false;
   resolved.process_or_declaration = d;
-  resolved.symbol = spec_.DeclarationSymbol(d);
+  resolved.symbol = learned_symbols ? spec_.ActionSymbol(joint_action) : spec_.DeclarationSymbol(d);
   return resolved;
 }
 
@@ -54,6 +58,7 @@ void VecEnv::PlayAgentAction(const AgentAction& action, double observation) {
   } else {
     Stop(agent_, action.process_or_declaration);
   }
+  if (spec_.messages == LEARNED_SYMBOLS) message_[agent_] = action.symbol;
 }
 
 void VecEnv::ReceiveFromPeers(std::span<const int32_t> symbols) {

@@ -55,8 +55,8 @@ int64_t ReplaceTerminalCostsByExpectation(const EnvSpec& spec, const TrajectoryB
         sum += weights[i];
         log_pooled[i] += weights[i] > 0 ? std::log(weights[i]) : -std::numeric_limits<double>::infinity();
       }
-      const int32_t action = batch.action[t];
-      if (action < m || action >= spec.num_actions()) {
+      const int32_t action = spec.BaseAction(batch.action[t]);
+      if (action < m || batch.action[t] >= spec.num_actions()) {
         Refuse("step " + std::to_string(t) + " ends a trajectory with action " + std::to_string(action) +
                ", not a stop");
       }

@@ -153,7 +153,7 @@ PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed)
   impl_->actor = TorchActor(spec, ppo);
   // With the posterior in the declaration logits the M "declare i" logits are b + ln p_i, so
   // they stop like one action of logit b (sum_i p_i = 1).
-  const int m = spec.num_processes, declarations = spec.num_actions() - m;
+  const int m = spec.num_processes, declarations = spec.base_actions() - m;
   const bool from_posterior = impl_->actor->declares_from_posterior();
   const int n_stop = from_posterior ? 1 : declarations;
   if (ppo.initial_stop_probability() > 0) {
@@ -187,6 +187,12 @@ ActorWeights PpoLearner::ExportActor() const {
 
 ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int minibatch, double lr) {
   Impl& m = *impl_;
+  // A teacher names base actions (a classical rule sends no symbol of its own): the actor imitates
+  // their marginal over its symbols, so imitation teaches it nothing about what to send.
+  const int symbols = m.spec.learned_symbols(), base_actions = m.spec.base_actions();
+  auto BaseLogits = [&](const torch::Tensor& logits) {
+    return symbols == 1 ? logits : logits.view({logits.size(0), symbols, base_actions}).logsumexp(1);
+  };
   const int64_t n = demo.rows();
   const int obs_size = m.spec.observation_size(), a_size = m.spec.num_actions();
   if (n < 1 || demo.observation_size != obs_size || demo.num_actions != a_size ||
@@ -216,7 +222,8 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
     for (int64_t start = 0; start < n; start += mb) {
       const int64_t len = std::min(mb, n - start);
       const auto idx = torch::from_blob(order.data() + start, {len}, torch::kInt64);
-      const auto logits = MaskLogits(m.actor->forward(obs.index_select(0, idx)), legal.index_select(0, idx));
+      const auto logits =
+          BaseLogits(MaskLogits(m.actor->forward(obs.index_select(0, idx)), legal.index_select(0, idx)));
       const auto loss = torch::nn::functional::cross_entropy(logits, actions.index_select(0, idx));
       optimizer.zero_grad();
       loss.backward();
@@ -230,7 +237,7 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
   }
   {
     torch::NoGradGuard no_grad;
-    const auto predicted = MaskLogits(m.actor->forward(obs), legal).argmax(1);
+    const auto predicted = BaseLogits(MaskLogits(m.actor->forward(obs), legal)).argmax(1);
     stats.accuracy = predicted.eq(actions).to(torch::kFloat32).mean().item<double>();
   }
   ++m.version;

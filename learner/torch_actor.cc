@@ -34,12 +34,16 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
       peer_counts_(spec.messages == LAST_ACTION && spec.peer_sample_counts),
       peer_evidence_(spec.observes_peer_evidence()),
       num_processes_(spec.num_processes),
-      peers_(spec.messages != NONE ? spec.num_agents - 1 : 0),
+      peers_(spec.messages != NONE && spec.messages != LEARNED_SYMBOLS ? spec.num_agents - 1 : 0),
       peer_width_(spec.observation_width_per_peer()),
       observation_size_(spec.observation_size()),
-      num_actions_(spec.num_actions()) {
+      num_actions_(spec.num_actions()),
+      symbols_(spec.learned_symbols()),
+      base_actions_(spec.base_actions()),
+      symbol_inputs_(spec.messages == LEARNED_SYMBOLS ? (spec.num_agents - 1) * spec.learned_symbols() : 0) {
   const bool orthogonal = ppo.orthogonal_init();
-  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_, peer_evidence_) : observation_size_;
+  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_, peer_evidence_, symbol_inputs_)
+                           : observation_size_;
   auto add = [&](int outputs, double gain) {
     const std::string name =
         equivariant_ ? "layer" + std::to_string(layers_.size()) : std::to_string(2 * layers_.size());
@@ -53,15 +57,14 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
     add(num_actions_, 0.01);
     return;
   }
-  const bool learned = num_actions_ == 2 * num_processes_;
+  const bool learned = base_actions_ == 2 * num_processes_;
   declare_from_posterior_ = learned && ppo.declare_from_posterior();
   const int last_hidden = ppo.actor_hidden(ppo.actor_hidden_size() - 1);
   add(learned ? 2 : 1, 0.01);
-  if (!learned) {
-    stop_head_ = register_module(
-        "stop_head",
-        MakeLinear(2 * last_hidden + EquivariantGlobalFeatures(peers_, peer_evidence_), 1, orthogonal, 0.01));
-  }
+  const int head_inputs = 2 * last_hidden + EquivariantGlobalFeatures(peers_, peer_evidence_, symbol_inputs_);
+  if (!learned) stop_head_ = register_module("stop_head", MakeLinear(head_inputs, 1, orthogonal, 0.01));
+  if (symbols_ > 1)
+    message_head_ = register_module("message_head", MakeLinear(head_inputs, symbols_, orthogonal, 0.01));
 }
 
 ActorInputs ActorInputs::Rows(const torch::Tensor& index) const {
@@ -114,6 +117,7 @@ ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
     global.push_back(1.0 / (1.0 + rest));
     global.push_back((rest / (1.0 + rest)).clamp_min(1e-7).log() / 10.0);
   }
+  if (symbol_inputs_ > 0) global.push_back(obs.slice(1, m, m + symbol_inputs_));
   ActorInputs in;
   in.own = torch::stack(features, 2);  // [B, M, F]
   in.global = torch::cat(global, 1);   // [B, G]
@@ -130,17 +134,27 @@ torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in) {
     context = std::move(out.pooled);
   }
   const auto head = PerProcessLinear(own, context, layers_.back()->weight, layers_.back()->bias);  // [B, M, 1 or 2]
+  const auto head_inputs = torch::cat({context, in.global}, 1);
+  torch::Tensor base;
   if (!stop_head_) {
     const auto declare = head.select(2, 1);
-    return torch::cat({head.select(2, 0), declare_from_posterior_ ? declare + in.log_posterior : declare}, 1);
+    base = torch::cat({head.select(2, 0), declare_from_posterior_ ? declare + in.log_posterior : declare}, 1);
+  } else {
+    base = torch::cat({head.select(2, 0), stop_head_->forward(head_inputs)}, 1);
   }
-  return torch::cat({head.select(2, 0), stop_head_->forward(torch::cat({context, in.global}, 1))}, 1);
+  if (!message_head_) return base;
+  // Action symbol * A + a: logit(a) + logit(symbol), the two chosen independently.
+  const auto symbols = message_head_->forward(head_inputs);  // [B, S]
+  return (symbols.unsqueeze(2) + base.unsqueeze(1)).reshape({base.size(0), symbols_ * base_actions_});
 }
 
 void TorchActorImpl::SetStopBias(double bias) {
   torch::NoGradGuard no_grad;
   if (!equivariant_) {
-    layers_.back()->bias.slice(0, num_processes_, num_actions_).fill_(bias);
+    for (int symbol = 0; symbol < symbols_; ++symbol) {
+      const int64_t base = static_cast<int64_t>(symbol) * base_actions_;
+      layers_.back()->bias.slice(0, base + num_processes_, base + base_actions_).fill_(bias);
+    }
   } else if (stop_head_) {
     stop_head_->bias.fill_(bias);
   } else {
@@ -162,6 +176,10 @@ ActorWeights TorchActorImpl::Export() const {
     if (peer_evidence_) w.set_peer_evidence(true);
     if (declare_from_posterior_) w.set_declaration_log_posterior(true);
     if (stop_head_) *w.mutable_stop_head() = ExportLinear(stop_head_, DenseLayer::LINEAR);
+    if (message_head_) {
+      w.set_message_symbols(symbols_);
+      *w.mutable_message_head() = ExportLinear(message_head_, DenseLayer::LINEAR);
+    }
   }
   return w;
 }

@@ -64,30 +64,46 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     throw WeightsError("actor weights: unknown kind " + std::to_string(w.kind()));
   }
   net.equivariant_ = w.kind() == PERMUTATION_EQUIVARIANT;
+  net.base_actions_ = net.num_actions_;
   int inputs = net.observation_size_;
   if (net.equivariant_) {
     const int m = w.num_processes();
+    if (w.has_message_symbols() != w.has_message_head() ||
+        (w.has_message_symbols() && (w.message_symbols() < 2 || w.message_symbols() > kMaxLayerWidth ||
+                                     net.num_actions_ % w.message_symbols() != 0))) {
+      throw WeightsError("actor weights: message_symbols " + std::to_string(w.message_symbols()) +
+                         " and message_head must come together, the symbols dividing num_actions " +
+                         std::to_string(net.num_actions_));
+    }
+    net.symbols_ = w.has_message_symbols() ? w.message_symbols() : 1;
+    net.base_actions_ = net.num_actions_ / net.symbols_;
     net.peer_counts_ = w.peer_sample_counts();
     net.peer_evidence_ = w.peer_evidence();
-    net.peer_width_ = net.peer_counts_ ? 2 * m + 1 : m + 1;
+    // Under LEARNED_SYMBOLS a peer's slots are the one-hot of its symbol, read as global features.
+    net.peer_width_ = net.symbols_ > 1 ? net.symbols_ : net.peer_counts_ ? 2 * m + 1 : m + 1;
     const int peer_slots = net.observation_size_ - m - (net.peer_evidence_ ? m : 0);
     if (m < 2 || peer_slots < 0 || peer_slots % net.peer_width_ != 0 ||
-        ((net.peer_counts_ || net.peer_evidence_) && peer_slots == 0)) {
+        ((net.peer_counts_ || net.peer_evidence_) && peer_slots == 0) ||
+        (net.symbols_ > 1 && (net.peer_counts_ || net.peer_evidence_))) {
       throw WeightsError("actor weights: num_processes " + std::to_string(m) + " does not fit observation_size " +
                          std::to_string(net.observation_size_));
     }
-    if (net.num_actions_ != m + 1 && net.num_actions_ != 2 * m) {
+    if (net.base_actions_ != m + 1 && net.base_actions_ != 2 * m) {
       throw WeightsError("actor weights: num_actions " + std::to_string(net.num_actions_) + " is neither " +
-                         std::to_string(m + 1) + " nor " + std::to_string(2 * m));
+                         std::to_string(m + 1) + " nor " + std::to_string(2 * m) + " per symbol");
     }
     net.num_processes_ = m;
-    net.peers_ = peer_slots / net.peer_width_;
-    inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_, net.peer_evidence_);
+    if (net.symbols_ > 1) {
+      net.symbol_inputs_ = peer_slots;
+    } else {
+      net.peers_ = peer_slots / net.peer_width_;
+    }
+    inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_, net.peer_evidence_, net.symbol_inputs_);
   } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts() || w.has_peer_evidence() ||
-             w.has_declaration_log_posterior()) {
+             w.has_declaration_log_posterior() || w.has_message_symbols() || w.has_message_head()) {
     throw WeightsError(
-        "actor weights: stop_head, num_processes, peer_sample_counts, peer_evidence and "
-        "declaration_log_posterior belong to a PERMUTATION_EQUIVARIANT actor");
+        "actor weights: stop_head, num_processes, peer_sample_counts, peer_evidence, "
+        "declaration_log_posterior, message_symbols and message_head belong to a PERMUTATION_EQUIVARIANT actor");
   }
   for (int l = 0; l < w.layer_size(); ++l) {
     Layer out = BuildLayer(w.layer(l), inputs, "actor weights: layer " + std::to_string(l));
@@ -102,7 +118,7 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     }
     return net;
   }
-  const bool learned = net.num_actions_ == 2 * net.num_processes_;
+  const bool learned = net.base_actions_ == 2 * net.num_processes_;
   const int head_outputs = static_cast<int>(net.layers_.back().weight.rows());
   if (head_outputs != (learned ? 2 : 1)) {
     throw WeightsError("actor weights: the per-process head has " + std::to_string(head_outputs) +
@@ -122,12 +138,18 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     throw WeightsError(std::string("actor weights: stop_head ") + (learned ? "given" : "missing") + " for " +
                        std::to_string(net.num_actions_) + " actions");
   }
+  const int hidden = static_cast<int>(net.layers_[net.layers_.size() - 2].weight.rows());
+  const int head_inputs = 2 * hidden + EquivariantGlobalFeatures(net.peers_, net.peer_evidence_, net.symbol_inputs_);
   if (!learned) {
-    const int hidden = static_cast<int>(net.layers_[net.layers_.size() - 2].weight.rows());
-    net.stop_head_ = BuildLayer(w.stop_head(), 2 * hidden + EquivariantGlobalFeatures(net.peers_, net.peer_evidence_),
-                                "actor weights: stop_head");
+    net.stop_head_ = BuildLayer(w.stop_head(), head_inputs, "actor weights: stop_head");
     if (net.stop_head_.tanh || net.stop_head_.weight.rows() != 1) {
       throw WeightsError("actor weights: stop_head must be LINEAR with 1 output");
+    }
+  }
+  if (net.symbols_ > 1) {
+    net.message_head_ = BuildLayer(w.message_head(), head_inputs, "actor weights: message_head");
+    if (net.message_head_.tanh || net.message_head_.weight.rows() != net.symbols_) {
+      throw WeightsError("actor weights: message_head must be LINEAR with message_symbols outputs");
     }
   }
   return net;
@@ -169,7 +191,8 @@ void ActorNetwork::MlpLogits(const float* obs, int batch, float* logits) const {
 
 void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
   const int m = num_processes_, f = EquivariantProcessFeatures(peers_, peer_counts_, peer_evidence_),
-            g = EquivariantGlobalFeatures(peers_, peer_evidence_), pw = peer_width_, per_peer = peer_counts_ ? 3 : 2;
+            g = EquivariantGlobalFeatures(peers_, peer_evidence_, symbol_inputs_), pw = peer_width_,
+            per_peer = peer_counts_ ? 3 : 2;
   const int evidence_feature = 2 + per_peer * peers_, evidence_global = 2 + peers_;
   RowMatrix& own = scratch_a_;
   RowMatrix& context = pooled_;
@@ -217,6 +240,7 @@ void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
       global_(b, evidence_global) = 1.0f / (1.0f + rest);
       global_(b, evidence_global + 1) = std::log(std::max(rest / (1.0f + rest), 1e-7f)) / 10.0f;
     }
+    for (int t = 0; t < symbol_inputs_; ++t) global_(b, g - symbol_inputs_ + t) = o[m + t];
     context.row(b).head(f) = rows.colwise().sum() / static_cast<float>(m);
     context.row(b).tail(g) = global_.row(b);
   }
@@ -249,7 +273,7 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits)
     own.swap(out);
   }
   const RowMatrix& head = out;
-  const bool learned = num_actions_ == 2 * m;
+  const bool learned = base_actions_ == 2 * m;
   for (int b = 0; b < batch; ++b) {
     float* row = logits + static_cast<size_t>(b) * num_actions_;
     for (int i = 0; i < m; ++i) row[i] = head(static_cast<Eigen::Index>(b) * m + i, 0);
@@ -260,14 +284,27 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits)
       row[m + i] = head(static_cast<Eigen::Index>(b) * m + i, 1) + prior;
     }
   }
-  if (learned) return;
-  // The stop head reads [mean_k h_k, max_k h_k, g] of the last hidden layer: `context` then.
+  // The stop and message heads read [mean_k h_k, max_k h_k, g] of the last hidden layer: `context` then.
   const Eigen::Index pooled_width = context.cols();
   const int g = static_cast<int>(global_.cols());
-  context_out_.noalias() = context * stop_head_.weight.leftCols(pooled_width).transpose();
-  context_out_.noalias() += global_ * stop_head_.weight.rightCols(g).transpose();
-  for (int b = 0; b < batch; ++b)
-    logits[static_cast<size_t>(b) * num_actions_ + m] = context_out_(b, 0) + stop_head_.bias(0);
+  if (!learned) {
+    context_out_.noalias() = context * stop_head_.weight.leftCols(pooled_width).transpose();
+    context_out_.noalias() += global_ * stop_head_.weight.rightCols(g).transpose();
+    for (int b = 0; b < batch; ++b)
+      logits[static_cast<size_t>(b) * num_actions_ + m] = context_out_(b, 0) + stop_head_.bias(0);
+  }
+  if (symbols_ == 1) return;
+  context_out_.noalias() = context * message_head_.weight.leftCols(pooled_width).transpose();
+  context_out_.noalias() += global_ * message_head_.weight.rightCols(g).transpose();
+  // Action symbol * A + a: logit(a) + logit(symbol), filled from the last symbol down so the
+  // base logits in the first A entries are read before symbol 0 overwrites them.
+  for (int b = 0; b < batch; ++b) {
+    float* row = logits + static_cast<size_t>(b) * num_actions_;
+    for (int symbol = symbols_ - 1; symbol >= 0; --symbol) {
+      const float z = context_out_(b, symbol) + message_head_.bias(symbol);
+      for (int a = 0; a < base_actions_; ++a) row[symbol * base_actions_ + a] = row[a] + z;
+    }
+  }
 }
 
 DenseLayer MakeDenseLayer(int inputs, int outputs, const float* weight, const float* bias,

@@ -48,9 +48,14 @@ inline constexpr int kMaxLayers = 16;
 inline int EquivariantProcessFeatures(int peers, bool counts, bool evidence) {
   return 2 + (counts ? 3 : 2) * peers + (evidence ? 2 : 0);
 }
-inline int EquivariantGlobalFeatures(int peers, bool evidence) { return 2 + peers + (evidence ? 2 : 0); }
-inline int EquivariantFirstLayerInputs(int peers, bool counts, bool evidence) {
-  return 2 * EquivariantProcessFeatures(peers, counts, evidence) + EquivariantGlobalFeatures(peers, evidence);
+// `symbol_inputs`: under LEARNED_SYMBOLS, the one-hots of the symbols received from the peers
+// (K - 1 of 2^B each), global features after the others (the peers then have no per-process ones).
+inline int EquivariantGlobalFeatures(int peers, bool evidence, int symbol_inputs = 0) {
+  return 2 + peers + (evidence ? 2 : 0) + symbol_inputs;
+}
+inline int EquivariantFirstLayerInputs(int peers, bool counts, bool evidence, int symbol_inputs = 0) {
+  return 2 * EquivariantProcessFeatures(peers, counts, evidence) +
+         EquivariantGlobalFeatures(peers, evidence, symbol_inputs);
 }
 
 class ActorNetwork {
@@ -91,6 +96,10 @@ class ActorNetwork {
   int num_processes_ = 0, peers_ = 0, peer_width_ = 0;  // peer_width_: observation slots per peer
   bool peer_counts_ = false, peer_evidence_ = false, declaration_log_posterior_ = false;
   Layer stop_head_;
+  // LEARNED_SYMBOLS: the symbols (1 otherwise), the base actions (num_actions_ / symbols_), the
+  // received-symbol one-hots' width, and the head of the symbols' logits.
+  int symbols_ = 1, base_actions_ = 0, symbol_inputs_ = 0;
+  Layer message_head_;
   mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
   mutable std::vector<float> log_posterior_;  // ln max(p_i, 1e-12) of one sample
 };

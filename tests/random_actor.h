@@ -27,7 +27,9 @@ inline ActorWeights RandomLinearActor(const EnvSpec& spec, uint64_t seed, double
   std::vector<float> weight(static_cast<size_t>(spec.observation_size()) * spec.num_actions());
   for (float& x : weight) x = static_cast<float>(scale * (rng.Uniform() - 0.5));
   std::vector<float> bias(spec.num_actions(), 0.0f);
-  bias[spec.stop_action()] = stop_bias;
+  for (int symbol = 0; symbol < spec.learned_symbols(); ++symbol) {
+    bias[symbol * spec.base_actions() + spec.stop_action()] = stop_bias;  // each symbol's stop
+  }
   layer->set_weight(weight.data(), weight.size() * sizeof(float));
   layer->set_bias(bias.data(), bias.size() * sizeof(float));
   return w;

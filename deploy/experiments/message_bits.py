@@ -4,7 +4,8 @@
 Usage: message_bits.py --config C --out DIR [--cost c ...] [--team SCHEME=PATH ...] [options]
 
 For each cost and scheme (NONE: 0 bits; LAST_ACTION; QUANTIZED_EVIDENCE with 1 to 4 bits of each
-sample), runs `marla eval --config C --sampling-cost c --messages S [--evidence-bits Q] --sweep
+sample; LEARNED_SYMBOLS with 1 to 3 bits, which no rule reads: a trained team's own code),
+runs `marla eval --config C --sampling-cost c --messages S [--evidence-bits Q | --symbol-bits B] --sweep
 <the scheme's rules> --episode-risks DIR/episode-risks/c<c>-<scheme>.csv --json DIR/c<c>-<scheme>.json`
 on the
 same --episodes episodes (--seed): the same anomalies and noise streams under every scheme. Each
@@ -26,13 +27,17 @@ import subprocess
 import sys
 
 P = "0.7,0.8,0.9,0.95,0.97,0.99,0.995,0.998"
-SCHEMES = [  # name, --messages, --evidence-bits, the rules that read it
-    ("none", "NONE", None, ["threshold"]),
-    ("last-action", "LAST_ACTION", None, ["fusion", "aif", "aif-echo"]),
-    ("quantized-1", "QUANTIZED_EVIDENCE", 1, ["fusion", "aif", "aif-echo"]),
-    ("quantized-2", "QUANTIZED_EVIDENCE", 2, ["fusion", "aif", "aif-echo"]),
-    ("quantized-3", "QUANTIZED_EVIDENCE", 3, ["fusion", "aif", "aif-echo"]),
-    ("quantized-4", "QUANTIZED_EVIDENCE", 4, ["fusion", "aif", "aif-echo"]),
+SCHEMES = [  # name, --messages, its other flags, the rules that read it
+    ("none", "NONE", [], ["threshold"]),
+    ("last-action", "LAST_ACTION", [], ["fusion", "aif", "aif-echo"]),
+    ("quantized-1", "QUANTIZED_EVIDENCE", ["--evidence-bits", "1"], ["fusion", "aif", "aif-echo"]),
+    ("quantized-2", "QUANTIZED_EVIDENCE", ["--evidence-bits", "2"], ["fusion", "aif", "aif-echo"]),
+    ("quantized-3", "QUANTIZED_EVIDENCE", ["--evidence-bits", "3"], ["fusion", "aif", "aif-echo"]),
+    ("quantized-4", "QUANTIZED_EVIDENCE", ["--evidence-bits", "4"], ["fusion", "aif", "aif-echo"]),
+    # No rule reads a learned code: the classical rules send symbol 0 and play as threshold does.
+    ("symbols-1", "LEARNED_SYMBOLS", ["--symbol-bits", "1"], ["threshold"]),
+    ("symbols-2", "LEARNED_SYMBOLS", ["--symbol-bits", "2"], ["threshold"]),
+    ("symbols-3", "LEARNED_SYMBOLS", ["--symbol-bits", "3"], ["threshold"]),
 ]
 
 
@@ -66,15 +71,14 @@ def main(argv):
     os.makedirs(os.path.join(a.out, "episode-risks"), exist_ok=True)
     results, risks, commands = {}, {}, {}
     for c in costs:
-        for name, messages, bits, kinds in SCHEMES:
+        for name, messages, flags, kinds in SCHEMES:
             sweep = ",".join(f"{k}:{P}" for k in kinds + (["pooled"] if name == "last-action" else []))
             stem = os.path.join(a.out, f"c{c}-{name}")
             episodes_csv = os.path.join(a.out, "episode-risks", f"c{c}-{name}.csv")
             cmd = [a.marla, "eval", "--config", a.config, "--sampling-cost", c, "--messages", messages,
                    "--episodes", str(a.episodes), "--seed", str(a.seed), "--sweep", sweep,
                    "--json", stem + ".json", "--episode-risks", episodes_csv]
-            if bits:
-                cmd[cmd.index("--episodes"):cmd.index("--episodes")] = ["--evidence-bits", str(bits)]
+            cmd[cmd.index("--episodes"):cmd.index("--episodes")] = flags
             commands[(c, name)] = "build/bin/marla " + " ".join(cmd[1:])
             if not (os.path.exists(stem + ".json") and os.path.exists(episodes_csv)):
                 print("+ " + " ".join(cmd), file=sys.stderr, flush=True)
@@ -88,10 +92,10 @@ def main(argv):
     teams = []  # (cost, scheme, label, policy row, episode risks)
     for i, text in enumerate(a.team):
         scheme, _, path = text.partition("=")
-        known = {n: (m, b) for n, m, b, _ in SCHEMES}
+        known = {n: (m, f) for n, m, f, _ in SCHEMES}
         if scheme not in known or not path:
             raise SystemExit(f"--team {text!r}: expected SCHEME=PATH, SCHEME one of {', '.join(known)}")
-        messages, bits = known[scheme]
+        messages, flags = known[scheme]
         for c in costs[:1]:
             for mode in ("greedy", "sampled"):
                 stem = os.path.join(a.out, f"c{c}-{scheme}-team{i + 1}-{mode}")
@@ -99,8 +103,7 @@ def main(argv):
                 cmd = [a.marla, "eval", "--config", a.config, "--sampling-cost", c, "--messages", messages,
                        "--episodes", str(a.episodes), "--seed", str(a.seed), "--policy", "checkpoint:" + path,
                        "--json", stem + ".json", "--episode-risks", episodes_csv]
-                if bits:
-                    cmd[cmd.index("--episodes"):cmd.index("--episodes")] = ["--evidence-bits", str(bits)]
+                cmd[cmd.index("--episodes"):cmd.index("--episodes")] = flags
                 if mode == "greedy":
                     cmd.append("--greedy")
                 commands[(c, f"{scheme}-team{i + 1}-{mode}")] = "build/bin/marla " + " ".join(cmd[1:])
@@ -189,7 +192,7 @@ def main(argv):
         ax.axhline(pooled, color="gray", linestyle="--", label="pooled (bound)")
         # NONE sits far above the rest: named in words, so the axis can show the differences that matter.
         none = table[(c, "none")][2]
-        top = table[(c, "last-action")][2]["bayes_risk"]
+        top = max([table[(c, "last-action")][2]["bayes_risk"]] + [r["bayes_risk"] for tc, _, _, r, _ in teams if tc == c])
         ax.set_ylim(pooled - 0.15 * (top - pooled), top + 0.6 * (top - pooled))
         ax.set_xlim(-0.5, 8.5)
         ax.annotate(f"NONE (0 bits), {none['policy']}: {none['bayes_risk']:.3f}", xy=(0, top + 0.5 * (top - pooled)),

@@ -68,6 +68,28 @@ class WireTest : public ::testing::Test {
   BatchContext context_;
 };
 
+// A batch collected under each message scheme passes, and a received-message slot that no
+// message could write is refused.
+TEST(TrajectoryCheckSchemesTest, EverySchemesBatchPassesAndABadMessageSlotIsRefused) {
+  for (const char* env : {"num_processes: 5 messages: QUANTIZED_EVIDENCE evidence_bits: 2",
+                          "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 2",
+                          "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3"}) {
+    SCOPED_TRACE(env);
+    const EnvSpec spec = SpecFromText(env);
+    const auto actor = RandomActor(spec, 7);
+    RolloutCollector collector(WithObservationModel(spec), 8, 3);
+    TrajectoryData data = ToWire(collector.Collect(actor, 500), 1);
+    BatchContext context;
+    context.current_version = 7;
+    context.behaviour = actor.get();
+    EXPECT_FALSE(CheckTrajectoryData(data, spec, context).has_value());
+    (*data.mutable_observation())[5] = 0.5f;  // the first peer slot of the first step
+    const auto refusal = CheckTrajectoryData(data, spec, context);
+    ASSERT_TRUE(refusal.has_value());
+    EXPECT_EQ(refusal->reason, "observation_out_of_range");
+  }
+}
+
 TEST_F(WireTest, RoundTripKeepsEveryField) {
   ASSERT_FALSE(CheckTrajectoryData(data_, spec_, context_).has_value());
   std::string bytes = data_.SerializeAsString();

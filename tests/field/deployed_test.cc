@@ -54,19 +54,23 @@ struct Team {
   std::string policy;      // "checkpoint" for a random-actor checkpoint
   bool echo = false;       // env.peer_evidence_echo: the agents replay what their peers read of them
   bool quantized = false;  // messages: QUANTIZED_EVIDENCE, 2 bits: a sample's message waits for its value
+  bool symbols = false;    // messages: LEARNED_SYMBOLS, 2 bits: the actor chooses what it sends
 };
 
 class DeployedEqualsSimulated : public ::testing::TestWithParam<Team> {};
 
 TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   const Team team = GetParam();
-  const auto dir = TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) +
-                               (team.echo ? "-echo" : "") + (team.quantized ? "-quantized" : ""),
-                           true);
+  const auto dir =
+      TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) + (team.echo ? "-echo" : "") +
+                  (team.quantized ? "-quantized" : "") + (team.symbols ? "-symbols" : ""),
+              true);
   std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : "");
-  if (team.quantized) {
+  if (team.quantized || team.symbols) {
     const size_t at = config_text.find("messages: LAST_ACTION");
-    config_text.replace(at, std::strlen("messages: LAST_ACTION"), "messages: QUANTIZED_EVIDENCE evidence_bits: 2");
+    config_text.replace(
+        at, std::strlen("messages: LAST_ACTION"),
+        team.quantized ? "messages: QUANTIZED_EVIDENCE evidence_bits: 2" : "messages: LEARNED_SYMBOLS symbol_bits: 2");
   }
   const std::string config = (dir / "config.textproto").string();
   std::ofstream(config) << config_text;
@@ -101,7 +105,8 @@ INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
                                            Team{3, "checkpoint"}, Team{2, "checkpoint", true},
                                            Team{3, "checkpoint", true}, Team{2, "aif-echo:0.9"},
                                            Team{2, "fusion:0.9", false, true}, Team{3, "checkpoint", false, true},
-                                           Team{2, "aif:0.9", false, true}),
+                                           Team{2, "aif:0.9", false, true}, Team{2, "checkpoint", false, false, true},
+                                           Team{3, "checkpoint", false, false, true}),
                          [](const ::testing::TestParamInfo<Team>& team) {
                            std::string name = std::to_string(team.param.agents);
                            const std::string& policy = team.param.policy;
@@ -111,6 +116,7 @@ INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
                                                                           : "AgentsFusion");
                            if (team.param.echo) name.append("OnEchoAwareEvidence");
                            if (team.param.quantized) name.append("OnQuantizedEvidence");
+                           if (team.param.symbols) name.append("OnLearnedSymbols");
                            return name;
                          });
 

@@ -53,6 +53,13 @@ def test_evaluate_equals_cli_on_quantized_evidence(tmp_path, spec):
     assert got["message_bits"] == 5  # 4 bins x 5 processes + 5 declarations = 25 symbols
 
 
+def test_learned_symbols_make_each_action_a_symbol_and_a_base_action(tmp_path):
+    config = marla.load_config("env { num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 3 }")
+    assert config.messages == "LEARNED_SYMBOLS"
+    assert config.num_actions == 8 * (5 + 1)  # 8 symbols x (sample one of 5, stop)
+    assert config.stop_action == 5  # the stop that sends symbol 0
+
+
 def test_evaluate_sweep_equals_cli(tmp_path):
     expected = cli_eval(tmp_path, NO_OVERLAP, "--sweep", "threshold:0.9,0.99,fusion:0.9", "--episodes", "2000",
                         "--seed", "3", "--paired-with", "fusion:0.9", "--sampling-cost", "0.02")
