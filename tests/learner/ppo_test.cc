@@ -462,6 +462,34 @@ TEST(ImitationTest, TheActorLearnsToActLikeTheTeacher) {
       << "clone " << mine.bayes_risk.mean << ", teacher " << theirs.bayes_risk.mean;
 }
 
+// Under LEARNED_SYMBOLS a teacher names base actions only: the clone learns them, and its
+// symbols stay as open as they were (imitation of the marginal teaches no code).
+TEST(ImitationTest, UnderLearnedSymbolsTheCloneLearnsTheBaseActionsAndNoSymbol) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 2");
+  auto teacher = MakeClassicalPolicy("threshold:0.9", spec, 1);
+  const Demonstrations demo = CollectDemonstrations(spec, *teacher, 64, 3, 30000);
+  PpoLearner learner(spec, ValidatedPpoConfig(PpoConfig()), 4);
+  const ImitationStats stats = learner.Imitate(demo, 3, 256, 1e-3);
+  EXPECT_GT(stats.accuracy, 0.9);
+  const int a = spec.base_actions(), symbols = spec.learned_symbols();
+  const int rows = 2000;
+  const std::vector<float> logits =
+      learner.ActorLogits(std::vector<float>(demo.observation.begin(), demo.observation.begin() + rows * spec.observation_size()), rows);
+  double lowest = 1.0;  // the least likely symbol's probability, over the rows
+  for (int r = 0; r < rows; ++r) {
+    const float* z = &logits[static_cast<size_t>(r) * spec.num_actions()];
+    std::vector<double> symbol_mass(symbols, 0.0);
+    double total = 0.0;
+    for (int action = 0; action < spec.num_actions(); ++action) {
+      const double w = std::exp(static_cast<double>(z[action] - z[0]));
+      symbol_mass[action / a] += w;
+      total += w;
+    }
+    for (double mass : symbol_mass) lowest = std::min(lowest, mass / total);
+  }
+  EXPECT_GT(lowest, 0.2) << "imitation drove some symbol towards 0 (uniform: 0.25)";
+}
+
 TEST(ImitationTest, AnUnknownTeacherIsAConfigErrorNamingTheField) {
   const EnvSpec spec = SpecFromText("num_processes: 5");
   PpoConfig ppo = ValidatedPpoConfig(PpoConfig());
