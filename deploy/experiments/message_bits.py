@@ -29,15 +29,15 @@ import sys
 P = "0.7,0.8,0.9,0.95,0.97,0.99,0.995,0.998"
 SCHEMES = [  # name, --messages, its other flags, the rules that read it
     ("none", "NONE", [], ["threshold"]),
+    # No rule reads a learned code: the classical rules send symbol 0 and play as threshold does.
+    ("symbols-1", "LEARNED_SYMBOLS", ["--symbol-bits", "1"], ["threshold"]),
+    ("symbols-2", "LEARNED_SYMBOLS", ["--symbol-bits", "2"], ["threshold"]),
+    ("symbols-3", "LEARNED_SYMBOLS", ["--symbol-bits", "3"], ["threshold"]),
     ("last-action", "LAST_ACTION", [], ["fusion", "aif", "aif-echo"]),
     ("quantized-1", "QUANTIZED_EVIDENCE", ["--evidence-bits", "1"], ["fusion", "aif", "aif-echo"]),
     ("quantized-2", "QUANTIZED_EVIDENCE", ["--evidence-bits", "2"], ["fusion", "aif", "aif-echo"]),
     ("quantized-3", "QUANTIZED_EVIDENCE", ["--evidence-bits", "3"], ["fusion", "aif", "aif-echo"]),
     ("quantized-4", "QUANTIZED_EVIDENCE", ["--evidence-bits", "4"], ["fusion", "aif", "aif-echo"]),
-    # No rule reads a learned code: the classical rules send symbol 0 and play as threshold does.
-    ("symbols-1", "LEARNED_SYMBOLS", ["--symbol-bits", "1"], ["threshold"]),
-    ("symbols-2", "LEARNED_SYMBOLS", ["--symbol-bits", "2"], ["threshold"]),
-    ("symbols-3", "LEARNED_SYMBOLS", ["--symbol-bits", "3"], ["threshold"]),
 ]
 
 
@@ -141,15 +141,17 @@ def main(argv):
                   "| scheme | bits | policy | Bayes risk | minus the best LAST_ACTION rule (paired) | "
                   "minus the scheme's best rule (paired) | gap closed |",
                   "|---|---|---|---|---|---|---|"]
-        for name, _, _, _ in SCHEMES:
+        for name, messages, _, _ in SCHEMES:
             bits, rules, best = table[(c, name)]
+            # The gap is between rules that hear their peers: NONE, and LEARNED_SYMBOLS' rules, do not.
+            reads_peers = messages not in ("NONE", "LEARNED_SYMBOLS")
             d = paired(risks[(c, name)][best["policy"]], la_risks)
             for kind, r in rules:
                 is_best = r is best
                 versus = "(reference)" if name == "last-action" else f"{d[0]:+.4f} ± {d[1]:.4f}"
                 lines.append(f"| {name} | {bits} | `{r['policy']}`{' (best)' if is_best and len(rules) > 1 else ''} | "
                              f"{r['bayes_risk']:.4f} ± {r['bayes_risk_ci95']:.4f} | "
-                             + (versus if is_best else "") + " | | " + (gap(r["bayes_risk"]) if name != "none" else "")
+                             + (versus if is_best else "") + " | | " + (gap(r["bayes_risk"]) if reads_peers else "")
                              + " |")
             for tc, scheme, label, row, values in teams:
                 if tc != c or scheme != name:
@@ -158,7 +160,7 @@ def main(argv):
                 d_own = paired(values, risks[(c, name)][best["policy"]])
                 lines.append(f"| {name} | {bits} | {label} | {row['bayes_risk']:.4f} ± {row['bayes_risk_ci95']:.4f} | "
                              f"{d_la[0]:+.4f} ± {d_la[1]:.4f} | {d_own[0]:+.4f} ± {d_own[1]:.4f} | "
-                             f"{gap(row['bayes_risk'])} |")
+                             f"{gap(row['bayes_risk']) if reads_peers else ''} |")
         lines += [f"| pooled (no channel; the bound) | — | `{pooled['policy']}` | "
                   f"{pooled['bayes_risk']:.4f} ± {pooled['bayes_risk_ci95']:.4f} | | | 100% |", ""]
     lines += ["Commands (`message_bits.py` runs them):", ""]
@@ -182,7 +184,7 @@ def main(argv):
             ax.errorbar(x, y, yerr=e, marker=marker, capsize=3, label=label)
         for mode, marker in (("greedy", "x"), ("sampled", "+")):
             points = [(table[(c, scheme)][0], row) for tc, scheme, label, row, _ in teams
-                      if tc == c and label.endswith(f"({mode})")]
+                      if tc == c and label.endswith(f"({mode})") and not scheme.startswith("symbols")]
             if points:
                 shift = -0.15 if mode == "greedy" else 0.15  # beside the rule's point, not on it
                 ax.errorbar([b + shift for b, _ in points], [r["bayes_risk"] for _, r in points],
@@ -192,16 +194,20 @@ def main(argv):
         ax.axhline(pooled, color="gray", linestyle="--", label="pooled (bound)")
         # NONE sits far above the rest: named in words, so the axis can show the differences that matter.
         none = table[(c, "none")][2]
-        top = max([table[(c, "last-action")][2]["bayes_risk"]] + [r["bayes_risk"] for tc, _, _, r, _ in teams if tc == c])
+        top = max([table[(c, "last-action")][2]["bayes_risk"]] +
+                  [r["bayes_risk"] for tc, scheme, _, r, _ in teams if tc == c and not scheme.startswith("symbols")])
         ax.set_ylim(pooled - 0.15 * (top - pooled), top + 0.6 * (top - pooled))
         ax.set_xlim(-0.5, 8.5)
-        ax.annotate(f"NONE (0 bits), {none['policy']}: {none['bayes_risk']:.3f}", xy=(0, top + 0.5 * (top - pooled)),
-                    fontsize=8)
+        note = f"NONE (0 bits), {none['policy']}: {none['bayes_risk']:.3f}"
+        symbol_teams = [r["bayes_risk"] for tc, scheme, _, r, _ in teams if tc == c and scheme.startswith("symbols")]
+        if symbol_teams:
+            note += f"\nLEARNED_SYMBOLS teams (1-3 bits): {min(symbol_teams):.3f}-{max(symbol_teams):.3f}"
+        ax.annotate(note, xy=(0, top + 0.4 * (top - pooled)), fontsize=8)
         ax.set_xlabel("bits per message")
         ax.set_ylabel("Bayes risk")
         ax.set_title(f"{os.path.basename(a.config)}, c = {c}")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper right")
+        ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     for ext in ("png", "svg"):
         fig.savefig(os.path.join(a.out, "figures", f"bayes_risk_vs_bits.{ext}"),
