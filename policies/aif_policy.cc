@@ -196,7 +196,7 @@ double ParseNumber(const std::string& text, const std::string& part, const char*
 }  // namespace
 
 double DefaultAifLambda(const EnvSpec& spec, bool echo) {
-  if (spec.messages == QUANTIZED_EVIDENCE) return 0.3;
+  if (spec.messages == QUANTIZED_EVIDENCE) return spec.num_agents <= 2 ? 0.3 : 0.15;
   if (spec.num_agents <= 2) return 0.7;
   return echo ? 0.45 : 0.35;
 }

@@ -80,8 +80,10 @@ using AifIncrements = PeerEvidenceModel;
 // aif).
 //
 // Under QUANTIZED_EVIDENCE the bins already carry most of what a peer's actions would tell, so
-// the actions are worth less: 0.3 (of 0.1, 0.2, 0.3 and 0.45 at P = 0.97, kappa 0.6, 1 bit,
-// M = 10, K = 2, c = 0.01, 5,000 episodes of seed 7: 0.3 did best, 0.1 was level with fusion).
+// the actions are worth less: 0.3 for K = 2 (of 0.1, 0.2, 0.3 and 0.45 at P = 0.97, kappa 0.6,
+// 1 bit, M = 10, c = 0.01, 5,000 episodes of seed 7: 0.3 did best, 0.1 was level with fusion),
+// 0.15 for K > 2 (of 0.1, 0.15 and 0.2 at K = 3, 10,000 episodes of seed 7, aif and aif-echo:
+// 0.15 did best; 0.3 was 0.035 worse than fusion on seed 1001).
 double DefaultAifLambda(const EnvSpec& spec, bool echo = false);
 
 // Fits the increments for `spec` as the header says.
