@@ -50,7 +50,6 @@ class Agent {
       : o_(options),
         policy_(policy),
         k_(options.spec.num_agents),
-        m_(options.spec.num_processes),
         env_(SpecObservedBy(options.spec, policy), 1, options.seed),
         zap_(MakeZap(options, context_)),
         field_(context_, zmq::socket_type::dealer),
@@ -419,7 +418,7 @@ class Agent {
 
   const AgentOptions& o_;
   TeamPolicy& policy_;
-  int k_, m_;
+  int k_;
   VecEnv env_;
   zmq::context_t context_;
   std::unique_ptr<ZapHandler> zap_;  // CURVE only; before the sockets whose handshakes it answers

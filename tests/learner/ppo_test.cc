@@ -473,8 +473,8 @@ TEST(ImitationTest, UnderLearnedSymbolsTheCloneLearnsTheBaseActionsAndNoSymbol) 
   EXPECT_GT(stats.accuracy, 0.9);
   const int a = spec.base_actions(), symbols = spec.learned_symbols();
   const int rows = 2000;
-  const std::vector<float> logits =
-      learner.ActorLogits(std::vector<float>(demo.observation.begin(), demo.observation.begin() + rows * spec.observation_size()), rows);
+  const std::vector<float> logits = learner.ActorLogits(
+      std::vector<float>(demo.observation.begin(), demo.observation.begin() + rows * spec.observation_size()), rows);
   double lowest = 1.0;  // the least likely symbol's probability, over the rows
   for (int r = 0; r < rows; ++r) {
     const float* z = &logits[static_cast<size_t>(r) * spec.num_actions()];
