@@ -427,28 +427,50 @@ std::optional<BatchRefusal> CheckBehaviourLogProbs(const TrajectoryData& data, c
   const float* observation = data.observation().data();
   const uint8_t* legal = reinterpret_cast<const uint8_t*>(data.legal().data());
   const int32_t* action = data.action().data();
+  const uint8_t* last = reinterpret_cast<const uint8_t*>(data.last().data());
   std::vector<int64_t> rows;  // the audited steps; empty: all of them
   std::vector<float> sub_observation;
-  std::vector<uint8_t> sub_legal;
+  std::vector<uint8_t> sub_legal, sub_last;
   std::vector<int32_t> sub_action;
   if (audit_fraction < 1.0) {
     Rng rng(audit_seed);
-    for (int64_t t = 0; t < steps; ++t) {
-      if (rng.Uniform() < audit_fraction) rows.push_back(t);
+    if (behaviour.recurrent()) {
+      // A recurrent actor's step depends on the trajectory before it: audit whole trajectories.
+      for (int64_t begin = 0; begin < steps;) {
+        int64_t end = begin;
+        while (end + 1 < steps && !last[end]) ++end;
+        if (rng.Uniform() < audit_fraction) {
+          for (int64_t t = begin; t <= end; ++t) rows.push_back(t);
+        }
+        begin = end + 1;
+      }
+      if (rows.empty()) {
+        for (int64_t t = 0; t < steps; ++t) {
+          rows.push_back(t);
+          if (last[t]) break;
+        }
+      }
+    } else {
+      for (int64_t t = 0; t < steps; ++t) {
+        if (rng.Uniform() < audit_fraction) rows.push_back(t);
+      }
+      if (rows.empty()) rows.push_back(static_cast<int64_t>(rng.Uniform() * static_cast<double>(steps)));
     }
-    if (rows.empty()) rows.push_back(static_cast<int64_t>(rng.Uniform() * static_cast<double>(steps)));
-    for (int64_t t : rows) {
+    for (size_t j = 0; j < rows.size(); ++j) {
+      const int64_t t = rows[j];
       sub_observation.insert(sub_observation.end(), observation + t * obs, observation + (t + 1) * obs);
       sub_legal.insert(sub_legal.end(), legal + t * a_size, legal + (t + 1) * a_size);
       sub_action.push_back(action[t]);
+      sub_last.push_back(j + 1 == rows.size() || rows[j + 1] != t + 1 ? 1 : last[t]);
     }
     observation = sub_observation.data();
     legal = sub_legal.data();
     action = sub_action.data();
+    last = sub_last.data();
   }
   const int64_t checked = rows.empty() ? steps : static_cast<int64_t>(rows.size());
   std::vector<float> recomputed;
-  BehaviourLogProbs(behaviour, observation, legal, action, checked, recomputed);
+  BehaviourLogProbs(behaviour, observation, legal, action, checked, recomputed, last);
   for (int64_t j = 0; j < checked; ++j) {
     const int64_t i = rows.empty() ? j : rows[j];
     const double claimed = data.log_prob(static_cast<int>(i));

@@ -78,6 +78,53 @@ void BM_PpoUpdateDefault(benchmark::State& state) {
 }
 BENCHMARK(BM_PpoUpdateDefault)->Unit(benchmark::kMillisecond);
 
+// One update of deploy/configs/independent-echo.textproto's settings (echo-aware peer evidence,
+// batches of 16,000 agent-steps, minibatches of 2,048, 4 epochs) on rollouts of the untrained
+// actor, with argument 0 its PERMUTATION_EQUIVARIANT actor, 1 the RECURRENT_EQUIVARIANT one of
+// the same widths (chunks of ppo.recurrent_chunk = argument 1 steps). Then the batch check with
+// every log-probability audited, as marla-learner runs it on each batch. items = agent-steps.
+ExperimentConfig EchoConfig(bool recurrent, int chunk) {
+  ExperimentConfig config = ParseExperimentConfig(
+      "env { declaration: LEARNED peer_evidence_echo: true } ppo { batch_steps: 16000 minibatch: 2048 epochs: 4 }",
+      "bench");
+  if (recurrent) config.mutable_ppo()->set_actor(RECURRENT_EQUIVARIANT);
+  config.mutable_ppo()->set_recurrent_chunk(chunk);
+  return config;
+}
+void BM_PpoUpdateEcho(benchmark::State& state) {
+  const ExperimentConfig config = EchoConfig(state.range(0) == 1, static_cast<int>(state.range(1)));
+  const EnvSpec spec = WithObservationModel(MakeEnvSpec(config.env()));
+  const PpoConfig ppo = ValidatedPpoConfig(config.ppo());
+  PpoLearner learner(spec, ppo, 1);
+  RolloutCollector collector(spec, ppo.rollout_envs(), 1);
+  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
+  const TrajectoryBatch batch = collector.Collect(actor, ppo.batch_steps());
+  for (auto _ : state) learner.Update(batch, 0);
+  state.SetItemsProcessed(state.iterations() * batch.steps());
+}
+BENCHMARK(BM_PpoUpdateEcho)
+    ->ArgNames({"recurrent", "chunk"})
+    ->Args({0, 16})
+    ->Args({1, 16})
+    ->Args({1, 8})
+    ->Unit(benchmark::kMillisecond);
+void BM_CheckBatchEcho(benchmark::State& state) {
+  const ExperimentConfig config = EchoConfig(state.range(0) == 1, 16);
+  const EnvSpec spec = WithObservationModel(MakeEnvSpec(config.env()));
+  PpoLearner learner(spec, ValidatedPpoConfig(config.ppo()), 1);
+  const ActorNetwork actor = ActorNetwork::FromProto(learner.ExportActor());
+  RolloutCollector collector(spec, 64, 1);
+  const TrajectoryData data = ToWire(collector.Collect(std::make_shared<const ActorNetwork>(actor), 16000), 0);
+  BatchContext context;
+  context.behaviour = &actor;
+  for (auto _ : state) {
+    const auto refusal = CheckTrajectoryData(data, spec, context);
+    if (refusal) state.SkipWithError(refusal->detail.c_str());
+  }
+  state.SetItemsProcessed(state.iterations() * data.action_size());
+}
+BENCHMARK(BM_CheckBatchEcho)->ArgNames({"recurrent"})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
 // The default actor's layers alone (two per-process tanh layers of width 32 and the 2-wide
 // output layer of LEARNED declarations, M = 10, a minibatch of 512), forward and backward:
 // argument 0, the plain LibTorch expressions (one pass per small op, torch::tanh, torch::amax);

@@ -280,7 +280,7 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   ppo.set_actor(ppo.actor() == ACTOR_KIND_UNSPECIFIED ? PERMUTATION_EQUIVARIANT : ppo.actor());
   // The equivariant actor's layers run once per process: 32 wide learned as well as 64 on M = 10
   // (README "Learning", docs/learning.md) at about half the update time.
-  const int actor_width = ppo.actor() == PERMUTATION_EQUIVARIANT ? 32 : 64;
+  const int actor_width = ppo.actor() == MLP ? 64 : 32;
   for (auto* hidden : {ppo.mutable_actor_hidden(), ppo.mutable_critic_hidden()}) {
     if (hidden->empty()) {
       const int width = hidden == ppo.mutable_actor_hidden() ? actor_width : 64;
@@ -332,6 +332,16 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   CheckRange(source, "warm_start_lr", ppo.warm_start_lr(), 0, 1, true);
   CheckRange(source, "critic_warmup_updates", ppo.critic_warmup_updates(), 0, 100000);
   if (ppo.total_agent_steps() < 1) FailPpo(source, "total_agent_steps", "0", "must be >= 1");
+  if (ppo.actor() != MLP && ppo.actor() != PERMUTATION_EQUIVARIANT && ppo.actor() != RECURRENT_EQUIVARIANT) {
+    FailPpo(source, "actor", Show(static_cast<int>(ppo.actor())),
+            "MLP, PERMUTATION_EQUIVARIANT or RECURRENT_EQUIVARIANT");
+  }
+  CheckRange(source, "recurrent_chunk", ppo.recurrent_chunk(), 1, 100000);
+  if (ppo.actor() == RECURRENT_EQUIVARIANT && !ppo.warm_start().empty() && ppo.warm_start() != "none") {
+    FailPpo(source, "warm_start", "\"" + ppo.warm_start() + "\"",
+            "a RECURRENT_EQUIVARIANT actor starts from scratch (\"none\"): demonstrations are single steps, "
+            "not the episodes its memory runs over");
+  }
   return ppo;
 }
 

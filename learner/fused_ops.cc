@@ -196,7 +196,66 @@ void CheckLayerInputs(const char* what, const torch::Tensor& own, const torch::T
               weight.scalar_type(), ", bias ", bias.scalar_type());
 }
 
+// d h' -> d gates_input, d gates_hidden, d h from the forward pass's gates (r, z, n), gh and h.
+MARLA_VECTOR_CLONES
+void GruCellBackward(const float* __restrict dy, const float* __restrict gates, const float* __restrict gh,
+                     const float* __restrict h, int64_t rows, int64_t units, float* __restrict d_gi,
+                     float* __restrict d_gh, float* __restrict d_h) {
+  for (int64_t r = 0; r < rows; ++r) {
+    const int64_t row = r * units, row3 = 3 * r * units;
+    for (int64_t u = 0; u < units; ++u) {
+      const float reset = gates[row3 + u], update = gates[row3 + units + u], candidate = gates[row3 + 2 * units + u];
+      const float g = dy[row + u];
+      const float d_candidate = g * (1.0f - update) * (1.0f - candidate * candidate);
+      const float d_reset = d_candidate * gh[row3 + 2 * units + u] * reset * (1.0f - reset);
+      const float d_update = g * (h[row + u] - candidate) * update * (1.0f - update);
+      d_gi[row3 + u] = d_gh[row3 + u] = d_reset;
+      d_gi[row3 + units + u] = d_gh[row3 + units + u] = d_update;
+      d_gi[row3 + 2 * units + u] = d_candidate;
+      d_gh[row3 + 2 * units + u] = d_candidate * reset;
+      d_h[row + u] = g * update;
+    }
+  }
+}
+
+// The forward pass is the Eigen actor's kernel (GruStep), which also keeps the gates for the
+// backward pass.
+class GruCellFunction : public torch::autograd::Function<GruCellFunction> {
+ public:
+  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& gates_input_in,
+                               const torch::Tensor& gates_hidden_in, const torch::Tensor& h_in) {
+    const torch::Tensor gi = gates_input_in.contiguous(), gh = gates_hidden_in.contiguous(), h = h_in.contiguous();
+    torch::Tensor state = h.clone(), out = torch::empty_like(h), gates = torch::empty_like(gi);
+    GruStep(gi.data_ptr<float>(), gh.data_ptr<float>(), h.size(0), static_cast<int>(h.size(1)), state.data_ptr<float>(),
+            out.data_ptr<float>(), gates.data_ptr<float>());
+    ctx->save_for_backward({gates, gh, h});
+    return out;
+  }
+
+  static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    const torch::Tensor &gates = saved[0], &gh = saved[1], &h = saved[2];
+    const torch::Tensor dy = grad_outputs[0].contiguous();
+    torch::Tensor d_gi = torch::empty_like(gates), d_gh = torch::empty_like(gh), d_h = torch::empty_like(h);
+    GruCellBackward(dy.data_ptr<float>(), gates.data_ptr<float>(), gh.data_ptr<float>(), h.data_ptr<float>(), h.size(0),
+                    h.size(1), d_gi.data_ptr<float>(), d_gh.data_ptr<float>(), d_h.data_ptr<float>());
+    return {d_gi, d_gh, d_h};
+  }
+};
+
 }  // namespace
+
+torch::Tensor GruCell(const torch::Tensor& gates_input, const torch::Tensor& gates_hidden, const torch::Tensor& h) {
+  TORCH_CHECK(h.dim() == 2 && gates_input.dim() == 2 && gates_hidden.dim() == 2 && h.size(0) > 0 &&
+                  gates_input.size(0) == h.size(0) && gates_hidden.size(0) == h.size(0) &&
+                  gates_input.size(1) == 3 * h.size(1) && gates_hidden.size(1) == 3 * h.size(1),
+              "GruCell: the shapes do not fit: gates_input ", gates_input.sizes(), ", gates_hidden ",
+              gates_hidden.sizes(), ", h ", h.sizes());
+  TORCH_CHECK(h.scalar_type() == torch::kFloat32 && gates_input.scalar_type() == torch::kFloat32 &&
+                  gates_hidden.scalar_type() == torch::kFloat32,
+              "GruCell: float32 only");
+  return GruCellFunction::apply(gates_input, gates_hidden, h);
+}
 
 torch::Tensor Tanh(const torch::Tensor& x) {
   TORCH_CHECK(x.scalar_type() == torch::kFloat32, "Tanh: float32 only, got ", x.scalar_type());

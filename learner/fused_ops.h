@@ -36,6 +36,11 @@ struct PerProcessLayerOutput {
 PerProcessLayerOutput PerProcessTanhLayer(const torch::Tensor& own, const torch::Tensor& context,
                                           const torch::Tensor& weight, const torch::Tensor& bias);
 
+// The recurrent actor's GRU cell (policies/dense_kernels.h GruStep, the Eigen actor's kernel):
+// gates_input, gates_hidden [N, 3H] (reset, update, new), h [N, H] -> h' = n + z (h - n), with
+// r = σ(Ir + Hr), z = σ(Iz + Hz), n = tanh(In + r Hn).
+torch::Tensor GruCell(const torch::Tensor& gates_input, const torch::Tensor& gates_hidden, const torch::Tensor& h);
+
 }  // namespace marla
 
 #endif  // MARLA_LEARNER_FUSED_OPS_H_

@@ -245,11 +245,19 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
   return stats;
 }
 
-std::vector<float> PpoLearner::ActorLogits(const std::vector<float>& observations, int batch) const {
+std::vector<float> PpoLearner::ActorLogits(const std::vector<float>& observations, int batch,
+                                           const std::vector<uint8_t>& last) const {
   torch::NoGradGuard no_grad;
   auto x = torch::from_blob(const_cast<float*>(observations.data()), {batch, impl_->spec.observation_size()},
                             torch::kFloat32);
-  auto y = impl_->actor->forward(x).contiguous();
+  torch::Tensor y;
+  if (impl_->actor->recurrent() && !last.empty()) {
+    if (static_cast<int>(last.size()) != batch) throw std::invalid_argument("PpoLearner::ActorLogits: last per row");
+    const auto layout = SequenceLayout::FromLengths(SequenceLayout::TrajectoryLengths(last.data(), batch));
+    y = impl_->actor->ForwardSequences(impl_->actor->Prepare(x), layout, {}).contiguous();
+  } else {
+    y = impl_->actor->forward(x).contiguous();
+  }
   return std::vector<float>(y.data_ptr<float>(), y.data_ptr<float>() + y.numel());
 }
 
@@ -323,6 +331,10 @@ CriticInput MakeCriticInput(const EnvSpec& spec, const PpoConfig& ppo, const Tra
 struct PpoLearner::Impl::UpdateInputs {
   torch::Tensor obs, state, legal, actions, behaviour_log_prob;
   ActorInputs actor_inputs;  // what the actor computes from obs before its parameters
+  // Recurrent actors: the chunks the epochs backpropagate through (first row, length), trajectory
+  // by trajectory, and the state before each under the policy before the update ([C, M, H]).
+  std::vector<int64_t> chunk_start, chunk_length;
+  torch::Tensor chunk_memory;
   torch::Tensor old_values;
   OldPolicy old_policy;
   torch::Tensor adv, ret;  // GAE advantages (normalised when asked) and value targets
@@ -343,7 +355,23 @@ PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const Trajecto
     torch::NoGradGuard no_grad;
     in.old_values = CriticForward(critic, in.state).squeeze(1).contiguous();
     in.actor_inputs = actor->Prepare(in.obs);
-    in.old_policy = OldPolicy::FromMaskedLogits(MaskLogits(actor->Forward(in.actor_inputs), in.legal));
+    torch::Tensor logits;
+    if (actor->recurrent()) {
+      const std::vector<int64_t> lengths = SequenceLayout::TrajectoryLengths(batch.last.data(), n);
+      logits = actor->ForwardSequences(in.actor_inputs, SequenceLayout::FromLengths(lengths), {}, ppo.recurrent_chunk(),
+                                       &in.chunk_memory);
+      int64_t start = 0;
+      for (const int64_t length : lengths) {
+        for (int64_t at = 0; at < length; at += ppo.recurrent_chunk()) {
+          in.chunk_start.push_back(start + at);
+          in.chunk_length.push_back(std::min<int64_t>(ppo.recurrent_chunk(), length - at));
+        }
+        start += length;
+      }
+    } else {
+      logits = actor->Forward(in.actor_inputs);
+    }
+    in.old_policy = OldPolicy::FromMaskedLogits(MaskLogits(logits, in.legal));
   }
   std::vector<float> reward = batch.reward;
   if (ppo.expected_terminal_cost()) ReplaceTerminalCostsByExpectation(spec, batch, reward);
@@ -396,8 +424,44 @@ std::array<double, 6> PpoLearner::Impl::AllReduceMinibatch(const std::vector<tor
 
 // The epochs of minibatch steps; returns how many steps were taken and fills the loss sums
 // of *stats (divided by that count by the caller) and its skipped_minibatches.
+namespace {
+
+// One minibatch's rows; for a recurrent actor, whole chunks, in the order of `chunks`.
+struct Minibatch {
+  std::vector<int64_t> rows, chunks;
+};
+
+// The minibatches of one epoch. Rows (a recurrent actor: chunks) in a fresh random order, cut
+// into minibatches of `mb` rows (chunks until at least `mb` rows); a short last one is dropped
+// unless it is the only one.
+std::vector<Minibatch> EpochMinibatches(int64_t n, int64_t mb, const std::vector<int64_t>& chunk_start,
+                                        const std::vector<int64_t>& chunk_length, std::vector<int64_t>& order,
+                                        std::mt19937_64& rng) {
+  std::shuffle(order.begin(), order.end(), rng);
+  std::vector<Minibatch> out;
+  if (chunk_start.empty()) {
+    for (int64_t start = 0; start + mb <= n || (start == 0 && n < mb); start += mb) {
+      const int64_t len = std::min(mb, n - start);
+      out.push_back({std::vector<int64_t>(order.begin() + start, order.begin() + start + len), {}});
+      if (n < mb) break;
+    }
+    return out;
+  }
+  Minibatch next;
+  for (const int64_t chunk : order) {
+    next.chunks.push_back(chunk);
+    for (int64_t t = 0; t < chunk_length[chunk]; ++t) next.rows.push_back(chunk_start[chunk] + t);
+    if (static_cast<int64_t>(next.rows.size()) >= mb) out.push_back(std::move(next)), next = {};
+  }
+  if (out.empty()) out.push_back(std::move(next));
+  return out;
+}
+
+}  // namespace
+
 int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats) {
-  std::vector<int64_t> order(n);
+  const bool recurrent = actor->recurrent();
+  std::vector<int64_t> order(recurrent ? static_cast<int64_t>(in.chunk_start.size()) : n);
   std::iota(order.begin(), order.end(), 0);
   std::mt19937_64 shuffle_rng(DeriveSeed(seed, 0x5F1E, version));
   const int64_t mb = std::min<int64_t>(ppo.minibatch(), n);
@@ -413,15 +477,26 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
   int64_t minibatches = 0;
   optimizer->zero_grad();  // from here each minibatch leaves the gradients at zero
   for (int epoch = 0; epoch < ppo.epochs(); ++epoch) {
-    std::shuffle(order.begin(), order.end(), shuffle_rng);
-    for (int64_t start = 0; start + mb <= n || (start == 0 && n < mb); start += mb) {
-      const int64_t len = std::min(mb, n - start);
+    const bool single = n < mb && !recurrent;
+    for (const Minibatch& minibatch : EpochMinibatches(n, mb, in.chunk_start, in.chunk_length, order, shuffle_rng)) {
+      const int64_t len = static_cast<int64_t>(minibatch.rows.size());
       // Each rank takes its shard of the minibatch; the shards' losses are scaled to their share
       // of the minibatch's mean, so their gradients sum to the whole minibatch's.
       const Shard shard = parallel ? ShardOf(len, data_parallel->rank(), data_parallel->ranks()) : Shard{0, len};
       const double share = static_cast<double>(shard.end - shard.begin) / static_cast<double>(len);
-      const auto idx = torch::from_blob(order.data() + start + shard.begin, {shard.end - shard.begin}, torch::kInt64);
-      const auto logits = actor->Forward(in.actor_inputs.Rows(idx));
+      const auto idx = torch::from_blob(const_cast<int64_t*>(minibatch.rows.data()) + shard.begin,
+                                        {shard.end - shard.begin}, torch::kInt64);
+      torch::Tensor logits;
+      if (recurrent) {  // whole chunks (SetDataParallel refuses ranks), each from its state before the update
+        std::vector<int64_t> lengths;
+        for (const int64_t chunk : minibatch.chunks) lengths.push_back(in.chunk_length[chunk]);
+        const auto chunks = torch::from_blob(const_cast<int64_t*>(minibatch.chunks.data()),
+                                             {static_cast<int64_t>(minibatch.chunks.size())}, torch::kInt64);
+        logits = actor->ForwardSequences(in.actor_inputs.Rows(idx), SequenceLayout::FromLengths(lengths),
+                                         in.chunk_memory.index_select(0, chunks));
+      } else {
+        logits = actor->Forward(in.actor_inputs.Rows(idx));
+      }
       const PpoLossTerms terms = ComputePpoLoss(
           logits, in.legal.index_select(0, idx), in.old_policy.Rows(idx), in.actions.index_select(0, idx),
           in.behaviour_log_prob.index_select(0, idx), in.adv.index_select(0, idx), ppo.clip());
@@ -443,7 +518,7 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
         loss_value = loss.item<double>();
         if (!std::isfinite(loss_value)) {  // bad data in this minibatch: no step
           ++stats->skipped_minibatches;
-          if (n < mb) break;
+          if (single) break;
           continue;
         }
         loss.backward();
@@ -458,7 +533,7 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
         if (!std::isfinite(loss_value)) {
           optimizer->zero_grad();
           ++stats->skipped_minibatches;
-          if (n < mb) break;
+          if (single) break;
           continue;
         }
       }
@@ -468,7 +543,7 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
           *optimizer, ppo.max_grad_norm() > 0 ? ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
       if (!std::isfinite(grad_norm)) {
         ++stats->skipped_minibatches;
-        if (n < mb) break;
+        if (single) break;
         continue;
       }
       if (!parallel) {
@@ -483,7 +558,7 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
       value_sum += term_values[2];
       entropy_sum += term_values[3];
       ++minibatches;
-      if (n < mb) break;
+      if (single) break;
     }
   }
   stats->kl = kl_sum;
@@ -539,6 +614,11 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
 }
 
 void PpoLearner::SetDataParallel(DataParallelGroup* group) {
+  if (group != nullptr && group->ranks() > 1 && impl_->actor->recurrent()) {
+    throw std::invalid_argument(
+        "learner ranks: a RECURRENT_EQUIVARIANT actor is trained by one learner rank (its minibatches are "
+        "whole chunks, which the ranks do not yet share out)");
+  }
   impl_->data_parallel = group;
   if (group == nullptr || group->ranks() < 2) return;
   std::string state;

@@ -87,8 +87,10 @@ class PpoLearner {
   void SaveState(Checkpoint& checkpoint) const;
   void LoadState(const Checkpoint& checkpoint);
 
-  // For tests: masked actor logits and critic values, computed by LibTorch.
-  std::vector<float> ActorLogits(const std::vector<float>& observations, int batch) const;
+  // For tests: the actor's logits (unmasked), computed by LibTorch. A recurrent actor reads the
+  // rows as agent trajectories ending where `last` is 1 (empty: each row an episode's first step).
+  std::vector<float> ActorLogits(const std::vector<float>& observations, int batch,
+                                 const std::vector<uint8_t>& last = {}) const;
 
  private:
   struct Impl;

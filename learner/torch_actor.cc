@@ -1,6 +1,8 @@
 #include "learner/torch_actor.h"
 
+#include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <string>
 #include <utility>
 
@@ -30,7 +32,7 @@ torch::nn::Linear MakeLinear(int inputs, int outputs, bool orthogonal, double ga
 }
 
 TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
-    : equivariant_(ppo.actor() == PERMUTATION_EQUIVARIANT),
+    : equivariant_(ppo.actor() == PERMUTATION_EQUIVARIANT || ppo.actor() == RECURRENT_EQUIVARIANT),
       peer_counts_(spec.messages == LAST_ACTION && spec.peer_sample_counts),
       peer_evidence_(spec.observes_peer_evidence()),
       num_processes_(spec.num_processes),
@@ -65,6 +67,66 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
   if (!learned) stop_head_ = register_module("stop_head", MakeLinear(head_inputs, 1, orthogonal, 0.01));
   if (symbols_ > 1)
     message_head_ = register_module("message_head", MakeLinear(head_inputs, symbols_, orthogonal, 0.01));
+  if (ppo.actor() == RECURRENT_EQUIVARIANT) {
+    // LibTorch's GRU initialisation (uniform in ±1/sqrt(H)). With orthogonal_init the input
+    // weights and both biases start at zero instead: the state then stays 0 until training moves
+    // them (n = tanh(0) at h = 0), so the untrained actor is the feed-forward one (the later
+    // layers read x + h) and the memory grows from the gradient through n.
+    const int units = ppo.actor_hidden(0);
+    memory_input_ = register_module("memory_input", torch::nn::Linear(3 * units, 3 * units));
+    memory_hidden_ = register_module("memory_hidden", torch::nn::Linear(units, 3 * units));
+    torch::NoGradGuard no_grad;
+    const double bound = 1.0 / std::sqrt(static_cast<double>(units));
+    for (auto* layer : {&memory_input_, &memory_hidden_}) {
+      (*layer)->weight.uniform_(-bound, bound);
+      (*layer)->bias.uniform_(-bound, bound);
+    }
+    if (orthogonal) {
+      memory_input_->weight.zero_();
+      memory_input_->bias.zero_();
+      memory_hidden_->bias.zero_();
+    }
+  }
+}
+
+SequenceLayout SequenceLayout::FromLengths(const std::vector<int64_t>& lengths) {
+  const int64_t n = static_cast<int64_t>(lengths.size());
+  std::vector<int64_t> starts(n), order(n);
+  int64_t rows = 0;
+  for (int64_t j = 0; j < n; ++j) starts[j] = rows, rows += lengths[j];
+  std::iota(order.begin(), order.end(), int64_t{0});
+  std::stable_sort(order.begin(), order.end(), [&](int64_t a, int64_t b) { return lengths[a] > lengths[b]; });
+  SequenceLayout layout;
+  layout.lengths = lengths;
+  layout.order_list = order;
+  std::vector<int64_t> gather, scatter(rows);
+  gather.reserve(rows);
+  for (int64_t t = 0; n > 0 && t < lengths[order[0]]; ++t) {
+    int64_t active = 0;
+    while (active < n && lengths[order[active]] > t) {
+      scatter[starts[order[active]] + t] = static_cast<int64_t>(gather.size());
+      gather.push_back(starts[order[active]] + t);
+      ++active;
+    }
+    layout.active.push_back(active);
+  }
+  auto tensor = [](const std::vector<int64_t>& v) {
+    return torch::from_blob(const_cast<int64_t*>(v.data()), {static_cast<int64_t>(v.size())}, torch::kInt64).clone();
+  };
+  layout.gather = tensor(gather);
+  layout.scatter = tensor(scatter);
+  layout.order = tensor(order);
+  return layout;
+}
+
+std::vector<int64_t> SequenceLayout::TrajectoryLengths(const uint8_t* last, int64_t n) {
+  std::vector<int64_t> lengths;
+  int64_t length = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    ++length;
+    if (last[i] || i + 1 == n) lengths.push_back(length), length = 0;
+  }
+  return lengths;
 }
 
 ActorInputs ActorInputs::Rows(const torch::Tensor& index) const {
@@ -83,6 +145,10 @@ ActorInputs TorchActorImpl::Prepare(const torch::Tensor& obs) const {
 }
 
 torch::Tensor TorchActorImpl::Forward(const ActorInputs& in) {
+  if (recurrent()) {
+    const SequenceLayout singletons = SequenceLayout::FromLengths(std::vector<int64_t>(in.own.size(0), 1));
+    return EquivariantForward(in, &singletons);
+  }
   if (equivariant_) return EquivariantForward(in);
   torch::Tensor x = in.observation;
   for (size_t l = 0; l + 1 < layers_.size(); ++l) x = DenseTanh(x, layers_[l]->weight, layers_[l]->bias);
@@ -126,12 +192,66 @@ ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
   return in;
 }
 
-torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in) {
+torch::Tensor TorchActorImpl::ForwardSequences(const ActorInputs& inputs, const SequenceLayout& layout,
+                                               const torch::Tensor& initial, int64_t chunk,
+                                               torch::Tensor* chunk_states) {
+  TORCH_CHECK(recurrent(), "TorchActor::ForwardSequences: the actor has no memory");
+  TORCH_CHECK(chunk_states == nullptr || chunk > 0, "TorchActor::ForwardSequences: chunk states need a chunk length");
+  // The whole network runs on the rows step by step (the GRU's order) and only the logits go
+  // back to the rows' order: one reordering of small tensors each way.
+  return EquivariantForward(inputs.Rows(layout.gather), &layout, initial, chunk, chunk_states)
+      .index_select(0, layout.scatter);
+}
+
+torch::Tensor TorchActorImpl::Memory(const torch::Tensor& x, const torch::Tensor& context, const SequenceLayout& layout,
+                                     const torch::Tensor& initial, int64_t chunk, torch::Tensor* chunk_states) {
+  const auto gates_input = PerProcessLinear(x, context, memory_input_->weight, memory_input_->bias);  // [R, M, 3H]
+  const int64_t sequences = layout.order.size(0), m = x.size(1), units = x.size(2);
+  torch::Tensor h =
+      initial.defined() ? initial.index_select(0, layout.order) : torch::zeros({sequences, m, units}, x.options());
+  std::vector<torch::Tensor> after, kept;
+  std::vector<int64_t> kept_offset;  // where the states of step k * chunk start among the kept ones
+  int64_t offset = 0, kept_rows = 0;
+  for (size_t t = 0; t < layout.active.size(); ++t) {
+    const int64_t active = layout.active[t];
+    h = h.narrow(0, 0, active);
+    if (chunk_states && static_cast<int64_t>(t) % chunk == 0) {
+      kept.push_back(h);
+      kept_offset.push_back(kept_rows);
+      kept_rows += active;
+    }
+    const int64_t rows = active * m;
+    const auto gi = gates_input.narrow(0, offset, active).reshape({rows, 3 * units});
+    const auto gh = torch::addmm(memory_hidden_->bias, h.reshape({rows, units}), memory_hidden_->weight.t());
+    h = GruCell(gi, gh, h.reshape({rows, units})).view({active, m, units});
+    after.push_back(h);
+    offset += active;
+  }
+  if (chunk_states) {
+    // Sequence j's state before its step k * chunk sits at kept_offset[k] + j's rank among the
+    // sequences (longest first): listed sequence by sequence, chunk by chunk.
+    std::vector<int64_t> rank(layout.lengths.size()), index;
+    for (size_t r = 0; r < layout.order_list.size(); ++r) rank[layout.order_list[r]] = static_cast<int64_t>(r);
+    for (size_t j = 0; j < layout.lengths.size(); ++j) {
+      for (int64_t k = 0; k * chunk < layout.lengths[j]; ++k) index.push_back(kept_offset[k] + rank[j]);
+    }
+    *chunk_states = torch::cat(kept, 0).index_select(0, torch::tensor(index, torch::kInt64));
+  }
+  return torch::cat(after, 0);
+}
+
+torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in, const SequenceLayout* layout,
+                                                 const torch::Tensor& initial, int64_t chunk,
+                                                 torch::Tensor* chunk_states) {
   torch::Tensor own = in.own, context = in.context;
   for (size_t l = 0; l + 1 < layers_.size(); ++l) {
     PerProcessLayerOutput out = PerProcessTanhLayer(own, context, layers_[l]->weight, layers_[l]->bias);
     own = std::move(out.hidden);
     context = std::move(out.pooled);
+    if (l == 0 && layout != nullptr) {
+      own = own + Memory(own, context, *layout, initial, chunk, chunk_states);
+      context = torch::cat({own.mean(1), std::get<0>(own.max(1))}, 1);
+    }
   }
   const auto head = PerProcessLinear(own, context, layers_.back()->weight, layers_.back()->bias);  // [B, M, 1 or 2]
   const auto head_inputs = torch::cat({context, in.global}, 1);
@@ -170,7 +290,11 @@ ActorWeights TorchActorImpl::Export() const {
     *w.add_layer() = ExportLinear(layers_[l], l + 1 == layers_.size() ? DenseLayer::LINEAR : DenseLayer::TANH);
   }
   if (equivariant_) {
-    w.set_kind(PERMUTATION_EQUIVARIANT);
+    w.set_kind(recurrent() ? RECURRENT_EQUIVARIANT : PERMUTATION_EQUIVARIANT);
+    if (recurrent()) {
+      *w.mutable_memory_input() = ExportLinear(memory_input_, DenseLayer::LINEAR);
+      *w.mutable_memory_hidden() = ExportLinear(memory_hidden_, DenseLayer::LINEAR);
+    }
     w.set_num_processes(num_processes_);
     if (peer_counts_) w.set_peer_sample_counts(true);
     if (peer_evidence_) w.set_peer_evidence(true);

@@ -1,5 +1,6 @@
 // TorchActor: the shared actor as a LibTorch module, the training twin of policies/actor.h's
-// ActorNetwork. Same kinds (MLP, PERMUTATION_EQUIVARIANT), same features, same layer order;
+// ActorNetwork. Same kinds (MLP, PERMUTATION_EQUIVARIANT, RECURRENT_EQUIVARIANT), same features,
+// same layer order;
 // Export() writes the weights message ActorNetwork::FromProto reads, and a test holds the two
 // within 1e-5 on random inputs.
 //
@@ -37,16 +38,40 @@ struct ActorInputs {
   ActorInputs Rows(const torch::Tensor& index) const;
 };
 
+// How a recurrent actor steps through rows that hold several agent trajectories (or chunks of
+// them), each contiguous and in time order: the sequences longest first, so the ones still
+// running at step t are a prefix of them.
+struct SequenceLayout {
+  torch::Tensor gather;         // [R] int64: the rows step by step (step 0 of each sequence, then step 1, ...)
+  torch::Tensor scatter;        // [R] int64: gather's inverse, back to the rows' order
+  torch::Tensor order;          // [N] int64: the sequences, longest first
+  std::vector<int64_t> active;  // per step t: how many sequences are longer than t
+  std::vector<int64_t> lengths, order_list;  // each sequence's length; `order` as a list
+
+  // Sequence j holds the `lengths[j]` rows after those of sequences 0 .. j - 1.
+  static SequenceLayout FromLengths(const std::vector<int64_t>& lengths);
+  // The lengths of the agent trajectories of a batch's `last` flags (n rows).
+  static std::vector<int64_t> TrajectoryLengths(const uint8_t* last, int64_t n);
+};
+
 class TorchActorImpl : public torch::nn::Module {
  public:
   // ppo.actor picks the kind, ppo.actor_hidden the hidden widths (validated config).
   TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo);
 
   // obs [B, observation_size] -> logits [B, num_actions] (unmasked). The same as
-  // Forward(Prepare(obs)).
+  // Forward(Prepare(obs)). A recurrent actor reads each row as the first step of an episode.
   torch::Tensor forward(const torch::Tensor& obs);
   ActorInputs Prepare(const torch::Tensor& obs) const;
   torch::Tensor Forward(const ActorInputs& inputs);
+
+  // Recurrent actors: the logits of rows laid out as `layout` says, each sequence starting from
+  // its row of `initial` ([N, M, H], in the sequences' order; undefined: zeros). With
+  // `chunk_states`, also the state before each chunk of `chunk` steps: sequence by sequence,
+  // before steps 0, chunk, 2 chunk, ... of each ([C, M, H]).
+  torch::Tensor ForwardSequences(const ActorInputs& inputs, const SequenceLayout& layout, const torch::Tensor& initial,
+                                 int64_t chunk = 0, torch::Tensor* chunk_states = nullptr);
+  bool recurrent() const { return static_cast<bool>(memory_input_); }
 
   // Sets the output bias of the stop actions (the stop logit, or every "declare m" logit).
   void SetStopBias(double bias);
@@ -60,7 +85,14 @@ class TorchActorImpl : public torch::nn::Module {
 
  private:
   ActorInputs EquivariantInputs(const torch::Tensor& obs) const;
-  torch::Tensor EquivariantForward(const ActorInputs& in);
+  // With a layout (recurrent actors; `in` then holds the rows step by step, layout.gather's
+  // order), the GRU runs over it after layer 0, and the logits come in that order too.
+  torch::Tensor EquivariantForward(const ActorInputs& in, const SequenceLayout* layout = nullptr,
+                                   const torch::Tensor& initial = {}, int64_t chunk = 0,
+                                   torch::Tensor* chunk_states = nullptr);
+  // The GRU over layer 0's output x [R, M, H] and its pooled context [R, 2H], rows step by step.
+  torch::Tensor Memory(const torch::Tensor& x, const torch::Tensor& context, const SequenceLayout& layout,
+                       const torch::Tensor& initial, int64_t chunk, torch::Tensor* chunk_states);
 
   bool equivariant_, peer_counts_, peer_evidence_, declare_from_posterior_ = false;
   int num_processes_, peers_, peer_width_, observation_size_, num_actions_;
@@ -73,6 +105,7 @@ class TorchActorImpl : public torch::nn::Module {
   std::vector<torch::nn::Linear> layers_;
   torch::nn::Linear stop_head_{nullptr};     // equivariant with a single stop action only
   torch::nn::Linear message_head_{nullptr};  // equivariant under LEARNED_SYMBOLS: the symbols' logits
+  torch::nn::Linear memory_input_{nullptr}, memory_hidden_{nullptr};  // RECURRENT_EQUIVARIANT: the GRU
 };
 TORCH_MODULE(TorchActor);
 

@@ -60,10 +60,16 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     throw WeightsError("actor weights: " + std::to_string(w.layer_size()) + " layers, need 1 to " +
                        std::to_string(kMaxLayers));
   }
-  if (w.kind() != ACTOR_KIND_UNSPECIFIED && w.kind() != MLP && w.kind() != PERMUTATION_EQUIVARIANT) {
+  if (w.kind() != ACTOR_KIND_UNSPECIFIED && w.kind() != MLP && w.kind() != PERMUTATION_EQUIVARIANT &&
+      w.kind() != RECURRENT_EQUIVARIANT) {
     throw WeightsError("actor weights: unknown kind " + std::to_string(w.kind()));
   }
-  net.equivariant_ = w.kind() == PERMUTATION_EQUIVARIANT;
+  net.equivariant_ = w.kind() == PERMUTATION_EQUIVARIANT || w.kind() == RECURRENT_EQUIVARIANT;
+  if ((w.kind() == RECURRENT_EQUIVARIANT) != (w.has_memory_input() || w.has_memory_hidden())) {
+    throw WeightsError(
+        "actor weights: memory_input and memory_hidden belong to a RECURRENT_EQUIVARIANT actor, "
+        "and it needs both");
+  }
   net.base_actions_ = net.num_actions_;
   int inputs = net.observation_size_;
   if (net.equivariant_) {
@@ -152,10 +158,25 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
       throw WeightsError("actor weights: message_head must be LINEAR with message_symbols outputs");
     }
   }
+  if (w.kind() == RECURRENT_EQUIVARIANT) {
+    const int units = static_cast<int>(net.layers_[0].weight.rows());
+    net.memory_input_ = BuildLayer(w.memory_input(), 3 * units, "actor weights: memory_input");
+    net.memory_hidden_ = BuildLayer(w.memory_hidden(), units, "actor weights: memory_hidden");
+    for (const Layer* layer : {&net.memory_input_, &net.memory_hidden_}) {
+      if (layer->tanh || layer->weight.rows() != 3 * units) {
+        throw WeightsError("actor weights: memory_input and memory_hidden must be LINEAR with 3 x " +
+                           std::to_string(units) + " outputs (layer 0's units)");
+      }
+    }
+    net.memory_width_ = units;
+  }
   return net;
 }
 
-void ActorNetwork::Logits(const float* obs, int batch, RowMatrix& logits) const {
+void ActorNetwork::Logits(const float* obs, int batch, RowMatrix& logits, float* memory) const {
+  if (recurrent() && memory == nullptr) {
+    throw std::invalid_argument("ActorNetwork::Logits: a recurrent actor needs each row's memory");
+  }
   logits.resize(batch, num_actions_);
   // A pass over at most kRowsPerPass rows keeps its scratch in the core's cache.
   constexpr int kRowsPerPass = 256;
@@ -164,7 +185,7 @@ void ActorNetwork::Logits(const float* obs, int batch, RowMatrix& logits) const 
     const float* in = obs + static_cast<size_t>(start) * observation_size_;
     float* out = logits.data() + static_cast<size_t>(start) * num_actions_;
     if (equivariant_) {
-      EquivariantLogits(in, rows, out);
+      EquivariantLogits(in, rows, out, recurrent() ? memory + static_cast<size_t>(start) * memory_size() : nullptr);
     } else {
       MlpLogits(in, rows, out);
     }
@@ -246,7 +267,26 @@ void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
   }
 }
 
-void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits) const {
+void ActorNetwork::MemoryStep(int batch, const RowMatrix& context, float* memory) const {
+  const int m = num_processes_, h = memory_width_, gates = 3 * h;
+  const int64_t rows = static_cast<int64_t>(batch) * m;
+  RowMatrix& x = scratch_b_;
+  // The input gates as a layer's: the context term once per sample (context_out_), then the rows.
+  context_out_.resize(batch, gates);
+  AffineRows(context.data(), batch, 2 * h, memory_input_.weight_t.data() + static_cast<size_t>(h) * gates, gates,
+             memory_input_.bias.data(), batch, false, context_out_.data());
+  gates_input_.resize(rows, gates);
+  AffineRows(x.data(), rows, h, memory_input_.weight_t.data(), gates, context_out_.data(), m, false,
+             gates_input_.data());
+  gates_hidden_.resize(rows, gates);
+  AffineRows(memory, rows, h, memory_hidden_.weight_t.data(), gates, memory_hidden_.bias.data(), rows, false,
+             gates_hidden_.data());
+  memory_out_.resize(rows, h);
+  GruStep(gates_input_.data(), gates_hidden_.data(), rows, h, memory, memory_out_.data());
+  x += memory_out_;  // the later layers read x + h'
+}
+
+void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits, float* memory) const {
   const int m = num_processes_;
   EquivariantFeatures(obs, batch);
   // A layer's input row for process i is [own_i, context], the context being the same for all
@@ -270,6 +310,10 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits)
     if (!hidden) break;
     context.resize(batch, 2 * outputs);
     MeanMaxPool(out.data(), batch, m, outputs, context.data());
+    if (l == 0 && memory != nullptr) {
+      MemoryStep(batch, context, memory);
+      MeanMaxPool(out.data(), batch, m, outputs, context.data());
+    }
     own.swap(out);
   }
   const RowMatrix& head = out;

@@ -19,6 +19,13 @@
 // [h_i, mean_k h_k, max_k h_k]; the stop head sees [mean_k h_k, max_k h_k, g]. The learner's
 // LibTorch module computes the same (a test holds them within 1e-5).
 //
+// RECURRENT_EQUIVARIANT: after layer 0, a GRU cell with shared weights maps each process's
+// [x_i, mean_k x_k, max_k x_k] and its previous state h_i to h_i' (proto/marla/policy.proto
+// ActorWeights.memory_input), and the later layers read x_i + h_i' where they would read x_i
+// (a residual memory: with h' = 0 it is the feed-forward actor). The state
+// is the caller's: memory_size() floats per row, zeros at the start of an agent's episode,
+// passed to Logits and overwritten there with the state after the step.
+//
 // FromProto checks everything a weights message could get wrong (layer chaining, byte sizes,
 // finite values, limits) and throws WeightsError naming the problem; a network that was built
 // is always safe to evaluate.
@@ -68,10 +75,17 @@ class ActorNetwork {
   bool equivariant() const { return equivariant_; }
   int num_actions() const { return num_actions_; }
   uint64_t policy_version() const { return policy_version_; }
+  // Floats of state per row a recurrent actor carries from step to step (M x its GRU's units);
+  // 0 for the actors without memory.
+  int memory_size() const { return num_processes_ * memory_width_; }
+  bool recurrent() const { return memory_width_ > 0; }
 
   // obs: batch rows of observation_size() floats (row-major). Writes batch x num_actions()
-  // logits into `logits` (resized as needed; reuse it to avoid allocation).
-  void Logits(const float* obs, int batch, RowMatrix& logits) const;
+  // logits into `logits` (resized as needed; reuse it to avoid allocation). `memory`: batch rows
+  // of memory_size() floats, each row's state before this step, replaced by its state after it;
+  // required (non-null) when recurrent(), ignored otherwise (throws std::invalid_argument if
+  // missing).
+  void Logits(const float* obs, int batch, RowMatrix& logits, float* memory = nullptr) const;
 
  private:
   struct Layer {
@@ -83,7 +97,10 @@ class ActorNetwork {
   static Layer BuildLayer(const DenseLayer& layer, int inputs, const std::string& what);
   // batch x num_actions() logits, row-major, into `logits`.
   void MlpLogits(const float* obs, int batch, float* logits) const;
-  void EquivariantLogits(const float* obs, int batch, float* logits) const;
+  void EquivariantLogits(const float* obs, int batch, float* logits, float* memory) const;
+  // The GRU step on scratch_b_ (layer 0's output x, rows batch * M) with `context` its mean and
+  // max: writes h' into `memory` and x + h' into scratch_b_.
+  void MemoryStep(int batch, const RowMatrix& context, float* memory) const;
   // The first layer's per-process inputs into scratch_a_, its context into pooled_ and the
   // global features into global_.
   void EquivariantFeatures(const float* obs, int batch) const;
@@ -100,6 +117,10 @@ class ActorNetwork {
   // received-symbol one-hots' width, and the head of the symbols' logits.
   int symbols_ = 1, base_actions_ = 0, symbol_inputs_ = 0;
   Layer message_head_;
+  // RECURRENT_EQUIVARIANT: the GRU's units (0: no memory) and its two layers.
+  int memory_width_ = 0;
+  Layer memory_input_, memory_hidden_;
+  mutable RowMatrix gates_input_, gates_hidden_, memory_out_;
   mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
   mutable std::vector<float> log_posterior_;  // ln max(p_i, 1e-12) of one sample
 };

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <numeric>
+#include <stdexcept>
 #include <string>
 
 #include "policies/observation_model.h"
@@ -20,19 +22,51 @@ float LegalLogProb(const float* z, const uint8_t* legal, int num_actions, int32_
 }
 
 void BehaviourLogProbs(const ActorNetwork& network, const float* observations, const uint8_t* legal,
-                       const int32_t* actions, int64_t n, std::vector<float>& out) {
+                       const int32_t* actions, int64_t n, std::vector<float>& out, const uint8_t* last) {
   const int obs = network.observation_size(), a_size = network.num_actions();
   out.resize(static_cast<size_t>(n));
   ActorNetwork::RowMatrix logits;
-  constexpr int64_t kChunk = 256;  // bounds the scratch memory of one forward pass
-  for (int64_t start = 0; start < n; start += kChunk) {
-    const int rows = static_cast<int>(std::min(kChunk, n - start));
-    network.Logits(observations + start * obs, rows, logits);
-    for (int i = 0; i < rows; ++i) {
-      const int64_t row = start + i;
+  if (!network.recurrent()) {
+    constexpr int64_t kChunk = 256;  // bounds the scratch memory of one forward pass
+    for (int64_t start = 0; start < n; start += kChunk) {
+      const int rows = static_cast<int>(std::min(kChunk, n - start));
+      network.Logits(observations + start * obs, rows, logits);
+      for (int i = 0; i < rows; ++i) {
+        const int64_t row = start + i;
+        out[row] =
+            LegalLogProb(logits.data() + static_cast<size_t>(i) * a_size, legal + row * a_size, a_size, actions[row]);
+      }
+    }
+    return;
+  }
+  if (last == nullptr) throw std::invalid_argument("BehaviourLogProbs: a recurrent actor needs the trajectory ends");
+  // The trajectories step together: at step t, every trajectory longer than t acts once, each
+  // from its own state (zero at its first step), as ActorPolicy played them.
+  std::vector<int64_t> starts;
+  for (int64_t i = 0; i < n; ++i) {
+    if (i == 0 || last[i - 1]) starts.push_back(i);
+  }
+  const size_t width = static_cast<size_t>(network.memory_size());
+  std::vector<float> memory(starts.size() * width, 0.0f), step_obs, step_memory;
+  std::vector<size_t> active(starts.size());
+  std::iota(active.begin(), active.end(), size_t{0});
+  for (int64_t t = 0; !active.empty(); ++t) {
+    step_obs.resize(active.size() * obs);
+    step_memory.resize(active.size() * width);
+    for (size_t i = 0; i < active.size(); ++i) {
+      std::copy_n(observations + (starts[active[i]] + t) * obs, obs, &step_obs[i * obs]);
+      std::copy_n(&memory[active[i] * width], width, &step_memory[i * width]);
+    }
+    network.Logits(step_obs.data(), static_cast<int>(active.size()), logits, step_memory.data());
+    size_t kept = 0;
+    for (size_t i = 0; i < active.size(); ++i) {
+      const int64_t row = starts[active[i]] + t;
       out[row] =
           LegalLogProb(logits.data() + static_cast<size_t>(i) * a_size, legal + row * a_size, a_size, actions[row]);
+      std::copy_n(&step_memory[i * width], width, &memory[active[i] * width]);
+      if (!last[row] && row + 1 < n) active[kept++] = active[i];
     }
+    active.resize(kept);
   }
 }
 
@@ -116,7 +150,31 @@ void ActorPolicy::Act(const VecEnv& env, std::span<int32_t> actions, std::span<i
   });
   const int n = static_cast<int>(slots_.size());
   if (n == 0) return;
-  network_->Logits(obs_.data(), n, logits_);
+  float* memory = nullptr;
+  if (network_->recurrent()) {
+    // Each slot's state: zeros when its episode is not the one it was carried through.
+    const size_t width = static_cast<size_t>(network_->memory_size());
+    if (memory_.size() != slots * width) {
+      memory_.assign(slots * width, 0.0f);
+      memory_episode_.assign(slots, -1);
+    }
+    step_memory_.resize(static_cast<size_t>(n) * width);
+    for (int i = 0; i < n; ++i) {
+      const int s = slots_[i];
+      const int64_t episode = env.episode_index(s / k_agents);
+      if (memory_episode_[s] != episode) {
+        std::fill_n(&memory_[s * width], width, 0.0f);
+        memory_episode_[s] = episode;
+      }
+      std::copy_n(&memory_[s * width], width, &step_memory_[i * width]);
+    }
+    memory = step_memory_.data();
+  }
+  network_->Logits(obs_.data(), n, logits_, memory);
+  if (memory != nullptr) {
+    const size_t width = static_cast<size_t>(network_->memory_size());
+    for (int i = 0; i < n; ++i) std::copy_n(&step_memory_[i * width], width, &memory_[slots_[i] * width]);
+  }
   for (int i = 0; i < n; ++i) {
     const uint8_t* legal = &legal_[static_cast<size_t>(i) * num_actions_];
     const float* z = logits_.data() + static_cast<size_t>(i) * num_actions_;

@@ -5,6 +5,10 @@
 // Sampling uses per-(episode, agent) random streams, so evaluations use common random numbers
 // like the classical policies. `greedy` takes the most likely legal action instead.
 //
+// A recurrent actor's state is kept per (env, agent) slot and starts at zero whenever the slot's
+// episode index changes (VecEnv::episode_index), so each agent carries its own memory through its
+// own episode, in the simulator as in the deployed agent.
+//
 // After each Act(), the records of the agents that acted (observation, legal mask, action,
 // log-probability) are available in acting order, for trajectory collection.
 #ifndef MARLA_POLICIES_ACTOR_POLICY_H_
@@ -57,15 +61,20 @@ class ActorPolicy : public TeamPolicy {
   EpisodeStreams streams_;
   std::vector<double> weights_;  // unnormalised probabilities of one agent's actions
   ActorNetwork::RowMatrix logits_;
+  // Recurrent actors: per slot, the state and the episode it belongs to; the acting rows' states.
+  std::vector<float> memory_, step_memory_;
+  std::vector<int64_t> memory_episode_;
 };
 
 // The log-probability of `action` under softmax(logits) restricted to the legal actions,
 // computed as ActorPolicy computes the behaviour log-probability it reports.
 float LegalLogProb(const float* logits, const uint8_t* legal, int num_actions, int32_t action);
 // The same for n rows at once (observations row-major): what the learner recomputes to check
-// that a batch came from the granted policy.
+// that a batch came from the granted policy. A recurrent actor reads the rows as agent
+// trajectories, each contiguous and in time order, ending where `last` is 1 (required then):
+// its state starts at zero at each trajectory's first row.
 void BehaviourLogProbs(const ActorNetwork& network, const float* observations, const uint8_t* legal,
-                       const int32_t* actions, int64_t n, std::vector<float>& out);
+                       const int32_t* actions, int64_t n, std::vector<float>& out, const uint8_t* last = nullptr);
 
 // Checks that a network fits a spec (observation size, number of actions); throws WeightsError.
 void CheckActorFitsSpec(const ActorNetwork& network, const EnvSpec& spec);

@@ -106,6 +106,8 @@ MARLA_INLINE void AffineRowsBody(const float* in, int64_t rows, int inputs, cons
       return FixedWidth<32, kLanes, kRegisters>(in, rows, inputs, weight_t, add, group, tanh, out);
     case 64:
       return FixedWidth<64, kLanes, kRegisters>(in, rows, inputs, weight_t, add, group, tanh, out);
+    case 96:  // the recurrent actor's gates at 32 units
+      return FixedWidth<96, kLanes, kRegisters>(in, rows, inputs, weight_t, add, group, tanh, out);
     default:
       return AnyWidth(in, rows, inputs, weight_t, outputs, add, group, tanh, out);
   }
@@ -148,10 +150,59 @@ MARLA_INLINE void MeanMaxPoolBody(const float* h, int64_t groups, int group, int
 
 using AffineRowsFn = void (*)(const float*, int64_t, int, const float*, int, const float*, int64_t, bool, float*);
 using MeanMaxPoolFn = void (*)(const float*, int64_t, int, int, float*);
+using GruStepFn = void (*)(const float*, const float*, int64_t, int, float*, float*, float*);
+
+// σ(x) = (1 + tanh(x / 2)) / 2, with the tanh the layers use. kUnits > 0: the width known at
+// compile time, so the loop over the units vectorises.
+template <int kUnits>
+MARLA_INLINE void GruStepWidth(const float* gates_input, const float* gates_hidden, int64_t rows, int units_rt,
+                               float* state, float* out, float* gates_out) {
+  const int units = kUnits > 0 ? kUnits : units_rt;
+  const int64_t gates = 3 * static_cast<int64_t>(units);
+  for (int64_t r = 0; r < rows; ++r) {
+    const float* __restrict gi = gates_input + r * gates;
+    const float* __restrict gh = gates_hidden + r * gates;
+    float* __restrict h = state + r * units;
+    float* __restrict o = out + r * units;
+    float reset[kUnits > 0 ? kUnits : 1024], update[kUnits > 0 ? kUnits : 1024];
+    for (int u0 = 0; u0 < units; u0 += 1024) {  // blocks of at most 1024 units (kMaxLayerWidth / 8)
+      const int n = std::min(units - u0, 1024);
+      for (int u = 0; u < n; ++u) {
+        reset[u] = 0.5f + 0.5f * TanhBody(0.5f * (gi[u0 + u] + gh[u0 + u]));
+        update[u] = 0.5f + 0.5f * TanhBody(0.5f * (gi[units + u0 + u] + gh[units + u0 + u]));
+      }
+      for (int u = 0; u < n; ++u) {
+        const float candidate = TanhBody(gi[2 * units + u0 + u] + reset[u] * gh[2 * units + u0 + u]);
+        const float next = candidate + update[u] * (h[u0 + u] - candidate);
+        if (gates_out != nullptr) {
+          float* g = gates_out + r * gates + u0 + u;
+          g[0] = reset[u];
+          g[units] = update[u];
+          g[2 * units] = candidate;
+        }
+        h[u0 + u] = next;
+        o[u0 + u] = next;
+      }
+    }
+  }
+}
+
+MARLA_INLINE void GruStepBody(const float* gates_input, const float* gates_hidden, int64_t rows, int units,
+                              float* state, float* out, float* gates_out) {
+  switch (units) {
+    case 32:
+      return GruStepWidth<32>(gates_input, gates_hidden, rows, units, state, out, gates_out);
+    case 64:
+      return GruStepWidth<64>(gates_input, gates_hidden, rows, units, state, out, gates_out);
+    default:
+      return GruStepWidth<0>(gates_input, gates_hidden, rows, units, state, out, gates_out);
+  }
+}
 
 struct Kernels {
   AffineRowsFn affine_rows;
   MeanMaxPoolFn mean_max_pool;
+  GruStepFn gru_step;
 };
 
 // The accumulator registers of each version: half of AVX-512's 32 and of AVX2's 16; baseline
@@ -164,6 +215,10 @@ void AffineRowsBaseline(const float* in, int64_t rows, int inputs, const float* 
 void MeanMaxPoolBaseline(const float* h, int64_t groups, int group, int width, float* out) {
   MeanMaxPoolBody(h, groups, group, width, out);
 }
+void GruStepBaseline(const float* gi, const float* gh, int64_t rows, int units, float* state, float* out,
+                     float* gates_out) {
+  GruStepBody(gi, gh, rows, units, state, out, gates_out);
+}
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define MARLA_AVX512 __attribute__((target("avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")))
@@ -175,12 +230,20 @@ MARLA_AVX512 void AffineRowsAvx512(const float* in, int64_t rows, int inputs, co
 MARLA_AVX512 void MeanMaxPoolAvx512(const float* h, int64_t groups, int group, int width, float* out) {
   MeanMaxPoolBody(h, groups, group, width, out);
 }
+MARLA_AVX512 void GruStepAvx512(const float* gi, const float* gh, int64_t rows, int units, float* state, float* out,
+                                float* gates_out) {
+  GruStepBody(gi, gh, rows, units, state, out, gates_out);
+}
 MARLA_AVX2 void AffineRowsAvx2(const float* in, int64_t rows, int inputs, const float* weight_t, int outputs,
                                const float* add, int64_t group, bool tanh, float* out) {
   AffineRowsBody<8, 8>(in, rows, inputs, weight_t, outputs, add, group, tanh, out);
 }
 MARLA_AVX2 void MeanMaxPoolAvx2(const float* h, int64_t groups, int group, int width, float* out) {
   MeanMaxPoolBody(h, groups, group, width, out);
+}
+MARLA_AVX2 void GruStepAvx2(const float* gi, const float* gh, int64_t rows, int units, float* state, float* out,
+                            float* gates_out) {
+  GruStepBody(gi, gh, rows, units, state, out, gates_out);
 }
 #undef MARLA_AVX512
 #undef MARLA_AVX2
@@ -198,17 +261,17 @@ KernelLevel BestLevel() {
 Kernels KernelsAt(KernelLevel level) {
   switch (level) {
     case KernelLevel::kAvx512:
-      return {AffineRowsAvx512, MeanMaxPoolAvx512};
+      return {AffineRowsAvx512, MeanMaxPoolAvx512, GruStepAvx512};
     case KernelLevel::kAvx2:
-      return {AffineRowsAvx2, MeanMaxPoolAvx2};
+      return {AffineRowsAvx2, MeanMaxPoolAvx2, GruStepAvx2};
     case KernelLevel::kBaseline:
       break;
   }
-  return {AffineRowsBaseline, MeanMaxPoolBaseline};
+  return {AffineRowsBaseline, MeanMaxPoolBaseline, GruStepBaseline};
 }
 #else
 KernelLevel BestLevel() { return KernelLevel::kBaseline; }
-Kernels KernelsAt(KernelLevel) { return {AffineRowsBaseline, MeanMaxPoolBaseline}; }
+Kernels KernelsAt(KernelLevel) { return {AffineRowsBaseline, MeanMaxPoolBaseline, GruStepBaseline}; }
 #endif
 
 std::atomic<KernelLevel>& ActiveLevel() {
@@ -248,6 +311,11 @@ void AffineRows(const float* in, int64_t rows, int inputs, const float* weight_t
 
 void MeanMaxPool(const float* h, int64_t groups, int group, int width, float* out) {
   Active().mean_max_pool(h, groups, group, width, out);
+}
+
+void GruStep(const float* gates_input, const float* gates_hidden, int64_t rows, int units, float* state, float* out,
+             float* gates_out) {
+  Active().gru_step(gates_input, gates_hidden, rows, units, state, out, gates_out);
 }
 
 float FastTanh(float x) { return TanhBody(x); }

@@ -1,8 +1,8 @@
 // The inner loops of the Eigen actor's forward pass (policies/actor.h): a dense layer over many
-// rows and the pooling of the permutation-equivariant actor. Each is compiled three times, for
-// AVX-512, for AVX2 with FMA and for baseline x86-64, and the loader picks the one the CPU runs
-// (GCC and Clang target_clones), so one binary is fast on a new machine and still runs on an old
-// one. On other architectures there is one plain version.
+// rows, the pooling of the permutation-equivariant actor and the GRU cell of the recurrent one. Each is compiled three
+// times, for AVX-512, for AVX2 with FMA and for baseline x86-64, and the loader picks the one the CPU runs (GCC and
+// Clang target_clones), so one binary is fast on a new machine and still runs on an old one. On other architectures
+// there is one plain version.
 //
 // A row's result does not depend on how many rows are computed at once or where the row sits in
 // the batch (the sum over inputs runs in one order), so an agent that acts alone (marla-agent)
@@ -27,6 +27,14 @@ void AffineRows(const float* in, int64_t rows, int inputs, const float* weight_t
 // For each of `groups` blocks of `group` rows of h (rows of `width`), the row
 // [mean of the block, max of the block] (2 width floats) in out.
 void MeanMaxPool(const float* h, int64_t groups, int group, int width, float* out);
+
+// The recurrent actor's GRU cell on `rows` rows of `units` units: gates_input and gates_hidden
+// are rows x 3 units (reset, update, new), `state` rows x units is replaced by
+// h' = n + z (h - n), r = σ(Ir + Hr), z = σ(Iz + Hz), n = tanh(In + r Hn), also written to `out`
+// (rows x units, not aliasing `state`). σ(x) = (1 + tanh(x / 2)) / 2 with FastTanh. With
+// `gates_out` (rows x 3 units), also r, z and n there, for the learner's backward pass.
+void GruStep(const float* gates_input, const float* gates_hidden, int64_t rows, int units, float* state, float* out,
+             float* gates_out = nullptr);
 
 // The instruction sets a version is compiled for, in increasing order.
 enum class KernelLevel { kBaseline = 0, kAvx2 = 1, kAvx512 = 2 };

@@ -1,5 +1,5 @@
-// A seeded random actor for tests that need a policy with varied actions but no training: one
-// linear layer (an MLP without hidden layers) on the observation.
+// Seeded random actors for tests that need a policy with varied actions but no training: one
+// linear layer (an MLP without hidden layers) on the observation, or a small recurrent one.
 #ifndef MARLA_TESTS_RANDOM_ACTOR_H_
 #define MARLA_TESTS_RANDOM_ACTOR_H_
 
@@ -9,6 +9,7 @@
 #include "env/env_spec.h"
 #include "env/rng.h"
 #include "marla/policy.pb.h"
+#include "policies/actor.h"
 
 namespace marla::testing {
 
@@ -32,6 +33,43 @@ inline ActorWeights RandomLinearActor(const EnvSpec& spec, uint64_t seed, double
   }
   layer->set_weight(weight.data(), weight.size() * sizeof(float));
   layer->set_bias(bias.data(), bias.size() * sizeof(float));
+  return w;
+}
+
+// A RECURRENT_EQUIVARIANT actor of `units` per-process units, one hidden layer, weights uniform
+// in [-scale / 2, scale / 2): its actions depend on the episode so far, not only on the
+// observation. The declare (LEARNED) or stop logit has bias `stop_bias`. Not for LEARNED_SYMBOLS.
+inline ActorWeights RandomRecurrentActor(const EnvSpec& spec, uint64_t seed, double scale, float stop_bias,
+                                         int units = 8) {
+  Rng rng(seed);
+  auto layer = [&](int inputs, int outputs, bool tanh, std::vector<float> bias) {
+    std::vector<float> weight(static_cast<size_t>(inputs) * outputs);
+    for (float& x : weight) x = static_cast<float>(scale * (rng.Uniform() - 0.5));
+    if (bias.empty()) {
+      bias.resize(outputs);
+      for (float& x : bias) x = static_cast<float>(scale * (rng.Uniform() - 0.5));
+    }
+    return MakeDenseLayer(inputs, outputs, weight.data(), bias.data(), tanh ? DenseLayer::TANH : DenseLayer::LINEAR);
+  };
+  const int peers = spec.messages == NONE ? 0 : spec.num_agents - 1;
+  const bool counts = spec.messages == LAST_ACTION && spec.peer_sample_counts;
+  const bool evidence = spec.observes_peer_evidence();
+  const bool learned = spec.base_actions() == 2 * spec.num_processes;
+  ActorWeights w;
+  w.set_observation_size(spec.observation_size());
+  w.set_num_actions(spec.num_actions());
+  w.set_kind(RECURRENT_EQUIVARIANT);
+  w.set_num_processes(spec.num_processes);
+  if (counts) w.set_peer_sample_counts(true);
+  if (evidence) w.set_peer_evidence(true);
+  *w.add_layer() = layer(EquivariantFirstLayerInputs(peers, counts, evidence), units, true, {});
+  *w.add_layer() = layer(3 * units, learned ? 2 : 1, false,
+                         learned ? std::vector<float>{0.0f, stop_bias} : std::vector<float>{0.0f});
+  if (!learned) {
+    *w.mutable_stop_head() = layer(2 * units + EquivariantGlobalFeatures(peers, evidence), 1, false, {stop_bias});
+  }
+  *w.mutable_memory_input() = layer(3 * units, 3 * units, false, {});
+  *w.mutable_memory_hidden() = layer(units, 3 * units, false, {});
   return w;
 }
 

@@ -55,16 +55,17 @@ struct Team {
   bool echo = false;       // env.peer_evidence_echo: the agents replay what their peers read of them
   bool quantized = false;  // messages: QUANTIZED_EVIDENCE, 2 bits: a sample's message waits for its value
   bool symbols = false;    // messages: LEARNED_SYMBOLS, 2 bits: the actor chooses what it sends
+  bool recurrent = false;  // the checkpoint's actor is RECURRENT_EQUIVARIANT: each agent carries its state
 };
 
 class DeployedEqualsSimulated : public ::testing::TestWithParam<Team> {};
 
 TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   const Team team = GetParam();
-  const auto dir =
-      TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) + (team.echo ? "-echo" : "") +
-                  (team.quantized ? "-quantized" : "") + (team.symbols ? "-symbols" : ""),
-              true);
+  const auto dir = TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) +
+                               (team.echo ? "-echo" : "") + (team.quantized ? "-quantized" : "") +
+                               (team.symbols ? "-symbols" : "") + (team.recurrent ? "-recurrent" : ""),
+                           true);
   std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : "");
   if (team.quantized || team.symbols) {
     const size_t at = config_text.find("messages: LAST_ACTION");
@@ -77,7 +78,7 @@ TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   const EnvSpec spec = MakeEnvSpec(ParseExperimentConfig(config_text, "<test>").env());
   std::string policy = team.policy;
   if (policy == "checkpoint") {
-    WriteRandomActorCheckpoint(spec, config_text, (dir / "actor.ckpt").string());
+    WriteRandomActorCheckpoint(spec, config_text, (dir / "actor.ckpt").string(), team.recurrent);
     policy = "checkpoint:" + (dir / "actor.ckpt").string();
   }
   constexpr uint64_t kSeed = 2024;
@@ -106,7 +107,9 @@ INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
                                            Team{3, "checkpoint", true}, Team{2, "aif-echo:0.9"},
                                            Team{2, "fusion:0.9", false, true}, Team{3, "checkpoint", false, true},
                                            Team{2, "aif:0.9", false, true}, Team{2, "checkpoint", false, false, true},
-                                           Team{3, "checkpoint", false, false, true}),
+                                           Team{3, "checkpoint", false, false, true},
+                                           Team{2, "checkpoint", false, false, false, true},
+                                           Team{3, "checkpoint", true, false, false, true}),
                          [](const ::testing::TestParamInfo<Team>& team) {
                            std::string name = std::to_string(team.param.agents);
                            const std::string& policy = team.param.policy;
@@ -117,6 +120,7 @@ INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
                            if (team.param.echo) name.append("OnEchoAwareEvidence");
                            if (team.param.quantized) name.append("OnQuantizedEvidence");
                            if (team.param.symbols) name.append("OnLearnedSymbols");
+                           if (team.param.recurrent) name.append("Recurrent");
                            return name;
                          });
 

@@ -70,10 +70,14 @@ inline std::string ConfigText(int agents, const std::string& env_extra = "") {
 
 // A checkpoint holding a one-layer MLP actor with seeded random weights (sampled actions): the
 // Eigen actor's path through `checkpoint:PATH`, without a learner in this binary.
-inline void WriteRandomActorCheckpoint(const EnvSpec& spec, const std::string& config_text, const std::string& path) {
+// With `recurrent`, a small RECURRENT_EQUIVARIANT actor instead.
+inline void WriteRandomActorCheckpoint(const EnvSpec& spec, const std::string& config_text, const std::string& path,
+                                       bool recurrent = false) {
   Checkpoint checkpoint;
   *checkpoint.mutable_config() = ParseExperimentConfig(config_text, "<test>");
-  *checkpoint.mutable_actor() = testing::RandomLinearActor(spec, /*seed=*/17, /*scale=*/4.0, /*stop_bias=*/-3.0f);
+  *checkpoint.mutable_actor() =
+      recurrent ? testing::RandomRecurrentActor(spec, /*seed=*/17, /*scale=*/3.0, /*stop_bias=*/-3.0f)
+                : testing::RandomLinearActor(spec, /*seed=*/17, /*scale=*/4.0, /*stop_bias=*/-3.0f);
   *checkpoint.mutable_observation_model() = ObservationModelOf(spec);
   WriteCheckpoint(path, checkpoint);
 }

@@ -53,6 +53,27 @@ TEST(FusedOpsTest, TanhMatchesLibTorchInValueAndGradient) {
   ExpectClose(g_fused, g_plain, 1e-5, "d tanh");
 }
 
+TEST(FusedOpsTest, GruCellMatchesTheGruEquationsInValueAndGradient) {
+  torch::manual_seed(14);
+  for (const int64_t units : {32, 5}) {  // the default width, and one the kernels have no case for
+    const auto gi = (torch::randn({70, 3 * units}) * 2).requires_grad_();
+    const auto gh = (torch::randn({70, 3 * units}) * 2).requires_grad_();
+    const auto h = torch::randn({70, units}).tanh().requires_grad_();
+    const auto fused = GruCell(gi, gh, h);
+    const auto i = gi.chunk(3, 1), k = gh.chunk(3, 1);
+    const auto reset = torch::sigmoid(i[0] + k[0]), update = torch::sigmoid(i[1] + k[1]);
+    const auto candidate = torch::tanh(i[2] + reset * k[2]);
+    const auto plain = (1 - update) * candidate + update * h;
+    ExpectClose(fused, plain, 1e-5, "value");
+    const auto upstream = torch::randn(plain.sizes());
+    const auto g_fused = torch::autograd::grad({(fused * upstream).sum()}, {gi, gh, h});
+    const auto g_plain = torch::autograd::grad({(plain * upstream).sum()}, {gi, gh, h});
+    ExpectClose(g_fused[0], g_plain[0], 1e-5, "d gates_input");
+    ExpectClose(g_fused[1], g_plain[1], 1e-5, "d gates_hidden");
+    ExpectClose(g_fused[2], g_plain[2], 1e-5, "d h");
+  }
+}
+
 TEST(FusedOpsTest, DenseTanhMatchesLinearThenTanhInValueAndGradient) {
   torch::manual_seed(13);
   for (const int64_t outputs : {64, 7}) {  // a width with a kernel of its own, and one without
