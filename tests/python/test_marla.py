@@ -93,6 +93,38 @@ def test_checkpoint_evaluate_equals_cli(tmp_path, tiny_run, greedy):
     assert marla.evaluate(M5, spec, episodes=1000, seed=5, greedy=greedy) == expected
 
 
+@pytest.fixture(scope="module")
+def tiny_recurrent_run(tmp_path_factory):
+    """The same with a RECURRENT_EQUIVARIANT actor: each agent carries its state through its episode."""
+    root = tmp_path_factory.mktemp("recurrent")
+    config = root / "config.textproto"
+    config.write_text(open(M5).read() + "\nppo { actor: RECURRENT_EQUIVARIANT orthogonal_init: false }\n")
+    run_dir = root / "tiny"
+    subprocess.run([os.path.join(BIN_DIR, "marla"), "train", "--config", str(config), "--workers", "0", "--steps",
+                    "3000", "--eval-episodes", "0", "--run-dir", str(run_dir)],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=120)
+    return str(run_dir)
+
+
+@pytest.mark.parametrize("greedy", [False, True])
+def test_recurrent_checkpoint_evaluate_and_vec_env_equal_cli(tmp_path, tiny_recurrent_run, greedy):
+    spec = "checkpoint:" + tiny_recurrent_run
+    extra = ["--greedy"] if greedy else []
+    expected = cli_eval(tmp_path, M5, "--policy", spec, "--episodes", "400", "--seed", "5", *extra)
+    assert marla.evaluate(M5, spec, episodes=400, seed=5, greedy=greedy) == expected
+    # Stepped by hand, one env at a time or several, the policy keeps each agent's state.
+    cfg = marla.load_config(M5)
+    risks = []
+    for envs in (1, 7):
+        env = marla.VecEnv(cfg, envs, seed=5, max_episodes=400)
+        pol = marla.policy(spec, cfg, greedy=greedy)
+        finished = []
+        while env.any_live:
+            finished.extend(r.tobytes() for r in env.step(*pol.act(env)).finished)
+        risks.append(sorted(finished))
+    assert risks[0] == risks[1]
+
+
 def test_checkpoint_on_another_scenario_is_refused_unless_asked(tiny_run):
     with open(M5) as f:
         costlier = marla.load_config(f.read().replace("sampling_cost: 0.01", "sampling_cost: 0.02"))
