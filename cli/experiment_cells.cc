@@ -166,6 +166,8 @@ ExperimentConfig CellConfig(const CellKey& cell) {
     if (env.messages() != QUANTIZED_EVIDENCE) env.clear_evidence_bits();
     if (env.messages() != LEARNED_SYMBOLS) env.clear_symbol_bits();
   }
+  if (cell.variant->has_evidence_bits()) env.set_evidence_bits(cell.variant->evidence_bits());
+  if (cell.variant->has_symbol_bits()) env.set_symbol_bits(cell.variant->symbol_bits());
   if (cell.variant->agents() > 0 && env.agent_size() > cell.variant->agents()) {
     while (env.agent_size() > cell.variant->agents()) env.mutable_agent()->RemoveLast();
     // J has K + 1 entries; keep the first ones (J(w) for w up to the new K).

@@ -14,6 +14,7 @@
 #include <sstream>
 #include <thread>
 
+#include "cli/experiment_cells.h"
 #include "env/config.h"
 #include "process/subprocess.h"
 #include "tests/test_util.h"
@@ -63,6 +64,32 @@ TEST(ExperimentSuiteTest, BadSuitesAreRefusedNamingTheFieldAndValue) {
       SuiteError("name: \"ok\" sampling_cost: 0.01 classical_p: 1.5 " + std::string(kScenario)).find("classical_p"),
       std::string::npos);
   EXPECT_NE(SuiteError("name: \"ok\" nonsense: 1").find("line 1"), std::string::npos);
+  // A variant's bits are the cell's, checked as the env's.
+  EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 scenario { name: \"s\" config { env { num_processes: 3 } } "
+                       "variant { name: \"v\" messages: QUANTIZED_EVIDENCE evidence_bits: 9 } }")
+                .find("evidence_bits"),
+            std::string::npos);
+}
+
+// A variant sets the bits of its scheme: every cell of it trains with them.
+TEST(ExperimentSuiteTest, AVariantSetsTheBitsOfItsScheme) {
+  SuiteScenario scenario;
+  scenario.set_name("s");
+  scenario.mutable_config()->mutable_env()->set_num_processes(4);
+  scenario.mutable_config()->mutable_env()->set_evidence_bits(3);
+  SuiteVariant quantized, symbols, plain;
+  quantized.set_messages(QUANTIZED_EVIDENCE);
+  quantized.set_evidence_bits(2);
+  symbols.set_messages(LEARNED_SYMBOLS);
+  symbols.set_symbol_bits(3);
+  plain.set_messages(QUANTIZED_EVIDENCE);
+  const EnvConfig q = CellConfig({&scenario, &quantized, 0.01, 1, {}}).env();
+  EXPECT_EQ(q.messages(), QUANTIZED_EVIDENCE);
+  EXPECT_EQ(q.evidence_bits(), 2);
+  const EnvConfig l = CellConfig({&scenario, &symbols, 0.01, 1, {}}).env();
+  EXPECT_EQ(l.symbol_bits(), 3);
+  EXPECT_FALSE(l.has_evidence_bits());  // the scenario's quantizer means nothing under learned symbols
+  EXPECT_EQ(CellConfig({&scenario, &plain, 0.01, 1, {}}).env().evidence_bits(), 3);  // unset: the scenario's
 }
 
 TEST(ExperimentSuiteTest, EveryShippedSuiteIsValid) {
