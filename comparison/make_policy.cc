@@ -74,6 +74,9 @@ std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& s
       const Checkpoint checkpoint = ReadCheckpoint(file);
       CheckTrainedScenario(spec, checkpoint, text, play.other_scenario);
       auto network = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(checkpoint.actor()));
+      // An actor that does not fit the scenario (one trained without peer evidence, played with
+      // it) is refused as such, naming the setting that plays it, before its increments are asked for.
+      CheckActorFitsSpec(*network, spec);
       return std::make_unique<ActorPolicy>(network,
                                            ObservedByCheckpoint(spec, checkpoint, text, play.refit_observation_model),
                                            greedy, DeriveSeed(seed, 0xE7A1), text + (greedy ? " (greedy)" : ""));

@@ -94,6 +94,15 @@ TEST(MakePolicyTest, ACheckpointWithoutIncrementsIsRefusedUnlessARefitIsAskedFor
   checkpoint.mutable_config()->mutable_env()->set_peer_evidence(false);
   marla::WriteCheckpoint(path, checkpoint);
   EXPECT_FALSE(MakePolicy("checkpoint:" + path, plain, 7)->observation_model());
+  // Played with peer evidence on, that actor is refused for what it is, naming the setting that
+  // plays it, not for the increments it never needed.
+  try {
+    MakePolicy("checkpoint:" + path, Spec(), 7, false, CheckpointPlay{.other_scenario = true});
+    ADD_FAILURE() << "an actor without peer evidence was played with it";
+  } catch (const PolicySpecError& e) {
+    EXPECT_NE(std::string(e.what()).find("set env { peer_evidence: false }"), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).find("holds no peer-evidence increments"), std::string::npos) << e.what();
+  }
 }
 
 // A checkpoint trained at one cost is not played at another without a word.
