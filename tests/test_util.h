@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <mutex>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -44,11 +46,37 @@ inline std::string ReadTextFile(const std::filesystem::path& path) {
   return text.str();
 }
 
+// The paths TempDir handed out, removed when the test process exits normally (a crashed run's are
+// removed by the next TempDir of the same name and pid, or left for the system's temp cleaning).
+class TempDirsRemovedAtExit {
+ public:
+  static TempDirsRemovedAtExit& Instance() {
+    static TempDirsRemovedAtExit instance;
+    return instance;
+  }
+  void Add(const std::filesystem::path& dir) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    dirs_.insert(dir);
+  }
+  ~TempDirsRemovedAtExit() {
+    for (const auto& dir : dirs_) {
+      std::error_code ignored;
+      std::filesystem::remove_all(dir, ignored);
+    }
+  }
+
+ private:
+  std::mutex mutex_;
+  std::set<std::filesystem::path> dirs_;
+};
+
 // A path in the system's temp directory, unique to this process and `name`, with nothing there
-// (what a crashed run left behind is removed); created empty when `create`. The caller removes it.
+// (what a crashed run left behind is removed); created empty when `create`. It is removed, with
+// whatever the test left in it, when the process exits.
 inline std::filesystem::path TempDir(const std::string& name, bool create = false) {
   const std::filesystem::path dir =
       std::filesystem::temp_directory_path() / ("marla-" + name + "-" + std::to_string(::getpid()));
+  TempDirsRemovedAtExit::Instance().Add(dir);
   std::filesystem::remove_all(dir);
   if (create) std::filesystem::create_directories(dir);
   return dir;
