@@ -65,8 +65,7 @@ BENCHMARK(BM_PpoUpdate)
 // epochs, minibatches of 512), on a batch of ppo.batch_steps agent-steps from real rollouts of
 // the untrained actor. items = agent-steps of the batch (not multiplied by the epochs), so
 // items_per_second is the training rate the update alone would allow.
-void BM_PpoUpdateDefault(benchmark::State& state) {
-  const ExperimentConfig config = ParseExperimentConfig("env { declaration: LEARNED }", "bench");
+void BenchUpdate(benchmark::State& state, const ExperimentConfig& config) {
   const EnvSpec spec = WithObservationModel(MakeEnvSpec(config.env()));
   const PpoConfig ppo = ValidatedPpoConfig(config.ppo());
   PpoLearner learner(spec, ppo, 1);
@@ -75,6 +74,9 @@ void BM_PpoUpdateDefault(benchmark::State& state) {
   const TrajectoryBatch batch = collector.Collect(actor, ppo.batch_steps());
   for (auto _ : state) learner.Update(batch, 0);
   state.SetItemsProcessed(state.iterations() * batch.steps());
+}
+void BM_PpoUpdateDefault(benchmark::State& state) {
+  BenchUpdate(state, ParseExperimentConfig("env { declaration: LEARNED }", "bench"));
 }
 BENCHMARK(BM_PpoUpdateDefault)->Unit(benchmark::kMillisecond);
 
@@ -92,15 +94,7 @@ ExperimentConfig EchoConfig(bool recurrent, int chunk) {
   return config;
 }
 void BM_PpoUpdateEcho(benchmark::State& state) {
-  const ExperimentConfig config = EchoConfig(state.range(0) == 1, static_cast<int>(state.range(1)));
-  const EnvSpec spec = WithObservationModel(MakeEnvSpec(config.env()));
-  const PpoConfig ppo = ValidatedPpoConfig(config.ppo());
-  PpoLearner learner(spec, ppo, 1);
-  RolloutCollector collector(spec, ppo.rollout_envs(), 1);
-  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
-  const TrajectoryBatch batch = collector.Collect(actor, ppo.batch_steps());
-  for (auto _ : state) learner.Update(batch, 0);
-  state.SetItemsProcessed(state.iterations() * batch.steps());
+  BenchUpdate(state, EchoConfig(state.range(0) == 1, static_cast<int>(state.range(1))));
 }
 BENCHMARK(BM_PpoUpdateEcho)
     ->ArgNames({"recurrent", "chunk"})
