@@ -75,14 +75,19 @@ def test_evaluate_default_seed_is_the_configs(tmp_path):
     assert marla.evaluate(cfg, marla.policy("threshold:0.95", cfg), episodes=1000) == expected
 
 
+def train_tiny(root, config):
+    """A run directory under `root` of 3,000 agent-steps of `marla train` on `config` (a path)."""
+    run_dir = root / "tiny"
+    subprocess.run([os.path.join(BIN_DIR, "marla"), "train", "--config", str(config), "--workers", "0", "--steps",
+                    "3000", "--eval-episodes", "0", "--run-dir", str(run_dir)],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=120)
+    return str(run_dir)
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     """A run directory of a few thousand agent-steps of `marla train` (an actor to load)."""
-    run_dir = tmp_path_factory.mktemp("run") / "tiny"
-    subprocess.run([os.path.join(BIN_DIR, "marla"), "train", "--config", M5, "--workers", "0", "--steps", "3000",
-                    "--eval-episodes", "0", "--run-dir", str(run_dir)],
-                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=120)
-    return str(run_dir)
+    return train_tiny(tmp_path_factory.mktemp("run"), M5)
 
 
 @pytest.mark.parametrize("greedy", [False, True])
@@ -99,11 +104,7 @@ def tiny_recurrent_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("recurrent")
     config = root / "config.textproto"
     config.write_text(open(M5).read() + "\nppo { actor: RECURRENT_EQUIVARIANT orthogonal_init: false }\n")
-    run_dir = root / "tiny"
-    subprocess.run([os.path.join(BIN_DIR, "marla"), "train", "--config", str(config), "--workers", "0", "--steps",
-                    "3000", "--eval-episodes", "0", "--run-dir", str(run_dir)],
-                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=120)
-    return str(run_dir)
+    return train_tiny(root, config)
 
 
 @pytest.mark.parametrize("greedy", [False, True])
