@@ -2,7 +2,7 @@
 # is a PRIVATE dependency and never appears in a public header, so only the .cc files here
 # pay its ~20 s compile time.
 
-add_library(marla_learner STATIC ppo_learner.cc torch_actor.cc fused_ops.cc fused_adam.cc ppo_loss.cc ppo_math.cc expected_terminal_cost.cc demonstrations.cc run_directory.cc validation.cc training_driver.cc
+add_library(marla_learner STATIC ppo_learner.cc ppo_batch.cc warm_start.cc torch_actor.cc fused_ops.cc fused_adam.cc ppo_loss.cc ppo_math.cc expected_terminal_cost.cc demonstrations.cc run_directory.cc validation.cc training_driver.cc
             learner_server.cc learner_socket.cc session_table.cc data_parallel.cc learner_rank.cc ingest_report.cc rejection_log.cc peer_ledger.cc)
 target_link_libraries(marla_learner PUBLIC marla_batch_check marla_policies marla_wire PRIVATE ${TORCH_LIBRARIES} spdlog::spdlog
                       nlohmann_json::nlohmann_json marla_warnings)

@@ -12,6 +12,7 @@
 #include <limits>
 #include <mutex>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -19,17 +20,15 @@
 
 #include "env/config.h"
 #include "env/rng.h"
-#include "evaluation/eval_stats.h"
-#include "evaluation/policy.h"
 #include "learner/data_parallel.h"
 #include "learner/expected_terminal_cost.h"
 #include "learner/fused_adam.h"
 #include "learner/fused_ops.h"
+#include "learner/ppo_batch.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
 #include "learner/torch_actor.h"
 #include "policies/actor.h"
-#include "policies/classical_policies.h"
 
 namespace marla {
 namespace {
@@ -135,6 +134,22 @@ struct PpoLearner::Impl {
   UpdateInputs MakeUpdateInputs(const TrajectoryBatch& batch, std::vector<float>& critic_rows, int critic_width,
                                 double* explained_variance);
   int64_t RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats);
+  // One minibatch's (rank's shard `idx` of `minibatch`) PPO terms, value term and the loss the
+  // step descends (the value term alone when `critic_only`).
+  struct MinibatchLoss {
+    PpoLossTerms terms;
+    torch::Tensor value_term, loss;
+  };
+  MinibatchLoss MinibatchLossOf(const UpdateInputs& in, const Minibatch& minibatch, const torch::Tensor& idx,
+                                bool critic_only);
+  // Backpropagates `mb` (its shard scaled by `parallel_share` and all-reduced over the ranks; 0:
+  // one rank) and takes the clipped Adam step; the minibatch's terms, or nothing when its loss or
+  // gradient was not finite and no step was taken.
+  struct MinibatchTerms {
+    double clip_fraction = 0, kl = 0, surrogate = 0, value = 0, entropy = 0;
+  };
+  std::optional<MinibatchTerms> StepMinibatch(const MinibatchLoss& mb, double parallel_share,
+                                              const std::vector<torch::Tensor>& params, std::vector<float>& reduced);
   std::array<double, 6> AllReduceMinibatch(const std::vector<torch::Tensor>& params, const torch::Tensor& loss,
                                            const PpoLossTerms& terms, const torch::Tensor& value_term, double share,
                                            std::vector<float>& buffer);
@@ -261,72 +276,6 @@ std::vector<float> PpoLearner::ActorLogits(const std::vector<float>& observation
   return std::vector<float>(y.data_ptr<float>(), y.data_ptr<float>() + y.numel());
 }
 
-namespace {
-
-// What Update trains on must be what a VecEnv of `spec` writes: shapes, legal actions, agents
-// and (when the critic sees it) the anomaly. Throws std::invalid_argument.
-void CheckBatchFitsScenario(const EnvSpec& spec, bool sees_anomaly, const TrajectoryBatch& batch) {
-  const int64_t n = batch.steps();
-  const int obs_size = spec.observation_size(), state_size = spec.global_state_size(), a_size = spec.num_actions();
-  const int k_agents = spec.num_agents;
-  if (n < 1) throw std::invalid_argument("PpoLearner::Update: empty batch");
-  if (batch.observation_size != obs_size || batch.state_size != state_size || batch.num_actions != a_size ||
-      static_cast<int64_t>(batch.observation.size()) != n * obs_size ||
-      static_cast<int64_t>(batch.state.size()) != n * state_size ||
-      static_cast<int64_t>(batch.legal.size()) != n * a_size || static_cast<int64_t>(batch.agent.size()) != n ||
-      static_cast<int64_t>(batch.log_prob.size()) != n || static_cast<int64_t>(batch.reward.size()) != n ||
-      static_cast<int64_t>(batch.last.size()) != n) {
-    throw std::invalid_argument("PpoLearner::Update: batch shapes do not fit the scenario");
-  }
-  if (sees_anomaly && static_cast<int64_t>(batch.anomaly.size()) != n) {
-    throw std::invalid_argument("PpoLearner::Update: the critic sees the anomaly, but the batch does not carry it");
-  }
-  for (int64_t i = 0; i < n; ++i) {
-    if (batch.action[i] < 0 || batch.action[i] >= a_size || !batch.legal[i * a_size + batch.action[i]] ||
-        batch.agent[i] < 0 || batch.agent[i] >= k_agents ||
-        (sees_anomaly && (batch.anomaly[i] < 0 || batch.anomaly[i] >= spec.num_processes))) {
-      throw std::invalid_argument("PpoLearner::Update: step " + std::to_string(i) +
-                                  " has an illegal action, agent or anomaly");
-    }
-  }
-}
-
-// The critic's input, one row per step: the global state followed by the agent's one-hot
-// index (and the anomaly's, and every agent's posterior as log-odds).
-struct CriticInput {
-  std::vector<float> rows;
-  int width = 0;
-};
-CriticInput MakeCriticInput(const EnvSpec& spec, const PpoConfig& ppo, const TrajectoryBatch& batch) {
-  const int64_t n = batch.steps();
-  const int obs_size = spec.observation_size(), state_size = spec.global_state_size();
-  const int k_agents = spec.num_agents, m_processes = spec.num_processes;
-  const bool sees_anomaly = ppo.critic_sees_anomaly();
-  const int odds_at = state_size + k_agents + (sees_anomaly ? m_processes : 0);
-  CriticInput in;
-  in.width = odds_at + (ppo.critic_log_odds() ? k_agents * m_processes : 0);
-  in.rows.assign(static_cast<size_t>(n) * in.width, 0.0f);
-  for (int64_t i = 0; i < n; ++i) {
-    float* row = &in.rows[i * in.width];
-    std::copy_n(&batch.state[i * state_size], state_size, row);
-    row[state_size + batch.agent[i]] = 1.0f;
-    if (sees_anomaly) row[state_size + k_agents + batch.anomaly[i]] = 1.0f;
-    if (!ppo.critic_log_odds()) continue;
-    for (int k = 0; k < k_agents; ++k) {
-      const float* posterior = row + k * obs_size;
-      if (std::all_of(posterior, posterior + m_processes, [](float p) { return p == 0.0f; })) continue;  // stopped
-      for (int j = 0; j < m_processes; ++j) {
-        const double p = std::clamp(static_cast<double>(posterior[j]), 1e-30, 1.0);
-        const double odds = std::log(p) - std::log(std::max(1.0 - p, 1e-30));
-        row[odds_at + k * m_processes + j] = static_cast<float>(std::clamp(odds / 10.0, -2.0, 2.0));
-      }
-    }
-  }
-  return in;
-}
-
-}  // namespace
-
 // The batch as tensors, and what the policy and critic before the update make of it.
 struct PpoLearner::Impl::UpdateInputs {
   torch::Tensor obs, state, legal, actions, behaviour_log_prob;
@@ -422,43 +371,73 @@ std::array<double, 6> PpoLearner::Impl::AllReduceMinibatch(const std::vector<tor
   return sums;
 }
 
-// The epochs of minibatch steps; returns how many steps were taken and fills the loss sums
-// of *stats (divided by that count by the caller) and its skipped_minibatches.
-namespace {
-
-// One minibatch's rows; for a recurrent actor, whole chunks, in the order of `chunks`.
-struct Minibatch {
-  std::vector<int64_t> rows, chunks;
-};
-
-// The minibatches of one epoch. Rows (a recurrent actor: chunks) in a fresh random order, cut
-// into minibatches of `mb` rows (chunks until at least `mb` rows); a short last one is dropped
-// unless it is the only one.
-std::vector<Minibatch> EpochMinibatches(int64_t n, int64_t mb, const std::vector<int64_t>& chunk_start,
-                                        const std::vector<int64_t>& chunk_length, std::vector<int64_t>& order,
-                                        std::mt19937_64& rng) {
-  std::shuffle(order.begin(), order.end(), rng);
-  std::vector<Minibatch> out;
-  if (chunk_start.empty()) {
-    for (int64_t start = 0; start + mb <= n || (start == 0 && n < mb); start += mb) {
-      const int64_t len = std::min(mb, n - start);
-      out.push_back({std::vector<int64_t>(order.begin() + start, order.begin() + start + len), {}});
-      if (n < mb) break;
-    }
-    return out;
+PpoLearner::Impl::MinibatchLoss PpoLearner::Impl::MinibatchLossOf(const UpdateInputs& in, const Minibatch& minibatch,
+                                                                  const torch::Tensor& idx, bool critic_only) {
+  torch::Tensor logits;
+  if (actor->recurrent()) {  // whole chunks (SetDataParallel refuses ranks), each from its state before the update
+    std::vector<int64_t> lengths;
+    for (const int64_t chunk : minibatch.chunks) lengths.push_back(in.chunk_length[chunk]);
+    const auto chunks = torch::from_blob(const_cast<int64_t*>(minibatch.chunks.data()),
+                                         {static_cast<int64_t>(minibatch.chunks.size())}, torch::kInt64);
+    logits = actor->ForwardSequences(in.actor_inputs.Rows(idx), SequenceLayout::FromLengths(lengths),
+                                     in.chunk_memory.index_select(0, chunks));
+  } else {
+    logits = actor->Forward(in.actor_inputs.Rows(idx));
   }
-  Minibatch next;
-  for (const int64_t chunk : order) {
-    next.chunks.push_back(chunk);
-    for (int64_t t = 0; t < chunk_length[chunk]; ++t) next.rows.push_back(chunk_start[chunk] + t);
-    if (static_cast<int64_t>(next.rows.size()) >= mb) out.push_back(std::move(next)), next = {};
+  MinibatchLoss out{
+      ComputePpoLoss(logits, in.legal.index_select(0, idx), in.old_policy.Rows(idx), in.actions.index_select(0, idx),
+                     in.behaviour_log_prob.index_select(0, idx), in.adv.index_select(0, idx), ppo.clip()),
+      {},
+      {}};
+  const auto values = CriticForward(critic, in.state.index_select(0, idx)).squeeze(1);
+  const auto ret_mb = in.ret.index_select(0, idx);
+  auto value_loss = (values - ret_mb).pow(2);
+  if (ppo.value_clip() > 0) {
+    const auto old_v = in.old_values.index_select(0, idx);
+    const auto clipped = old_v + torch::clamp(values - old_v, -ppo.value_clip(), ppo.value_clip());
+    value_loss = torch::max(value_loss, (clipped - ret_mb).pow(2));
   }
-  if (out.empty()) out.push_back(std::move(next));
+  out.value_term = 0.5 * value_loss.mean();
+  out.loss = critic_only ? ppo.vf_coeff() * out.value_term
+                         : out.terms.surrogate + kl_coeff * out.terms.kl + ppo.vf_coeff() * out.value_term -
+                               ppo.entropy_coeff() * out.terms.entropy;
   return out;
 }
 
-}  // namespace
+std::optional<PpoLearner::Impl::MinibatchTerms> PpoLearner::Impl::StepMinibatch(
+    const MinibatchLoss& mb, double parallel_share, const std::vector<torch::Tensor>& params,
+    std::vector<float>& reduced) {
+  MinibatchTerms out;
+  if (parallel_share == 0.0) {
+    if (!std::isfinite(mb.loss.item<double>())) return std::nullopt;  // bad data in this minibatch: no step
+    mb.loss.backward();
+  } else {
+    // Every rank must make the same choice: the loss that decides is the sum over the shards,
+    // known only after the all-reduce, so each rank backpropagates first.
+    (mb.loss * parallel_share).backward();
+    const std::array<double, 6> sums =
+        AllReduceMinibatch(params, mb.loss, mb.terms, mb.value_term, parallel_share, reduced);
+    if (!std::isfinite(sums[0])) {
+      optimizer->zero_grad();
+      return std::nullopt;
+    }
+    out = {sums[5], sums[1], sums[2], sums[3], sums[4]};
+  }
+  // Clips, steps and zeroes the gradients for the next minibatch; a non-finite gradient changes
+  // nothing (an infinite bound only measures the norm).
+  const double grad_norm = ClippedAdamStep(
+      *optimizer, ppo.max_grad_norm() > 0 ? ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
+  if (!std::isfinite(grad_norm)) return std::nullopt;
+  if (parallel_share == 0.0) {
+    torch::NoGradGuard no_grad;
+    out = {mb.terms.clip_fraction.item<double>(), mb.terms.kl.item<double>(), mb.terms.surrogate.item<double>(),
+           mb.value_term.item<double>(), mb.terms.entropy.item<double>()};
+  }
+  return out;
+}
 
+// The epochs of minibatch steps; returns how many steps were taken and fills the loss sums
+// of *stats (divided by that count by the caller) and its skipped_minibatches.
 int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool critic_only, UpdateStats* stats) {
   const bool recurrent = actor->recurrent();
   std::vector<int64_t> order(recurrent ? static_cast<int64_t>(in.chunk_start.size()) : n);
@@ -486,78 +465,18 @@ int64_t PpoLearner::Impl::RunEpochs(const UpdateInputs& in, int64_t n, bool crit
       const double share = static_cast<double>(shard.end - shard.begin) / static_cast<double>(len);
       const auto idx = torch::from_blob(const_cast<int64_t*>(minibatch.rows.data()) + shard.begin,
                                         {shard.end - shard.begin}, torch::kInt64);
-      torch::Tensor logits;
-      if (recurrent) {  // whole chunks (SetDataParallel refuses ranks), each from its state before the update
-        std::vector<int64_t> lengths;
-        for (const int64_t chunk : minibatch.chunks) lengths.push_back(in.chunk_length[chunk]);
-        const auto chunks = torch::from_blob(const_cast<int64_t*>(minibatch.chunks.data()),
-                                             {static_cast<int64_t>(minibatch.chunks.size())}, torch::kInt64);
-        logits = actor->ForwardSequences(in.actor_inputs.Rows(idx), SequenceLayout::FromLengths(lengths),
-                                         in.chunk_memory.index_select(0, chunks));
+      const std::optional<MinibatchTerms> step =
+          StepMinibatch(MinibatchLossOf(in, minibatch, idx, critic_only), parallel ? share : 0.0, params, reduced);
+      if (step) {
+        clip_sum += step->clip_fraction;
+        kl_sum += step->kl;
+        policy_sum += step->surrogate;
+        value_sum += step->value;
+        entropy_sum += step->entropy;
+        ++minibatches;
       } else {
-        logits = actor->Forward(in.actor_inputs.Rows(idx));
-      }
-      const PpoLossTerms terms = ComputePpoLoss(
-          logits, in.legal.index_select(0, idx), in.old_policy.Rows(idx), in.actions.index_select(0, idx),
-          in.behaviour_log_prob.index_select(0, idx), in.adv.index_select(0, idx), ppo.clip());
-      const auto values = CriticForward(critic, in.state.index_select(0, idx)).squeeze(1);
-      const auto ret_mb = in.ret.index_select(0, idx);
-      auto value_loss = (values - ret_mb).pow(2);
-      if (ppo.value_clip() > 0) {
-        const auto old_v = in.old_values.index_select(0, idx);
-        const auto clipped = old_v + torch::clamp(values - old_v, -ppo.value_clip(), ppo.value_clip());
-        value_loss = torch::max(value_loss, (clipped - ret_mb).pow(2));
-      }
-      const auto value_term = 0.5 * value_loss.mean();
-      auto loss = critic_only ? ppo.vf_coeff() * value_term
-                              : terms.surrogate + kl_coeff * terms.kl + ppo.vf_coeff() * value_term -
-                                    ppo.entropy_coeff() * terms.entropy;
-      double clip_fraction = 0.0, loss_value = 0.0;
-      std::array<double, 4> term_values{};  // kl, surrogate, value, entropy
-      if (!parallel) {
-        loss_value = loss.item<double>();
-        if (!std::isfinite(loss_value)) {  // bad data in this minibatch: no step
-          ++stats->skipped_minibatches;
-          if (single) break;
-          continue;
-        }
-        loss.backward();
-      } else {
-        // Every rank must make the same choice: the loss that decides is the sum over the
-        // shards, known only after the all-reduce, so each rank backpropagates first.
-        (loss * share).backward();
-        const std::array<double, 6> sums = AllReduceMinibatch(params, loss, terms, value_term, share, reduced);
-        loss_value = sums[0];
-        term_values = {sums[1], sums[2], sums[3], sums[4]};
-        clip_fraction = sums[5];
-        if (!std::isfinite(loss_value)) {
-          optimizer->zero_grad();
-          ++stats->skipped_minibatches;
-          if (single) break;
-          continue;
-        }
-      }
-      // Clips, steps and zeroes the gradients for the next minibatch; a non-finite gradient
-      // changes nothing (an infinite bound only measures the norm).
-      const double grad_norm = ClippedAdamStep(
-          *optimizer, ppo.max_grad_norm() > 0 ? ppo.max_grad_norm() : std::numeric_limits<double>::infinity());
-      if (!std::isfinite(grad_norm)) {
         ++stats->skipped_minibatches;
-        if (single) break;
-        continue;
       }
-      if (!parallel) {
-        torch::NoGradGuard no_grad;
-        clip_fraction = terms.clip_fraction.item<double>();
-        term_values = {terms.kl.item<double>(), terms.surrogate.item<double>(), value_term.item<double>(),
-                       terms.entropy.item<double>()};
-      }
-      clip_sum += clip_fraction;
-      kl_sum += term_values[0];
-      policy_sum += term_values[1];
-      value_sum += term_values[2];
-      entropy_sum += term_values[3];
-      ++minibatches;
       if (single) break;
     }
   }
@@ -670,63 +589,6 @@ void PpoLearner::LoadState(const Checkpoint& c) {
   }
   impl_->kl_coeff = c.kl_coeff();
   impl_->version = c.policy_version();
-}
-
-std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t seed) {
-  if (ppo.warm_start().empty() || ppo.warm_start() == "none") return "";
-  if (ppo.warm_start() != "auto") return ppo.warm_start();
-  // The best P of the classical rules that use the same channel, on episodes of their own. Fusion
-  // and aif declare the argmax of their fused belief; an actor can copy that only when it names
-  // the process itself (LEARNED). Under the other rules an agent declares from its own posterior,
-  // and imitating fusion's sampling alone was measured worse than the threshold rule (M = 10).
-  // aif is a candidate beside fusion: it reads the peers' sampling too, and a copy of aif is the
-  // start that PPO improved on (docs/learning.md, "A longer budget, and a warm start from aif").
-  const bool reads_channel = spec.messages != NONE && spec.num_agents > 1 && spec.declaration == LEARNED;
-  const std::vector<std::string> kinds =
-      reads_channel ? std::vector<std::string>{"fusion", "aif"} : std::vector<std::string>{"threshold"};
-  EvalOptions eval;
-  eval.episodes = 2000;
-  eval.seed = DeriveSeed(seed, 0xA071);
-  std::string best;
-  double best_risk = INFINITY;
-  for (const std::string& kind : kinds) {
-    for (const char* p : {"0.7", "0.8", "0.9", "0.95", "0.98", "0.99"}) {
-      const std::string name = kind + ":" + p;
-      std::unique_ptr<TeamPolicy> policy = MakeClassicalPolicy(name, spec, DeriveSeed(seed, 0xA070));
-      const double risk = Evaluate(spec, *policy, eval).bayes_risk.mean;
-      if (risk < best_risk) {
-        best_risk = risk;
-        best = name;
-      }
-    }
-  }
-  return best;
-}
-
-std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) {
-  const std::string teacher_name = ResolveWarmStart(ppo, spec, seed);
-  if (teacher_name.empty()) return std::nullopt;
-  std::unique_ptr<TeamPolicy> teacher;
-  try {
-    teacher = MakeClassicalPolicy(teacher_name, spec, DeriveSeed(seed, 0xDE30));
-  } catch (const PolicySpecError& e) {
-    throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() + "\": " + e.what());
-  }
-  if (!teacher) {
-    throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
-                      "\": not a classical policy (auto, none, threshold:P, random:P, fusion:P or aif:P)");
-  }
-  if (!teacher->decentralized()) {
-    throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
-                      "\": a centralized policy cannot be imitated from each agent's own observations");
-  }
-  const Demonstrations demo =
-      CollectDemonstrations(spec, *teacher, ppo.rollout_envs(), DeriveSeed(seed, 0xDE31), ppo.warm_start_steps());
-  // Imitation has its own step size and small minibatches: it is plain supervised learning and
-  // should not inherit PPO's (fine-tuning) settings.
-  ImitationStats stats = learner.Imitate(demo, ppo.warm_start_epochs(), /*minibatch=*/256, ppo.warm_start_lr());
-  stats.teacher = teacher_name;
-  return stats;
 }
 
 }  // namespace marla

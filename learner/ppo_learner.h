@@ -10,7 +10,6 @@
 #define MARLA_LEARNER_PPO_LEARNER_H_
 
 #include <memory>
-#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -96,15 +95,6 @@ class PpoLearner {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-// Applies ppo.warm_start to a fresh learner (nothing for "" / "none"): demonstrations of the
-// named classical policy, then Imitate. Throws ConfigError naming ppo.warm_start when the
-// policy string is not a classical policy for this scenario.
-std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed);
-// The classical policy ppo.warm_start names: "" for none ("" or "none"); for "auto", the best
-// of fusion:P and aif:P (messages, K > 1, LEARNED declarations) or else threshold:P, over P
-// in {0.7 .. 0.99}, on 2,000 episodes of seeds of their own; else the string itself.
-std::string ResolveWarmStart(const PpoConfig& ppo, const EnvSpec& spec, uint64_t seed);
 
 }  // namespace marla
 

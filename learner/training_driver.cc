@@ -7,6 +7,7 @@
 #include "env/config.h"
 #include "learner/learner_rank.h"
 #include "learner/ppo_math.h"
+#include "learner/warm_start.h"
 #include "policies/actor.h"
 #include "policies/observation_model.h"
 #include "process/checkpoint_file.h"

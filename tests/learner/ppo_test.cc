@@ -13,6 +13,7 @@
 #include "learner/ppo_learner.h"
 #include "learner/ppo_loss.h"
 #include "learner/ppo_math.h"
+#include "learner/warm_start.h"
 #include "policies/actor.h"
 #include "policies/actor_policy.h"
 #include "policies/classical_policies.h"
