@@ -59,6 +59,7 @@ std::string IngestReportJson(const IngestReport& r) {
   j["metrics_write_failures"] = r.metrics_write_failures;
   j["sessions_joined"] = c.sessions_joined;
   j["sessions_timed_out"] = c.sessions_timed_out;
+  j["repeated_hellos"] = c.repeated_hellos;
   j["curve"] = r.curve;
   j["zap_admitted"] = c.zap_admitted;
   j["zap_refused"] = c.zap_refused;

@@ -23,6 +23,7 @@ struct IngestCounters {
   uint64_t checkpoint_failures = 0;                        // periodic checkpoints that could not be written
   uint64_t dropped_updates = 0, dropped_update_steps = 0;  // updates that failed (UpdateError)
   uint64_t sessions_joined = 0, sessions_timed_out = 0;
+  uint64_t repeated_hellos = 0;                // a joining worker's Hello again, answered with its session
   uint64_t zap_admitted = 0, zap_refused = 0;  // CURVE handshakes by the allow-list
   std::map<std::string, uint64_t> rejected;    // reason -> messages
 };

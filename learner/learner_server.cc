@@ -276,20 +276,38 @@ class Learner {
     } catch (const zmq::error_t&) {
       // No peer address on this transport: the session is named "?".
     }
+    // A worker repeats its Hello until an Assignment reaches it, and a learner busy at start-up
+    // (fitting the peer-evidence increments, a warm start) reads several at once. A Hello on the
+    // connection of an open session, from the same worker process (name and incarnation), is such
+    // a repeat: it is answered with that session's Assignment again. Opening a second session
+    // would leave the worker serving the first while the learner grants to the second, and
+    // refuse its first batch.
+    if (const Session* open = sessions_.FindByRouting(routing_id);
+        open != nullptr && open->name == SafeName(hello.worker_name()) && open->incarnation == hello.incarnation()) {
+      ++counters_.repeated_hellos;
+      SendAssignment(routing_id, *open);
+      return;
+    }
     Session session = sessions_.Open(routing_id, SafeName(hello.worker_name()), peer, hello.incarnation(),
                                      hello.num_envs(), driver_.policy_version(), Clock::now());
-    LearnerEnvelope envelope;
-    Assignment* assignment = envelope.mutable_assignment();
-    assignment->set_session(session.id);
-    *assignment->mutable_config() = driver_.config();
-    assignment->set_stream_seed(DeriveSeed(driver_.config().seed() ^ incarnation_, 0x3000 + counters_.sessions_joined));
-    *assignment->mutable_weights() = weights_;
-    assignment->set_heartbeat_ms(runtime_.heartbeat_ms());
-    if (!socket_.Send(routing_id, envelope)) return;
+    session.stream_seed = DeriveSeed(driver_.config().seed() ^ incarnation_, 0x3000 + counters_.sessions_joined);
+    if (!SendAssignment(routing_id, session)) return;
     ++counters_.sessions_joined;
     spdlog::info("worker {} joined from {} (session {:016x}, policy v{}, {} workers)", session.name, session.peer,
                  session.id, session.joined_version, sessions_.size() + 1);
     sessions_.Insert(std::move(session));
+  }
+
+  // The Assignment of `session`: its id and stream seed, the config, the current weights.
+  bool SendAssignment(const std::string& routing_id, const Session& session) {
+    LearnerEnvelope envelope;
+    Assignment* assignment = envelope.mutable_assignment();
+    assignment->set_session(session.id);
+    *assignment->mutable_config() = driver_.config();
+    assignment->set_stream_seed(session.stream_seed);
+    *assignment->mutable_weights() = weights_;
+    assignment->set_heartbeat_ms(runtime_.heartbeat_ms());
+    return socket_.Send(routing_id, envelope);
   }
 
   void Ingest(Session& session, const TrajectoryData& data) {

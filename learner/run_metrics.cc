@@ -92,6 +92,9 @@ std::vector<PromFamily> RunMetricFamilies(const RunMetricsSnapshot& s) {
   f.push_back(PromGauge("marla_workers_connected", "Worker sessions open now", p.workers));
   f.push_back(PromCounter("marla_worker_sessions_joined_total", "Worker sessions started (a Hello answered)",
                           D(c.sessions_joined)));
+  f.push_back(PromCounter("marla_worker_repeated_hellos_total",
+                          "Hellos repeated by a joining worker, answered with the session it already has",
+                          D(c.repeated_hellos)));
   f.push_back(PromCounter("marla_worker_sessions_timed_out_total",
                           "Worker sessions dropped after runtime.worker_timeout_ms of silence",
                           D(c.sessions_timed_out)));

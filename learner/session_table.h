@@ -46,7 +46,8 @@ struct Session {
   uint64_t weights_version = 0;  // the newest weights this worker was sent
   bool wants_grant = true;
   uint64_t accepted_batches = 0, accepted_steps = 0, joined_version = 0;
-  int num_envs = 0;  // episodes the worker steps together (its Hello, or ppo.rollout_envs)
+  int num_envs = 0;          // episodes the worker steps together (its Hello, or ppo.rollout_envs)
+  uint64_t stream_seed = 0;  // its Assignment's, for a repeat of the Hello that opened it
 };
 
 // Whether a batch may be checked further, as far as its session's bookkeeping says.

@@ -409,6 +409,60 @@ TEST_F(RuntimeTest, GarbageFromTheNetworkIsCountedAndNeverTrainedOn) {
   EXPECT_TRUE(ExitedCleanly(*learner_.status()));
 }
 
+// A worker repeats its Hello until an Assignment reaches it; a learner that reads the repeats
+// together (busy at start-up) must answer them with one session, or the worker serves the first
+// while the learner grants to the second and refuses the worker's first batch.
+TEST_F(RuntimeTest, ARepeatedHelloIsAnsweredWithTheSessionItOpened) {
+  StartLearner(50'000'000);
+  zmq::context_t context(1);
+  zmq::socket_t client(context, zmq::socket_type::dealer);
+  client.set(zmq::sockopt::linger, 0);
+  client.connect(endpoint_);
+  auto hello = [&](uint64_t incarnation) {
+    WorkerEnvelope e;
+    e.mutable_hello()->set_worker_name("repeater");
+    e.mutable_hello()->set_incarnation(incarnation);
+    client.send(zmq::buffer(Serialize(e)), zmq::send_flags::none);
+  };
+  // The Assignments that come back (grants and other messages between them are skipped).
+  auto assignments = [&](size_t count) {
+    std::vector<Assignment> out;
+    WaitUntil(
+        [&] {
+          zmq::message_t reply;
+          zmq::pollitem_t item{client.handle(), 0, ZMQ_POLLIN, 0};
+          zmq::poll(&item, 1, milliseconds(50));
+          LearnerEnvelope answer;
+          if (client.recv(reply, zmq::recv_flags::dontwait) &&
+              answer.ParseFromArray(reply.data(), static_cast<int>(reply.size())) && answer.has_assignment()) {
+            out.push_back(answer.assignment());
+          }
+          return out.size() >= count;
+        },
+        seconds(20));
+    return out;
+  };
+  for (int i = 0; i < 3; ++i) hello(7);
+  const std::vector<Assignment> repeats = assignments(3);
+  ASSERT_EQ(repeats.size(), 3u);
+  for (const Assignment& a : repeats) {
+    EXPECT_EQ(a.session(), repeats[0].session());
+    EXPECT_EQ(a.stream_seed(), repeats[0].stream_seed());
+  }
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("repeated_hellos") >= 2; }, seconds(20))) << Ingest().dump();
+  EXPECT_EQ(IngestValue("sessions_joined"), 1u) << Ingest().dump();
+
+  // Another worker process on the same connection (another incarnation) is a new session.
+  hello(8);
+  const std::vector<Assignment> other = assignments(1);
+  ASSERT_EQ(other.size(), 1u);
+  EXPECT_NE(other[0].session(), repeats[0].session());
+  ASSERT_TRUE(WaitUntil([&] { return IngestValue("sessions_joined") == 2; }, seconds(20))) << Ingest().dump();
+  learner_.Signal(SIGTERM);
+  ASSERT_TRUE(learner_.WaitFor(seconds(15)));
+  EXPECT_TRUE(ExitedCleanly(*learner_.status()));
+}
+
 TEST_F(RuntimeTest, CurveAdmitsOnlyAllowListedWorkers) {
   const std::string keys = (dir_ / "keys").string(), allow = (dir_ / "allow").string();
   fs::create_directories(keys);
