@@ -5,6 +5,7 @@
 #include "tests/integration/hostile_worker.h"
 
 #include <gtest/gtest.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -129,6 +130,10 @@ struct Poison {
 TEST_F(HostileWorkerTest, EveryPoisonedBatchIsRefusedWithItsReasonAndTrainingGoesOn) {
   const std::string endpoint = Start("attacked");
   ASSERT_TRUE(WaitUntil([&] { return Ingest().value("updates", 0u) >= 2; }, seconds(60)));
+  // The honest worker is frozen while the poisons go in: otherwise it can spend the run's budget
+  // before the last poison is sent (on a loaded machine the attacker's rounds are slow). Thawed,
+  // it rejoins and finishes the budget.
+  worker_.Signal(SIGSTOP);
   HostileWorker attacker(endpoint, "attacker", seconds(10));
   auto on_8_steps = [](std::vector<float>& values, float v) {
     for (size_t i = 0; i < 8 && i < values.size(); ++i) values[i] = v;
@@ -189,6 +194,7 @@ TEST_F(HostileWorkerTest, EveryPoisonedBatchIsRefusedWithItsReasonAndTrainingGoe
     EXPECT_TRUE(settled) << poison.what << ": always stale";
     ASSERT_TRUE(learner_.running()) << "the learner died after " << poison.what;
   }
+  worker_.Signal(SIGCONT);
   const uint64_t updates = Ingest().value("updates", 0u);
   ASSERT_TRUE(Finish()) << "the attacked learner did not finish its budget cleanly";
   EXPECT_GT(Ingest().value("updates", 0u), updates);
