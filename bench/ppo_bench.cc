@@ -60,7 +60,7 @@ BENCHMARK(BM_PpoUpdate)
     ->Args({512, 2, 1, 64})
     ->Unit(benchmark::kMillisecond);
 
-// One update exactly as the README's main command makes it: the default scenario (M = 10, K = 2,
+// One update exactly as deploy/configs/independent.textproto makes it: the default scenario (M = 10, K = 2,
 // LAST_ACTION with the peer evidence, LEARNED declarations) and every PPO default (the equivariant actor 32-32, 10
 // epochs, minibatches of 512), on a batch of ppo.batch_steps agent-steps from real rollouts of
 // the untrained actor. items = agent-steps of the batch (not multiplied by the epochs), so
