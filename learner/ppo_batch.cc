@@ -18,7 +18,12 @@ void CheckBatchFitsScenario(const EnvSpec& spec, bool sees_anomaly, const Trajec
       static_cast<int64_t>(batch.legal.size()) != n * a_size || static_cast<int64_t>(batch.agent.size()) != n ||
       static_cast<int64_t>(batch.log_prob.size()) != n || static_cast<int64_t>(batch.reward.size()) != n ||
       static_cast<int64_t>(batch.last.size()) != n) {
-    throw std::invalid_argument("PpoLearner::Update: batch shapes do not fit the scenario");
+    throw std::invalid_argument("PpoLearner::Update: batch shapes do not fit the scenario (observation_size " +
+                                std::to_string(batch.observation_size) + ", want " + std::to_string(obs_size) +
+                                "; state_size " + std::to_string(batch.state_size) + ", want " +
+                                std::to_string(state_size) + "; num_actions " + std::to_string(batch.num_actions) +
+                                ", want " + std::to_string(a_size) + "; " + std::to_string(n) + " steps with " +
+                                std::to_string(batch.observation.size()) + " observation values)");
   }
   if (sees_anomaly && static_cast<int64_t>(batch.anomaly.size()) != n) {
     throw std::invalid_argument("PpoLearner::Update: the critic sees the anomaly, but the batch does not carry it");
@@ -27,8 +32,10 @@ void CheckBatchFitsScenario(const EnvSpec& spec, bool sees_anomaly, const Trajec
     if (batch.action[i] < 0 || batch.action[i] >= a_size || !batch.legal[i * a_size + batch.action[i]] ||
         batch.agent[i] < 0 || batch.agent[i] >= k_agents ||
         (sees_anomaly && (batch.anomaly[i] < 0 || batch.anomaly[i] >= spec.num_processes))) {
-      throw std::invalid_argument("PpoLearner::Update: step " + std::to_string(i) +
-                                  " has an illegal action, agent or anomaly");
+      throw std::invalid_argument(
+          "PpoLearner::Update: step " + std::to_string(i) + " has an illegal action, agent or anomaly (action " +
+          std::to_string(batch.action[i]) + ", agent " + std::to_string(batch.agent[i]) +
+          (sees_anomaly ? ", anomaly " + std::to_string(batch.anomaly[i]) : std::string()) + ")");
     }
   }
 }
