@@ -190,7 +190,7 @@ ExperimentSuite LoadExperimentSuite(const std::string& path) {
     Fail(path, "eval_episodes", std::to_string(suite.eval_episodes()), "must be in [1, 10000000]");
   }
   if (suite.classical_size() == 0) {
-    for (const char* kind : {"threshold", "fusion", "aif", "pooled"}) suite.add_classical(kind);
+    for (const char* kind : {"threshold", "fusion", "aif", "aif-echo", "pooled"}) suite.add_classical(kind);
   }
   if (suite.classical_p_size() == 0) {
     for (double p : {0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98, 0.99, 0.995, 0.999}) suite.add_classical_p(p);

@@ -268,7 +268,7 @@ def report(out):
 
         # Bayes risk vs cost.
         w("**Bayes risk vs sampling cost**\n")
-        kinds = [k for k in ("threshold", "fusion", "aif", "pooled") if k in classical[cost_tags[costs[0]]]]
+        kinds = [k for k in ("threshold", "fusion", "aif", "aif-echo", "pooled") if k in classical[cost_tags[costs[0]]]]
         header = ["policy"] + [f"c = {c:g}" for c in costs]
         w("| " + " | ".join(header) + " |")
         w("|" + "---|" * len(header))

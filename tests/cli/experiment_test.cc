@@ -12,7 +12,9 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "cli/experiment_cells.h"
 #include "env/config.h"
@@ -38,6 +40,18 @@ std::string SuiteError(const std::string& text) {
 }
 
 constexpr char kScenario[] = R"(scenario { name: "s" config { env { num_processes: 3 } } variant { name: "v" } } )";
+
+// Without `classical`, a suite compares every cell with each rule, aif-echo (the strongest
+// decentralized rule where peers share processes) included, so "the best decentralized rule" in
+// its report is the best there is.
+TEST(ExperimentSuiteTest, ASuiteWithoutClassicalKindsComparesWithEveryRule) {
+  const fs::path file = TempDir("suite", /*create=*/true) / "suite.textproto";
+  std::ofstream(file) << std::string("name: \"ok\" sampling_cost: 0.01 ") + kScenario;
+  const ExperimentSuite suite = LoadExperimentSuite(file.string());
+  const std::vector<std::string> kinds(suite.classical().begin(), suite.classical().end());
+  EXPECT_EQ(kinds, (std::vector<std::string>{"threshold", "fusion", "aif", "aif-echo", "pooled"}));
+  EXPECT_EQ(suite.classical_p_size(), 10);
+}
 
 TEST(ExperimentSuiteTest, BadSuitesAreRefusedNamingTheFieldAndValue) {
   EXPECT_EQ(SuiteError(std::string("name: \"ok\" sampling_cost: 0.01 ") + kScenario), "");
