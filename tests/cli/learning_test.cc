@@ -95,9 +95,9 @@ TEST(LearningTest, AnEnvOnlyConfigLearnsTheDefaultScenario) {
 }
 
 // The README's main command's config (M = 10, the echo-aware recipe, 18M agent-steps), trained
-// in process: the learned team, greedy, must beat the best aif team, the action-inference rule
-// it is given the evidence of, on 100,000 held-out episodes. It fails if the team falls back to
-// aif's level (docs/learning.md: the trained teams beat aif by 0.009-0.011).
+// in process: the learned team, greedy, must beat the best aif team on 100,000 held-out
+// episodes, so the test fails if the team falls back to aif's level. (It reads aif-echo's
+// evidence and ends level with aif-echo, which it is not asked to beat: docs/learning.md.)
 TEST(LearningTest, TheReadmeConfigBeatsTheBestAifTeam) {
   ExpectLearnedTeamBeats(ReadSourceFile("deploy/configs/independent-echo.textproto"), 0,
                          {"aif", {0.94, 0.95, 0.96}, 100000, /*greedy=*/true});
