@@ -226,7 +226,8 @@ def gap_reason(training_curves, marla_cells, none_cells, best_row, best_kind, co
     first = training_curves.get(marla_cells[0]["run_dir"], {})
     equivariant = first.get("actor") == "PERMUTATION_EQUIVARIANT"
     actor = "the permutation-equivariant actor" if equivariant else "the authors' MLP actor"
-    text += (f"These cells trained {actor} for {steps:,} agent-steps from a warm start ({warm}); longer runs "
+    start = "from scratch" if warm == "none" else f"from a warm start ({warm})"
+    text += (f"These cells trained {actor} for {steps:,} agent-steps {start}; longer runs "
              f"from scratch, and what they reach against fusion and aif: docs/learning.md.")
     return text
 
