@@ -35,12 +35,14 @@ using std::chrono::milliseconds;
 using std::chrono::seconds;
 
 // No validation: best.ckpt follows the batches' moving average, which forged sums could pin.
+// worker_timeout_ms is long enough that building the 200,000-step poison on a loaded machine
+// does not get the attacker's session dropped (its batch would then be refused as no_grant).
 constexpr char kConfig[] = R"(
 name: "hostile-test"
 seed: 9
 env { num_processes: 5 sampling_cost: 0.01 messages: LAST_ACTION }
 ppo { batch_steps: 2000 rollout_envs: 16 }
-runtime { worker_timeout_ms: 3000 heartbeat_ms: 200 straggler_ms: 500 checkpoint_every: 2 }
+runtime { worker_timeout_ms: 10000 heartbeat_ms: 200 straggler_ms: 500 checkpoint_every: 2 }
 )";
 constexpr uint64_t kSteps = 120'000;
 
