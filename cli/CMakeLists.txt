@@ -1,5 +1,5 @@
 # The `marla` command: thin main over marla_cli (one file per subcommand).
-add_library(marla_cli STATIC eval_command.cc experiment.cc experiment_cells.cc experiment_command.cc find_script.cc
+add_library(marla_cli STATIC average_command.cc eval_command.cc experiment.cc experiment_cells.cc experiment_command.cc find_script.cc
                              keygen_command.cc local_cluster.cc render_command.cc train_command.cc trainer.cc)
 target_link_libraries(marla_cli PUBLIC marla_comparison marla_rollout marla_learner CLI11::CLI11 PRIVATE nlohmann_json::nlohmann_json marla_warnings)
 

@@ -3,6 +3,7 @@
 #include <iostream>
 #include <optional>
 
+#include "cli/average_command.h"
 #include "cli/eval_command.h"
 #include "cli/experiment_command.h"
 #include "cli/keygen_command.h"
@@ -24,6 +25,8 @@ int main(int argc, char** argv) {
   CLI::App* experiment = marla::AddExperimentCommand(app, experiment_options);
   marla::RenderCommandOptions render_options;
   CLI::App* render = marla::AddRenderCommand(app, render_options);
+  marla::AverageCommandOptions average_options;
+  CLI::App* average = marla::AddAverageCommand(app, average_options);
   std::string key_path;
   CLI::App* keygen = marla::AddKeygenCommand(app, key_path);
   if (const std::optional<int> status = marla::ParseCommandLine(app, argc, argv)) return *status;
@@ -36,6 +39,7 @@ int main(int argc, char** argv) {
     }
     if (render->parsed()) return marla::RunRenderCommand(render_options);
     if (keygen->parsed()) return marla::RunKeygenCommand(key_path);
+    if (average->parsed()) return marla::RunAverageCommand(average_options);
   } catch (const marla::Interrupted& e) {
     std::cerr << "marla: " << e.what() << "\n";
     return 130;  // 128 + SIGINT: asked to stop before anything was done

@@ -20,7 +20,7 @@ marla_test(evaluation_test
   SOURCES evaluation/evaluate_test.cc
   LIBS marla_comparison TIMEOUT 120 LABEL unit)
 marla_test(policies_test
-  SOURCES policies/policy_test.cc policies/aif_policy_test.cc policies/dense_kernels_test.cc
+  SOURCES policies/policy_test.cc policies/actor_average_test.cc policies/aif_policy_test.cc policies/dense_kernels_test.cc
   LIBS marla_comparison TIMEOUT 120 LABEL unit)
 marla_test(batch_check_test
   SOURCES batch_check/trajectory_check_test.cc
@@ -74,7 +74,7 @@ marla_test(learner_test
           learner/session_table_test.cc learner/training_driver_test.cc learner/data_parallel_test.cc
   LIBS marla_learner marla_rollout marla_torch TIMEOUT 120 LABEL unit)
 marla_test(cli_test
-  SOURCES cli/eval_command_test.cc cli/trainer_test.cc
+  SOURCES cli/average_command_test.cc cli/eval_command_test.cc cli/trainer_test.cc
   LIBS marla_cli nlohmann_json::nlohmann_json TIMEOUT 120 LABEL unit)
 # Training from scratch and comparing with the classical rules (minutes each).
 marla_test(learning_test
