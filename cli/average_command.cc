@@ -64,6 +64,7 @@ int RunAverageCommand(const AverageCommandOptions& options) {
   while (options.last > 0 && by_updates.size() > static_cast<size_t>(options.last))
     by_updates.erase(by_updates.begin());
   std::vector<NamedCheckpoint> checkpoints;
+  checkpoints.reserve(by_updates.size());
   for (auto& [updates, named] : by_updates) checkpoints.push_back(std::move(named));
   WriteCheckpoint(options.out_path, AverageCheckpoints(checkpoints));
   std::cout << "wrote " << options.out_path << ": the mean of " << checkpoints.size() << " actors (updates "

@@ -48,6 +48,7 @@ std::string MeanBytes(const std::vector<double>& sum, size_t count) {
 // layers are left out, so two actors match only if they hold the same ones.
 std::vector<std::pair<std::string, const DenseLayer*>> LayersOf(const ActorWeights& actor) {
   std::vector<std::pair<std::string, const DenseLayer*>> layers;
+  layers.reserve(static_cast<size_t>(actor.layer_size()) + 4);
   for (int i = 0; i < actor.layer_size(); ++i) layers.emplace_back("layer " + std::to_string(i), &actor.layer(i));
   if (actor.has_stop_head()) layers.emplace_back("stop_head", &actor.stop_head());
   if (actor.has_message_head()) layers.emplace_back("message_head", &actor.message_head());
@@ -58,6 +59,7 @@ std::vector<std::pair<std::string, const DenseLayer*>> LayersOf(const ActorWeigh
 
 std::vector<DenseLayer*> MutableLayersOf(ActorWeights& actor) {
   std::vector<DenseLayer*> layers;
+  layers.reserve(static_cast<size_t>(actor.layer_size()) + 4);
   for (int i = 0; i < actor.layer_size(); ++i) layers.push_back(actor.mutable_layer(i));
   if (actor.has_stop_head()) layers.push_back(actor.mutable_stop_head());
   if (actor.has_message_head()) layers.push_back(actor.mutable_message_head());
