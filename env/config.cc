@@ -316,6 +316,8 @@ PpoConfig ValidatedPpoConfig(const PpoConfig& in, const std::string& source) {
   }
   CheckRange(source, "lr_decay_from", ppo.lr_decay_from(), 0, 1);
   CheckRange(source, "lr_final_fraction", ppo.lr_final_fraction(), 0, 1, true);
+  CheckRange(source, "lr_drop_fraction", ppo.lr_drop_fraction(), 0, 1, true);
+  CheckRange(source, "lr_drop_risk", ppo.lr_drop_risk(), 0, 1, true);
   CheckRange(source, "batch_steps", ppo.batch_steps(), 1, 10'000'000);
   CheckRange(source, "minibatch", ppo.minibatch(), 1, 10'000'000);
   CheckRange(source, "epochs", ppo.epochs(), 1, 1000);

@@ -91,13 +91,15 @@ struct PpoLearner::Impl {
   std::unique_ptr<torch::optim::Adam> optimizer;
   double kl_coeff;
   uint64_t version = 0;
-  int critic_only_updates = 0;  // left after a warm start: the actor is frozen meanwhile
+  int critic_only_updates = 0;            // left after a warm start: the actor is frozen meanwhile
+  std::optional<uint64_t> lr_dropped_at;  // ppo.lr_drop_fraction: the version first trained at it
 
   // What an update changes, saved before it so a failed update can be undone bit for bit.
   struct Saved {
     std::vector<torch::Tensor> parameters;
     std::string optimizer;
     int critic_only_updates;
+    std::optional<uint64_t> lr_dropped_at;
   };
   Saved Save() const {
     torch::NoGradGuard no_grad;
@@ -105,6 +107,7 @@ struct PpoLearner::Impl {
     for (const auto& p : Parameters()) saved.parameters.push_back(p.detach().clone());
     saved.optimizer = SaveToBytes([&](std::ostream& out) { torch::save(*optimizer, out); });
     saved.critic_only_updates = critic_only_updates;
+    saved.lr_dropped_at = lr_dropped_at;
     return saved;
   }
   void Restore(const Saved& saved) {
@@ -114,6 +117,7 @@ struct PpoLearner::Impl {
     std::istringstream in(saved.optimizer);
     torch::load(*optimizer, in);
     critic_only_updates = saved.critic_only_updates;
+    lr_dropped_at = saved.lr_dropped_at;
   }
   bool ParametersFinite() const {
     for (const auto& p : Parameters()) {
@@ -193,6 +197,7 @@ PpoLearner::~PpoLearner() = default;
 
 uint64_t PpoLearner::policy_version() const { return impl_->version; }
 double PpoLearner::kl_coeff() const { return impl_->kl_coeff; }
+std::optional<uint64_t> PpoLearner::lr_dropped_at_version() const { return impl_->lr_dropped_at; }
 
 ActorWeights PpoLearner::ExportActor() const {
   ActorWeights w = impl_->actor->Export();
@@ -494,14 +499,17 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
   const int64_t n = batch.steps();
   UpdateStats stats;
   stats.samples = n;
-  stats.lr = ScheduledLr(m.ppo, agent_steps);
+  const Impl::Saved before = m.Save();
+  if (!m.lr_dropped_at && TeamBeatsStoppingAtOnce(m.ppo, StopAtOnceRisk(m.spec), batch.reward, batch.last)) {
+    m.lr_dropped_at = m.version;
+  }
+  stats.lr = ScheduledLr(m.ppo, agent_steps) * (m.lr_dropped_at ? m.ppo.lr_drop_fraction() : 1.0);
   for (auto& group : m.optimizer->param_groups()) {
     static_cast<torch::optim::AdamOptions&>(group.options()).lr(stats.lr);
   }
   CriticInput critic_in = MakeCriticInput(m.spec, m.ppo, batch);
   const Impl::UpdateInputs in = m.MakeUpdateInputs(batch, critic_in.rows, critic_in.width, &stats.explained_variance);
 
-  const Impl::Saved before = m.Save();
   const bool critic_only = m.critic_only_updates > 0;
   if (critic_only) --m.critic_only_updates;
   int64_t minibatches = 0;
@@ -575,6 +583,11 @@ void PpoLearner::SaveState(Checkpoint& c) const {
   c.set_optimizer(SaveToBytes([&](std::ostream& out) { torch::save(*impl_->optimizer, out); }));
   c.set_kl_coeff(impl_->kl_coeff);
   c.set_policy_version(impl_->version);
+  if (impl_->lr_dropped_at) {
+    c.set_lr_dropped_at_version(*impl_->lr_dropped_at);
+  } else {
+    c.clear_lr_dropped_at_version();
+  }
   *c.mutable_actor() = ExportActor();
 }
 
@@ -589,6 +602,8 @@ void PpoLearner::LoadState(const Checkpoint& c) {
   }
   impl_->kl_coeff = c.kl_coeff();
   impl_->version = c.policy_version();
+  impl_->lr_dropped_at =
+      c.has_lr_dropped_at_version() ? std::optional<uint64_t>(c.lr_dropped_at_version()) : std::nullopt;
 }
 
 }  // namespace marla

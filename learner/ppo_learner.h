@@ -10,6 +10,7 @@
 #define MARLA_LEARNER_PPO_LEARNER_H_
 
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -69,6 +70,8 @@ class PpoLearner {
   ActorWeights ExportActor() const;
   uint64_t policy_version() const;
   double kl_coeff() const;
+  // ppo.lr_drop_fraction: the policy version whose update first ran at the lowered rate.
+  std::optional<uint64_t> lr_dropped_at_version() const;
 
   // Data-parallel updates with the other ranks of `group` (learner/data_parallel.h; not owned,
   // nullptr: this rank alone). Every rank calls it (a collective): the others take rank 0's

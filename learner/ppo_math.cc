@@ -44,6 +44,26 @@ double ScheduledLr(const PpoConfig& ppo, uint64_t agent_steps) {
   return lr * (1.0 - progress * (1.0 - ppo.lr_final_fraction()));
 }
 
+double StopAtOnceRisk(const EnvSpec& spec) {
+  const double p =
+      spec.prior.empty() ? 1.0 / spec.num_processes : *std::max_element(spec.prior.begin(), spec.prior.end());
+  return p * spec.terminal_cost.front() + (1.0 - p) * spec.terminal_cost.back();
+}
+
+bool TeamBeatsStoppingAtOnce(const PpoConfig& ppo, double stop_at_once_risk, std::span<const float> reward,
+                             std::span<const uint8_t> last) {
+  if (ppo.lr_drop_fraction() >= 1.0 || reward.size() != last.size()) return false;
+  double returns = 0;
+  int64_t trajectories = 0;
+  for (size_t i = 0; i < reward.size(); ++i) {
+    returns += reward[i];
+    trajectories += last[i] != 0 ? 1 : 0;
+  }
+  if (trajectories == 0) return false;
+  const double risk = -returns / static_cast<double>(trajectories);
+  return risk < ppo.lr_drop_risk() * stop_at_once_risk;
+}
+
 PpoConfig WithStepBudget(PpoConfig ppo, std::optional<uint64_t> steps) {
   if (steps) ppo.set_total_agent_steps(*steps);
   return ppo;

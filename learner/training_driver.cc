@@ -109,7 +109,13 @@ bool TrainingDriver::Train(const TrajectoryBatch& batch, const BatchOrigin& orig
   UpdateStats stats;
   try {
     if (options_.ranks != nullptr) ShareBatch(*options_.ranks, batch, agent_steps_);
+    const bool dropped_before = learner_.lr_dropped_at_version().has_value();
     stats = learner_.Update(batch, agent_steps_);
+    if (!dropped_before && learner_.lr_dropped_at_version()) {
+      Log(LogLevel::kInfo,
+          fmt::format("the team beats stopping at once: learning rate x {} from update {} (ppo.lr_drop_fraction)",
+                      config_.ppo().lr_drop_fraction(), updates_ + 1));
+    }
   } catch (const UpdateError& e) {  // the learner is as it was before the update
     ++counters_.dropped_updates;
     counters_.dropped_update_steps += batch.steps();

@@ -168,6 +168,10 @@ TEST(ConfigTest, BadPpoSectionsNameTheFieldAndTheValue) {
       {"kl_decrease: 2", "ppo.kl_decrease = 2"},
       {"lr_schedule { agent_steps: 10 lr: 1e-4 } lr_schedule { agent_steps: 5 lr: 1e-5 }",
        "ppo.lr_schedule[1].agent_steps = 5"},
+      {"lr_drop_fraction: 0", "ppo.lr_drop_fraction = 0"},
+      {"lr_drop_fraction: 1.5", "ppo.lr_drop_fraction = 1.5"},
+      {"lr_drop_risk: 0", "ppo.lr_drop_risk = 0"},
+      {"lr_drop_risk: 1.2", "ppo.lr_drop_risk = 1.2"},
   };
   for (const auto& [body, expected] : cases) {
     try {
