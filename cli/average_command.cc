@@ -42,10 +42,7 @@ std::vector<std::string> CheckpointFiles(const std::vector<std::string>& inputs)
     }
     const size_t before = files.size();
     if (fs::exists(fs::path(input) / "final.ckpt")) files.push_back((fs::path(input) / "final.ckpt").string());
-    const fs::path periodic = fs::path(input) / "checkpoints";
-    if (fs::is_directory(periodic))
-      for (const auto& entry : fs::directory_iterator(periodic))
-        if (entry.path().extension() == ".ckpt") files.push_back(entry.path().string());
+    for (std::string& file : PeriodicCheckpointFiles(input)) files.push_back(std::move(file));
     if (files.size() == before) throw CheckpointError("run directory " + input + " holds no checkpoint");
   }
   return files;

@@ -116,13 +116,8 @@ void RunDirectory::SavePeriodic(const Checkpoint& checkpoint, int keep) {
   std::snprintf(name, sizeof name, "ckpt-%08llu.ckpt", static_cast<unsigned long long>(checkpoint.updates()));
   const fs::path dir = fs::path(dir_) / "checkpoints";
   WriteCheckpoint((dir / name).string(), checkpoint);
-  std::vector<fs::path> files;
+  const std::vector<std::string> files = PeriodicCheckpointFiles(dir_);
   std::error_code ec;
-  for (const auto& entry : fs::directory_iterator(dir, ec)) {
-    const auto file = entry.path().filename().string();
-    if (file.rfind("ckpt-", 0) == 0 && entry.path().extension() == ".ckpt") files.push_back(entry.path());
-  }
-  std::sort(files.begin(), files.end());
   for (size_t i = 0; i + keep < files.size(); ++i) fs::remove(files[i], ec);
 }
 

@@ -128,6 +128,19 @@ Checkpoint ReadCheckpoint(const std::string& path) {
   return checkpoint;
 }
 
+std::vector<std::string> PeriodicCheckpointFiles(const std::string& run_dir) {
+  namespace fs = std::filesystem;
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(fs::path(run_dir) / "checkpoints", ec)) {
+    if (entry.path().filename().string().rfind("ckpt-", 0) == 0 && entry.path().extension() == ".ckpt") {
+      files.push_back(entry.path().string());
+    }
+  }
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
 std::string ResolveCheckpointPath(const std::string& path) {
   namespace fs = std::filesystem;
   std::error_code ec;
@@ -137,30 +150,17 @@ std::string ResolveCheckpointPath(const std::string& path) {
   }
   const fs::path final_path = fs::path(path) / "final.ckpt";
   if (fs::exists(final_path, ec)) return final_path.string();
-  std::string newest;
-  const fs::path dir = fs::path(path) / "checkpoints";
-  if (fs::is_directory(dir, ec)) {
-    for (const auto& entry : fs::directory_iterator(dir, ec)) {
-      const std::string name = entry.path().filename().string();
-      if (name.rfind("ckpt-", 0) == 0 && entry.path().extension() == ".ckpt" && entry.path().string() > newest) {
-        newest = entry.path().string();
-      }
-    }
-  }
-  if (newest.empty())
+  const std::vector<std::string> periodic = PeriodicCheckpointFiles(path);
+  if (periodic.empty())
     throw CheckpointError("run directory " + path + " has no checkpoint (final.ckpt or checkpoints/)");
-  return newest;
+  return periodic.back();
 }
 
 Checkpoint ReadLatestCheckpoint(const std::string& run_dir, std::string* path_out, std::string* skipped) {
   namespace fs = std::filesystem;
   std::vector<fs::path> candidates{fs::path(run_dir) / "final.ckpt"};
+  for (const std::string& file : PeriodicCheckpointFiles(run_dir)) candidates.emplace_back(file);
   std::error_code ec;
-  for (const auto& entry : fs::directory_iterator(fs::path(run_dir) / "checkpoints", ec)) {
-    if (entry.path().filename().string().rfind("ckpt-", 0) == 0 && entry.path().extension() == ".ckpt") {
-      candidates.push_back(entry.path());
-    }
-  }
   std::optional<Checkpoint> best;
   for (const auto& candidate : candidates) {
     if (!fs::exists(candidate, ec)) continue;

@@ -6,6 +6,7 @@
 
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "marla/policy.pb.h"
 
@@ -24,6 +25,9 @@ void WriteCheckpoint(const std::string& path, const Checkpoint& checkpoint);
 // Checks the format; a config without ppo.actor (an older checkpoint) gets the kind of the
 // actor the file holds.
 Checkpoint ReadCheckpoint(const std::string& path);
+// A run directory's periodic checkpoints, checkpoints/ckpt-NNNNNNNN.ckpt, oldest first (their
+// names hold the update count, zero-padded). Empty when there are none or no such directory.
+std::vector<std::string> PeriodicCheckpointFiles(const std::string& run_dir);
 // A checkpoint file itself, or in a run directory its final checkpoint (final.ckpt), else its
 // newest periodic one (checkpoints/ckpt-*.ckpt). Throws CheckpointError if there is none.
 std::string ResolveCheckpointPath(const std::string& path);

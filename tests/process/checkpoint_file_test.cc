@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <vector>
 
 #include "env/config.h"
 #include "tests/random_actor.h"
@@ -69,6 +70,26 @@ TEST(CheckpointFileTest, AFormatOneCheckpointWithoutChecksumStillLoads) {
   no_sum.set_format_version(2);
   WriteBytes(path, no_sum.SerializeAsString());
   EXPECT_THROW(ReadCheckpoint(path), CheckpointError);
+  std::filesystem::remove_all(dir);
+}
+
+// A run directory's periodic checkpoints are the ckpt-*.ckpt files of checkpoints/, oldest
+// first; a run directory resolves to final.ckpt, else to the newest of them.
+TEST(CheckpointFileTest, ARunDirectoryListsItsPeriodicCheckpointsOldestFirst) {
+  const auto dir = testing::TempDir("checkpoint-list", true);
+  EXPECT_TRUE(PeriodicCheckpointFiles(dir.string()).empty());  // no checkpoints/ at all
+  EXPECT_THROW(ResolveCheckpointPath(dir.string()), CheckpointError);
+  std::filesystem::create_directories(dir / "checkpoints");
+  for (const char* name : {"ckpt-00000020.ckpt", "ckpt-00000003.ckpt", "other.ckpt", "ckpt-00000007.tmp"}) {
+    WriteCheckpoint((dir / "checkpoints" / name).string(), SmallCheckpoint());
+  }
+  const std::vector<std::string> files = PeriodicCheckpointFiles(dir.string());
+  ASSERT_EQ(files.size(), 2u);
+  EXPECT_EQ(std::filesystem::path(files[0]).filename(), "ckpt-00000003.ckpt");
+  EXPECT_EQ(std::filesystem::path(files[1]).filename(), "ckpt-00000020.ckpt");
+  EXPECT_EQ(ResolveCheckpointPath(dir.string()), files[1]);
+  WriteCheckpoint((dir / "final.ckpt").string(), SmallCheckpoint());
+  EXPECT_EQ(ResolveCheckpointPath(dir.string()), (dir / "final.ckpt").string());
   std::filesystem::remove_all(dir);
 }
 
