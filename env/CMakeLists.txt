@@ -2,6 +2,6 @@
 # VecEnv (E episodes × K agents, structure of arrays), the episode draws and random streams, and
 # the scenario's identity. It runs no policy: what an observation needs from outside (the
 # peer-evidence increments) comes in the EnvSpec.
-add_library(marla_env STATIC config.cc env_spec.cc episode_draws.cc scenario_identity.cc vec_env.cc vec_env_agent.cc)
+add_library(marla_env STATIC config.cc env_spec.cc episode_draws.cc scenario_identity.cc vec_env.cc vec_env_agent.cc vec_env_policy_io.cc)
 target_link_libraries(marla_env PUBLIC marla_process marla_proto Eigen3::Eigen PRIVATE marla_warnings)
 target_compile_options(marla_env PRIVATE -O3)
