@@ -499,17 +499,18 @@ UpdateStats PpoLearner::Update(const TrajectoryBatch& batch, uint64_t agent_step
   const int64_t n = batch.steps();
   UpdateStats stats;
   stats.samples = n;
-  const Impl::Saved before = m.Save();
-  if (!m.lr_dropped_at && TeamBeatsStoppingAtOnce(m.ppo, StopAtOnceRisk(m.spec), batch.reward, batch.last)) {
-    m.lr_dropped_at = m.version;
-  }
-  stats.lr = ScheduledLr(m.ppo, agent_steps) * (m.lr_dropped_at ? m.ppo.lr_drop_fraction() : 1.0);
+  // Recorded below, once the state to undo to is saved, so an update that fails undoes it.
+  const bool lr_drops_now =
+      !m.lr_dropped_at && TeamBeatsStoppingAtOnce(m.ppo, StopAtOnceRisk(m.spec), batch.reward, batch.last);
+  stats.lr = ScheduledLr(m.ppo, agent_steps) * (m.lr_dropped_at || lr_drops_now ? m.ppo.lr_drop_fraction() : 1.0);
   for (auto& group : m.optimizer->param_groups()) {
     static_cast<torch::optim::AdamOptions&>(group.options()).lr(stats.lr);
   }
   CriticInput critic_in = MakeCriticInput(m.spec, m.ppo, batch);
   const Impl::UpdateInputs in = m.MakeUpdateInputs(batch, critic_in.rows, critic_in.width, &stats.explained_variance);
 
+  const Impl::Saved before = m.Save();
+  if (lr_drops_now) m.lr_dropped_at = m.version;
   const bool critic_only = m.critic_only_updates > 0;
   if (critic_only) --m.critic_only_updates;
   int64_t minibatches = 0;
