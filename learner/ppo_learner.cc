@@ -3,14 +3,12 @@
 // the optimizer state; splitting them would put that state behind another interface.
 #include "learner/ppo_learner.h"
 
-#include <malloc.h>
 #include <torch/torch.h>
 
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
-#include <mutex>
 #include <numeric>
 #include <optional>
 #include <random>
@@ -29,6 +27,7 @@
 #include "learner/ppo_math.h"
 #include "learner/torch_actor.h"
 #include "policies/actor.h"
+#include "process/heap.h"
 
 namespace marla {
 namespace {
@@ -60,18 +59,6 @@ torch::Tensor CriticForward(const torch::nn::Sequential& critic, const torch::Te
     y = i + 1 < layers.size() ? DenseTanh(y, linear->weight, linear->bias) : linear->forward(y);
   }
   return y;
-}
-
-// An update allocates and frees tensors of a few hundred KiB thousands of times a second. Past
-// glibc's default threshold (128 KiB, then adapting) each is a fresh mmap whose pages fault in
-// on first touch and are unmapped again on free: a tenth of the default actor's update time
-// (ppo_bench). Keeping them on the heap costs at most the largest update's working set.
-void KeepUpdateBuffersOnTheHeap() {
-  static std::once_flag once;
-  std::call_once(once, [] {
-    mallopt(M_MMAP_THRESHOLD, 256 << 20);
-    mallopt(M_TRIM_THRESHOLD, 512 << 20);
-  });
 }
 
 std::string SaveToBytes(const std::function<void(std::ostream&)>& save) {
@@ -163,7 +150,7 @@ struct PpoLearner::Impl {
 
 PpoLearner::PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed) : impl_(std::make_unique<Impl>()) {
   torch::set_num_threads(ppo.num_threads());
-  KeepUpdateBuffersOnTheHeap();
+  KeepLargeBuffersOnTheHeap();
   impl_->spec = spec;
   impl_->ppo = ppo;
   impl_->seed = seed;

@@ -46,9 +46,9 @@ class DataParallelGroup;
 
 class PpoLearner {
  public:
-  // `ppo` must come from ValidatedPpoConfig. Weights are initialised from `seed`. The first
-  // learner of a process raises glibc's mmap and trim thresholds (mallopt) for the process, so
-  // that an update's tensors stay on the heap instead of being mapped and faulted in each time.
+  // `ppo` must come from ValidatedPpoConfig. Weights are initialised from `seed`. It calls
+  // KeepLargeBuffersOnTheHeap (process/heap.h), so that an update's tensors stay on the heap
+  // instead of being mapped and faulted in each time.
   PpoLearner(const EnvSpec& spec, const PpoConfig& ppo, uint64_t seed);
   ~PpoLearner();
   PpoLearner(const PpoLearner&) = delete;

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "policies/dense_kernels.h"
+#include "process/heap.h"
 
 namespace marla {
 namespace {
@@ -46,6 +47,7 @@ ActorNetwork::Layer ActorNetwork::BuildLayer(const DenseLayer& layer, int inputs
 }
 
 ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
+  KeepLargeBuffersOnTheHeap();
   ActorNetwork net;
   net.policy_version_ = w.policy_version();
   net.observation_size_ = w.observation_size();

@@ -28,7 +28,9 @@
 //
 // FromProto checks everything a weights message could get wrong (layer chaining, byte sizes,
 // finite values, limits) and throws WeightsError naming the problem; a network that was built
-// is always safe to evaluate.
+// is always safe to evaluate. It calls KeepLargeBuffersOnTheHeap (process/heap.h): the layers'
+// buffers are resized whenever the number of rows changes, which with glibc's defaults faults
+// their pages in again each time.
 #ifndef MARLA_POLICIES_ACTOR_H_
 #define MARLA_POLICIES_ACTOR_H_
 
