@@ -7,8 +7,8 @@ namespace marla {
 // PPO updates and the Eigen actor allocate and free buffers of a few hundred KiB to a few MiB
 // many times a second (tensors of a minibatch; actor layers whose rows change with the number
 // of agents still acting). With glibc's defaults each is either a fresh mmap or, on the heap,
-// trimmed back to the system when freed, so its pages fault in again on the next use: that
-// made `marla eval` of a checkpoint about eight times slower, and an update a tenth slower.
+// trimmed back to the system when freed, so its pages fault in again on the next use (what that
+// costs `marla eval` of a checkpoint, measured: docs/performance.md).
 // The first call raises glibc's mmap and trim thresholds (mallopt) for the whole process, so
 // that such buffers stay mapped on the heap; the process keeps at most its largest working set.
 // Later calls do nothing. Thread-safe.
