@@ -9,7 +9,8 @@ target_link_libraries(marla PRIVATE marla_cli marla_warnings)
 # The Python scripts `marla` runs, where FindScript (cli/find_script.h) looks: share/marla/ beside
 # the executable's bin/ directory. Copied into the build tree whenever they change, so
 # build/bin/marla runs the current ones.
-set(MARLA_SCRIPTS ${PROJECT_SOURCE_DIR}/reports/report.py ${PROJECT_SOURCE_DIR}/reports/render.py)
+set(MARLA_SCRIPTS ${PROJECT_SOURCE_DIR}/reports/report.py ${PROJECT_SOURCE_DIR}/reports/scheme_report.py
+                  ${PROJECT_SOURCE_DIR}/reports/render.py)
 set(MARLA_SCRIPTS_COPIED)
 foreach(script ${MARLA_SCRIPTS})
   get_filename_component(name ${script} NAME)

@@ -147,6 +147,18 @@ json SuiteSummary(const ExperimentSuite& suite, const ExperimentOptions& o, cons
   all["eval_episodes"] = suite.eval_episodes();
   all["eval_seed"] = suite.eval_seed();
   all["classical"] = classical;
+  // In the suite's order (the grid is keyed by name), each with its scheme: a report of a
+  // scenario that trains nothing, and the comparison of schemes, read them from here.
+  all["scenarios"] = json::array();
+  for (const SuiteScenario& scenario : suite.scenario()) {
+    EnvConfig env = scenario.config().env();
+    env.set_sampling_cost(suite.sampling_cost(0));
+    const EnvSpec spec = MakeEnvSpec(env, scenario.name());
+    all["scenarios"].push_back({{"name", scenario.name()},
+                                {"messages", MessageScheme_Name(spec.messages)},
+                                {"message_bits", spec.message_bits()},
+                                {"variants", scenario.variant_size()}});
+  }
   all["cells"] = run.results;
   all["complete"] = run.done == static_cast<int>(cells);
   return all;
@@ -205,7 +217,13 @@ ExperimentSuite LoadExperimentSuite(const std::string& path) {
     if (!SafeName(s.name()) || !scenario_names.insert(s.name()).second) {
       Fail(path, where + ".name", Quote(s.name()), "must be 1-64 of [A-Za-z0-9_.-] and unique");
     }
-    if (s.variant_size() == 0) Fail(path, where + ".variant", "(none)", "list at least one variant");
+    // A scenario with no variant trains nothing: it adds its classical grid (a message scheme no
+    // team is trained on, drawn beside those that are). Its config must still be valid.
+    if (s.variant_size() == 0) {
+      ExperimentConfig config = s.config();
+      config.mutable_env()->set_sampling_cost(suite.sampling_cost(0));
+      MakeEnvSpec(config.env(), path + ": " + where);
+    }
     std::set<std::string> variant_names;
     for (int j = 0; j < s.variant_size(); ++j) {
       const SuiteVariant& v = s.variant(j);

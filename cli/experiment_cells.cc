@@ -113,6 +113,64 @@ CellOutcome::Status TrainCell(const CellKey& cell, const ExperimentConfig& confi
   return report.stopped_early ? CellOutcome::kStopped : CellOutcome::kDone;
 }
 
+// The scenario's own spec at `cost`: what its classical grid is evaluated on.
+EnvSpec ScenarioSpec(const SuiteScenario& scenario, double cost) {
+  ExperimentConfig config = scenario.config();
+  config.mutable_env()->set_sampling_cost(cost);
+  return MakeEnvSpec(config.env(), scenario.name());
+}
+
+// The classical kinds x P of one scenario and cost, from OUT/classical/<scenario>/c<cost>.json
+// or evaluated and written there ({kind: [summary...]}).
+json ClassicalRows(const SuiteScenario& scenario, double cost, const ExperimentSuite& suite, const fs::path& out) {
+  const fs::path file = out / "classical" / scenario.name() / (CostTag(cost) + ".json");
+  try {
+    return ReadJson(file);
+  } catch (const json::exception&) {
+  }
+  const std::vector<std::string> kinds(suite.classical().begin(), suite.classical().end());
+  const auto t0 = Clock::now();
+  const json rows = EvaluateClassical(ScenarioSpec(scenario, cost), suite, kinds, suite.eval_episodes());
+  fs::create_directories(file.parent_path());
+  WriteFileAtomically(file.string(), rows.dump(1) + "\n");
+  std::fprintf(stderr, "classical %s c=%g: %zu kinds x %d P in %s\n", scenario.name().c_str(), cost, rows.size(),
+               suite.classical_p_size(),
+               FormatDuration(std::chrono::duration<double>(Clock::now() - t0).count()).c_str());
+  return rows;
+}
+
+// The team minus the best decentralized rule of its scenario's grid at the cell's cost, episode
+// by episode on the evaluation episodes (the rule played again on them: the same draws, so the
+// episodes' luck cancels): {"policy", "bayes_risk" (the rule's), "minus", "minus_ci95"}. Null
+// when the cell's team is not the scenario's (a variant keeping fewer agents) or no
+// decentralized rule ran.
+json PairedWithBestRule(const CellKey& cell, const EvalSummary& team, const ExperimentSuite& suite,
+                        const fs::path& out) {
+  const EnvSpec spec = ScenarioSpec(*cell.scenario, cell.cost);
+  if (static_cast<int>(team.agents.size()) != spec.num_agents) return nullptr;
+  const json rows = ClassicalRows(*cell.scenario, cell.cost, suite, out);
+  std::string best;
+  double best_risk = 0;
+  for (const std::string& kind : suite.classical()) {  // in the suite's order: ties go to the first kind
+    if (!rows.contains(kind)) continue;
+    for (const json& row : rows[kind]) {
+      if (row.value("centralized", false)) continue;
+      const double risk = row["bayes_risk"].get<double>();
+      if (best.empty() || risk < best_risk) {
+        best = row["policy"].get<std::string>();
+        best_risk = risk;
+      }
+    }
+  }
+  if (best.empty()) return nullptr;
+  EvalOptions eval;
+  eval.episodes = suite.eval_episodes();
+  eval.seed = suite.eval_seed();
+  const EvalSummary rule = Evaluate(spec, *MakePolicy(best, spec, suite.eval_seed()), eval);
+  const MeanCi minus = PairedDifference(team, rule);
+  return {{"policy", best}, {"bayes_risk", rule.bayes_risk.mean}, {"minus", minus.mean}, {"minus_ci95", minus.ci95}};
+}
+
 // The cell's result.json: its final checkpoint evaluated on the suite's episodes.
 json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const EnvSpec& spec,
                   const ExperimentSuite& suite, const fs::path& out) {
@@ -133,7 +191,9 @@ json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const Env
   result["train_wall_seconds"] = final_checkpoint.wall_seconds();
   const std::string run_dir_in_suite = fs::relative(run_dir, out).string();
   result["run_dir"] = run_dir_in_suite;
-  result["eval"] = EvalSummaryToJson(Evaluate(spec, *policy, eval));
+  const EvalSummary team = Evaluate(spec, *policy, eval);
+  result["eval"] = EvalSummaryToJson(team);
+  result["paired_with_best_rule"] = PairedWithBestRule(cell, team, suite, out);
   result["eval"]["scenario"] = spec.Describe();
   // Named relative to the suite's directory, so results stay true when it is moved or copied.
   result["eval"]["policy"] = "checkpoint:" + run_dir_in_suite;
@@ -197,27 +257,10 @@ std::vector<CellKey> ExpandCells(const ExperimentSuite& suite, const fs::path& o
 }
 
 json ClassicalGrid(const ExperimentSuite& suite, const fs::path& out) {
-  const std::vector<std::string> kinds(suite.classical().begin(), suite.classical().end());
   json classical = json::object();
   for (const auto& scenario : suite.scenario()) {
     for (double cost : suite.sampling_cost()) {
-      const fs::path file = out / "classical" / scenario.name() / (CostTag(cost) + ".json");
-      json rows;
-      try {
-        rows = ReadJson(file);
-      } catch (const json::exception&) {
-        ExperimentConfig config = scenario.config();
-        config.mutable_env()->set_sampling_cost(cost);
-        const EnvSpec spec = MakeEnvSpec(config.env(), scenario.name());
-        const auto t0 = Clock::now();
-        rows = EvaluateClassical(spec, suite, kinds, suite.eval_episodes());
-        fs::create_directories(file.parent_path());
-        WriteFileAtomically(file.string(), rows.dump(1) + "\n");
-        std::fprintf(stderr, "classical %s c=%g: %zu kinds x %d P in %s\n", scenario.name().c_str(), cost, rows.size(),
-                     suite.classical_p_size(),
-                     FormatDuration(std::chrono::duration<double>(Clock::now() - t0).count()).c_str());
-      }
-      classical[scenario.name()][CostTag(cost)] = rows;
+      classical[scenario.name()][CostTag(cost)] = ClassicalRows(scenario, cost, suite, out);
     }
   }
   return classical;

@@ -27,6 +27,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import scheme_report  # noqa: E402  (beside this script, in the sources and where the build puts it)
+
 # The same results give the same SVG bytes (no date, fixed element ids), so regenerating the
 # report changes only the figures whose data changed.
 plt.rcParams["svg.hashsalt"] = "marla"
@@ -232,12 +235,27 @@ def gap_reason(training_curves, marla_cells, none_cells, best_row, best_kind, co
     return text
 
 
+def classical_only(w, sc, classical):
+    """A scenario that trains nothing: its rules' best P at each cost."""
+    tags = sorted(classical, key=lambda t: float(t[1:]))
+    w(f"### {sc}\n")
+    w("No team is trained on this scenario: its classical rules only.\n")
+    w("| policy | " + " | ".join(f"c = {float(t[1:]):g}" for t in tags) + " |")
+    w("|" + "---|" * (len(tags) + 1))
+    kinds = [k for k in ("threshold", "fusion", "aif", "aif-echo", "pooled") if tags and k in classical[tags[0]]]
+    for k in kinds:
+        bests = [min(classical[t][k], key=lambda r: r["bayes_risk"]) for t in tags]
+        w(f"| {k} (best P) | " + " | ".join(f"{b['bayes_risk']:.4f} (P={b['p']:g})" for b in bests) + " |")
+    w("")
+
+
 def report(out):
     with open(os.path.join(out, "results.json")) as f:
         res = json.load(f)
     cells = res["cells"]
     training_curves = load_curves(out, cells)
-    scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
+    # The suite's order, scenarios that train nothing included; older results name only the cells'.
+    scenarios = [s["name"] for s in res.get("scenarios", [])] or list(dict.fromkeys(c["scenario"] for c in cells))
     lines = []
     w = lines.append
     m = res.get("machine", {})
@@ -251,9 +269,17 @@ def report(out):
       f"(warm starts and evaluations not included).\n")
     if not res.get("complete", False):
         w("**This suite is incomplete: only the finished cells are shown.**\n")
+    bits_lines, bits_fig = scheme_report.bits_section(res, mean_ci, save, plt, out)
+    for line in bits_lines:
+        w(line)
+    if bits_fig:
+        w(f"![Bayes risk against bits per message](figures/{os.path.basename(bits_fig[0])})\n")
     summary = []
     for sc in scenarios:
         sc_cells = [c for c in cells if c["scenario"] == sc]
+        if not sc_cells:
+            classical_only(w, sc, res["classical"].get(sc, {}))
+            continue
         variants = list(dict.fromkeys(c["variant"] for c in sc_cells))
         costs = sorted({c["sampling_cost"] for c in sc_cells})
         classical = res["classical"][sc]
@@ -294,6 +320,8 @@ def report(out):
                 row.append(f"{b['bayes_risk']:.4f} (P={b['p']:g})")
             w("| " + " | ".join(row) + " |")
         w("")
+        for line in scheme_report.paired_lines(variants, costs, by, lambda v: LABELS.get(v, v)):
+            w(line)
         fig, ax = plt.subplots(figsize=(6, 4))
         for v in variants:
             scale = team if v == "single-agent" else 1

@@ -85,6 +85,22 @@ TEST(ExperimentSuiteTest, BadSuitesAreRefusedNamingTheFieldAndValue) {
             std::string::npos);
 }
 
+// A scenario without variants trains nothing (its classical grid only), and its config is
+// checked all the same.
+TEST(ExperimentSuiteTest, AScenarioWithoutVariantsIsCheckedAndHasNoCells) {
+  const std::string rules_only = "scenario { name: \"rules\" config { env { num_processes: 3 messages: NONE } } }";
+  EXPECT_EQ(SuiteError("name: \"ok\" sampling_cost: 0.01 " + rules_only), "");
+  EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 scenario { name: \"s\" config { env { num_processes: 1 } } }")
+                .find("num_processes"),
+            std::string::npos);
+  const fs::path file = TempDir("suite", /*create=*/true) / "suite.textproto";
+  std::ofstream(file) << "name: \"ok\" sampling_cost: 0.01 seeds: 2 " + std::string(kScenario) + rules_only;
+  const ExperimentSuite suite = LoadExperimentSuite(file.string());
+  const std::vector<CellKey> cells = ExpandCells(suite, "out");
+  ASSERT_EQ(cells.size(), 2u);
+  for (const CellKey& cell : cells) EXPECT_EQ(cell.scenario->name(), "s");
+}
+
 // A variant sets the bits of its scheme: every cell of it trains with them.
 TEST(ExperimentSuiteTest, AVariantSetsTheBitsOfItsScheme) {
   SuiteScenario scenario;
@@ -261,10 +277,38 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
     const std::string run_dir = cell.value("run_dir", "");
     EXPECT_EQ(cell["eval"].value("policy", ""), "checkpoint:" + run_dir) << cell.dump();
     EXPECT_TRUE(fs::is_directory(out / run_dir)) << cell.dump();
+    const nlohmann::json& paired = cell["paired_with_best_rule"];
     if (cell.value("variant", "") == "single-agent") {
       EXPECT_EQ(cell["eval"]["agents"].size(), 1u);
+      EXPECT_TRUE(paired.is_null()) << "a team of one is not paired with the pair's rule: " << cell.dump();
+      continue;
     }
+    // The team is paired with the best decentralized rule of its scenario's grid at its cost,
+    // played again on the same episodes: the rule's risk is the grid's, to the last digit.
+    ASSERT_TRUE(paired.is_object()) << cell.dump();
+    const std::string rule = paired.value("policy", "");
+    const std::string kind = rule.substr(0, rule.find(':'));
+    EXPECT_TRUE(kind == "threshold" || kind == "fusion") << rule;
+    double best = 1e9, grid_risk = -1;
+    const auto& grid = results["classical"][cell.value("scenario", "")][CostTag(cell.value("sampling_cost", 0.0))];
+    for (const char* k : {"threshold", "fusion"}) {
+      for (const auto& row : grid[k]) {
+        best = std::min(best, row.value("bayes_risk", 1e9));
+        if (row.value("policy", "") == rule) grid_risk = row.value("bayes_risk", -1.0);
+      }
+    }
+    EXPECT_EQ(paired.value("bayes_risk", -2.0), grid_risk) << cell.dump();
+    EXPECT_EQ(grid_risk, best) << "not the best decentralized rule: " << cell.dump();
+    EXPECT_NEAR(paired.value("minus", 1e9), risk - grid_risk, 1e-9) << cell.dump();
+    EXPECT_GT(paired.value("minus_ci95", -1.0), 0) << cell.dump();
   }
+  // Every scenario in the suite's order with its scheme, the one that trains nothing included.
+  ASSERT_EQ(results["scenarios"].size(), 2u) << results["scenarios"].dump();
+  EXPECT_EQ(results["scenarios"][0].value("messages", ""), "LAST_ACTION");
+  EXPECT_EQ(results["scenarios"][1].value("name", ""), "independent-m5-none");
+  EXPECT_EQ(results["scenarios"][1].value("message_bits", -1), 0);
+  EXPECT_EQ(results["scenarios"][1].value("variants", -1), 0);
+  EXPECT_EQ(results["classical"]["independent-m5-none"]["c0.05"]["threshold"].size(), 5u);
   for (const char* kind : {"threshold", "fusion", "pooled"}) {
     EXPECT_EQ(results["classical"]["independent-m5"]["c0.01"][kind].size(), 5u) << kind;
   }
@@ -274,6 +318,14 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
   EXPECT_NE(md.find("marla experiment --suite"), std::string::npos) << "the command belongs next to the numbers";
   // What deploy/experiments/publish.sh copies besides results.json and the suite.
   EXPECT_NE(Read(out / "curves.json").find("\"cells\""), std::string::npos) << "no training curves for publishing";
+  // Two schemes: the comparison of bits per message, with the rules of the scenario that trains nothing.
+  EXPECT_NE(md.find("Bayes risk against bits per message"), std::string::npos) << md;
+  EXPECT_NE(md.find("No team is trained on this scenario"), std::string::npos) << md;
+  EXPECT_NE(md.find("minus the best decentralized rule, paired"), std::string::npos) << md;
+  for (const char* ext : {"png", "svg"}) {
+    const fs::path f = out / "figures" / (std::string("bayes_risk_vs_bits.") + ext);
+    EXPECT_TRUE(fs::exists(f) && fs::file_size(f) > 1000) << f;
+  }
   for (const char* figure : {"risk_vs_cost", "error_vs_ass", "training"}) {
     for (const char* ext : {"png", "svg"}) {
       const fs::path f = out / "figures" / (std::string("independent-m5-") + figure + "." + ext);
