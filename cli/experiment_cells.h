@@ -47,7 +47,9 @@ struct CellOutcome {
 };
 
 // The cell's result.json if it is there; else trains the cell (resuming a run directory with a
-// checkpoint), evaluates its final checkpoint on the suite's episodes and writes result.json.
+// checkpoint), evaluates its final checkpoint on the suite's episodes, pairs it there with the
+// best decentralized rule of its scenario's grid ("paired_with_best_rule": the team minus the
+// rule, episode by episode; null for a variant that keeps fewer agents) and writes result.json.
 // kStopped when *stop is set before or during training (rerun to resume); kFailed, reported
 // on stderr, when the local cluster fails. `progress` ("[3/6]") starts the line it prints.
 CellOutcome RunCell(const CellKey& cell, const ExperimentSuite& suite, const std::filesystem::path& out,
