@@ -130,7 +130,7 @@ json ClassicalRows(const SuiteScenario& scenario, double cost, const ExperimentS
   }
   const std::vector<std::string> kinds(suite.classical().begin(), suite.classical().end());
   const auto t0 = Clock::now();
-  const json rows = EvaluateClassical(ScenarioSpec(scenario, cost), suite, kinds, suite.eval_episodes());
+  json rows = EvaluateClassical(ScenarioSpec(scenario, cost), suite, kinds, suite.eval_episodes());
   fs::create_directories(file.parent_path());
   WriteFileAtomically(file.string(), rows.dump(1) + "\n");
   std::fprintf(stderr, "classical %s c=%g: %zu kinds x %d P in %s\n", scenario.name().c_str(), cost, rows.size(),
