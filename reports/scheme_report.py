@@ -35,16 +35,18 @@ def paired_lines(variants, costs, by, label):
             if not pairs or any(p is None for _, p in pairs):
                 cols.append("")
                 continue
-            beats = sum(paired_verdict(p["minus"], p["minus_ci95"]) == "beats" for _, p in pairs)
+            verdicts = [paired_verdict(p["minus"], p["minus_ci95"]) for _, p in pairs]
             rules = sorted({p["policy"] for _, p in pairs})
-            cols.append("; ".join(f"seed {s}: {p['minus']:+.4f} ± {p['minus_ci95']:.4f}" for s, p in pairs) +
-                        f" (vs {', '.join(rules)}; beats in {beats} of {len(pairs)})")
+            cols.append("; ".join(f"seed {s}: {p['minus']:+.4f} ± {p['minus_ci95']:.4f} ({v})"
+                                  for (s, p), v in zip(pairs, verdicts)) +
+                        f" (vs {', '.join(rules)}; beats in {verdicts.count('beats')} of {len(pairs)})")
         if any(cols):
             rows.append("| " + label(v) + " | " + " | ".join(cols) + " |")
     if not rows:
         return []
-    return (["**Each seed minus the best decentralized rule, paired on the evaluation episodes** (95% CI; "
-             "negative: the team is better; \"beats\": the interval excludes zero)\n",
+    return (["**Each seed minus the best decentralized rule, paired on the evaluation episodes** (the final "
+             "checkpoint, its actions sampled; 95% CI; negative: the team is better; \"beats\": the interval "
+             "excludes zero)\n",
              "| policy | " + " | ".join(f"c = {c:g}" for c in costs) + " |",
              "|" + "---|" * (len(costs) + 1)] + rows + [""])
 
@@ -120,9 +122,9 @@ def bits_section(res, mean_ci, save, plt, out):
                 cells = sorted(teams[(s["name"], v, cost)], key=lambda x: x["seed"])
                 m, ci = mean_ci([x["eval"]["bayes_risk"] for x in cells])
                 paired = [x["paired_with_best_rule"] for x in cells]
-                beats = sum(paired_verdict(p["minus"], p["minus_ci95"]) == "beats" for p in paired)
-                text = ("; ".join(f"{p['minus']:+.4f} ± {p['minus_ci95']:.4f}" for p in paired) +
-                        f" (beats in {beats} of {len(paired)})")
+                verdicts = [paired_verdict(p["minus"], p["minus_ci95"]) for p in paired]
+                text = ("; ".join(f"{p['minus']:+.4f} ± {p['minus_ci95']:.4f} ({v})" for p, v in zip(paired, verdicts)) +
+                        f" (beats in {verdicts.count('beats')} of {len(paired)})")
                 shown = f"{m:.4f}" + (f" ± {ci:.4f}" if ci == ci else "")
                 seeds = f"{len(cells)} seed" + ("s" if len(cells) > 1 else "")
                 lines.append(f"| {s['name']} | {s['message_bits']} | {v} ({seeds}) | {shown} | {text} | {gap(m)} |")
