@@ -261,8 +261,8 @@ def report(out):
     m = res.get("machine", {})
     w(f"## Suite `{res['suite']}`\n")
     w(f"Made by `{res['command']}` on {m.get('host', '?')} ({m.get('cpu', '?')}, {m.get('cores', '?')} cores), then "
-      f"`/usr/bin/python3 reports/report.py {out}`. Each cell: {res['agent_steps']:,} agent-steps with "
-      f"{res['workers']} local workers, {res['seeds']} training seeds; every policy evaluated on the same "
+      f"`/usr/bin/python3 reports/report.py {out}`. Each cell: {res['agent_steps']:,} agent-steps "
+      f"{'in process' if res['workers'] == 0 else 'with %d local workers' % res['workers']}, {res['seeds']} training seeds; every policy evaluated on the same "
       f"{res['eval_episodes']:,} held-out episodes (seed {res['eval_seed']}). ± is a 95% confidence interval across "
       f"training seeds (Student t); classical policies have no training seeds and are shown with their best P. "
       f"Training wall time, all {len(cells)} cells: {sum(c.get('train_wall_seconds', 0) for c in cells) / 60:.1f} min "

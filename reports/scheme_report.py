@@ -105,7 +105,8 @@ def bits_section(res, mean_ci, save, plt, out):
             rows = classical.get(s["name"], {}).get(tag, {})
             rule = best_rule(rows)
             family = s["messages"]
-            # A rule of a scheme it cannot read plays as threshold: no share of the gap to speak of.
+            # A rule of a scheme it cannot read plays as threshold, and a team's own code is no
+            # step along the gap between rules that read their peers: no share of it to speak of.
             reads_peers = family not in ("NONE", "LEARNED_SYMBOLS")
             if rule:
                 points[family].append((s["message_bits"], rule["bayes_risk"], rule["bayes_risk_ci95"]))
@@ -127,7 +128,8 @@ def bits_section(res, mean_ci, save, plt, out):
                         f" (beats in {verdicts.count('beats')} of {len(paired)})")
                 shown = f"{m:.4f}" + (f" ± {ci:.4f}" if ci == ci else "")
                 seeds = f"{len(cells)} seed" + ("s" if len(cells) > 1 else "")
-                lines.append(f"| {s['name']} | {s['message_bits']} | {v} ({seeds}) | {shown} | {text} | {gap(m)} |")
+                lines.append(f"| {s['name']} | {s['message_bits']} | {v} ({seeds}) | {shown} | {text} | "
+                             f"{gap(m) if reads_peers else ''} |")
                 team_points.append((s["message_bits"], m, 0 if ci != ci else ci, family))
         if pooled:
             lines.append(f"| pooled (no channel; the bound) | — | `{pooled['policy']}` | "
