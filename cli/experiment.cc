@@ -146,6 +146,7 @@ json SuiteSummary(const ExperimentSuite& suite, const ExperimentOptions& o, cons
   all["workers"] = suite.workers();
   all["eval_episodes"] = suite.eval_episodes();
   all["eval_seed"] = suite.eval_seed();
+  all["eval_greedy"] = suite.eval_greedy();
   all["classical"] = classical;
   // In the suite's order (the grid is keyed by name), each with its scheme: a report of a
   // scenario that trains nothing, and the comparison of schemes, read them from here.

@@ -176,7 +176,7 @@ json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const Env
                   const ExperimentSuite& suite, const fs::path& out) {
   const fs::path run_dir = cell.dir / "run";
   const Checkpoint final_checkpoint = ReadLatestCheckpoint(run_dir.string());
-  auto policy = MakePolicy("checkpoint:" + run_dir.string(), spec, suite.eval_seed());
+  auto policy = MakePolicy("checkpoint:" + run_dir.string(), spec, suite.eval_seed(), suite.eval_greedy());
   EvalOptions eval;
   eval.episodes = suite.eval_episodes();
   eval.seed = suite.eval_seed();
@@ -186,6 +186,7 @@ json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const Env
   result["sampling_cost"] = cell.cost;
   result["seed"] = cell.seed;
   result["warm_start"] = config.ppo().warm_start();
+  result["greedy"] = suite.eval_greedy();
   result["agent_steps"] = final_checkpoint.agent_steps();
   result["updates"] = final_checkpoint.updates();
   result["train_wall_seconds"] = final_checkpoint.wall_seconds();

@@ -320,7 +320,8 @@ def report(out):
                 row.append(f"{b['bayes_risk']:.4f} (P={b['p']:g})")
             w("| " + " | ".join(row) + " |")
         w("")
-        for line in scheme_report.paired_lines(variants, costs, by, lambda v: LABELS.get(v, v)):
+        for line in scheme_report.paired_lines(variants, costs, by, lambda v: LABELS.get(v, v),
+                                               scheme_report.play_text(res)):
             w(line)
         fig, ax = plt.subplots(figsize=(6, 4))
         for v in variants:

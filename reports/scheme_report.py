@@ -24,7 +24,12 @@ def paired_verdict(minus, ci):
     return "level"
 
 
-def paired_lines(variants, costs, by, label):
+def play_text(res):
+    """How the suite's teams chose their actions in its evaluation (results.json "eval_greedy")."""
+    return "the most likely action at each step (greedy)" if res.get("eval_greedy") else "its actions sampled"
+
+
+def paired_lines(variants, costs, by, label, play):
     """Markdown lines: per variant and cost, each seed's paired difference and the count that beat."""
     rows = []
     for v in variants:
@@ -45,7 +50,7 @@ def paired_lines(variants, costs, by, label):
     if not rows:
         return []
     return (["**Each seed minus the best decentralized rule, paired on the evaluation episodes** (the final "
-             "checkpoint, its actions sampled; 95% CI; negative: the team is better; \"beats\": the interval "
+             f"checkpoint, {play}; 95% CI; negative: the team is better; \"beats\": the interval "
              "excludes zero)\n",
              "| policy | " + " | ".join(f"c = {c:g}" for c in costs) + " |",
              "|" + "---|" * (len(costs) + 1)] + rows + [""])
@@ -74,7 +79,8 @@ def bits_section(res, mean_ci, save, plt, out):
         teams[(c["scenario"], c["variant"], c["sampling_cost"])].append(c)
     lines = ["### Bayes risk against bits per message\n",
              "One scenario per message scheme, on the same evaluation episodes. Rule: the scheme's best "
-             "decentralized classical rule (best kind and P). A team: mean ± 95% CI over training seeds; paired: "
+             f"decentralized classical rule (best kind and P). A team ({play_text(res)}): mean ± 95% CI over "
+             "training seeds; paired: "
              "each seed minus its scheme's best rule, episode by episode. Gap closed: the share of the gap from "
              "fusion under LAST_ACTION (0%) to the pooled bound (100%).\n"]
     figure = plt.subplots(1, len(costs), figsize=(5.5 * len(costs), 4), squeeze=False)

@@ -266,6 +266,7 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
   std::ifstream in(out / "results.json");
   const nlohmann::json results = nlohmann::json::parse(in);
   EXPECT_TRUE(results.value("complete", false));
+  EXPECT_TRUE(results.value("eval_greedy", false));
   ASSERT_EQ(results["cells"].size(), 6u);
   for (const auto& cell : results["cells"]) {
     EXPECT_GE(cell.value("agent_steps", 0u), 40000u) << cell.dump();
@@ -277,6 +278,18 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
     const std::string run_dir = cell.value("run_dir", "");
     EXPECT_EQ(cell["eval"].value("policy", ""), "checkpoint:" + run_dir) << cell.dump();
     EXPECT_TRUE(fs::is_directory(out / run_dir)) << cell.dump();
+    // The smoke suite evaluates greedy: the cell's risk is `marla eval --greedy`'s of its checkpoint.
+    EXPECT_TRUE(cell.value("greedy", false)) << cell.dump();
+    const fs::path cell_dir = (out / run_dir).parent_path(), greedy_json = dir / "greedy.json";
+    ChildProcess eval = ChildProcess::Spawn(
+        {std::string(MARLA_BIN_DIR) + "/marla", "eval", "--config", (cell_dir / "config.textproto").string(),
+         "--policy", "checkpoint:" + (out / run_dir).string(), "--episodes", "2000", "--seed", "777", "--greedy",
+         "--json", greedy_json.string()},
+        (dir / "greedy.log").string());
+    ASSERT_TRUE(eval.WaitFor(seconds(60))) << Read(dir / "greedy.log");
+    ASSERT_TRUE(ExitedCleanly(*eval.status())) << Read(dir / "greedy.log");
+    std::ifstream greedy_in(greedy_json);
+    EXPECT_EQ(nlohmann::json::parse(greedy_in).value("bayes_risk", -2.0), risk) << cell.dump();
     const nlohmann::json& paired = cell["paired_with_best_rule"];
     if (cell.value("variant", "") == "single-agent") {
       EXPECT_EQ(cell["eval"]["agents"].size(), 1u);
