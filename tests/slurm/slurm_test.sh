@@ -33,7 +33,9 @@ head -c 1024 /dev/urandom > "$D/munge.key"
 chmod 600 "$D/munge.key"
 munged -f --key-file="$D/munge.key" --socket="$D/munge.sock" --pid-file="$D/munged.pid" \
   --log-file="$D/munged.log" --seed-file="$D/munged.seed" || skip "munged does not start here"
-PORT=$((20000 + RANDOM % 20000))
+# PORT to PORT + 5 (Slurm, the learners and their rendezvous), below the kernel's ephemeral
+# range (ip_local_port_range, 32768 up by default), where the other tests' sockets are bound.
+PORT=$((20000 + RANDOM % 12000))
 cat > "$D/slurm.conf" <<CONF
 ClusterName=marlatest
 SlurmctldHost=$H
