@@ -42,9 +42,12 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
       num_actions_(spec.num_actions()),
       symbols_(spec.learned_symbols()),
       base_actions_(spec.base_actions()),
-      symbol_inputs_(spec.messages == LEARNED_SYMBOLS ? (spec.num_agents - 1) * spec.learned_symbols() : 0) {
+      symbol_peers_(spec.messages == LEARNED_SYMBOLS ? spec.num_agents - 1 : 0),
+      process_kinds_(equivariant_ && ppo.symbols_name_processes() ? MessageProcessKinds(symbols_, num_processes_) : 0),
+      symbol_inputs_(symbol_peers_ * (symbols_ - process_kinds_ * num_processes_)) {
   const bool orthogonal = ppo.orthogonal_init();
-  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_, peer_evidence_, symbol_inputs_)
+  int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_, peer_evidence_, symbol_inputs_,
+                                                         symbol_peers_ * process_kinds_)
                            : observation_size_;
   auto add = [&](int outputs, double gain) {
     const std::string name =
@@ -62,11 +65,12 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
   const bool learned = base_actions_ == 2 * num_processes_;
   declare_from_posterior_ = learned && ppo.declare_from_posterior();
   const int last_hidden = ppo.actor_hidden(ppo.actor_hidden_size() - 1);
-  add(learned ? 2 : 1, 0.01);
+  add((learned ? 2 : 1) + process_kinds_, 0.01);
   const int head_inputs = 2 * last_hidden + EquivariantGlobalFeatures(peers_, peer_evidence_, symbol_inputs_);
   if (!learned) stop_head_ = register_module("stop_head", MakeLinear(head_inputs, 1, orthogonal, 0.01));
   if (symbols_ > 1)
-    message_head_ = register_module("message_head", MakeLinear(head_inputs, symbols_, orthogonal, 0.01));
+    message_head_ = register_module(
+        "message_head", MakeLinear(head_inputs, symbols_ - process_kinds_ * num_processes_, orthogonal, 0.01));
   if (ppo.actor() == RECURRENT_EQUIVARIANT) {
     // LibTorch's GRU initialisation (uniform in ±1/sqrt(H)). With orthogonal_init the input
     // weights and both biases start at zero instead: the state then stays 0 until training moves
@@ -183,7 +187,12 @@ ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
     global.push_back(1.0 / (1.0 + rest));
     global.push_back((rest / (1.0 + rest)).clamp_min(1e-7).log() / 10.0);
   }
-  if (symbol_inputs_ > 0) global.push_back(obs.slice(1, m, m + symbol_inputs_));
+  // Received symbols: r M + i (r < R) a feature of process i, the others global.
+  for (int j = 0; j < symbol_peers_; ++j) {
+    const int64_t base = m + static_cast<int64_t>(j) * symbols_;
+    for (int r = 0; r < process_kinds_; ++r) features.push_back(obs.slice(1, base + r * m, base + (r + 1) * m));
+    global.push_back(obs.slice(1, base + process_kinds_ * m, base + symbols_));
+  }
   ActorInputs in;
   in.own = torch::stack(features, 2);  // [B, M, F]
   in.global = torch::cat(global, 1);   // [B, G]
@@ -264,7 +273,13 @@ torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in, const Se
   }
   if (!message_head_) return base;
   // Action symbol * A + a: logit(a) + logit(symbol), the two chosen independently.
-  const auto symbols = message_head_->forward(head_inputs);  // [B, S]
+  // [B, S]: symbol r M + i (r < R) from the per-process head at i, the rest from the message head.
+  auto symbols = message_head_->forward(head_inputs);
+  if (process_kinds_ > 0) {
+    const int64_t base_outputs = head.size(2) - process_kinds_;
+    const auto addressed = head.slice(2, base_outputs, head.size(2)).transpose(1, 2).reshape({head.size(0), -1});
+    symbols = torch::cat({addressed, symbols}, 1);
+  }
   return (symbols.unsqueeze(2) + base.unsqueeze(1)).reshape({base.size(0), symbols_ * base_actions_});
 }
 
@@ -302,6 +317,7 @@ ActorWeights TorchActorImpl::Export() const {
     if (stop_head_) *w.mutable_stop_head() = ExportLinear(stop_head_, DenseLayer::LINEAR);
     if (message_head_) {
       w.set_message_symbols(symbols_);
+      if (process_kinds_ > 0) w.set_message_process_kinds(process_kinds_);
       *w.mutable_message_head() = ExportLinear(message_head_, DenseLayer::LINEAR);
     }
   }

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <string>
 
@@ -85,6 +86,14 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     }
     net.symbols_ = w.has_message_symbols() ? w.message_symbols() : 1;
     net.base_actions_ = net.num_actions_ / net.symbols_;
+    net.process_kinds_ = w.message_process_kinds();
+    if (w.has_message_process_kinds() && net.process_kinds_ != 0 &&
+        (!w.has_message_symbols() || m < 2 || net.process_kinds_ != MessageProcessKinds(net.symbols_, m))) {
+      throw WeightsError("actor weights: message_process_kinds " + std::to_string(net.process_kinds_) +
+                         ", expected 0 or " + std::to_string(m < 2 ? 0 : MessageProcessKinds(net.symbols_, m)) +
+                         " for message_symbols " + std::to_string(w.message_symbols()) + " over num_processes " +
+                         std::to_string(m));
+    }
     net.peer_counts_ = w.peer_sample_counts();
     net.peer_evidence_ = w.peer_evidence();
     // Under LEARNED_SYMBOLS a peer's slots are the one-hot of its symbol, read as global features.
@@ -102,16 +111,20 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     }
     net.num_processes_ = m;
     if (net.symbols_ > 1) {
-      net.symbol_inputs_ = peer_slots;
+      net.symbol_peers_ = peer_slots / net.symbols_;
+      net.symbol_inputs_ = net.symbol_peers_ * (net.symbols_ - net.process_kinds_ * m);
     } else {
       net.peers_ = peer_slots / net.peer_width_;
     }
-    inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_, net.peer_evidence_, net.symbol_inputs_);
+    inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_, net.peer_evidence_, net.symbol_inputs_,
+                                         net.symbol_peers_ * net.process_kinds_);
   } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts() || w.has_peer_evidence() ||
-             w.has_declaration_log_posterior() || w.has_message_symbols() || w.has_message_head()) {
+             w.has_declaration_log_posterior() || w.has_message_symbols() || w.has_message_head() ||
+             w.has_message_process_kinds()) {
     throw WeightsError(
         "actor weights: stop_head, num_processes, peer_sample_counts, peer_evidence, "
-        "declaration_log_posterior, message_symbols and message_head belong to a PERMUTATION_EQUIVARIANT actor");
+        "declaration_log_posterior, message_symbols, message_head and message_process_kinds belong to a "
+        "PERMUTATION_EQUIVARIANT actor");
   }
   for (int l = 0; l < w.layer_size(); ++l) {
     Layer out = BuildLayer(w.layer(l), inputs, "actor weights: layer " + std::to_string(l));
@@ -128,9 +141,9 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   }
   const bool learned = net.base_actions_ == 2 * net.num_processes_;
   const int head_outputs = static_cast<int>(net.layers_.back().weight.rows());
-  if (head_outputs != (learned ? 2 : 1)) {
-    throw WeightsError("actor weights: the per-process head has " + std::to_string(head_outputs) +
-                       " outputs, expected " + (learned ? "2" : "1"));
+  if (head_outputs != (learned ? 2 : 1) + net.process_kinds_) {
+    throw WeightsError("actor weights: the per-process head has " + std::to_string(head_outputs) + " outputs, expected " +
+                       std::to_string((learned ? 2 : 1) + net.process_kinds_));
   }
   if (net.layers_.size() < 2) throw WeightsError("actor weights: an equivariant actor needs a hidden layer");
   for (size_t l = 0; l + 1 < net.layers_.size(); ++l) {
@@ -156,8 +169,10 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   }
   if (net.symbols_ > 1) {
     net.message_head_ = BuildLayer(w.message_head(), head_inputs, "actor weights: message_head");
-    if (net.message_head_.tanh || net.message_head_.weight.rows() != net.symbols_) {
-      throw WeightsError("actor weights: message_head must be LINEAR with message_symbols outputs");
+    if (net.message_head_.tanh || net.message_head_.weight.rows() != net.symbols_ - net.process_kinds_ * net.num_processes_) {
+      throw WeightsError(
+          "actor weights: message_head must be LINEAR with message_symbols - message_process_kinds x num_processes "
+          "outputs");
     }
   }
   if (w.kind() == RECURRENT_EQUIVARIANT) {
@@ -213,7 +228,8 @@ void ActorNetwork::MlpLogits(const float* obs, int batch, float* logits) const {
 }
 
 void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
-  const int m = num_processes_, f = EquivariantProcessFeatures(peers_, peer_counts_, peer_evidence_),
+  const int m = num_processes_,
+            f = EquivariantProcessFeatures(peers_, peer_counts_, peer_evidence_, symbol_peers_ * process_kinds_),
             g = EquivariantGlobalFeatures(peers_, peer_evidence_, symbol_inputs_), pw = peer_width_,
             per_peer = peer_counts_ ? 3 : 2;
   const int evidence_feature = 2 + per_peer * peers_, evidence_global = 2 + peers_;
@@ -263,7 +279,14 @@ void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
       global_(b, evidence_global) = 1.0f / (1.0f + rest);
       global_(b, evidence_global + 1) = std::log(std::max(rest / (1.0f + rest), 1e-7f)) / 10.0f;
     }
-    for (int t = 0; t < symbol_inputs_; ++t) global_(b, g - symbol_inputs_ + t) = o[m + t];
+    // Received symbols: r M + i (r < R) a feature of process i, the others global.
+    const int kinds = process_kinds_, addressed = kinds * m, free = symbols_ - addressed;
+    for (int j = 0; j < symbol_peers_; ++j) {
+      const float* one_hot = o + m + static_cast<size_t>(j) * symbols_;
+      for (int r = 0; r < kinds; ++r)
+        for (int i = 0; i < m; ++i) rows(i, f - symbol_peers_ * kinds + j * kinds + r) = one_hot[r * m + i];
+      for (int t = 0; t < free; ++t) global_(b, g - symbol_inputs_ + j * free + t) = one_hot[addressed + t];
+    }
     context.row(b).head(f) = rows.colwise().sum() / static_cast<float>(m);
     context.row(b).tail(g) = global_.row(b);
   }
@@ -343,11 +366,15 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits,
   context_out_.noalias() = context * message_head_.weight.leftCols(pooled_width).transpose();
   context_out_.noalias() += global_ * message_head_.weight.rightCols(g).transpose();
   // Action symbol * A + a: logit(a) + logit(symbol), filled from the last symbol down so the
-  // base logits in the first A entries are read before symbol 0 overwrites them.
+  // base logits in the first A entries are read before symbol 0 overwrites them. Symbol r M + i
+  // (r < R) has the per-process head's output after the base ones at process i.
+  const int addressed = process_kinds_ * m, head_base = learned ? 2 : 1;
   for (int b = 0; b < batch; ++b) {
     float* row = logits + static_cast<size_t>(b) * num_actions_;
     for (int symbol = symbols_ - 1; symbol >= 0; --symbol) {
-      const float z = context_out_(b, symbol) + message_head_.bias(symbol);
+      const float z = symbol < addressed
+                          ? head(static_cast<Eigen::Index>(b) * m + symbol % m, head_base + symbol / m)
+                          : context_out_(b, symbol - addressed) + message_head_.bias(symbol - addressed);
       for (int a = 0; a < base_actions_; ++a) row[symbol * base_actions_ + a] = row[a] + z;
     }
   }

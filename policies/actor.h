@@ -13,6 +13,10 @@
 //   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, per peer s_j, and with
 //     peer_evidence the combined top probability q* = 1 / Σ_k exp(z_k − max z) and
 //     ln max(1 − q*, 1e-7) / 10.
+// Under LEARNED_SYMBOLS the received symbols' one-hots are global features, except that with
+// message_process_kinds R > 0 a symbol r M + i is a feature of process i; the symbols' logits
+// are the message head's (on the stop head's inputs) and, for r M + i, the per-process head's
+// output at i.
 // Under LEARNED declarations with declaration_log_posterior, each "declare i" logit also gets
 // ln max(p_i, 1e-12): the declaration given a stop starts from the agent's posterior.
 // Layer 0 sees [f_i, mean_k f_k, g]; every later layer and the per-process head see
@@ -53,19 +57,26 @@ inline constexpr int kMaxLayerWidth = 8192;
 inline constexpr int kMaxLayers = 16;
 
 // Input widths of the permutation-equivariant actor for `peers` = K − 1 message senders
-// (0 without messages), with or without the peers' sample counts in the observation.
-inline int EquivariantProcessFeatures(int peers, bool counts, bool evidence) {
-  return 2 + (counts ? 3 : 2) * peers + (evidence ? 2 : 0);
+// (0 without messages and under LEARNED_SYMBOLS), with or without the peers' sample counts in
+// the observation. Under LEARNED_SYMBOLS, with R kinds of symbol about one process
+// (ActorWeights.message_process_kinds): `symbol_features` = (K − 1) R per-process features,
+// after the others, peer j's kind r at j R + r, 1 where j's symbol was r M + i; and
+// `symbol_inputs` = (K − 1)(2^B − R M) global features after the others, peer j's one-hot of
+// its symbols from R M on (all of them with R = 0).
+inline int EquivariantProcessFeatures(int peers, bool counts, bool evidence, int symbol_features = 0) {
+  return 2 + (counts ? 3 : 2) * peers + (evidence ? 2 : 0) + symbol_features;
 }
-// `symbol_inputs`: under LEARNED_SYMBOLS, the one-hots of the symbols received from the peers
-// (K - 1 of 2^B each), global features after the others (the peers then have no per-process ones).
 inline int EquivariantGlobalFeatures(int peers, bool evidence, int symbol_inputs = 0) {
   return 2 + peers + (evidence ? 2 : 0) + symbol_inputs;
 }
-inline int EquivariantFirstLayerInputs(int peers, bool counts, bool evidence, int symbol_inputs = 0) {
-  return 2 * EquivariantProcessFeatures(peers, counts, evidence) +
+inline int EquivariantFirstLayerInputs(int peers, bool counts, bool evidence, int symbol_inputs = 0,
+                                       int symbol_features = 0) {
+  return 2 * EquivariantProcessFeatures(peers, counts, evidence, symbol_features) +
          EquivariantGlobalFeatures(peers, evidence, symbol_inputs);
 }
+// R for 2^B symbols over M processes: floor((2^B − 1) / M), so one symbol at least is about no
+// process. The only R an actor's weights may give besides 0.
+inline int MessageProcessKinds(int symbols, int processes) { return symbols > 1 ? (symbols - 1) / processes : 0; }
 
 class ActorNetwork {
  public:
@@ -116,8 +127,9 @@ class ActorNetwork {
   bool peer_counts_ = false, peer_evidence_ = false, declaration_log_posterior_ = false;
   Layer stop_head_;
   // LEARNED_SYMBOLS: the symbols (1 otherwise), the base actions (num_actions_ / symbols_), the
-  // received-symbol one-hots' width, and the head of the symbols' logits.
-  int symbols_ = 1, base_actions_ = 0, symbol_inputs_ = 0;
+  // senders (K − 1), the kinds of symbol about one process (R), the received one-hots' global
+  // width, and the head of the symbols' logits that are about no process (symbols_ − R M).
+  int symbols_ = 1, base_actions_ = 0, symbol_peers_ = 0, process_kinds_ = 0, symbol_inputs_ = 0;
   Layer message_head_;
   // RECURRENT_EQUIVARIANT: the GRU's units (0: no memory) and its two layers.
   int memory_width_ = 0;

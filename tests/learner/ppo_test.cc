@@ -186,7 +186,8 @@ TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
           "num_processes: 5 declaration: LEARNED peer_evidence: true peer_sample_counts: true",
           "num_processes: 6 num_agents: 3 declaration: LEARNED messages: QUANTIZED_EVIDENCE evidence_bits: 2",
           "num_processes: 6 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 2",
-          "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3"}) {
+          "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3",
+          "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4"}) {
       SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
       const EnvSpec spec = SpecFromText(env);
       PpoConfig config;

@@ -59,7 +59,8 @@ TEST(RecurrentActorTest, EigenAndLibTorchAgreeOverWholeEpisodes) {
   for (const std::vector<int>& hidden : {std::vector<int>{64, 32}, std::vector<int>{16}})
     for (const char* env : {"num_processes: 10", "num_processes: 6 num_agents: 3 declaration: LEARNED",
                             "num_processes: 5 peer_evidence: false peer_sample_counts: true",
-                            "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 2"}) {
+                            "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 2",
+                            "num_processes: 3 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 3"}) {
       SCOPED_TRACE(std::string(env) + " hidden " + std::to_string(hidden.size()));
       const EnvSpec spec = SpecFromText(env);
       PpoLearner learner(spec, ValidatedPpoConfig(RecurrentConfig(hidden)), 5);
