@@ -152,9 +152,7 @@ json SuiteSummary(const ExperimentSuite& suite, const ExperimentOptions& o, cons
   // scenario that trains nothing, and the comparison of schemes, read them from here.
   all["scenarios"] = json::array();
   for (const SuiteScenario& scenario : suite.scenario()) {
-    EnvConfig env = scenario.config().env();
-    env.set_sampling_cost(suite.sampling_cost(0));
-    const EnvSpec spec = MakeEnvSpec(env, scenario.name());
+    const EnvSpec spec = ScenarioSpec(scenario, suite.sampling_cost(0));
     all["scenarios"].push_back({{"name", scenario.name()},
                                 {"messages", MessageScheme_Name(spec.messages)},
                                 {"message_bits", spec.message_bits()},
@@ -220,11 +218,7 @@ ExperimentSuite LoadExperimentSuite(const std::string& path) {
     }
     // A scenario with no variant trains nothing: it adds its classical grid (a message scheme no
     // team is trained on, drawn beside those that are). Its config must still be valid.
-    if (s.variant_size() == 0) {
-      ExperimentConfig config = s.config();
-      config.mutable_env()->set_sampling_cost(suite.sampling_cost(0));
-      MakeEnvSpec(config.env(), path + ": " + where);
-    }
+    if (s.variant_size() == 0) ScenarioSpec(s, suite.sampling_cost(0), path + ": " + where);
     std::set<std::string> variant_names;
     for (int j = 0; j < s.variant_size(); ++j) {
       const SuiteVariant& v = s.variant(j);

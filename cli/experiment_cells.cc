@@ -113,12 +113,6 @@ CellOutcome::Status TrainCell(const CellKey& cell, const ExperimentConfig& confi
   return report.stopped_early ? CellOutcome::kStopped : CellOutcome::kDone;
 }
 
-// The scenario's own spec at `cost`: what its classical grid is evaluated on.
-EnvSpec ScenarioSpec(const SuiteScenario& scenario, double cost) {
-  ExperimentConfig config = scenario.config();
-  config.mutable_env()->set_sampling_cost(cost);
-  return MakeEnvSpec(config.env(), scenario.name());
-}
 
 // The classical kinds x P of one scenario and cost, from OUT/classical/<scenario>/c<cost>.json
 // or evaluated and written there ({kind: [summary...]}).
@@ -137,6 +131,38 @@ json ClassicalRows(const SuiteScenario& scenario, double cost, const ExperimentS
                suite.classical_p_size(),
                FormatDuration(std::chrono::duration<double>(Clock::now() - t0).count()).c_str());
   return rows;
+}
+
+// The best decentralized rule's summary on the evaluation episodes, its per-episode risks
+// included: read from `file` when it holds that rule on those episodes, else played and written
+// there.
+EvalSummary BestRuleEpisodes(const std::string& best, const EnvSpec& spec, const ExperimentSuite& suite,
+                             const fs::path& file) {
+  EvalSummary rule;
+  try {
+    const json kept = ReadJson(file);
+    if (kept.at("policy") == best && kept.at("seed") == suite.eval_seed() &&
+        kept.at("episodes") == suite.eval_episodes() &&
+        kept.at("episode_bayes_risk").size() == static_cast<size_t>(suite.eval_episodes())) {
+      rule.policy = best;
+      rule.episodes = suite.eval_episodes();
+      rule.bayes_risk.mean = kept.at("bayes_risk").get<double>();
+      rule.episode_bayes_risk = kept.at("episode_bayes_risk").get<std::vector<double>>();
+      return rule;
+    }
+  } catch (const json::exception&) {
+  }
+  EvalOptions eval;
+  eval.episodes = suite.eval_episodes();
+  eval.seed = suite.eval_seed();
+  rule = Evaluate(spec, *MakePolicy(best, spec, suite.eval_seed()), eval);
+  const json kept = {{"policy", best},
+                     {"seed", suite.eval_seed()},
+                     {"episodes", suite.eval_episodes()},
+                     {"bayes_risk", rule.bayes_risk.mean},
+                     {"episode_bayes_risk", rule.episode_bayes_risk}};
+  WriteFileAtomically(file.string(), kept.dump() + "\n");
+  return rule;
 }
 
 // The team minus the best decentralized rule of its scenario's grid at the cell's cost, episode
@@ -163,10 +189,8 @@ json PairedWithBestRule(const CellKey& cell, const EvalSummary& team, const Expe
     }
   }
   if (best.empty()) return nullptr;
-  EvalOptions eval;
-  eval.episodes = suite.eval_episodes();
-  eval.seed = suite.eval_seed();
-  const EvalSummary rule = Evaluate(spec, *MakePolicy(best, spec, suite.eval_seed()), eval);
+  const EvalSummary rule = BestRuleEpisodes(
+      best, spec, suite, out / "classical" / cell.scenario->name() / (CostTag(cell.cost) + ".best-rule.json"));
   const MeanCi minus = PairedDifference(team, rule);
   return {{"policy", best}, {"bayes_risk", rule.bayes_risk.mean}, {"minus", minus.mean}, {"minus_ci95", minus.ci95}};
 }
@@ -212,6 +236,12 @@ std::string CostTag(double cost) {
 std::string CellKey::Label() const {
   return scenario->name() + " / " + variant->name() + " / c=" + CostTag(cost).substr(1) + " / seed " +
          std::to_string(seed);
+}
+
+EnvSpec ScenarioSpec(const SuiteScenario& scenario, double cost, const std::string& source) {
+  ExperimentConfig config = scenario.config();
+  config.mutable_env()->set_sampling_cost(cost);
+  return MakeEnvSpec(config.env(), source.empty() ? scenario.name() : source);
 }
 
 ExperimentConfig CellConfig(const CellKey& cell) {

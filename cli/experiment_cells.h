@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "env/env_spec.h"
 #include "marla/suite.pb.h"
 
 namespace marla {
@@ -26,6 +27,10 @@ struct CellKey {
   std::filesystem::path dir;  // OUT/cells/<scenario>/<variant>/c<cost>/seed<n>
   std::string Label() const;  // "scenario / variant / c=0.01 / seed 2", for progress and errors
 };
+
+// The scenario's own spec at `cost`: what its classical grid is evaluated on. `source` names it
+// in a ConfigError (the scenario's name if empty).
+EnvSpec ScenarioSpec(const SuiteScenario& scenario, double cost, const std::string& source = "");
 
 // The config a cell trains with: the scenario's, at the cell's cost and seed, changed as the
 // variant says. The warm start's P is filled in by RunCell (it depends on evaluations).
@@ -50,6 +55,8 @@ struct CellOutcome {
 // checkpoint), evaluates its final checkpoint on the suite's episodes, pairs it there with the
 // best decentralized rule of its scenario's grid ("paired_with_best_rule": the team minus the
 // rule, episode by episode; null for a variant that keeps fewer agents) and writes result.json.
+// The rule's episodes are played once per scenario and cost and kept beside the grid's file
+// (OUT/classical/<scenario>/c<cost>.best-rule.json) for the cells that follow.
 // kStopped when *stop is set before or during training (rerun to resume); kFailed, reported
 // on stderr, when the local cluster fails. `progress` ("[3/6]") starts the line it prints.
 CellOutcome RunCell(const CellKey& cell, const ExperimentSuite& suite, const std::filesystem::path& out,

@@ -314,6 +314,14 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
     EXPECT_EQ(grid_risk, best) << "not the best decentralized rule: " << cell.dump();
     EXPECT_NEAR(paired.value("minus", 1e9), risk - grid_risk, 1e-9) << cell.dump();
     EXPECT_GT(paired.value("minus_ci95", -1.0), 0) << cell.dump();
+    // The rule's episodes, played once for the scenario and cost and read by its other cells.
+    std::ifstream kept_in(out / "classical" / cell.value("scenario", "") /
+                          (CostTag(cell.value("sampling_cost", 0.0)) + ".best-rule.json"));
+    ASSERT_TRUE(kept_in.good()) << "no best-rule file for " << cell.dump();
+    const nlohmann::json kept = nlohmann::json::parse(kept_in);
+    EXPECT_EQ(kept.value("policy", ""), rule);
+    EXPECT_EQ(kept.value("bayes_risk", -2.0), grid_risk);
+    EXPECT_EQ(kept["episode_bayes_risk"].size(), 2000u);
   }
   // Every scenario in the suite's order with its scheme, the one that trains nothing included.
   ASSERT_EQ(results["scenarios"].size(), 2u) << results["scenarios"].dump();
