@@ -113,7 +113,6 @@ CellOutcome::Status TrainCell(const CellKey& cell, const ExperimentConfig& confi
   return report.stopped_early ? CellOutcome::kStopped : CellOutcome::kDone;
 }
 
-
 // The classical kinds x P of one scenario and cost, from OUT/classical/<scenario>/c<cost>.json
 // or evaluated and written there ({kind: [summary...]}).
 json ClassicalRows(const SuiteScenario& scenario, double cost, const ExperimentSuite& suite, const fs::path& out) {

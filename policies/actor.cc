@@ -142,8 +142,8 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   const bool learned = net.base_actions_ == 2 * net.num_processes_;
   const int head_outputs = static_cast<int>(net.layers_.back().weight.rows());
   if (head_outputs != (learned ? 2 : 1) + net.process_kinds_) {
-    throw WeightsError("actor weights: the per-process head has " + std::to_string(head_outputs) + " outputs, expected " +
-                       std::to_string((learned ? 2 : 1) + net.process_kinds_));
+    throw WeightsError("actor weights: the per-process head has " + std::to_string(head_outputs) +
+                       " outputs, expected " + std::to_string((learned ? 2 : 1) + net.process_kinds_));
   }
   if (net.layers_.size() < 2) throw WeightsError("actor weights: an equivariant actor needs a hidden layer");
   for (size_t l = 0; l + 1 < net.layers_.size(); ++l) {
@@ -169,7 +169,8 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
   }
   if (net.symbols_ > 1) {
     net.message_head_ = BuildLayer(w.message_head(), head_inputs, "actor weights: message_head");
-    if (net.message_head_.tanh || net.message_head_.weight.rows() != net.symbols_ - net.process_kinds_ * net.num_processes_) {
+    if (net.message_head_.tanh ||
+        net.message_head_.weight.rows() != net.symbols_ - net.process_kinds_ * net.num_processes_) {
       throw WeightsError(
           "actor weights: message_head must be LINEAR with message_symbols - message_process_kinds x num_processes "
           "outputs");
@@ -372,9 +373,8 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits,
   for (int b = 0; b < batch; ++b) {
     float* row = logits + static_cast<size_t>(b) * num_actions_;
     for (int symbol = symbols_ - 1; symbol >= 0; --symbol) {
-      const float z = symbol < addressed
-                          ? head(static_cast<Eigen::Index>(b) * m + symbol % m, head_base + symbol / m)
-                          : context_out_(b, symbol - addressed) + message_head_.bias(symbol - addressed);
+      const float z = symbol < addressed ? head(static_cast<Eigen::Index>(b) * m + symbol % m, head_base + symbol / m)
+                                         : context_out_(b, symbol - addressed) + message_head_.bias(symbol - addressed);
       for (int a = 0; a < base_actions_; ++a) row[symbol * base_actions_ + a] = row[a] + z;
     }
   }

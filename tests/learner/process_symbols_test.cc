@@ -36,7 +36,8 @@ TEST(ProcessSymbolsTest, TheKindsAreTheWholeMultiplesOfTheProcessesBelowTheAlpha
   EXPECT_EQ(MessageProcessKinds(256, 10), 25);
   EXPECT_EQ(MessageProcessKinds(16, 5), 3);  // 15 about a process, 1 about none
   for (const bool name : {true, false}) {
-    const ActorWeights w = UntrainedActor(SpecFromText("num_processes: 4 messages: LEARNED_SYMBOLS symbol_bits: 4"), name);
+    const ActorWeights w =
+        UntrainedActor(SpecFromText("num_processes: 4 messages: LEARNED_SYMBOLS symbol_bits: 4"), name);
     EXPECT_EQ(w.message_process_kinds(), name ? 3 : 0);
     EXPECT_EQ(w.message_head().outputs(), name ? 4 : 16);
   }
