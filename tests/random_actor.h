@@ -38,7 +38,8 @@ inline ActorWeights RandomLinearActor(const EnvSpec& spec, uint64_t seed, double
 
 // A RECURRENT_EQUIVARIANT actor of `units` per-process units, one hidden layer, weights uniform
 // in [-scale / 2, scale / 2): its actions depend on the episode so far, not only on the
-// observation. The declare (LEARNED) or stop logit has bias `stop_bias`. Not for LEARNED_SYMBOLS.
+// observation. The declare (LEARNED) or stop logit has bias `stop_bias`. Under LEARNED_SYMBOLS
+// it chooses symbols, those that name a process (MessageProcessKinds) from the per-process head.
 inline ActorWeights RandomRecurrentActor(const EnvSpec& spec, uint64_t seed, double scale, float stop_bias,
                                          int units = 8) {
   Rng rng(seed);
@@ -51,10 +52,13 @@ inline ActorWeights RandomRecurrentActor(const EnvSpec& spec, uint64_t seed, dou
     }
     return MakeDenseLayer(inputs, outputs, weight.data(), bias.data(), tanh ? DenseLayer::TANH : DenseLayer::LINEAR);
   };
-  const int peers = spec.messages == NONE ? 0 : spec.num_agents - 1;
+  const bool symbols = spec.messages == LEARNED_SYMBOLS;
+  const int peers = spec.messages == NONE || symbols ? 0 : spec.num_agents - 1;
   const bool counts = spec.messages == LAST_ACTION && spec.peer_sample_counts;
   const bool evidence = spec.observes_peer_evidence();
   const bool learned = spec.base_actions() == 2 * spec.num_processes;
+  const int m = spec.num_processes, s = spec.learned_symbols(), kinds = symbols ? MessageProcessKinds(s, m) : 0;
+  const int senders = symbols ? spec.num_agents - 1 : 0, symbol_inputs = senders * (s - kinds * m);
   ActorWeights w;
   w.set_observation_size(spec.observation_size());
   w.set_num_actions(spec.num_actions());
@@ -62,11 +66,17 @@ inline ActorWeights RandomRecurrentActor(const EnvSpec& spec, uint64_t seed, dou
   w.set_num_processes(spec.num_processes);
   if (counts) w.set_peer_sample_counts(true);
   if (evidence) w.set_peer_evidence(true);
-  *w.add_layer() = layer(EquivariantFirstLayerInputs(peers, counts, evidence), units, true, {});
-  *w.add_layer() = layer(3 * units, learned ? 2 : 1, false,
-                         learned ? std::vector<float>{0.0f, stop_bias} : std::vector<float>{0.0f});
-  if (!learned) {
-    *w.mutable_stop_head() = layer(2 * units + EquivariantGlobalFeatures(peers, evidence), 1, false, {stop_bias});
+  *w.add_layer() =
+      layer(EquivariantFirstLayerInputs(peers, counts, evidence, symbol_inputs, senders * kinds), units, true, {});
+  std::vector<float> head_bias = learned ? std::vector<float>{0.0f, stop_bias} : std::vector<float>{0.0f};
+  head_bias.resize(head_bias.size() + kinds, 0.0f);
+  *w.add_layer() = layer(3 * units, static_cast<int>(head_bias.size()), false, head_bias);
+  const int head_inputs = 2 * units + EquivariantGlobalFeatures(peers, evidence, symbol_inputs);
+  if (!learned) *w.mutable_stop_head() = layer(head_inputs, 1, false, {stop_bias});
+  if (symbols) {
+    w.set_message_symbols(s);
+    if (kinds > 0) w.set_message_process_kinds(kinds);
+    *w.mutable_message_head() = layer(head_inputs, s - kinds * m, false, {});
   }
   *w.mutable_memory_input() = layer(3 * units, 3 * units, false, {});
   *w.mutable_memory_hidden() = layer(units, 3 * units, false, {});

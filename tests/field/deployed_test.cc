@@ -54,7 +54,7 @@ struct Team {
   std::string policy;      // "checkpoint" for a random-actor checkpoint
   bool echo = false;       // env.peer_evidence_echo: the agents replay what their peers read of them
   bool quantized = false;  // messages: QUANTIZED_EVIDENCE, 2 bits: a sample's message waits for its value
-  bool symbols = false;    // messages: LEARNED_SYMBOLS, 2 bits: the actor chooses what it sends
+  bool symbols = false;    // messages: LEARNED_SYMBOLS, 2 bits (3 if recurrent): the actor chooses what it sends
   bool recurrent = false;  // the checkpoint's actor is RECURRENT_EQUIVARIANT: each agent carries its state
 };
 
@@ -69,9 +69,11 @@ TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : "");
   if (team.quantized || team.symbols) {
     const size_t at = config_text.find("messages: LAST_ACTION");
-    config_text.replace(
-        at, std::strlen("messages: LAST_ACTION"),
-        team.quantized ? "messages: QUANTIZED_EVIDENCE evidence_bits: 2" : "messages: LEARNED_SYMBOLS symbol_bits: 2");
+    config_text.replace(at, std::strlen("messages: LAST_ACTION"),
+                        team.quantized ? "messages: QUANTIZED_EVIDENCE evidence_bits: 2"
+                        : team.recurrent
+                            ? "messages: LEARNED_SYMBOLS symbol_bits: 3"  // 8 symbols over 6 processes: 6 name one
+                            : "messages: LEARNED_SYMBOLS symbol_bits: 2");
   }
   const std::string config = (dir / "config.textproto").string();
   std::ofstream(config) << config_text;
@@ -101,28 +103,27 @@ TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   std::filesystem::remove_all(dir);
 }
 
-INSTANTIATE_TEST_SUITE_P(Teams, DeployedEqualsSimulated,
-                         ::testing::Values(Team{2, "fusion:0.9"}, Team{3, "fusion:0.9"}, Team{2, "checkpoint"},
-                                           Team{3, "checkpoint"}, Team{2, "checkpoint", true},
-                                           Team{3, "checkpoint", true}, Team{2, "aif-echo:0.9"},
-                                           Team{2, "fusion:0.9", false, true}, Team{3, "checkpoint", false, true},
-                                           Team{2, "aif:0.9", false, true}, Team{2, "checkpoint", false, false, true},
-                                           Team{3, "checkpoint", false, false, true},
-                                           Team{2, "checkpoint", false, false, false, true},
-                                           Team{3, "checkpoint", true, false, false, true}),
-                         [](const ::testing::TestParamInfo<Team>& team) {
-                           std::string name = std::to_string(team.param.agents);
-                           const std::string& policy = team.param.policy;
-                           name.append(policy == "checkpoint"             ? "AgentsCheckpoint"
-                                       : policy.rfind("aif-echo", 0) == 0 ? "AgentsAifEcho"
-                                       : policy.rfind("aif", 0) == 0      ? "AgentsAif"
-                                                                          : "AgentsFusion");
-                           if (team.param.echo) name.append("OnEchoAwareEvidence");
-                           if (team.param.quantized) name.append("OnQuantizedEvidence");
-                           if (team.param.symbols) name.append("OnLearnedSymbols");
-                           if (team.param.recurrent) name.append("Recurrent");
-                           return name;
-                         });
+INSTANTIATE_TEST_SUITE_P(
+    Teams, DeployedEqualsSimulated,
+    ::testing::Values(Team{2, "fusion:0.9"}, Team{3, "fusion:0.9"}, Team{2, "checkpoint"}, Team{3, "checkpoint"},
+                      Team{2, "checkpoint", true}, Team{3, "checkpoint", true}, Team{2, "aif-echo:0.9"},
+                      Team{2, "fusion:0.9", false, true}, Team{3, "checkpoint", false, true},
+                      Team{2, "aif:0.9", false, true}, Team{2, "checkpoint", false, false, true},
+                      Team{3, "checkpoint", false, false, true}, Team{2, "checkpoint", false, false, false, true},
+                      Team{3, "checkpoint", true, false, false, true}, Team{2, "checkpoint", false, false, true, true}),
+    [](const ::testing::TestParamInfo<Team>& team) {
+      std::string name = std::to_string(team.param.agents);
+      const std::string& policy = team.param.policy;
+      name.append(policy == "checkpoint"             ? "AgentsCheckpoint"
+                  : policy.rfind("aif-echo", 0) == 0 ? "AgentsAifEcho"
+                  : policy.rfind("aif", 0) == 0      ? "AgentsAif"
+                                                     : "AgentsFusion");
+      if (team.param.echo) name.append("OnEchoAwareEvidence");
+      if (team.param.quantized) name.append("OnQuantizedEvidence");
+      if (team.param.symbols) name.append("OnLearnedSymbols");
+      if (team.param.recurrent) name.append("Recurrent");
+      return name;
+    });
 
 // A replay file recorded from the simulator's own draws (every process at every step: agent k's
 // step-s noise draw is shared by all processes, as in VecEnv) plays the simulated episodes.
