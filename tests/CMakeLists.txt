@@ -161,6 +161,11 @@ if(TARGET marla_python AND MARLA_PYTEST_PYTHON)
                                       ${PROJECT_SOURCE_DIR}/tests/python)
   set_tests_properties(python_module PROPERTIES TIMEOUT 300 LABELS python
     ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MARLA_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};MARLA_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+  # What each symbol of a learned code says (deploy/experiments/symbol_code.py, on the module).
+  add_test(NAME deploy_symbol_code COMMAND ${MARLA_PYTEST_PYTHON} ${PROJECT_SOURCE_DIR}/tests/deploy/symbol_code_test.py
+                                           ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+  set_tests_properties(deploy_symbol_code PROPERTIES TIMEOUT 300 LABELS python
+    ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python")
 else()
   add_test(NAME python_module COMMAND sh -c "echo 'marla Python module not built (see the configure output): skipped'; exit 77")
   set_tests_properties(python_module PROPERTIES TIMEOUT 10 LABELS python SKIP_RETURN_CODE 77)
