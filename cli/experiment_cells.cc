@@ -132,6 +132,14 @@ json ClassicalRows(const SuiteScenario& scenario, double cost, const ExperimentS
   return rows;
 }
 
+// The suite's evaluation episodes.
+EvalOptions SuiteEpisodes(const ExperimentSuite& suite) {
+  EvalOptions eval;
+  eval.episodes = suite.eval_episodes();
+  eval.seed = suite.eval_seed();
+  return eval;
+}
+
 // The best decentralized rule's summary on the evaluation episodes, its per-episode risks
 // included: read from `file` when it holds that rule on those episodes, else played and written
 // there.
@@ -151,10 +159,7 @@ EvalSummary BestRuleEpisodes(const std::string& best, const EnvSpec& spec, const
     }
   } catch (const json::exception&) {
   }
-  EvalOptions eval;
-  eval.episodes = suite.eval_episodes();
-  eval.seed = suite.eval_seed();
-  rule = Evaluate(spec, *MakePolicy(best, spec, suite.eval_seed()), eval);
+  rule = Evaluate(spec, *MakePolicy(best, spec, suite.eval_seed()), SuiteEpisodes(suite));
   const json kept = {{"policy", best},
                      {"seed", suite.eval_seed()},
                      {"episodes", suite.eval_episodes()},
@@ -200,9 +205,6 @@ json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const Env
   const fs::path run_dir = cell.dir / "run";
   const Checkpoint final_checkpoint = ReadLatestCheckpoint(run_dir.string());
   auto policy = MakePolicy("checkpoint:" + run_dir.string(), spec, suite.eval_seed(), suite.eval_greedy());
-  EvalOptions eval;
-  eval.episodes = suite.eval_episodes();
-  eval.seed = suite.eval_seed();
   json result;
   result["scenario"] = cell.scenario->name();
   result["variant"] = cell.variant->name();
@@ -215,7 +217,7 @@ json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const Env
   result["train_wall_seconds"] = final_checkpoint.wall_seconds();
   const std::string run_dir_in_suite = fs::relative(run_dir, out).string();
   result["run_dir"] = run_dir_in_suite;
-  const EvalSummary team = Evaluate(spec, *policy, eval);
+  const EvalSummary team = Evaluate(spec, *policy, SuiteEpisodes(suite));
   result["eval"] = EvalSummaryToJson(team);
   result["paired_with_best_rule"] = PairedWithBestRule(cell, team, suite, out);
   result["eval"]["scenario"] = spec.Describe();

@@ -171,9 +171,10 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     net.message_head_ = BuildLayer(w.message_head(), head_inputs, "actor weights: message_head");
     if (net.message_head_.tanh ||
         net.message_head_.weight.rows() != net.symbols_ - net.process_kinds_ * net.num_processes_) {
-      throw WeightsError(
-          "actor weights: message_head must be LINEAR with message_symbols - message_process_kinds x num_processes "
-          "outputs");
+      throw WeightsError("actor weights: message_head has " + std::to_string(net.message_head_.weight.rows()) +
+                         " outputs" + (net.message_head_.tanh ? " and TANH" : "") + ", must be LINEAR with " +
+                         std::to_string(net.symbols_ - net.process_kinds_ * net.num_processes_) +
+                         " (message_symbols - message_process_kinds x num_processes)");
     }
   }
   if (w.kind() == RECURRENT_EQUIVARIANT) {
