@@ -32,9 +32,21 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
     sum += o[i];
   }
   if (std::abs(sum - 1.0) > 1e-3) return "posterior sums to " + std::to_string(sum);
+  if (spec.own_last_sample) {  // the last 2M: a one-hot (or zeros), then a ratio only where it is hot
+    const float* own = o + spec.observation_size() - 2 * m;
+    int hot = 0;
+    for (int i = 0; i < m; ++i) {
+      const float ratio = own[m + i];
+      if ((own[i] != 0.0f && own[i] != 1.0f) || !(ratio >= -5.0f && ratio <= 5.0f) || (own[i] == 0.0f && ratio != 0.0f))
+        return "own last sample at process " + std::to_string(i) + " is " + std::to_string(own[i]) + ", " +
+               std::to_string(ratio);
+      hot += own[i] == 1.0f;
+    }
+    if (hot > 1) return "own last sample names " + std::to_string(hot) + " processes";
+  }
   if (spec.messages == NONE) return std::nullopt;
   const float* peer = o + m;
-  if (spec.messages == LEARNED_SYMBOLS) {  // per peer, the one-hot of the symbol received (or zeros)
+  if (spec.messages == LEARNED_SYMBOLS) {  // per peer, the one-hot of the symbol received (or zeros), counts
     const int symbols = spec.learned_symbols();
     for (int j = 0; j < spec.num_agents - 1; ++j, peer += symbols) {
       int hot = 0;
@@ -44,6 +56,14 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
         hot += peer[i] == 1.0f;
       }
       if (hot > 1) return "peer " + std::to_string(j) + " message names " + std::to_string(hot) + " symbols";
+      if (spec.peer_sample_counts) {
+        for (int t = 0; t < symbols; ++t) {
+          const float count = peer[symbols + t];
+          if (!(count >= 0.0f && count <= 5.0f))
+            return "peer " + std::to_string(j) + " symbol count " + std::to_string(t) + " is " + std::to_string(count);
+        }
+        peer += symbols;
+      }
     }
     return std::nullopt;
   }

@@ -139,10 +139,12 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
     }
     spec.symbol_bits = env.symbol_bits();
   }
-  if (env.peer_sample_counts() && spec.messages != LAST_ACTION) {
-    Fail(source, "peer_sample_counts", "true", "counts what peers' messages said: needs messages: LAST_ACTION");
+  if (env.peer_sample_counts() && spec.messages != LAST_ACTION && spec.messages != LEARNED_SYMBOLS) {
+    Fail(source, "peer_sample_counts", "true",
+         "counts what peers' messages said: needs messages: LAST_ACTION or LEARNED_SYMBOLS");
   }
   spec.peer_sample_counts = env.peer_sample_counts();
+  spec.own_last_sample = env.own_last_sample();
   spec.peer_evidence = env.peer_evidence() && spec.messages == LAST_ACTION;
   if (env.peer_evidence_echo() && !spec.peer_evidence) {
     Fail(source, "peer_evidence_echo", "true",

@@ -13,13 +13,16 @@ int EnvSpec::message_width_per_peer() const {
   return messages != NONE ? num_processes + 1 : 0;
 }
 
-int EnvSpec::observation_width_per_peer() const {
-  return message_width_per_peer() + (messages == LAST_ACTION && peer_sample_counts ? num_processes : 0);
+int EnvSpec::count_width_per_peer() const {
+  if (!peer_sample_counts) return 0;
+  return messages == LEARNED_SYMBOLS ? learned_symbols() : num_processes;
 }
+
+int EnvSpec::observation_width_per_peer() const { return message_width_per_peer() + count_width_per_peer(); }
 
 int EnvSpec::observation_size() const {
   return num_processes + (num_agents - 1) * observation_width_per_peer() +
-         (observes_peer_evidence() ? num_processes : 0);
+         (observes_peer_evidence() ? num_processes : 0) + (own_last_sample ? 2 * num_processes : 0);
 }
 
 int EnvSpec::message_symbols() const {
@@ -53,7 +56,7 @@ std::string EnvSpec::Describe() const {
       << " c=" << sampling_cost << " J=[";
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
-      << (peer_sample_counts ? "+counts" : "")
+      << (peer_sample_counts ? "+counts" : "") << (own_last_sample ? "+own-sample" : "")
       << (has_peer_evidence() ? (peer_evidence_echo ? "+echo-evidence" : "+evidence") : "")
       << (messages == QUANTIZED_EVIDENCE ? ":" + std::to_string(evidence_bits) + "bits" : "")
       << (messages == LEARNED_SYMBOLS ? ":" + std::to_string(symbol_bits) + "bits" : "");

@@ -111,7 +111,8 @@ struct EnvSpec {
   DeclarationRule declaration = ARGMAX_POSTERIOR;
   std::vector<std::vector<int>> access;  // per agent, sorted, distinct process ids
   std::vector<double> prior;             // M values, sum 1
-  bool peer_sample_counts = false;       // LAST_ACTION only (EnvConfig.peer_sample_counts)
+  bool peer_sample_counts = false;       // LAST_ACTION or LEARNED_SYMBOLS (EnvConfig.peer_sample_counts)
+  bool own_last_sample = false;          // EnvConfig.own_last_sample
   // QUANTIZED_EVIDENCE only (else 0): Q, the bits of each sample a message carries; the L - 1
   // bin edges in observation units, ascending; and per bin its log-likelihood ratio
   // ln P(bin | anomalous) / P(bin | normal), in nats.
@@ -150,11 +151,13 @@ struct EnvSpec {
   // declared, plus a "has stopped" flag (a sample's bin is read into the peer evidence). Zero
   // under NONE.
   int message_width_per_peer() const;
-  // Observation slots of one peer: its message, then (peer_sample_counts) M counts
-  // ln(1 + n_i) / ln(1 + horizon) of its messages "sampled i" received so far.
+  // Observation slots of one peer: its message, then (peer_sample_counts) the counts of its
+  // messages received so far: under LAST_ACTION M, ln(1 + n) / ln(1 + horizon) of "sampled i";
+  // under LEARNED_SYMBOLS 2^B, min(n, 50) / 10 of each symbol.
+  int count_width_per_peer() const;
   int observation_width_per_peer() const;
   // Observation of one agent: normalised posterior (M) + what it received from its K-1 peers,
-  // then (observes_peer_evidence) M peer-evidence values.
+  // then (observes_peer_evidence) M peer-evidence values, then (own_last_sample) 2M values.
   int observation_size() const;
   // Does the channel lose or delay anything? (Without, every message arrives the next step.)
   bool imperfect_channel() const { return channel_loss > 0.0 || channel_delay > 0; }

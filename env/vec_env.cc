@@ -57,9 +57,10 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
   in_flight_.assign(links * spec.channel_delay, kNoMessage);
   if (spec.channel_loss > 0.0) link_rng_.assign(links, Rng());
   if (spec.peer_sample_counts) {
-    received_count_.assign(links * m_, 0);  // a peer sends at most `horizon` samples
+    received_count_.assign(links * spec.count_width_per_peer(), 0);  // saturating at `horizon`
     for (int n = 0; n <= spec.horizon; ++n) {
-      count_feature_.push_back(static_cast<float>(std::log1p(n) / std::log1p(spec.horizon)));
+      count_feature_.push_back(static_cast<float>(
+          spec.messages == LEARNED_SYMBOLS ? std::min(n, 50) / 10.0 : std::log1p(n) / std::log1p(spec.horizon)));
     }
   }
   if (spec.observes_peer_evidence()) evidence_.assign(s * m_, 0.0);
@@ -143,7 +144,10 @@ void VecEnv::StartEpisode(int e) {
             DeriveSeed(seed_, static_cast<uint64_t>(n), kChannelStream, static_cast<uint64_t>(k) * k_ + j));
       }
     }
-    if (spec_.peer_sample_counts) std::fill_n(received_count_.begin() + links * m_, static_cast<size_t>(k_) * m_, 0);
+    if (spec_.peer_sample_counts) {
+      const size_t width = spec_.count_width_per_peer();
+      std::fill_n(received_count_.begin() + links * width, k_ * width, 0);
+    }
     if (!evidence_.empty()) std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
     if (evidence_increments_) {
       std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
@@ -323,7 +327,13 @@ void VecEnv::Transmit(int e) {
 
 void VecEnv::Arrive(size_t link, int32_t symbol) {
   received_[link] = symbol;
-  if (spec_.peer_sample_counts && symbol >= 0 && symbol < m_) ++received_count_[link * m_ + symbol];
+  // LAST_ACTION's symbols below M are "sampled i"; every learned symbol is counted. A peer that
+  // has stopped resends its last symbol each round, so a count can pass the horizon: it stops there.
+  if (!spec_.peer_sample_counts) return;
+  const int width = spec_.count_width_per_peer();
+  if (symbol < 0 || symbol >= width) return;
+  int& count = received_count_[link * width + symbol];
+  if (count < spec_.horizon) ++count;
 }
 
 // Each active agent of env e reads the sampling messages its peers' links delivered this round,

@@ -148,7 +148,11 @@ class VecEnv {
   // what j had read of that process from this agent's own samples (replayed with stay/leave,
   // every message assumed delivered) up to the round before j chose. Under QUANTIZED_EVIDENCE
   // the last M values are instead the sum of the log-likelihood ratios of the bins received
-  // about each process (EnvSpec::evidence_bin_llr), in nats / 10, clipped to [-5, 5].
+  // about each process (EnvSpec::evidence_bin_llr), in nats / 10, clipped to [-5, 5]. Under
+  // LEARNED_SYMBOLS each peer's slots are the one-hot of the symbol received this round, then
+  // (peer_sample_counts) min(n_jt, 50) / 10 for the n_jt symbols t received from j so far.
+  // Last (own_last_sample), 2M values: 1 at the process the agent sampled last, then at that
+  // process its sample's log-likelihood ratio mu (x - mu / 2) / sigma^2, clipped to [-5, 5].
   void WriteObservations(std::span<float> out) const;
   void WriteObservation(int s, float* out) const;
   // Writes E global states of global_state_size() floats: each agent's observation, zeros for
@@ -217,9 +221,10 @@ class VecEnv {
   std::vector<Rng> link_rng_;
   void Transmit(int e);
   void Arrive(size_t link, int32_t symbol);
-  // [(s * K + j) * M + i]: messages "j sampled i" slot s received (peer_sample_counts only).
+  // [(s * K + j) * W + i], W = count_width_per_peer(): messages "j sampled i" (LAST_ACTION) or
+  // symbols i (LEARNED_SYMBOLS) slot s received, up to `horizon` (peer_sample_counts only).
   std::vector<int> received_count_;
-  std::vector<float> count_feature_;  // ln(1 + n) / ln(1 + horizon) for n = 0 .. horizon
+  std::vector<float> count_feature_;  // the feature of n = 0 .. horizon (observation_width_per_peer)
   // observes_peer_evidence only: [s * M + i] what slot s read from its peers' messages about i
   // (nats); has_peer_evidence only: [s * K + j] peer j's last sampled process and its run, as
   // slot s received them.

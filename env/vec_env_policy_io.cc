@@ -14,6 +14,15 @@ void VecEnv::WriteObservation(int s, float* out) const {
   const double* w = weights(s);
   const double inv = 1.0 / weight_sum_[s];
   for (int i = 0; i < m_; ++i) out[i] = static_cast<float>(w[i] * inv);
+  if (spec_.own_last_sample) {
+    float* own = out + spec_.observation_size() - 2 * m_;
+    std::fill(own, own + 2 * m_, 0.0f);
+    if (const int last = last_sampled_[s]; last >= 0) {
+      const double mu = spec_.anomaly_mean, var = spec_.noise_std * spec_.noise_std;
+      own[last] = 1.0f;
+      own[m_ + last] = static_cast<float>(std::clamp(mu * (last_obs_[s] - mu / 2) / var, -5.0, 5.0));
+    }
+  }
   if (spec_.messages == NONE) return;
   float* msg = out + m_;
   if (spec_.messages == LEARNED_SYMBOLS) {
@@ -23,6 +32,10 @@ void VecEnv::WriteObservation(int s, float* out) const {
       std::fill(msg, msg + symbols, 0.0f);
       const int32_t symbol = received_[static_cast<size_t>(s) * k_ + j];
       if (symbol >= 0 && symbol < symbols) msg[symbol] = 1.0f;
+      msg += symbols;
+      if (!spec_.peer_sample_counts) continue;
+      const int* counts = &received_count_[(static_cast<size_t>(s) * k_ + j) * symbols];
+      for (int t = 0; t < symbols; ++t) msg[t] = count_feature_[counts[t]];
       msg += symbols;
     }
     return;

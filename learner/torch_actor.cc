@@ -44,10 +44,12 @@ TorchActorImpl::TorchActorImpl(const EnvSpec& spec, const PpoConfig& ppo)
       base_actions_(spec.base_actions()),
       symbol_peers_(spec.messages == LEARNED_SYMBOLS ? spec.num_agents - 1 : 0),
       process_kinds_(equivariant_ && ppo.symbols_name_processes() ? MessageProcessKinds(symbols_, num_processes_) : 0),
-      symbol_inputs_(symbol_peers_ * (symbols_ - process_kinds_ * num_processes_)) {
+      symbol_sets_(spec.messages == LEARNED_SYMBOLS && spec.peer_sample_counts ? 2 : 1),
+      own_sample_(spec.own_last_sample),
+      symbol_inputs_(symbol_peers_ * symbol_sets_ * (symbols_ - process_kinds_ * num_processes_)) {
   const bool orthogonal = ppo.orthogonal_init();
   int width = equivariant_ ? EquivariantFirstLayerInputs(peers_, peer_counts_, peer_evidence_, symbol_inputs_,
-                                                         symbol_peers_ * process_kinds_)
+                                                         symbol_peers_ * symbol_sets_ * process_kinds_, own_sample_)
                            : observation_size_;
   auto add = [&](int outputs, double gain) {
     const std::string name =
@@ -187,11 +189,18 @@ ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
     global.push_back(1.0 / (1.0 + rest));
     global.push_back((rest / (1.0 + rest)).clamp_min(1e-7).log() / 10.0);
   }
-  // Received symbols: r M + i (r < R) a feature of process i, the others global.
+  // Received symbols (each set: this round's one-hot, then the counts): r M + i (r < R) a
+  // feature of process i, the others global.
   for (int j = 0; j < symbol_peers_; ++j) {
-    const int64_t base = m + static_cast<int64_t>(j) * symbols_;
-    for (int r = 0; r < process_kinds_; ++r) features.push_back(obs.slice(1, base + r * m, base + (r + 1) * m));
-    global.push_back(obs.slice(1, base + process_kinds_ * m, base + symbols_));
+    for (int set = 0; set < symbol_sets_; ++set) {
+      const int64_t base = m + static_cast<int64_t>(j) * peer_width_ + static_cast<int64_t>(set) * symbols_;
+      for (int r = 0; r < process_kinds_; ++r) features.push_back(obs.slice(1, base + r * m, base + (r + 1) * m));
+      global.push_back(obs.slice(1, base + process_kinds_ * m, base + symbols_));
+    }
+  }
+  if (own_sample_) {
+    features.push_back(obs.slice(1, observation_size_ - 2 * m, observation_size_ - m));
+    features.push_back(obs.slice(1, observation_size_ - m, observation_size_));
   }
   ActorInputs in;
   in.own = torch::stack(features, 2);  // [B, M, F]
@@ -311,8 +320,9 @@ ActorWeights TorchActorImpl::Export() const {
       *w.mutable_memory_hidden() = ExportLinear(memory_hidden_, DenseLayer::LINEAR);
     }
     w.set_num_processes(num_processes_);
-    if (peer_counts_) w.set_peer_sample_counts(true);
+    if (peer_counts_ || symbol_sets_ > 1) w.set_peer_sample_counts(true);
     if (peer_evidence_) w.set_peer_evidence(true);
+    if (own_sample_) w.set_own_last_sample(true);
     if (declare_from_posterior_) w.set_declaration_log_posterior(true);
     if (stop_head_) *w.mutable_stop_head() = ExportLinear(stop_head_, DenseLayer::LINEAR);
     if (message_head_) {

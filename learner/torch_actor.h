@@ -98,8 +98,11 @@ class TorchActorImpl : public torch::nn::Module {
   int num_processes_, peers_, peer_width_, observation_size_, num_actions_;
   // LEARNED_SYMBOLS: symbols an agent chooses from (1 otherwise), base actions, the senders
   // (K − 1), the equivariant actor's kinds of symbol about one process (R, ppo.symbols_name_processes)
-  // and the received one-hots that are its global features (policies/actor.h).
-  int symbols_, base_actions_, symbol_peers_, process_kinds_, symbol_inputs_;
+  // the sets of S slots per sender (2 with peer_sample_counts: one-hot, counts) and the received
+  // slots that are its global features (policies/actor.h).
+  int symbols_, base_actions_, symbol_peers_, process_kinds_, symbol_sets_;
+  bool own_sample_;  // env.own_last_sample: the observation's last 2M values (policies/actor.h)
+  int symbol_inputs_;
   // MLP: hidden layers then the output layer, registered as "0", "2", ... like the
   // torch::nn::Sequential of earlier checkpoints (Tanh took the odd indices), so they load.
   // Equivariant: per-process hidden layers then the per-process head.

@@ -96,12 +96,14 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     }
     net.peer_counts_ = w.peer_sample_counts();
     net.peer_evidence_ = w.peer_evidence();
-    // Under LEARNED_SYMBOLS a peer's slots are the one-hot of its symbol, read as global features.
-    net.peer_width_ = net.symbols_ > 1 ? net.symbols_ : net.peer_counts_ ? 2 * m + 1 : m + 1;
-    const int peer_slots = net.observation_size_ - m - (net.peer_evidence_ ? m : 0);
+    net.own_sample_ = w.own_last_sample();
+    // Under LEARNED_SYMBOLS a peer's slots are the one-hot of its symbol, then (peer_sample_counts)
+    // a count per symbol: two sets of S read alike.
+    net.symbol_sets_ = net.symbols_ > 1 && net.peer_counts_ ? 2 : 1;
+    net.peer_width_ = net.symbols_ > 1 ? net.symbol_sets_ * net.symbols_ : net.peer_counts_ ? 2 * m + 1 : m + 1;
+    const int peer_slots = net.observation_size_ - m - (net.peer_evidence_ ? m : 0) - (net.own_sample_ ? 2 * m : 0);
     if (m < 2 || peer_slots < 0 || peer_slots % net.peer_width_ != 0 ||
-        ((net.peer_counts_ || net.peer_evidence_) && peer_slots == 0) ||
-        (net.symbols_ > 1 && (net.peer_counts_ || net.peer_evidence_))) {
+        ((net.peer_counts_ || net.peer_evidence_) && peer_slots == 0) || (net.symbols_ > 1 && net.peer_evidence_)) {
       throw WeightsError("actor weights: num_processes " + std::to_string(m) + " does not fit observation_size " +
                          std::to_string(net.observation_size_));
     }
@@ -111,20 +113,21 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     }
     net.num_processes_ = m;
     if (net.symbols_ > 1) {
-      net.symbol_peers_ = peer_slots / net.symbols_;
-      net.symbol_inputs_ = net.symbol_peers_ * (net.symbols_ - net.process_kinds_ * m);
+      net.symbol_peers_ = peer_slots / net.peer_width_;
+      net.symbol_inputs_ = net.symbol_peers_ * net.symbol_sets_ * (net.symbols_ - net.process_kinds_ * m);
+      net.symbol_features_ = net.symbol_peers_ * net.symbol_sets_ * net.process_kinds_;
     } else {
       net.peers_ = peer_slots / net.peer_width_;
     }
     inputs = EquivariantFirstLayerInputs(net.peers_, net.peer_counts_, net.peer_evidence_, net.symbol_inputs_,
-                                         net.symbol_peers_ * net.process_kinds_);
+                                         net.symbol_features_, net.own_sample_);
   } else if (w.has_stop_head() || w.has_num_processes() || w.has_peer_sample_counts() || w.has_peer_evidence() ||
              w.has_declaration_log_posterior() || w.has_message_symbols() || w.has_message_head() ||
-             w.has_message_process_kinds()) {
+             w.has_message_process_kinds() || w.has_own_last_sample()) {
     throw WeightsError(
         "actor weights: stop_head, num_processes, peer_sample_counts, peer_evidence, "
-        "declaration_log_posterior, message_symbols, message_head and message_process_kinds belong to a "
-        "PERMUTATION_EQUIVARIANT actor");
+        "declaration_log_posterior, message_symbols, message_head, message_process_kinds and own_last_sample "
+        "belong to a PERMUTATION_EQUIVARIANT actor");
   }
   for (int l = 0; l < w.layer_size(); ++l) {
     Layer out = BuildLayer(w.layer(l), inputs, "actor weights: layer " + std::to_string(l));
@@ -231,7 +234,7 @@ void ActorNetwork::MlpLogits(const float* obs, int batch, float* logits) const {
 
 void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
   const int m = num_processes_,
-            f = EquivariantProcessFeatures(peers_, peer_counts_, peer_evidence_, symbol_peers_ * process_kinds_),
+            f = EquivariantProcessFeatures(peers_, peer_counts_, peer_evidence_, symbol_features_, own_sample_),
             g = EquivariantGlobalFeatures(peers_, peer_evidence_, symbol_inputs_), pw = peer_width_,
             per_peer = peer_counts_ ? 3 : 2;
   const int evidence_feature = 2 + per_peer * peers_, evidence_global = 2 + peers_;
@@ -281,13 +284,20 @@ void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
       global_(b, evidence_global) = 1.0f / (1.0f + rest);
       global_(b, evidence_global + 1) = std::log(std::max(rest / (1.0f + rest), 1e-7f)) / 10.0f;
     }
-    // Received symbols: r M + i (r < R) a feature of process i, the others global.
+    // Received symbols (each set: this round's one-hot, then the counts): r M + i (r < R) a
+    // feature of process i, the others global.
     const int kinds = process_kinds_, addressed = kinds * m, free = symbols_ - addressed;
-    for (int j = 0; j < symbol_peers_; ++j) {
-      const float* one_hot = o + m + static_cast<size_t>(j) * symbols_;
+    const int symbol_base = f - symbol_features_ - (own_sample_ ? 2 : 0);
+    for (int set = 0; set < symbol_peers_ * symbol_sets_; ++set) {
+      const int j = set / symbol_sets_;
+      const float* slots = o + m + static_cast<size_t>(j) * pw + static_cast<size_t>(set % symbol_sets_) * symbols_;
       for (int r = 0; r < kinds; ++r)
-        for (int i = 0; i < m; ++i) rows(i, f - symbol_peers_ * kinds + j * kinds + r) = one_hot[r * m + i];
-      for (int t = 0; t < free; ++t) global_(b, g - symbol_inputs_ + j * free + t) = one_hot[addressed + t];
+        for (int i = 0; i < m; ++i) rows(i, symbol_base + set * kinds + r) = slots[r * m + i];
+      for (int t = 0; t < free; ++t) global_(b, g - symbol_inputs_ + set * free + t) = slots[addressed + t];
+    }
+    if (own_sample_) {
+      const float* last = o + observation_size_ - 2 * m;
+      for (int i = 0; i < m; ++i) rows(i, f - 2) = last[i], rows(i, f - 1) = last[m + i];
     }
     context.row(b).head(f) = rows.colwise().sum() / static_cast<float>(m);
     context.row(b).tail(g) = global_.row(b);

@@ -9,12 +9,14 @@
 //     per peer msg_j[i] (1 − s_j) (j samples i) and msg_j[i] s_j (j declared i), and with
 //     peer_sample_counts j's count feature for i as the observation holds it;
 //     and with peer_evidence the evidence e_i (the observation's nats / 10) and the combined
-//     log belief (z_i − max_k z_k) / 10, z_i = ln max(p_i, 1e-12) + 10 e_i;
+//     log belief (z_i − max_k z_k) / 10, z_i = ln max(p_i, 1e-12) + 10 e_i; last, with
+//     own_last_sample, the observation's pair for i (sampled last, the sample's ratio);
 //   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, per peer s_j, and with
 //     peer_evidence the combined top probability q* = 1 / Σ_k exp(z_k − max z) and
 //     ln max(1 − q*, 1e-7) / 10.
-// Under LEARNED_SYMBOLS the received symbols' one-hots are global features, except that with
-// message_process_kinds R > 0 a symbol r M + i is a feature of process i; the symbols' logits
+// Under LEARNED_SYMBOLS the received symbols' one-hots (and with peer_sample_counts their counts)
+// are global features, except that with message_process_kinds R > 0 a symbol r M + i's slot is a
+// feature of process i; the symbols' logits
 // are the message head's (on the stop head's inputs) and, for r M + i, the per-process head's
 // output at i.
 // Under LEARNED declarations with declaration_log_posterior, each "declare i" logit also gets
@@ -59,19 +61,23 @@ inline constexpr int kMaxLayers = 16;
 // Input widths of the permutation-equivariant actor for `peers` = K − 1 message senders
 // (0 without messages and under LEARNED_SYMBOLS), with or without the peers' sample counts in
 // the observation. Under LEARNED_SYMBOLS, with R kinds of symbol about one process
-// (ActorWeights.message_process_kinds): `symbol_features` = (K − 1) R per-process features,
-// after the others, peer j's kind r at j R + r, 1 where j's symbol was r M + i; and
-// `symbol_inputs` = (K − 1)(2^B − R M) global features after the others, peer j's one-hot of
-// its symbols from R M on (all of them with R = 0).
-inline int EquivariantProcessFeatures(int peers, bool counts, bool evidence, int symbol_features = 0) {
-  return 2 + (counts ? 3 : 2) * peers + (evidence ? 2 : 0) + symbol_features;
+// (ActorWeights.message_process_kinds) and C sets of slots per peer (1, or 2 with
+// peer_sample_counts: the one-hot, then the counts): `symbol_features` = (K − 1) C R
+// per-process features, after the others, peer j's set c kind r at (j C + c) R + r, its slot
+// r M + i; and `symbol_inputs` = (K − 1) C (2^B − R M) global features after the others, peer
+// j's set c slots from R M on (all of them with R = 0).
+// With `own_sample` (env.own_last_sample) the last two per-process features are the observation's
+// own-last-sample pair of the process.
+inline int EquivariantProcessFeatures(int peers, bool counts, bool evidence, int symbol_features = 0,
+                                      bool own_sample = false) {
+  return 2 + (counts ? 3 : 2) * peers + (evidence ? 2 : 0) + symbol_features + (own_sample ? 2 : 0);
 }
 inline int EquivariantGlobalFeatures(int peers, bool evidence, int symbol_inputs = 0) {
   return 2 + peers + (evidence ? 2 : 0) + symbol_inputs;
 }
 inline int EquivariantFirstLayerInputs(int peers, bool counts, bool evidence, int symbol_inputs = 0,
-                                       int symbol_features = 0) {
-  return 2 * EquivariantProcessFeatures(peers, counts, evidence, symbol_features) +
+                                       int symbol_features = 0, bool own_sample = false) {
+  return 2 * EquivariantProcessFeatures(peers, counts, evidence, symbol_features, own_sample) +
          EquivariantGlobalFeatures(peers, evidence, symbol_inputs);
 }
 // R for 2^B symbols over M processes: floor((2^B − 1) / M), so one symbol at least is about no
@@ -124,12 +130,14 @@ class ActorNetwork {
   // PERMUTATION_EQUIVARIANT only.
   bool equivariant_ = false;
   int num_processes_ = 0, peers_ = 0, peer_width_ = 0;  // peer_width_: observation slots per peer
-  bool peer_counts_ = false, peer_evidence_ = false, declaration_log_posterior_ = false;
+  bool peer_counts_ = false, peer_evidence_ = false, declaration_log_posterior_ = false, own_sample_ = false;
   Layer stop_head_;
   // LEARNED_SYMBOLS: the symbols (1 otherwise), the base actions (num_actions_ / symbols_), the
-  // senders (K − 1), the kinds of symbol about one process (R), the received one-hots' global
-  // width, and the head of the symbols' logits that are about no process (symbols_ − R M).
-  int symbols_ = 1, base_actions_ = 0, symbol_peers_ = 0, process_kinds_ = 0, symbol_inputs_ = 0;
+  // senders (K − 1), the kinds of symbol about one process (R), the sets of S slots per sender
+  // (2 with peer_sample_counts), the received slots' global and per-process widths, and the head
+  // of the symbols' logits that are about no process (symbols_ − R M).
+  int symbols_ = 1, base_actions_ = 0, symbol_peers_ = 0, process_kinds_ = 0, symbol_sets_ = 1;
+  int symbol_inputs_ = 0, symbol_features_ = 0;
   Layer message_head_;
   // RECURRENT_EQUIVARIANT: the GRU's units (0: no memory) and its two layers.
   int memory_width_ = 0;

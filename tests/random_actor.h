@@ -58,16 +58,19 @@ inline ActorWeights RandomRecurrentActor(const EnvSpec& spec, uint64_t seed, dou
   const bool evidence = spec.observes_peer_evidence();
   const bool learned = spec.base_actions() == 2 * spec.num_processes;
   const int m = spec.num_processes, s = spec.learned_symbols(), kinds = symbols ? MessageProcessKinds(s, m) : 0;
-  const int senders = symbols ? spec.num_agents - 1 : 0, symbol_inputs = senders * (s - kinds * m);
+  const int sets = symbols && spec.peer_sample_counts ? 2 : 1;  // one-hot, then counts
+  const int senders = symbols ? spec.num_agents - 1 : 0, symbol_inputs = senders * sets * (s - kinds * m);
   ActorWeights w;
   w.set_observation_size(spec.observation_size());
   w.set_num_actions(spec.num_actions());
   w.set_kind(RECURRENT_EQUIVARIANT);
   w.set_num_processes(spec.num_processes);
-  if (counts) w.set_peer_sample_counts(true);
+  if (spec.peer_sample_counts) w.set_peer_sample_counts(true);
   if (evidence) w.set_peer_evidence(true);
-  *w.add_layer() =
-      layer(EquivariantFirstLayerInputs(peers, counts, evidence, symbol_inputs, senders * kinds), units, true, {});
+  if (spec.own_last_sample) w.set_own_last_sample(true);
+  *w.add_layer() = layer(
+      EquivariantFirstLayerInputs(peers, counts, evidence, symbol_inputs, senders * sets * kinds, spec.own_last_sample),
+      units, true, {});
   std::vector<float> head_bias = learned ? std::vector<float>{0.0f, stop_bias} : std::vector<float>{0.0f};
   head_bias.resize(head_bias.size() + kinds, 0.0f);
   *w.add_layer() = layer(3 * units, static_cast<int>(head_bias.size()), false, head_bias);

@@ -73,7 +73,9 @@ class WireTest : public ::testing::Test {
 TEST(TrajectoryCheckSchemesTest, EverySchemesBatchPassesAndABadMessageSlotIsRefused) {
   for (const char* env : {"num_processes: 5 messages: QUANTIZED_EVIDENCE evidence_bits: 2",
                           "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 2",
-                          "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3"}) {
+                          "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3",
+                          "num_processes: 5 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 3 "
+                          "peer_sample_counts: true own_last_sample: true"}) {
     SCOPED_TRACE(env);
     const EnvSpec spec = SpecFromText(env);
     const auto actor = RandomActor(spec, 7);
@@ -83,6 +85,20 @@ TEST(TrajectoryCheckSchemesTest, EverySchemesBatchPassesAndABadMessageSlotIsRefu
     context.current_version = 7;
     context.behaviour = actor.get();
     EXPECT_FALSE(CheckTrajectoryData(data, spec, context).has_value());
+    if (spec.own_last_sample) {  // a ratio at a process not sampled last, in the first step's row
+      TrajectoryData own = data;
+      (*own.mutable_observation())[spec.observation_size() - 5] = 0.7f;
+      const auto refusal = CheckTrajectoryData(own, spec, context);
+      ASSERT_TRUE(refusal.has_value());
+      EXPECT_EQ(refusal->reason, "observation_out_of_range");
+    }
+    if (spec.peer_sample_counts) {  // a count past 5 (50 symbols) no env writes
+      TrajectoryData counted = data;
+      (*counted.mutable_observation())[5 + spec.learned_symbols()] = 5.5f;
+      const auto refusal = CheckTrajectoryData(counted, spec, context);
+      ASSERT_TRUE(refusal.has_value());
+      EXPECT_EQ(refusal->reason, "observation_out_of_range");
+    }
     (*data.mutable_observation())[5] = 0.5f;  // the first peer slot of the first step
     const auto refusal = CheckTrajectoryData(data, spec, context);
     ASSERT_TRUE(refusal.has_value());

@@ -2,6 +2,7 @@
 // agent sends, and its peers observe it.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -52,6 +53,74 @@ TEST(LearnedSymbolsTest, AnActionIsASymbolAndABaseAction) {
     env.Step(std::vector<int32_t>{0, 0 * a + 1});
   }
   EXPECT_THROW(env.Step(std::vector<int32_t>{0, 4 * a}), std::invalid_argument);  // no symbol 4
+}
+
+// With peer_sample_counts each peer's one-hot is followed by a count of every symbol received
+// from it this episode: a stopped peer's resent symbol counts each round, a count stops at the
+// horizon, and the next episode starts from zero.
+TEST(LearnedSymbolsTest, SymbolCountsAreTheRunningTallyOfEachSymbolReceived) {
+  const EnvSpec spec =
+      SpecFromText("num_processes: 4 messages: LEARNED_SYMBOLS symbol_bits: 2 horizon: 4 peer_sample_counts: true");
+  const int a = spec.base_actions(), o = spec.observation_size();
+  ASSERT_EQ(spec.observation_width_per_peer(), 4 + 4);
+  ASSERT_EQ(o, 4 + 8);
+  VecEnv env(spec, 1, 5);
+  std::vector<float> obs(2 * o);
+  const auto feature = [](int n) { return static_cast<float>(n / 10.0); };  // linear: evidence adds up
+  const auto counts = [&](int agent) {
+    return std::vector<float>(obs.begin() + agent * o + 8, obs.begin() + agent * o + 12);
+  };
+  env.WriteObservations(obs);
+  EXPECT_EQ(counts(0), std::vector<float>(4, 0.0f));
+  // Agent 0 sends 3, 3, then stops with 1; agent 1 sends 0, 2, 2.
+  env.Step(std::vector<int32_t>{3 * a + 0, 0 * a + 1});
+  env.Step(std::vector<int32_t>{3 * a + 1, 2 * a + 1});
+  env.WriteObservations(obs);
+  EXPECT_EQ(counts(1), (std::vector<float>{0, 0, 0, feature(2)}));
+  EXPECT_EQ(counts(0), (std::vector<float>{feature(1), 0, feature(1), 0}));
+  EXPECT_EQ(obs[o + 4 + 3], 1.0f);  // the one-hot of this round's symbol is still there
+  env.Step(std::vector<int32_t>{1 * a + spec.stop_action(), 2 * a + 1});
+  ASSERT_FALSE(env.active(0));
+  env.WriteObservations(obs);
+  EXPECT_EQ(counts(1), (std::vector<float>{0, feature(1), 0, feature(2)}));
+  EXPECT_EQ(counts(0), (std::vector<float>{feature(1), 0, feature(2), 0}));
+  env.Step(std::vector<int32_t>{0, 0 * a + 1});  // agent 0 resends its 1
+  ASSERT_EQ(env.finished_count(), 0);
+  env.WriteObservations(obs);
+  EXPECT_EQ(counts(1), (std::vector<float>{0, feature(2), 0, feature(2)}));
+  while (env.finished_count() == 0) env.Step(std::vector<int32_t>{0, 0 * a + spec.stop_action()});
+  env.WriteObservations(obs);
+  EXPECT_EQ(counts(0), std::vector<float>(4, 0.0f));
+  EXPECT_EQ(counts(1), std::vector<float>(4, 0.0f));
+  // A deployed agent can be handed more rounds than an episode has: the count stops at the horizon.
+  VecEnv agent(spec, 1, 5);
+  agent.BeginAgentEpisode(1, 0);
+  for (int round = 0; round < 9; ++round) agent.ReceiveFromPeers(std::vector<int32_t>{2, kNoMessage});
+  agent.WriteObservation(1, obs.data());
+  EXPECT_EQ(std::vector<float>(obs.begin() + 8, obs.begin() + 12), (std::vector<float>{0, 0, feature(4), 0}));
+}
+
+// own_last_sample: the observation's last 2M values are the one-hot of the process the agent
+// sampled last and, there, its sample's log-likelihood ratio; zeros before the first sample.
+TEST(LearnedSymbolsTest, OwnLastSampleIsTheProcessSampledLastAndItsRatio) {
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 4 anomaly_mean: 2 noise_std: 1.5 messages: LEARNED_SYMBOLS symbol_bits: 2 own_last_sample: true");
+  const int a = spec.base_actions(), o = spec.observation_size();
+  ASSERT_EQ(o, 4 + 4 + 8);
+  VecEnv env(spec, 1, 5);
+  std::vector<float> obs(2 * o);
+  env.WriteObservations(obs);
+  EXPECT_EQ(std::vector<float>(obs.begin() + 8, obs.begin() + 16), std::vector<float>(8, 0.0f));
+  for (const int process : {2, 0, 3}) {
+    env.Step(std::vector<int32_t>{1 * a + process, 1});
+    env.WriteObservations(obs);
+    std::vector<float> expected(8, 0.0f);
+    expected[process] = 1.0f;
+    const double ratio = 2.0 * (env.last_observation(0) - 1.0) / (1.5 * 1.5);
+    expected[4 + process] = static_cast<float>(std::clamp(ratio, -5.0, 5.0));
+    EXPECT_EQ(std::vector<float>(obs.begin() + 8, obs.begin() + 16), expected) << process;
+    EXPECT_EQ(obs[o + 8 + 1], 1.0f);  // agent 1 sampled process 1
+  }
 }
 
 TEST(LearnedSymbolsTest, ConfigRefusesWhatTheSchemeCannotMean) {

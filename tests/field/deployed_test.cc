@@ -72,7 +72,9 @@ TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
     config_text.replace(at, std::strlen("messages: LAST_ACTION"),
                         team.quantized ? "messages: QUANTIZED_EVIDENCE evidence_bits: 2"
                         : team.recurrent
-                            ? "messages: LEARNED_SYMBOLS symbol_bits: 3"  // 8 symbols over 6 processes: 6 name one
+                            // 8 symbols over 6 processes, 6 naming one; each symbol's count and the
+                            // agent's own last sample observed
+                            ? "messages: LEARNED_SYMBOLS symbol_bits: 3 peer_sample_counts: true own_last_sample: true"
                             : "messages: LEARNED_SYMBOLS symbol_bits: 2");
   }
   const std::string config = (dir / "config.textproto").string();

@@ -187,7 +187,10 @@ TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
           "num_processes: 6 num_agents: 3 declaration: LEARNED messages: QUANTIZED_EVIDENCE evidence_bits: 2",
           "num_processes: 6 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 2",
           "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3",
-          "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4"}) {
+          "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4",
+          "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4 peer_sample_counts: true",
+          "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4 own_last_sample: true",
+          "num_processes: 5 num_agents: 3 peer_evidence: true own_last_sample: true"}) {
       SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
       const EnvSpec spec = SpecFromText(env);
       PpoConfig config;

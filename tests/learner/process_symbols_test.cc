@@ -54,14 +54,16 @@ TEST(ProcessSymbolsTest, TheKindsAreTheWholeMultiplesOfTheProcessesBelowTheAlpha
 // received symbols are not relabelled and the chosen ones keep their logits.
 TEST(ProcessSymbolsTest, ASymbolAboutAProcessMovesWithItWhenTheProcessesAreRelabelled) {
   for (const char* env : {"num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4",
-                          "num_processes: 3 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3"})
+                          "num_processes: 3 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3",
+                          "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4 "
+                          "peer_sample_counts: true own_last_sample: true"})
     for (const bool name : {true, false})
       for (const ActorKind kind : {PERMUTATION_EQUIVARIANT, RECURRENT_EQUIVARIANT}) {
         SCOPED_TRACE(std::string(env) + (name ? " naming" : " not naming") + " " + ActorKind_Name(kind));
         const EnvSpec spec = SpecFromText(env);
         const ActorNetwork net = ActorNetwork::FromProto(UntrainedActor(spec, name, kind));
         const int m = spec.num_processes, o = spec.observation_size(), s = spec.learned_symbols(),
-                  base = spec.base_actions(), peers = spec.num_agents - 1;
+                  base = spec.base_actions(), peers = spec.num_agents - 1, pw = spec.observation_width_per_peer();
         const int addressed = name ? MessageProcessKinds(s, m) * m : 0;
         ASSERT_GT(MessageProcessKinds(s, m), 0);
         std::mt19937 rng(4);
@@ -82,9 +84,21 @@ TEST(ProcessSymbolsTest, ASymbolAboutAProcessMovesWithItWhenTheProcessesAreRelab
           for (int j = 0; j < peers; ++j) received[j] = static_cast<int>(unit(rng) * s) % s;
           std::shuffle(perm.begin(), perm.end(), rng);
           for (int i = 0; i < m; ++i) moved[perm[i]] = obs[i];
+          if (spec.own_last_sample) {  // the agent's last sample, of process `last`, moves with it
+            const int last = static_cast<int>(unit(rng) * m) % m;
+            const float ratio = 4.0f * unit(rng) - 2.0f;
+            obs[o - 2 * m + last] = moved[o - 2 * m + perm[last]] = 1.0f;
+            obs[o - m + last] = moved[o - m + perm[last]] = ratio;
+          }
           for (int j = 0; j < peers; ++j) {
-            obs[m + j * s + received[j]] = 1.0f;
-            moved[m + j * s + moved_symbol(received[j])] = 1.0f;
+            obs[m + j * pw + received[j]] = 1.0f;
+            moved[m + j * pw + moved_symbol(received[j])] = 1.0f;
+            if (!spec.peer_sample_counts) continue;
+            for (int t = 0; t < s; ++t) {  // each symbol's count moves with it too
+              const float count = unit(rng) < 0.5f ? 0.0f : unit(rng);
+              obs[m + j * pw + s + t] = count;
+              moved[m + j * pw + s + moved_symbol(t)] = count;
+            }
           }
           std::vector<float> memory(2 * static_cast<size_t>(net.memory_size()), 0.0f);
           ActorNetwork::RowMatrix before, after;
@@ -105,6 +119,20 @@ TEST(ProcessSymbolsTest, ASymbolAboutAProcessMovesWithItWhenTheProcessesAreRelab
             net.Logits(other.data(), 1, changed, memory.data());
             for (int i = 0; i < net.num_actions(); ++i)
               largest_symbol_effect = std::max<double>(largest_symbol_effect, std::abs(changed(0, i) - before(0, i)));
+          }
+          // So does a count: of a symbol about a process, and of one about none.
+          if (addressed > 0 && spec.peer_sample_counts) {
+            for (const int t : {received[0], s - 1}) {
+              std::vector<float> other = obs;
+              other[m + s + t] += 0.5f;
+              std::fill(memory.begin(), memory.end(), 0.0f);
+              ActorNetwork::RowMatrix changed;
+              net.Logits(other.data(), 1, changed, memory.data());
+              double effect = 0;
+              for (int i = 0; i < net.num_actions(); ++i)
+                effect = std::max<double>(effect, std::abs(changed(0, i) - before(0, i)));
+              EXPECT_GT(effect, 1e-4) << "the count of symbol " << t << " changed no logit";
+            }
           }
         }
         if (addressed > 0) {

@@ -60,7 +60,9 @@ TEST(RecurrentActorTest, EigenAndLibTorchAgreeOverWholeEpisodes) {
     for (const char* env : {"num_processes: 10", "num_processes: 6 num_agents: 3 declaration: LEARNED",
                             "num_processes: 5 peer_evidence: false peer_sample_counts: true",
                             "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 2",
-                            "num_processes: 3 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 3"}) {
+                            "num_processes: 3 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 3",
+                            "num_processes: 3 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 3 "
+                            "peer_sample_counts: true own_last_sample: true"}) {
       SCOPED_TRACE(std::string(env) + " hidden " + std::to_string(hidden.size()));
       const EnvSpec spec = SpecFromText(env);
       PpoLearner learner(spec, ValidatedPpoConfig(RecurrentConfig(hidden)), 5);
