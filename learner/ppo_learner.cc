@@ -194,13 +194,16 @@ ActorWeights PpoLearner::ExportActor() const {
 
 ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int minibatch, double lr) {
   Impl& m = *impl_;
-  // A teacher names base actions (a classical rule sends no symbol of its own): the actor imitates
-  // their marginal over its symbols, so imitation teaches it nothing about what to send.
+  // Most teachers name base actions (a classical rule sends symbol 0 under LEARNED_SYMBOLS): the
+  // actor imitates their marginal over its symbols, so imitation teaches it nothing about what to
+  // send. A teacher that sends symbols of its own (fusion-code) is imitated action and symbol.
   const int symbols = m.spec.learned_symbols(), base_actions = m.spec.base_actions();
-  auto BaseLogits = [&](const torch::Tensor& logits) {
-    return symbols == 1 ? logits : logits.view({logits.size(0), symbols, base_actions}).logsumexp(1);
-  };
   const int64_t n = demo.rows();
+  const bool teacher_sends =
+      symbols > 1 && std::any_of(demo.action.begin(), demo.action.end(), [&](int32_t a) { return a >= base_actions; });
+  auto BaseLogits = [&](const torch::Tensor& logits) {
+    return symbols == 1 || teacher_sends ? logits : logits.view({logits.size(0), symbols, base_actions}).logsumexp(1);
+  };
   const int obs_size = m.spec.observation_size(), a_size = m.spec.num_actions();
   if (n < 1 || demo.observation_size != obs_size || demo.num_actions != a_size ||
       static_cast<int64_t>(demo.observation.size()) != n * obs_size ||

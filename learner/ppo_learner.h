@@ -62,7 +62,9 @@ class PpoLearner {
   UpdateStats Update(const TrajectoryBatch& batch, uint64_t agent_steps);
 
   // Behaviour cloning: trains the actor to take the demonstrated actions (cross-entropy over
-  // the legal ones) for `epochs` passes, with an Adam of its own; the critic and the PPO
+  // the legal ones; under LEARNED_SYMBOLS over the base actions, marginal over the symbols, unless
+  // some demonstrated action carries a symbol other than 0: then over the whole action) for
+  // `epochs` passes, with an Adam of its own; the critic and the PPO
   // optimizer are untouched. Advances the policy version. Throws std::invalid_argument if the
   // demonstrations do not fit the spec.
   ImitationStats Imitate(const Demonstrations& demo, int epochs, int minibatch, double lr);

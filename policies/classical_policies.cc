@@ -68,8 +68,23 @@ class RandomPolicy : public TeamPolicy {
 
 class FusionPolicy : public TeamPolicy {
  public:
-  FusionPolicy(std::string name, double p, const EnvSpec& spec)
-      : name_(std::move(name)), p_(p), log_confusion_(DeclarationLogConfusion(spec, p)) {}
+  // `coded`: fusion-code:P, fusion over the one-bit code in learned symbols (evaluation/policy.h).
+  FusionPolicy(std::string name, double p, const EnvSpec& spec, bool coded = false)
+      : name_(std::move(name)), p_(p), log_confusion_(DeclarationLogConfusion(spec, p)), coded_(coded) {
+    if (!coded_) return;
+    const int m = spec.num_processes, needed = 3 * m + (spec.declaration == NOT_MINE ? 1 : 0) + 1;
+    if (spec.messages != LEARNED_SYMBOLS || spec.learned_symbols() < needed) {
+      throw PolicySpecError("policy '" + name_ + "': the one-bit code needs messages: LEARNED_SYMBOLS with at least " +
+                            std::to_string(needed) + " symbols (3M + 1" +
+                            (spec.declaration == NOT_MINE ? std::string(" + 1 for \"not mine\"") : "") + "), not " +
+                            spec.Describe());
+    }
+    EnvSpec one_bit = spec;
+    SetEvidenceBins(one_bit, 1);
+    code_edge_ = one_bit.evidence_edges.at(0);
+    code_declarations_end_ = needed - 1;
+    code_llr_ = one_bit.evidence_bin_llr;
+  }
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
     const int k_agents = env.num_agents(), m = env.num_processes();
@@ -106,9 +121,33 @@ class FusionPolicy : public TeamPolicy {
       for (int i = 0; i < m; ++i) sum += scratch_[i] = std::exp(l[i] + off[i] - top);
       DecideThreshold(env, s, SummarizeBelief(env.spec(), k, scratch_.data(), sum), p_, actions, declarations);
     });
+    if (coded_)
+      ForEachActiveSlot(env, [&](int s, int, int) { actions[s] = CodedAction(env, s, actions, declarations); });
   }
 
  private:
+  // fusion-code: the symbol sent with the action decided: a sampling agent reports its last
+  // sample (bin b of process i: b M + i, or "nothing yet", the last symbol); a stopping one its
+  // declaration d (2M + d, d = M for "not mine").
+  int32_t CodedAction(const VecEnv& env, int s, std::span<const int32_t> actions,
+                      std::span<const int32_t> declarations) const {
+    const EnvSpec& spec = env.spec();
+    const int m = spec.num_processes;
+    const int32_t a = actions[s];
+    int32_t symbol = spec.learned_symbols() - 1;
+    if (a < m) {
+      if (const int last = env.last_sampled(s); last >= 0) {
+        symbol = (env.last_observation(s) >= code_edge_ ? m : 0) + last;
+      }
+    } else {
+      int32_t d = spec.declaration == LEARNED ? a - m : declarations[s];
+      if (d == kRuleDeclaration)
+        d = SummarizeBelief(spec, s % spec.num_agents, env.weights(s), env.weight_sum(s)).declaration;
+      symbol = 2 * m + (d == kNotMine ? m : d);
+    }
+    return symbol * spec.base_actions() + a;
+  }
+
   // Folds what agent k of env e received this round into its offset: a declaration once (it is
   // resent every round, so one lost on the channel is folded in at the first round it gets
   // through), and under QUANTIZED_EVIDENCE each sample's bin, exactly.
@@ -120,6 +159,10 @@ class FusionPolicy : public TeamPolicy {
     for (int j = 0; j < k_agents; ++j) {
       if (j == k || folded_[static_cast<size_t>(s) * k_agents + j]) continue;
       const int32_t symbol = env.received_symbol(s, j);
+      if (coded_) {
+        FoldCoded(s, j, symbol, m, k_agents);
+        continue;
+      }
       if (const int process = spec.SymbolProcess(symbol); process >= 0) {
         if (spec.messages != QUANTIZED_EVIDENCE) continue;
         offset_[static_cast<size_t>(s) * m + process] += spec.evidence_bin_llr[spec.SymbolBin(symbol)];
@@ -136,12 +179,33 @@ class FusionPolicy : public TeamPolicy {
     }
   }
 
+  // fusion-code: a report b M + i adds bin b's ratio to process i (each round's once); a
+  // declaration 2M + d is folded in once, as fusion's.
+  void FoldCoded(int s, int j, int32_t symbol, int m, int k_agents) {
+    if (symbol < 0) return;
+    if (symbol < 2 * m) {
+      offset_[static_cast<size_t>(s) * m + symbol % m] += code_llr_[symbol / m];
+      has_offset_[s] = 1;
+      return;
+    }
+    if (symbol >= code_declarations_end_) return;  // "nothing yet"
+    const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + (symbol - 2 * m)) * m];
+    double* off = &offset_[static_cast<size_t>(s) * m];
+    for (int h = 0; h < m; ++h) off[h] += lc[h];
+    folded_[static_cast<size_t>(s) * k_agents + j] = 1;
+    has_offset_[s] = 1;
+  }
+
   std::string name_;
   double p_;
   std::vector<double> log_confusion_;
   std::vector<uint8_t> folded_, has_offset_;
   std::vector<double> offset_, scratch_;
   std::vector<int64_t> episode_;
+  bool coded_ = false;
+  double code_edge_ = 0.0;         // fusion-code: a sample at or above it is bin 1
+  int code_declarations_end_ = 0;  // fusion-code: symbols 2M up to it are declarations
+  std::vector<double> code_llr_;   // fusion-code: each bin's log-likelihood ratio
 };
 
 class PooledPolicy : public TeamPolicy {
@@ -198,7 +262,8 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
   const auto colon = text.find(':');
   const std::string kind = text.substr(0, colon);
   if (kind == "aif" || kind == "aif-echo") return MakeAifPolicy(text, spec);
-  if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "pooled") return nullptr;
+  if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "fusion-code" && kind != "pooled")
+    return nullptr;
   if (colon == std::string::npos || colon + 1 >= text.size()) {
     throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind + ":0.99");
   }
@@ -210,7 +275,7 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
   }
   if (kind == "threshold") return std::make_unique<ThresholdPolicy>(text, p);
   if (kind == "random") return std::make_unique<RandomPolicy>(text, p, seed);
-  if (kind == "fusion") return std::make_unique<FusionPolicy>(text, p, spec);
+  if (kind == "fusion" || kind == "fusion-code") return std::make_unique<FusionPolicy>(text, p, spec, kind != "fusion");
   return std::make_unique<PooledPolicy>(text, p, spec);
 }
 

@@ -6,9 +6,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <string>
 #include <vector>
 
 #include "comparison/make_policy.h"
+#include "env/vec_env.h"
+#include "evaluation/eval_stats.h"
+#include "policies/classical_policies.h"
 #include "tests/test_util.h"
 
 namespace marla {
@@ -189,6 +193,54 @@ TEST(PolicyTest, BadPolicySpecsAreRejected) {
     MakePolicy("threshold:1.5", spec, 1);
   } catch (const PolicySpecError& e) {
     EXPECT_NE(std::string(e.what()).find("1.5"), std::string::npos) << e.what();
+  }
+}
+
+// fusion-code: each sampling agent sends its last sample's report b M + i, a stopping one its
+// declaration 2M + d, and the team beats the threshold rule on the same episodes (it reads the
+// reports); an alphabet too small for the code is refused, naming the symbols needed.
+TEST(PolicyTest, FusionCodeSendsItsLastSampleAndBeatsThreshold) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 4 declaration: LEARNED");
+  const int m = 5;
+  auto rule = MakeClassicalPolicy("fusion-code:0.95", spec, 1);
+  VecEnv env(spec, 8, 3);
+  std::vector<int32_t> actions(16, 0), declarations(16, kRuleDeclaration);
+  int reports = 0, declared = 0;
+  for (int step = 0; step < 400; ++step) {
+    std::vector<int> last(16), was_active(16);
+    std::vector<double> value(16);
+    for (int s = 0; s < 16; ++s)
+      last[s] = env.last_sampled(s), value[s] = env.last_observation(s), was_active[s] = env.active(s);
+    rule->Act(env, actions, declarations);
+    for (int s = 0; s < 16; ++s) {
+      if (!was_active[s]) continue;
+      const int32_t symbol = spec.ActionSymbol(actions[s]), base = spec.BaseAction(actions[s]);
+      if (base < m) {
+        const int32_t expected = last[s] < 0 ? 15 : (value[s] >= 0.5 ? m : 0) + last[s];
+        ASSERT_EQ(symbol, expected) << "slot " << s << " step " << step;
+        reports += last[s] >= 0;
+      } else {
+        ASSERT_EQ(symbol, 2 * m + (base - m)) << "slot " << s << " step " << step;
+        ++declared;
+      }
+    }
+    env.Step(actions, declarations);
+  }
+  EXPECT_GT(reports, 100);
+  EXPECT_GT(declared, 10);
+  EvalOptions options;
+  options.episodes = 3000;
+  options.seed = 77;
+  const EvalSummary coded = Evaluate(spec, *rule, options);
+  const EvalSummary alone = Evaluate(spec, *MakeClassicalPolicy("threshold:0.95", spec, 1), options);
+  const MeanCi d = PairedDifference(coded, alone);
+  EXPECT_LT(d.mean + d.ci95, 0.0) << "fusion-code minus threshold " << d.mean << " ± " << d.ci95;
+  try {
+    MakeClassicalPolicy("fusion-code:0.95", SpecFromText("num_processes: 6 messages: LEARNED_SYMBOLS symbol_bits: 4"),
+                        1);
+    ADD_FAILURE() << "16 symbols cannot hold the code over 6 processes";
+  } catch (const PolicySpecError& e) {
+    EXPECT_NE(std::string(e.what()).find("at least 19 symbols"), std::string::npos) << e.what();
   }
 }
 
