@@ -495,6 +495,37 @@ TEST(ImitationTest, UnderLearnedSymbolsTheCloneLearnsTheBaseActionsAndNoSymbol) 
   EXPECT_GT(lowest, 0.2) << "imitation drove some symbol towards 0 (uniform: 0.25)";
 }
 
+// A teacher that sends symbols of its own (fusion-code) is imitated action and symbol: the
+// clone's most likely action carries the teacher's symbol, which it can compute from its own
+// last sample (env.own_last_sample) and what it received (env.peer_sample_counts).
+TEST(ImitationTest, ATeacherThatSendsSymbolsIsImitatedSymbolAndAll) {
+  const EnvSpec spec = SpecFromText(
+      "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 4 peer_sample_counts: true "
+      "own_last_sample: true");
+  auto teacher = MakeClassicalPolicy("fusion-code:0.9", spec, 1);
+  const Demonstrations demo = CollectDemonstrations(spec, *teacher, 64, 3, 30000);
+  const int a = spec.base_actions();
+  int64_t sent = 0;
+  for (const int32_t action : demo.action) sent += action >= a;
+  ASSERT_GT(sent, demo.rows() / 2) << "the teacher should send symbols other than 0";
+  PpoLearner learner(spec, ValidatedPpoConfig(PpoConfig()), 4);
+  const ImitationStats stats = learner.Imitate(demo, 3, 256, 1e-3);
+  EXPECT_GT(stats.accuracy, 0.8);  // over whole actions: 16 symbols x 10 base actions
+  const int rows = 2000;
+  const std::vector<float> logits = learner.ActorLogits(
+      std::vector<float>(demo.observation.begin(), demo.observation.begin() + rows * spec.observation_size()), rows);
+  int same_symbol = 0;
+  for (int r = 0; r < rows; ++r) {
+    const float* z = &logits[static_cast<size_t>(r) * spec.num_actions()];
+    int best = 0;
+    for (int action = 0; action < spec.num_actions(); ++action) {
+      if (demo.legal[static_cast<size_t>(r) * spec.num_actions() + action] && z[action] > z[best]) best = action;
+    }
+    same_symbol += spec.ActionSymbol(best) == spec.ActionSymbol(demo.action[r]);
+  }
+  EXPECT_GT(same_symbol, rows * 8 / 10) << "the clone's symbols are not the teacher's";
+}
+
 TEST(ImitationTest, AnUnknownTeacherIsAConfigErrorNamingTheField) {
   const EnvSpec spec = SpecFromText("num_processes: 5");
   PpoConfig ppo = ValidatedPpoConfig(PpoConfig());
