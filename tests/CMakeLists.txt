@@ -148,6 +148,11 @@ add_test(NAME deploy_best_of_seeds COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR
                                            ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
 set_tests_properties(deploy_best_of_seeds PROPERTIES TIMEOUT 300 LABELS integration)
 
+# Pairing policies played on the same episodes in other configs (deploy/experiments/pair_episodes.py).
+add_test(NAME deploy_pair_episodes COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/pair_episodes_test.py
+                                           ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy_pair_episodes PROPERTIES TIMEOUT 60 LABELS deploy)
+
 # Pairing each trained cell of a suite with its best decentralized rule on fresh episodes
 # (deploy/experiments/pair_with_best.py).
 add_test(NAME deploy_pair_with_best COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/pair_with_best_test.py
