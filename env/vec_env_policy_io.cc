@@ -18,9 +18,8 @@ void VecEnv::WriteObservation(int s, float* out) const {
     float* own = out + spec_.observation_size() - 2 * m_;
     std::fill(own, own + 2 * m_, 0.0f);
     if (const int last = last_sampled_[s]; last >= 0) {
-      const double mu = spec_.anomaly_mean, var = spec_.noise_std * spec_.noise_std;
-      own[last] = 1.0f;
-      own[m_ + last] = static_cast<float>(std::clamp(mu * (last_obs_[s] - mu / 2) / var, -5.0, 5.0));
+      own[last] = 1.0f;  // the ratio Sample added to the log-likelihood
+      own[m_ + last] = static_cast<float>(std::clamp(llr_scale_ * last_obs_[s] - llr_offset_, -5.0, 5.0));
     }
   }
   if (spec_.messages == NONE) return;

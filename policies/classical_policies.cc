@@ -79,11 +79,9 @@ class FusionPolicy : public TeamPolicy {
                             (spec.declaration == NOT_MINE ? std::string(" + 1 for \"not mine\"") : "") + "), not " +
                             spec.Describe());
     }
-    EnvSpec one_bit = spec;
-    SetEvidenceBins(one_bit, 1);
-    code_edge_ = one_bit.evidence_edges.at(0);
+    code_bins_ = spec;
+    SetEvidenceBins(code_bins_, 1);
     code_declarations_end_ = needed - 1;
-    code_llr_ = one_bit.evidence_bin_llr;
   }
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
@@ -137,12 +135,11 @@ class FusionPolicy : public TeamPolicy {
     int32_t symbol = spec.learned_symbols() - 1;
     if (a < m) {
       if (const int last = env.last_sampled(s); last >= 0) {
-        symbol = (env.last_observation(s) >= code_edge_ ? m : 0) + last;
+        symbol = code_bins_.EvidenceBin(env.last_observation(s)) * m + last;
       }
     } else {
-      int32_t d = spec.declaration == LEARNED ? a - m : declarations[s];
-      if (d == kRuleDeclaration)
-        d = SummarizeBelief(spec, s % spec.num_agents, env.weights(s), env.weight_sum(s)).declaration;
+      // DecideThreshold names the declaration: M + d under LEARNED, else in `declarations`.
+      const int32_t d = spec.declaration == LEARNED ? a - m : declarations[s];
       symbol = 2 * m + (d == kNotMine ? m : d);
     }
     return symbol * spec.base_actions() + a;
@@ -184,7 +181,7 @@ class FusionPolicy : public TeamPolicy {
   void FoldCoded(int s, int j, int32_t symbol, int m, int k_agents) {
     if (symbol < 0) return;
     if (symbol < 2 * m) {
-      offset_[static_cast<size_t>(s) * m + symbol % m] += code_llr_[symbol / m];
+      offset_[static_cast<size_t>(s) * m + symbol % m] += code_bins_.evidence_bin_llr[symbol / m];
       has_offset_[s] = 1;
       return;
     }
@@ -203,9 +200,8 @@ class FusionPolicy : public TeamPolicy {
   std::vector<double> offset_, scratch_;
   std::vector<int64_t> episode_;
   bool coded_ = false;
-  double code_edge_ = 0.0;         // fusion-code: a sample at or above it is bin 1
+  EnvSpec code_bins_;              // fusion-code: the scenario with QUANTIZED_EVIDENCE's one-bit bins
   int code_declarations_end_ = 0;  // fusion-code: symbols 2M up to it are declarations
-  std::vector<double> code_llr_;   // fusion-code: each bin's log-likelihood ratio
 };
 
 class PooledPolicy : public TeamPolicy {
