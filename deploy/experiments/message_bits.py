@@ -21,10 +21,11 @@ stopped (the episode files are large and not kept in git: a fresh clone reruns t
 import argparse
 import csv
 import json
-import math
 import os
 import subprocess
 import sys
+
+from pair_episodes import paired  # the same directory: a script's sys.path[0]
 
 P = "0.7,0.8,0.9,0.95,0.97,0.99,0.995,0.998"
 SCHEMES = [  # name, --messages, its other flags, the rules that read it
@@ -53,15 +54,6 @@ def parse_args(argv):
     p.add_argument("--seed", type=int, default=1001)
     p.add_argument("--marla", default=os.path.join(os.path.dirname(__file__), "..", "..", "build", "bin", "marla"))
     return p.parse_args(argv)
-
-
-def paired(a, b):
-    """Mean and 95% half-width of a - b, episode by episode."""
-    d = [x - y for x, y in zip(a, b)]
-    n = len(d)
-    mean = sum(d) / n
-    var = sum((x - mean) ** 2 for x in d) / (n - 1)
-    return mean, 1.96 * math.sqrt(var / n)
 
 
 def main(argv):
