@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <memory>
 #include <string>
@@ -18,6 +19,7 @@
 #include "learner/data_parallel.h"
 #include "learner/fused_ops.h"
 #include "learner/ppo_learner.h"
+#include "learner/ppo_loss.h"
 #include "policies/actor.h"
 #include "policies/dense_kernels.h"
 #include "policies/observation_model.h"
@@ -118,6 +120,56 @@ void BM_CheckBatchEcho(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * data.action_size());
 }
 BENCHMARK(BM_CheckBatchEcho)->ArgNames({"recurrent"})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
+// The PPO loss of one minibatch under LEARNED_SYMBOLS (20 base actions, as M = 10 with LEARNED
+// declarations; 2^bits symbols; 2,048 rows, a tenth of the base actions illegal), forward and
+// backward from the actor's two heads' logits: argument factored 0, on the joint logits
+// (ActionLogits::Joint, with the joint mask and old policy); 1, on the two factors, what
+// PpoLearner does for the equivariant actor. items = rows.
+void BM_PpoLossSymbols(benchmark::State& state) {
+  torch::set_num_threads(1);
+  torch::manual_seed(1);
+  const int64_t n = 2048, a = 20, s = int64_t{1} << state.range(0);
+  const bool factored = state.range(1) == 1;
+  const auto base = torch::randn({n, a}).requires_grad_(), symbols = torch::randn({n, s}).requires_grad_();
+  const auto legal = torch::rand({n, a}) > 0.1;
+  legal.select(1, a - 1).fill_(true);
+  const auto actions = torch::randint(s, {n}, torch::kInt64) * a + (a - 1);
+  const ActionLogits before{base.detach() + torch::randn({n, a}) * 0.1, symbols.detach() + torch::randn({n, s}) * 0.1};
+  const auto joint_legal = legal.repeat({1, s});
+  const OldPolicy old = factored ? OldPolicy::FromLogits(before, legal)
+                                 : OldPolicy::FromMaskedLogits(MaskLogits(before.Joint(), joint_legal));
+  const auto behaviour = torch::full({n}, -std::log(static_cast<float>(s))), advantages = torch::randn({n});
+  for (auto _ : state) {
+    const ActionLogits now{base, symbols};
+    const PpoLossTerms t = factored
+                               ? ComputePpoLoss(now, legal, old, actions, behaviour, advantages, 0.2)
+                               : ComputePpoLoss(now.Joint(), joint_legal, old, actions, behaviour, advantages, 0.2);
+    const auto grads = torch::autograd::grad({t.surrogate + 0.2 * t.kl}, {base, symbols});
+    benchmark::DoNotOptimize(grads[1].data_ptr<float>());
+  }
+  state.SetItemsProcessed(state.iterations() * n);
+}
+BENCHMARK(BM_PpoLossSymbols)
+    ->ArgNames({"bits", "factored"})
+    ->Args({5, 0})
+    ->Args({5, 1})
+    ->Args({8, 0})
+    ->Args({8, 1})
+    ->Unit(benchmark::kMillisecond);
+
+// One update of the bits-quick suite's learned-symbols cells (deploy/experiments/bits-quick.textproto:
+// M = 10, LEARNED declarations, peer_sample_counts and own_last_sample, batches of 16,000
+// agent-steps, minibatches of 2,048, 4 epochs) with 2^bits symbols, on rollouts of the untrained
+// actor. items = agent-steps.
+void BM_PpoUpdateSymbols(benchmark::State& state) {
+  BenchUpdate(state, ParseExperimentConfig("env { declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: " +
+                                               std::to_string(state.range(0)) +
+                                               " peer_sample_counts: true own_last_sample: true } "
+                                               "ppo { batch_steps: 16000 minibatch: 2048 epochs: 4 }",
+                                           "bench"));
+}
+BENCHMARK(BM_PpoUpdateSymbols)->ArgNames({"bits"})->Arg(5)->Arg(8)->Unit(benchmark::kMillisecond);
 
 // The default actor's layers alone (two per-process tanh layers of width 32 and the 2-wide
 // output layer of LEARNED declarations, M = 10, a minibatch of 512), forward and backward:

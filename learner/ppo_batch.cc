@@ -28,6 +28,18 @@ void CheckBatchFitsScenario(const EnvSpec& spec, bool sees_anomaly, const Trajec
   if (sees_anomaly && static_cast<int64_t>(batch.anomaly.size()) != n) {
     throw std::invalid_argument("PpoLearner::Update: the critic sees the anomaly, but the batch does not carry it");
   }
+  // Every symbol may go with every base action: each symbol's block of a step's mask is symbol
+  // 0's (what the learner's factored loss assumes).
+  const int base_actions = spec.base_actions();
+  for (int64_t i = 0; i < n && spec.learned_symbols() > 1; ++i) {
+    const uint8_t* mask = &batch.legal[i * a_size];
+    for (int symbol = 1; symbol < spec.learned_symbols(); ++symbol) {
+      if (!std::equal(mask, mask + base_actions, mask + symbol * base_actions)) {
+        throw std::invalid_argument("PpoLearner::Update: step " + std::to_string(i) + "'s legal actions with symbol " +
+                                    std::to_string(symbol) + " are not those with symbol 0");
+      }
+    }
+  }
   for (int64_t i = 0; i < n; ++i) {
     if (batch.action[i] < 0 || batch.action[i] >= a_size || !batch.legal[i * a_size + batch.action[i]] ||
         batch.agent[i] < 0 || batch.agent[i] >= k_agents ||

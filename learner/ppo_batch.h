@@ -14,7 +14,8 @@
 namespace marla {
 
 // What PpoLearner::Update trains on must be what a VecEnv of `spec` writes: shapes, legal
-// actions, agents and (when the critic sees it) the anomaly. Throws std::invalid_argument.
+// actions (under LEARNED_SYMBOLS the same base actions with every symbol), agents and (when the
+// critic sees it) the anomaly. Throws std::invalid_argument.
 void CheckBatchFitsScenario(const EnvSpec& spec, bool sees_anomaly, const TrajectoryBatch& batch);
 
 // The critic's input, one row per step: the global state followed by the agent's one-hot

@@ -292,18 +292,24 @@ PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const Trajecto
   UpdateInputs in;
   in.obs = torch::from_blob(const_cast<float*>(batch.observation.data()), {n, obs_size}, torch::kFloat32);
   in.state = torch::from_blob(critic_rows.data(), {n, critic_width}, torch::kFloat32);
-  in.legal = torch::from_blob(const_cast<uint8_t*>(batch.legal.data()), {n, a_size}, torch::kUInt8).to(torch::kBool);
+  // Factored logits train on the base actions' mask, symbol 0's block of the joint one (every
+  // symbol's block is the same: CheckBatchFitsScenario).
+  const int64_t legal_width = actor->factored() ? spec.base_actions() : a_size;
+  in.legal = torch::from_blob(const_cast<uint8_t*>(batch.legal.data()), {n, a_size}, torch::kUInt8)
+                 .slice(1, 0, legal_width)
+                 .to(torch::kBool)
+                 .contiguous();
   in.actions = torch::from_blob(const_cast<int32_t*>(batch.action.data()), {n}, torch::kInt32).to(torch::kInt64);
   in.behaviour_log_prob = torch::from_blob(const_cast<float*>(batch.log_prob.data()), {n}, torch::kFloat32);
   {
     torch::NoGradGuard no_grad;
     in.old_values = CriticForward(critic, in.state).squeeze(1).contiguous();
     in.actor_inputs = actor->Prepare(in.obs);
-    torch::Tensor logits;
+    ActionLogits logits;
     if (actor->recurrent()) {
       const std::vector<int64_t> lengths = SequenceLayout::TrajectoryLengths(batch.last.data(), n);
-      logits = actor->ForwardSequences(in.actor_inputs, SequenceLayout::FromLengths(lengths), {}, ppo.recurrent_chunk(),
-                                       &in.chunk_memory);
+      logits = actor->ForwardSequenceHeads(in.actor_inputs, SequenceLayout::FromLengths(lengths), {},
+                                           ppo.recurrent_chunk(), &in.chunk_memory);
       int64_t start = 0;
       for (const int64_t length : lengths) {
         for (int64_t at = 0; at < length; at += ppo.recurrent_chunk()) {
@@ -313,9 +319,9 @@ PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const Trajecto
         start += length;
       }
     } else {
-      logits = actor->Forward(in.actor_inputs);
+      logits = actor->ForwardHeads(in.actor_inputs);
     }
-    in.old_policy = OldPolicy::FromMaskedLogits(MaskLogits(logits, in.legal));
+    in.old_policy = OldPolicy::FromLogits(logits, in.legal);
   }
   std::vector<float> reward = batch.reward;
   if (ppo.expected_terminal_cost()) ReplaceTerminalCostsByExpectation(spec, batch, reward);
@@ -368,16 +374,16 @@ std::array<double, 6> PpoLearner::Impl::AllReduceMinibatch(const std::vector<tor
 
 PpoLearner::Impl::MinibatchLoss PpoLearner::Impl::MinibatchLossOf(const UpdateInputs& in, const Minibatch& minibatch,
                                                                   const torch::Tensor& idx, bool critic_only) {
-  torch::Tensor logits;
+  ActionLogits logits;
   if (actor->recurrent()) {  // whole chunks (SetDataParallel refuses ranks), each from its state before the update
     std::vector<int64_t> lengths;
     for (const int64_t chunk : minibatch.chunks) lengths.push_back(in.chunk_length[chunk]);
     const auto chunks = torch::from_blob(const_cast<int64_t*>(minibatch.chunks.data()),
                                          {static_cast<int64_t>(minibatch.chunks.size())}, torch::kInt64);
-    logits = actor->ForwardSequences(in.actor_inputs.Rows(idx), SequenceLayout::FromLengths(lengths),
-                                     in.chunk_memory.index_select(0, chunks));
+    logits = actor->ForwardSequenceHeads(in.actor_inputs.Rows(idx), SequenceLayout::FromLengths(lengths),
+                                         in.chunk_memory.index_select(0, chunks));
   } else {
-    logits = actor->Forward(in.actor_inputs.Rows(idx));
+    logits = actor->ForwardHeads(in.actor_inputs.Rows(idx));
   }
   MinibatchLoss out{
       ComputePpoLoss(logits, in.legal.index_select(0, idx), in.old_policy.Rows(idx), in.actions.index_select(0, idx),

@@ -130,8 +130,23 @@ OldPolicy OldPolicy::FromMaskedLogits(const torch::Tensor& masked_logits) {
   return old;
 }
 
+OldPolicy OldPolicy::FromLogits(const ActionLogits& logits, const torch::Tensor& legal) {
+  OldPolicy old = FromMaskedLogits(MaskLogits(logits.base, legal));
+  if (logits.factored()) {
+    torch::NoGradGuard no_grad;
+    old.symbol_log_prob = torch::log_softmax(logits.symbols, -1).contiguous();
+    old.symbol_prob = old.symbol_log_prob.exp();
+  }
+  return old;
+}
+
 OldPolicy OldPolicy::Rows(const torch::Tensor& index) const {
-  return {log_prob.index_select(0, index), prob.index_select(0, index)};
+  OldPolicy rows{log_prob.index_select(0, index), prob.index_select(0, index), {}, {}};
+  if (factored()) {
+    rows.symbol_log_prob = symbol_log_prob.index_select(0, index);
+    rows.symbol_prob = symbol_prob.index_select(0, index);
+  }
+  return rows;
 }
 
 PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& legal, const OldPolicy& old,
@@ -152,6 +167,42 @@ PpoLossTerms ComputePpoLoss(const torch::Tensor& logits, const torch::Tensor& le
   const variable_list out =
       PpoLossFunction::apply(logits, legal, old.log_prob, old.prob, actions, behaviour_log_prob, advantages, clip);
   return {out[0], out[1], out[2], out[3]};
+}
+
+PpoLossTerms ComputePpoLoss(const ActionLogits& logits, const torch::Tensor& legal, const OldPolicy& old,
+                            const torch::Tensor& actions, const torch::Tensor& behaviour_log_prob,
+                            const torch::Tensor& advantages, double clip) {
+  if (!logits.factored()) {
+    return ComputePpoLoss(logits.base, legal, old, actions, behaviour_log_prob, advantages, clip);
+  }
+  const int64_t n = logits.base.size(0), a = logits.base.size(1), s = logits.symbols.size(1);
+  TORCH_CHECK(old.factored() && logits.base.dim() == 2 && logits.symbols.dim() == 2 && logits.symbols.size(0) == n &&
+                  legal.sizes() == logits.base.sizes() && old.log_prob.sizes() == logits.base.sizes() &&
+                  old.symbol_log_prob.sizes() == logits.symbols.sizes() && actions.dim() == 1 && actions.size(0) == n &&
+                  behaviour_log_prob.sizes() == actions.sizes() && advantages.sizes() == actions.sizes() && n > 0,
+              "ComputePpoLoss: the factored shapes do not fit: base ", logits.base.sizes(), ", symbols ",
+              logits.symbols.sizes(), ", legal ", legal.sizes(), ", actions ", actions.sizes());
+  TORCH_CHECK(actions.scalar_type() == torch::kInt64 && legal.scalar_type() == torch::kBool,
+              "ComputePpoLoss: bool legal and int64 actions only");
+  TORCH_CHECK(actions.min().item<int64_t>() >= 0 && actions.max().item<int64_t>() < s * a,
+              "ComputePpoLoss: an action outside 0..", s * a - 1);
+  const auto base_log_prob = torch::log_softmax(MaskLogits(logits.base, legal), -1);
+  const auto symbol_log_prob = torch::log_softmax(logits.symbols, -1);
+  const auto base_action = actions.remainder(a).unsqueeze(1), symbol = actions.div(a, "floor").unsqueeze(1);
+  const auto log_prob = base_log_prob.gather(1, base_action).squeeze(1) + symbol_log_prob.gather(1, symbol).squeeze(1);
+  const auto ratio = torch::exp(log_prob - behaviour_log_prob);
+  PpoLossTerms terms;
+  terms.surrogate = -torch::min(ratio * advantages, torch::clamp(ratio, 1.0 - clip, 1.0 + clip) * advantages).mean();
+  terms.kl = ((old.prob * (old.log_prob - base_log_prob)).sum(-1) +
+              (old.symbol_prob * (old.symbol_log_prob - symbol_log_prob)).sum(-1))
+                 .mean();
+  terms.entropy =
+      -((base_log_prob.exp() * base_log_prob).sum(-1) + (symbol_log_prob.exp() * symbol_log_prob).sum(-1)).mean();
+  {
+    torch::NoGradGuard no_grad;
+    terms.clip_fraction = ((ratio - 1.0).abs() > clip).to(torch::kFloat32).mean();
+  }
+  return terms;
 }
 
 }  // namespace marla

@@ -150,7 +150,7 @@ ActorInputs TorchActorImpl::Prepare(const torch::Tensor& obs) const {
   return in;
 }
 
-torch::Tensor TorchActorImpl::Forward(const ActorInputs& in) {
+ActionLogits TorchActorImpl::ForwardHeads(const ActorInputs& in) {
   if (recurrent()) {
     const SequenceLayout singletons = SequenceLayout::FromLengths(std::vector<int64_t>(in.own.size(0), 1));
     return EquivariantForward(in, &singletons);
@@ -158,7 +158,7 @@ torch::Tensor TorchActorImpl::Forward(const ActorInputs& in) {
   if (equivariant_) return EquivariantForward(in);
   torch::Tensor x = in.observation;
   for (size_t l = 0; l + 1 < layers_.size(); ++l) x = DenseTanh(x, layers_[l]->weight, layers_[l]->bias);
-  return layers_.back()->forward(x);
+  return {layers_.back()->forward(x), {}};
 }
 
 ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
@@ -210,15 +210,14 @@ ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
   return in;
 }
 
-torch::Tensor TorchActorImpl::ForwardSequences(const ActorInputs& inputs, const SequenceLayout& layout,
-                                               const torch::Tensor& initial, int64_t chunk,
-                                               torch::Tensor* chunk_states) {
+ActionLogits TorchActorImpl::ForwardSequenceHeads(const ActorInputs& inputs, const SequenceLayout& layout,
+                                                  const torch::Tensor& initial, int64_t chunk,
+                                                  torch::Tensor* chunk_states) {
   TORCH_CHECK(recurrent(), "TorchActor::ForwardSequences: the actor has no memory");
   TORCH_CHECK(chunk_states == nullptr || chunk > 0, "TorchActor::ForwardSequences: chunk states need a chunk length");
   // The whole network runs on the rows step by step (the GRU's order) and only the logits go
   // back to the rows' order: one reordering of small tensors each way.
-  return EquivariantForward(inputs.Rows(layout.gather), &layout, initial, chunk, chunk_states)
-      .index_select(0, layout.scatter);
+  return EquivariantForward(inputs.Rows(layout.gather), &layout, initial, chunk, chunk_states).Rows(layout.scatter);
 }
 
 torch::Tensor TorchActorImpl::Memory(const torch::Tensor& x, const torch::Tensor& context, const SequenceLayout& layout,
@@ -258,9 +257,9 @@ torch::Tensor TorchActorImpl::Memory(const torch::Tensor& x, const torch::Tensor
   return torch::cat(after, 0);
 }
 
-torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in, const SequenceLayout* layout,
-                                                 const torch::Tensor& initial, int64_t chunk,
-                                                 torch::Tensor* chunk_states) {
+ActionLogits TorchActorImpl::EquivariantForward(const ActorInputs& in, const SequenceLayout* layout,
+                                                const torch::Tensor& initial, int64_t chunk,
+                                                torch::Tensor* chunk_states) {
   torch::Tensor own = in.own, context = in.context;
   for (size_t l = 0; l + 1 < layers_.size(); ++l) {
     PerProcessLayerOutput out = PerProcessTanhLayer(own, context, layers_[l]->weight, layers_[l]->bias);
@@ -280,7 +279,7 @@ torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in, const Se
   } else {
     base = torch::cat({head.select(2, 0), stop_head_->forward(head_inputs)}, 1);
   }
-  if (!message_head_) return base;
+  if (!message_head_) return {base, {}};
   // Action symbol * A + a: logit(a) + logit(symbol), the two chosen independently.
   // [B, S]: symbol r M + i (r < R) from the per-process head at i, the rest from the message head.
   auto symbols = message_head_->forward(head_inputs);
@@ -289,7 +288,7 @@ torch::Tensor TorchActorImpl::EquivariantForward(const ActorInputs& in, const Se
     const auto addressed = head.slice(2, base_outputs, head.size(2)).transpose(1, 2).reshape({head.size(0), -1});
     symbols = torch::cat({addressed, symbols}, 1);
   }
-  return (symbols.unsqueeze(2) + base.unsqueeze(1)).reshape({base.size(0), symbols_ * base_actions_});
+  return {base, symbols};
 }
 
 void TorchActorImpl::SetStopBias(double bias) {

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "env/env_spec.h"
+#include "learner/action_logits.h"
 #include "marla/config.pb.h"
 #include "marla/policy.pb.h"
 
@@ -63,15 +64,25 @@ class TorchActorImpl : public torch::nn::Module {
   // Forward(Prepare(obs)). A recurrent actor reads each row as the first step of an episode.
   torch::Tensor forward(const torch::Tensor& obs);
   ActorInputs Prepare(const torch::Tensor& obs) const;
-  torch::Tensor Forward(const ActorInputs& inputs);
+  torch::Tensor Forward(const ActorInputs& inputs) { return ForwardHeads(inputs).Joint(); }
+  // The same logits as its heads give them: factored for the equivariant actor under
+  // LEARNED_SYMBOLS (learner/action_logits.h).
+  ActionLogits ForwardHeads(const ActorInputs& inputs);
 
   // Recurrent actors: the logits of rows laid out as `layout` says, each sequence starting from
   // its row of `initial` ([N, M, H], in the sequences' order; undefined: zeros). With
   // `chunk_states`, also the state before each chunk of `chunk` steps: sequence by sequence,
   // before steps 0, chunk, 2 chunk, ... of each ([C, M, H]).
   torch::Tensor ForwardSequences(const ActorInputs& inputs, const SequenceLayout& layout, const torch::Tensor& initial,
-                                 int64_t chunk = 0, torch::Tensor* chunk_states = nullptr);
+                                 int64_t chunk = 0, torch::Tensor* chunk_states = nullptr) {
+    return ForwardSequenceHeads(inputs, layout, initial, chunk, chunk_states).Joint();
+  }
+  ActionLogits ForwardSequenceHeads(const ActorInputs& inputs, const SequenceLayout& layout,
+                                    const torch::Tensor& initial, int64_t chunk = 0,
+                                    torch::Tensor* chunk_states = nullptr);
   bool recurrent() const { return static_cast<bool>(memory_input_); }
+  // Whether ForwardHeads gives factored logits (the equivariant actor under LEARNED_SYMBOLS).
+  bool factored() const { return static_cast<bool>(message_head_); }
 
   // Sets the output bias of the stop actions (the stop logit, or every "declare m" logit).
   void SetStopBias(double bias);
@@ -87,9 +98,9 @@ class TorchActorImpl : public torch::nn::Module {
   ActorInputs EquivariantInputs(const torch::Tensor& obs) const;
   // With a layout (recurrent actors; `in` then holds the rows step by step, layout.gather's
   // order), the GRU runs over it after layer 0, and the logits come in that order too.
-  torch::Tensor EquivariantForward(const ActorInputs& in, const SequenceLayout* layout = nullptr,
-                                   const torch::Tensor& initial = {}, int64_t chunk = 0,
-                                   torch::Tensor* chunk_states = nullptr);
+  ActionLogits EquivariantForward(const ActorInputs& in, const SequenceLayout* layout = nullptr,
+                                  const torch::Tensor& initial = {}, int64_t chunk = 0,
+                                  torch::Tensor* chunk_states = nullptr);
   // The GRU over layer 0's output x [R, M, H] and its pooled context [R, 2H], rows step by step.
   torch::Tensor Memory(const torch::Tensor& x, const torch::Tensor& context, const SequenceLayout& layout,
                        const torch::Tensor& initial, int64_t chunk, torch::Tensor* chunk_states);

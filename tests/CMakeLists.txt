@@ -69,7 +69,7 @@ if(NOT MARLA_BUILD_LEARNER)
 endif()
 
 marla_test(learner_test
-  SOURCES learner/ppo_test.cc learner/lr_drop_test.cc learner/ppo_batch_test.cc learner/recurrent_actor_test.cc learner/process_symbols_test.cc
+  SOURCES learner/ppo_test.cc learner/lr_drop_test.cc learner/ppo_batch_test.cc learner/factored_loss_test.cc learner/recurrent_actor_test.cc learner/process_symbols_test.cc
           learner/fused_ops_test.cc learner/fused_adam_test.cc learner/expected_terminal_cost_test.cc learner/peer_ledger_test.cc
           learner/prometheus_text_test.cc
           learner/session_table_test.cc learner/training_driver_test.cc learner/data_parallel_test.cc
