@@ -201,8 +201,28 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
   const int64_t n = demo.rows();
   const bool teacher_sends =
       symbols > 1 && std::any_of(demo.action.begin(), demo.action.end(), [&](int32_t a) { return a >= base_actions; });
-  auto BaseLogits = [&](const torch::Tensor& logits) {
-    return symbols == 1 || teacher_sends ? logits : logits.view({logits.size(0), symbols, base_actions}).logsumexp(1);
+  // On the rows given: the clone's mean negative log-likelihood of the demonstrated actions, over
+  // the joint actions or (teacher_sends false) over the base actions, marginal over the symbols;
+  // and its most likely action. The equivariant actor's factored logits give both without the
+  // joint ones: a pair's log-probability is the sum of its factors', the marginal the base's.
+  const bool factored = m.actor->factored();
+  struct Fit {
+    torch::Tensor nll, predicted;
+  };
+  const auto Imitated = [&](const torch::Tensor& rows_obs, const torch::Tensor& rows_legal,
+                            const torch::Tensor& rows_actions) {
+    const ActionLogits logits = m.actor->ForwardHeads(m.actor->Prepare(rows_obs));
+    if (factored) {
+      const auto base = torch::log_softmax(MaskLogits(logits.base, rows_legal.slice(1, 0, base_actions)), -1);
+      if (!teacher_sends) return Fit{torch::nn::functional::nll_loss(base, rows_actions), base.argmax(1)};
+      const auto symbol = torch::log_softmax(logits.symbols, -1);
+      const auto taken = base.gather(1, rows_actions.remainder(base_actions).unsqueeze(1)) +
+                         symbol.gather(1, rows_actions.div(base_actions, "floor").unsqueeze(1));
+      return Fit{-taken.mean(), symbol.argmax(1) * base_actions + base.argmax(1)};
+    }
+    auto log_prob = torch::log_softmax(MaskLogits(logits.base, rows_legal), -1);
+    if (symbols > 1 && !teacher_sends) log_prob = log_prob.view({log_prob.size(0), symbols, base_actions}).logsumexp(1);
+    return Fit{torch::nn::functional::nll_loss(log_prob, rows_actions), log_prob.argmax(1)};
   };
   const int obs_size = m.spec.observation_size(), a_size = m.spec.num_actions();
   if (n < 1 || demo.observation_size != obs_size || demo.num_actions != a_size ||
@@ -232,9 +252,8 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
     for (int64_t start = 0; start < n; start += mb) {
       const int64_t len = std::min(mb, n - start);
       const auto idx = torch::from_blob(order.data() + start, {len}, torch::kInt64);
-      const auto logits =
-          BaseLogits(MaskLogits(m.actor->forward(obs.index_select(0, idx)), legal.index_select(0, idx)));
-      const auto loss = torch::nn::functional::cross_entropy(logits, actions.index_select(0, idx));
+      const auto loss =
+          Imitated(obs.index_select(0, idx), legal.index_select(0, idx), actions.index_select(0, idx)).nll;
       optimizer.zero_grad();
       loss.backward();
       if (m.ppo.max_grad_norm() > 0) torch::nn::utils::clip_grad_norm_(m.actor->parameters(), m.ppo.max_grad_norm());
@@ -247,7 +266,7 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
   }
   {
     torch::NoGradGuard no_grad;
-    const auto predicted = BaseLogits(MaskLogits(m.actor->forward(obs), legal)).argmax(1);
+    const auto predicted = Imitated(obs, legal, actions).predicted;
     stats.accuracy = predicted.eq(actions).to(torch::kFloat32).mean().item<double>();
   }
   ++m.version;
