@@ -15,12 +15,14 @@
 //                under QUANTIZED_EVIDENCE also each received sample's bin, by its exact
 //                log-likelihood ratio (EnvSpec::evidence_bin_llr).
 //   fusion-code:P  fusion:P under LEARNED_SYMBOLS with at least 3M + 1 symbols (+1 under
-//                NOT_MINE), over a fixed one-bit code: a sampling agent sends b M + i for its
-//                last sample, of process i, in bin b (QUANTIZED_EVIDENCE's one-bit edge mu / 2),
-//                or the last symbol before its first; a stopping one 2M + d for declaration d
-//                (3M for "not mine"). It folds in each report by its bin's exact ratio and a
-//                declaration as fusion does: QUANTIZED_EVIDENCE's one bit sent one round later,
-//                the rule a learned code at that budget has to beat, and a teacher for it.
+//                NOT_MINE), over a fixed code of Q bits a sample, Q the most (up to 4) whose
+//                (2^Q + 1) M + 1 symbols the alphabet holds (1 at 5 bits and M = 10, 4 at 8): a
+//                sampling agent sends b M + i for its last sample, of process i, in bin b
+//                (QUANTIZED_EVIDENCE's bins of Q bits), or the last symbol before its first; a
+//                stopping one 2^Q M + d for declaration d (d = M for "not mine"). It folds in
+//                each report by its bin's exact ratio and a declaration as fusion does:
+//                QUANTIZED_EVIDENCE's Q bits sent one round later, the rule a learned code at
+//                that budget has to beat, and a teacher for it.
 //   aif:P        fusion:P plus what the peers' sampling actions reveal of their beliefs
 //                (policies/aif_policy.h; "aif:P:LAMBDA:KAPPA" sets its two other constants);
 //                under QUANTIZED_EVIDENCE the bins exactly as fusion, and the actions as well.

@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <vector>
 
+#include "env/config.h"
 #include "env/rng.h"
 #include "evaluation/policy.h"
 #include "policies/aif_policy.h"
@@ -68,20 +69,25 @@ class RandomPolicy : public TeamPolicy {
 
 class FusionPolicy : public TeamPolicy {
  public:
-  // `coded`: fusion-code:P, fusion over the one-bit code in learned symbols (evaluation/policy.h).
+  // `coded`: fusion-code:P, fusion over a code in learned symbols (evaluation/policy.h).
   FusionPolicy(std::string name, double p, const EnvSpec& spec, bool coded = false)
       : name_(std::move(name)), p_(p), log_confusion_(DeclarationLogConfusion(spec, p)), coded_(coded) {
     if (!coded_) return;
-    const int m = spec.num_processes, needed = 3 * m + (spec.declaration == NOT_MINE ? 1 : 0) + 1;
-    if (spec.messages != LEARNED_SYMBOLS || spec.learned_symbols() < needed) {
-      throw PolicySpecError("policy '" + name_ + "': the one-bit code needs messages: LEARNED_SYMBOLS with at least " +
-                            std::to_string(needed) + " symbols (3M + 1" +
-                            (spec.declaration == NOT_MINE ? std::string(" + 1 for \"not mine\"") : "") + "), not " +
-                            spec.Describe());
+    // Q bits of each sample take 2^Q M report symbols, then M declarations (+1 "not mine") and
+    // "nothing yet": the most Q, up to QUANTIZED_EVIDENCE's, whose code the alphabet holds.
+    const int m = spec.num_processes, not_mine = spec.declaration == NOT_MINE ? 1 : 0;
+    const auto needed = [&](int bits) { return ((1 << bits) + 1) * m + not_mine + 1; };
+    if (spec.messages != LEARNED_SYMBOLS || spec.learned_symbols() < needed(1)) {
+      throw PolicySpecError("policy '" + name_ + "': the code needs messages: LEARNED_SYMBOLS with at least " +
+                            std::to_string(needed(1)) + " symbols (3M + 1" +
+                            (not_mine ? std::string(" + 1 for \"not mine\"") : "") + "), not " + spec.Describe());
     }
+    int bits = 1;
+    while (bits < kMaxEvidenceBits && needed(bits + 1) <= spec.learned_symbols()) ++bits;
     code_bins_ = spec;
-    SetEvidenceBins(code_bins_, 1);
-    code_declarations_end_ = needed - 1;
+    SetEvidenceBins(code_bins_, bits);
+    code_reports_end_ = (1 << bits) * m;
+    code_declarations_end_ = needed(bits) - 1;
   }
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
@@ -126,7 +132,7 @@ class FusionPolicy : public TeamPolicy {
  private:
   // fusion-code: the symbol sent with the action decided: a sampling agent reports its last
   // sample (bin b of process i: b M + i, or "nothing yet", the last symbol); a stopping one its
-  // declaration d (2M + d, d = M for "not mine").
+  // declaration d (2^Q M + d, d = M for "not mine").
   int32_t CodedAction(const VecEnv& env, int s, std::span<const int32_t> actions,
                       std::span<const int32_t> declarations) const {
     const EnvSpec& spec = env.spec();
@@ -140,7 +146,7 @@ class FusionPolicy : public TeamPolicy {
     } else {
       // DecideThreshold names the declaration: M + d under LEARNED, else in `declarations`.
       const int32_t d = spec.declaration == LEARNED ? a - m : declarations[s];
-      symbol = 2 * m + (d == kNotMine ? m : d);
+      symbol = code_reports_end_ + (d == kNotMine ? m : d);
     }
     return symbol * spec.base_actions() + a;
   }
@@ -177,16 +183,16 @@ class FusionPolicy : public TeamPolicy {
   }
 
   // fusion-code: a report b M + i adds bin b's ratio to process i (each round's once); a
-  // declaration 2M + d is folded in once, as fusion's.
+  // declaration 2^Q M + d is folded in once, as fusion's.
   void FoldCoded(int s, int j, int32_t symbol, int m, int k_agents) {
     if (symbol < 0) return;
-    if (symbol < 2 * m) {
+    if (symbol < code_reports_end_) {
       offset_[static_cast<size_t>(s) * m + symbol % m] += code_bins_.evidence_bin_llr[symbol / m];
       has_offset_[s] = 1;
       return;
     }
     if (symbol >= code_declarations_end_) return;  // "nothing yet"
-    const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + (symbol - 2 * m)) * m];
+    const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + (symbol - code_reports_end_)) * m];
     double* off = &offset_[static_cast<size_t>(s) * m];
     for (int h = 0; h < m; ++h) off[h] += lc[h];
     folded_[static_cast<size_t>(s) * k_agents + j] = 1;
@@ -200,8 +206,9 @@ class FusionPolicy : public TeamPolicy {
   std::vector<double> offset_, scratch_;
   std::vector<int64_t> episode_;
   bool coded_ = false;
-  EnvSpec code_bins_;              // fusion-code: the scenario with QUANTIZED_EVIDENCE's one-bit bins
-  int code_declarations_end_ = 0;  // fusion-code: symbols 2M up to it are declarations
+  EnvSpec code_bins_;              // fusion-code: the scenario with QUANTIZED_EVIDENCE's bins of Q bits
+  int code_reports_end_ = 0;       // fusion-code: symbols below it are reports (2^Q M)
+  int code_declarations_end_ = 0;  // fusion-code: symbols from code_reports_end_ up to it are declarations
 };
 
 class PooledPolicy : public TeamPolicy {

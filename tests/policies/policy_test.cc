@@ -235,6 +235,36 @@ TEST(PolicyTest, FusionCodeSendsItsLastSampleAndBeatsThreshold) {
   const EvalSummary alone = Evaluate(spec, *MakeClassicalPolicy("threshold:0.95", spec, 1), options);
   const MeanCi d = PairedDifference(coded, alone);
   EXPECT_LT(d.mean + d.ci95, 0.0) << "fusion-code minus threshold " << d.mean << " ± " << d.ci95;
+  // 64 symbols over 5 processes hold a code of 3 bits a sample ((8 + 1) 5 + 1 = 46), not of 4 (86).
+  const EnvSpec wide = SpecFromText("num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 6 declaration: LEARNED");
+  EnvSpec bins = wide;
+  SetEvidenceBins(bins, 3);
+  auto wide_rule = MakeClassicalPolicy("fusion-code:0.95", wide, 1);
+  VecEnv wide_env(wide, 8, 3);
+  int bins_seen = 0;
+  for (int step = 0; step < 200; ++step) {
+    std::vector<int> last(16), was_active(16);
+    std::vector<double> value(16);
+    for (int s = 0; s < 16; ++s)
+      last[s] = wide_env.last_sampled(s), value[s] = wide_env.last_observation(s), was_active[s] = wide_env.active(s);
+    wide_rule->Act(wide_env, actions, declarations);
+    for (int s = 0; s < 16; ++s) {
+      if (!was_active[s]) continue;
+      const int32_t symbol = wide.ActionSymbol(actions[s]), base = wide.BaseAction(actions[s]);
+      if (base < m) {
+        const int32_t expected = last[s] < 0 ? 63 : bins.EvidenceBin(value[s]) * m + last[s];
+        ASSERT_EQ(symbol, expected) << "slot " << s << " step " << step;
+        bins_seen |= last[s] < 0 ? 0 : 1 << bins.EvidenceBin(value[s]);
+      } else {
+        ASSERT_EQ(symbol, 8 * m + (base - m)) << "slot " << s << " step " << step;
+      }
+    }
+    wide_env.Step(actions, declarations);
+  }
+  EXPECT_EQ(bins_seen, 0xff) << "every one of the 8 bins reported";
+  const EvalSummary three_bits = Evaluate(wide, *wide_rule, options);
+  const MeanCi more = PairedDifference(three_bits, coded);  // the same episodes, 3 bits a report against 1
+  EXPECT_LT(more.mean + more.ci95, 0.0) << "3 bits minus 1 bit " << more.mean << " ± " << more.ci95;
   try {
     MakeClassicalPolicy("fusion-code:0.95", SpecFromText("num_processes: 6 messages: LEARNED_SYMBOLS symbol_bits: 4"),
                         1);
