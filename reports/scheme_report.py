@@ -111,9 +111,11 @@ def bits_section(res, mean_ci, save, plt, out):
             rows = classical.get(s["name"], {}).get(tag, {})
             rule = best_rule(rows)
             family = s["messages"]
-            # A rule of a scheme it cannot read plays as threshold, and a team's own code is no
-            # step along the gap between rules that read their peers: no share of it to speak of.
-            reads_peers = family not in ("NONE", "LEARNED_SYMBOLS")
+            # Where no rule reads the scheme (NONE, and learned symbols too few to hold
+            # fusion-code's code) its best rule plays as threshold, far behind fusion: the
+            # scheme is no step along the gap between rules that read their peers, and neither
+            # are its teams. Where one does, its rule and teams get their share.
+            reads_peers = family != "NONE" and bool(rule) and not rule["policy"].startswith("threshold")
             if rule:
                 points[family].append((s["message_bits"], rule["bayes_risk"], rule["bayes_risk_ci95"]))
                 lines.append(f"| {s['name']} | {s['message_bits']} | `{rule['policy']}` (best rule) | "
