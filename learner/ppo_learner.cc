@@ -32,6 +32,16 @@
 namespace marla {
 namespace {
 
+// The legal masks of `rows` rows of `num_actions` bytes as the actor's logits are trained on:
+// whole, or for factored logits only the first `width` (the base actions with symbol 0; every
+// symbol goes with the same ones, as a VecEnv writes them and CheckBatchFitsScenario checks).
+torch::Tensor TrainingMask(const std::vector<uint8_t>& legal, int64_t rows, int num_actions, int width) {
+  return torch::from_blob(const_cast<uint8_t*>(legal.data()), {rows, num_actions}, torch::kUInt8)
+      .slice(1, 0, width)
+      .to(torch::kBool)
+      .contiguous();
+}
+
 torch::nn::Sequential MakeMlp(int inputs, const google::protobuf::RepeatedField<int32_t>& hidden, int outputs,
                               bool orthogonal, double output_gain) {
   torch::nn::Sequential net;
@@ -201,7 +211,7 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
   const int64_t n = demo.rows();
   const bool teacher_sends =
       symbols > 1 && std::any_of(demo.action.begin(), demo.action.end(), [&](int32_t a) { return a >= base_actions; });
-  // On the rows given: the clone's mean negative log-likelihood of the demonstrated actions, over
+  // On the rows given (their TrainingMask): the clone's mean negative log-likelihood of the demonstrated actions, over
   // the joint actions or (teacher_sends false) over the base actions, marginal over the symbols;
   // and its most likely action. The equivariant actor's factored logits give both without the
   // joint ones: a pair's log-probability is the sum of its factors', the marginal the base's.
@@ -213,7 +223,7 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
                             const torch::Tensor& rows_actions) {
     const ActionLogits logits = m.actor->ForwardHeads(m.actor->Prepare(rows_obs));
     if (factored) {
-      const auto base = torch::log_softmax(MaskLogits(logits.base, rows_legal.slice(1, 0, base_actions)), -1);
+      const auto base = torch::log_softmax(MaskLogits(logits.base, rows_legal), -1);
       if (!teacher_sends) return Fit{torch::nn::functional::nll_loss(base, rows_actions), base.argmax(1)};
       const auto symbol = torch::log_softmax(logits.symbols, -1);
       const auto taken = base.gather(1, rows_actions.remainder(base_actions).unsqueeze(1)) +
@@ -236,8 +246,7 @@ ImitationStats PpoLearner::Imitate(const Demonstrations& demo, int epochs, int m
     }
   }
   const auto obs = torch::from_blob(const_cast<float*>(demo.observation.data()), {n, obs_size}, torch::kFloat32);
-  const auto legal =
-      torch::from_blob(const_cast<uint8_t*>(demo.legal.data()), {n, a_size}, torch::kUInt8).to(torch::kBool);
+  const auto legal = TrainingMask(demo.legal, n, a_size, factored ? base_actions : a_size);
   const auto actions = torch::from_blob(const_cast<int32_t*>(demo.action.data()), {n}, torch::kInt32).to(torch::kInt64);
   torch::optim::Adam optimizer(m.actor->parameters(), torch::optim::AdamOptions(lr));
   std::vector<int64_t> order(n);
@@ -311,13 +320,7 @@ PpoLearner::Impl::UpdateInputs PpoLearner::Impl::MakeUpdateInputs(const Trajecto
   UpdateInputs in;
   in.obs = torch::from_blob(const_cast<float*>(batch.observation.data()), {n, obs_size}, torch::kFloat32);
   in.state = torch::from_blob(critic_rows.data(), {n, critic_width}, torch::kFloat32);
-  // Factored logits train on the base actions' mask, symbol 0's block of the joint one (every
-  // symbol's block is the same: CheckBatchFitsScenario).
-  const int64_t legal_width = actor->factored() ? spec.base_actions() : a_size;
-  in.legal = torch::from_blob(const_cast<uint8_t*>(batch.legal.data()), {n, a_size}, torch::kUInt8)
-                 .slice(1, 0, legal_width)
-                 .to(torch::kBool)
-                 .contiguous();
+  in.legal = TrainingMask(batch.legal, n, a_size, actor->factored() ? spec.base_actions() : a_size);
   in.actions = torch::from_blob(const_cast<int32_t*>(batch.action.data()), {n}, torch::kInt32).to(torch::kInt64);
   in.behaviour_log_prob = torch::from_blob(const_cast<float*>(batch.log_prob.data()), {n}, torch::kFloat32);
   {

@@ -196,17 +196,23 @@ TEST(PolicyTest, BadPolicySpecsAreRejected) {
   }
 }
 
-// fusion-code: each sampling agent sends its last sample's report b M + i, a stopping one its
-// declaration 2M + d, and the team beats the threshold rule on the same episodes (it reads the
-// reports); an alphabet too small for the code is refused, naming the symbols needed.
-TEST(PolicyTest, FusionCodeSendsItsLastSampleAndBeatsThreshold) {
-  const EnvSpec spec = SpecFromText("num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 4 declaration: LEARNED");
-  const int m = 5;
+// What fusion-code sent over some rounds: reports, declarations, and the bins reported (bit b).
+struct CodeSent {
+  int reports = 0, declared = 0, bins = 0;
+};
+
+// Plays fusion-code:0.95 on 8 envs of `spec` (2 agents) for `rounds` rounds and checks every
+// symbol an active agent sends against the code of `bits` bits a sample: b M + i for its last
+// sample, of process i, in bin b of QUANTIZED_EVIDENCE's bins of `bits` bits (the last symbol
+// before its first sample), and 2^bits M + d for declaration d.
+void PlayFusionCode(const EnvSpec& spec, int bits, int rounds, CodeSent* sent) {
+  const int m = spec.num_processes;
+  EnvSpec bins = spec;
+  SetEvidenceBins(bins, bits);
   auto rule = MakeClassicalPolicy("fusion-code:0.95", spec, 1);
   VecEnv env(spec, 8, 3);
   std::vector<int32_t> actions(16, 0), declarations(16, kRuleDeclaration);
-  int reports = 0, declared = 0;
-  for (int step = 0; step < 400; ++step) {
+  for (int step = 0; step < rounds; ++step) {
     std::vector<int> last(16), was_active(16);
     std::vector<double> value(16);
     for (int s = 0; s < 16; ++s)
@@ -216,18 +222,30 @@ TEST(PolicyTest, FusionCodeSendsItsLastSampleAndBeatsThreshold) {
       if (!was_active[s]) continue;
       const int32_t symbol = spec.ActionSymbol(actions[s]), base = spec.BaseAction(actions[s]);
       if (base < m) {
-        const int32_t expected = last[s] < 0 ? 15 : (value[s] >= 0.5 ? m : 0) + last[s];
+        const int bin = bins.EvidenceBin(value[s]);
+        const int32_t expected = last[s] < 0 ? spec.learned_symbols() - 1 : bin * m + last[s];
         ASSERT_EQ(symbol, expected) << "slot " << s << " step " << step;
-        reports += last[s] >= 0;
+        if (last[s] >= 0) ++sent->reports, sent->bins |= 1 << bin;
       } else {
-        ASSERT_EQ(symbol, 2 * m + (base - m)) << "slot " << s << " step " << step;
-        ++declared;
+        ASSERT_EQ(symbol, (1 << bits) * m + (base - m)) << "slot " << s << " step " << step;
+        ++sent->declared;
       }
     }
     env.Step(actions, declarations);
   }
-  EXPECT_GT(reports, 100);
-  EXPECT_GT(declared, 10);
+}
+
+// fusion-code: each sampling agent sends its last sample's report b M + i, a stopping one its
+// declaration 2^Q M + d, and the team beats the threshold rule on the same episodes (it reads the
+// reports); a larger alphabet holds more bits of each sample, which beat one; an alphabet too
+// small for the code is refused, naming the symbols needed.
+TEST(PolicyTest, FusionCodeSendsItsLastSampleAndBeatsThreshold) {
+  const EnvSpec spec = SpecFromText("num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 4 declaration: LEARNED");
+  auto rule = MakeClassicalPolicy("fusion-code:0.95", spec, 1);
+  CodeSent one_bit;
+  ASSERT_NO_FATAL_FAILURE(PlayFusionCode(spec, 1, 400, &one_bit));
+  EXPECT_GT(one_bit.reports, 100);
+  EXPECT_GT(one_bit.declared, 10);
   EvalOptions options;
   options.episodes = 3000;
   options.seed = 77;
@@ -237,31 +255,10 @@ TEST(PolicyTest, FusionCodeSendsItsLastSampleAndBeatsThreshold) {
   EXPECT_LT(d.mean + d.ci95, 0.0) << "fusion-code minus threshold " << d.mean << " ± " << d.ci95;
   // 64 symbols over 5 processes hold a code of 3 bits a sample ((8 + 1) 5 + 1 = 46), not of 4 (86).
   const EnvSpec wide = SpecFromText("num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 6 declaration: LEARNED");
-  EnvSpec bins = wide;
-  SetEvidenceBins(bins, 3);
+  CodeSent three_bit;
+  ASSERT_NO_FATAL_FAILURE(PlayFusionCode(wide, 3, 200, &three_bit));
+  EXPECT_EQ(three_bit.bins, 0xff) << "every one of the 8 bins reported";
   auto wide_rule = MakeClassicalPolicy("fusion-code:0.95", wide, 1);
-  VecEnv wide_env(wide, 8, 3);
-  int bins_seen = 0;
-  for (int step = 0; step < 200; ++step) {
-    std::vector<int> last(16), was_active(16);
-    std::vector<double> value(16);
-    for (int s = 0; s < 16; ++s)
-      last[s] = wide_env.last_sampled(s), value[s] = wide_env.last_observation(s), was_active[s] = wide_env.active(s);
-    wide_rule->Act(wide_env, actions, declarations);
-    for (int s = 0; s < 16; ++s) {
-      if (!was_active[s]) continue;
-      const int32_t symbol = wide.ActionSymbol(actions[s]), base = wide.BaseAction(actions[s]);
-      if (base < m) {
-        const int32_t expected = last[s] < 0 ? 63 : bins.EvidenceBin(value[s]) * m + last[s];
-        ASSERT_EQ(symbol, expected) << "slot " << s << " step " << step;
-        bins_seen |= last[s] < 0 ? 0 : 1 << bins.EvidenceBin(value[s]);
-      } else {
-        ASSERT_EQ(symbol, 8 * m + (base - m)) << "slot " << s << " step " << step;
-      }
-    }
-    wide_env.Step(actions, declarations);
-  }
-  EXPECT_EQ(bins_seen, 0xff) << "every one of the 8 bins reported";
   const EvalSummary three_bits = Evaluate(wide, *wide_rule, options);
   const MeanCi more = PairedDifference(three_bits, coded);  // the same episodes, 3 bits a report against 1
   EXPECT_LT(more.mean + more.ci95, 0.0) << "3 bits minus 1 bit " << more.mean << " ± " << more.ci95;
