@@ -240,8 +240,38 @@ struct TrajectorySums {
   int surely_wrong = 0, maybe_wrong = 0;  // its declaration wrong for the anomaly (near-ties: maybe)
 };
 
+// Under symbols_after_sample, step t follows a sample of agent k's trajectory: its symbol, with
+// base action 0 (the only legal one), paying no reward of its own (only the shaping, if any).
+std::optional<BatchRefusal> CheckSymbolStep(const TrajectoryData& data, const EnvSpec& spec, const RewardLimits& limits,
+                                            int k, int32_t anomaly, int64_t t) {
+  const int actions = spec.num_actions(), base_actions = spec.base_actions();
+  if (t >= data.action_size()) return Invalid("last: the final agent trajectory does not end");
+  if (data.agent(static_cast<int>(t)) != k || data.anomaly(static_cast<int>(t)) != anomaly ||
+      data.last()[static_cast<size_t>(t)] != 0) {
+    return Invalid("agent: the symbol step" + At(t) + " is not agent " + std::to_string(k) +
+                   "'s, of its episode, after its sample");
+  }
+  const int32_t a = data.action(static_cast<int>(t));
+  if (spec.BaseAction(a) != 0) {
+    return Invalid("action: " + std::to_string(a) + At(t) + " is not a symbol with base action 0");
+  }
+  const std::string& legal = data.legal();
+  for (int i = 0; i < actions; ++i) {
+    if (legal[static_cast<size_t>(t * actions + i)] != (i % base_actions == 0 ? 1 : 0)) {
+      return Invalid("legal: mask" + At(t) + " is not the symbol phase's (every symbol, base action 0)");
+    }
+  }
+  const float r = data.reward(static_cast<int>(t));
+  const double shape = ShapingTerm(data, spec, limits.shaping, t, /*is_last=*/false);
+  if (std::abs(r - shape) > 1e-5 + 1e-6 * (std::abs(r) + std::abs(shape))) {
+    return Refuse("reward_out_of_range", "reward: " + std::to_string(r) + At(t) + " is not what a symbol can pay");
+  }
+  return std::nullopt;
+}
+
 // Agent k's trajectory of the episode whose anomaly is `anomaly`, from step *t (left after its
-// last step): samples then one stop, legal masks as the env writes them, rewards a step can pay.
+// last step): samples then one stop, legal masks as the env writes them, rewards a step can pay;
+// under symbols_after_sample each sample followed by its symbol step.
 std::optional<BatchRefusal> CheckAgentTrajectory(const TrajectoryData& data, const EnvSpec& spec,
                                                  const RewardLimits& limits, int k, int32_t anomaly, int64_t* t_io,
                                                  TrajectorySums* sums, EpisodeScratch* scratch) {
@@ -314,6 +344,10 @@ std::optional<BatchRefusal> CheckAgentTrajectory(const TrajectoryData& data, con
       sums->stopped_at_horizon = n == spec.horizon;
       ++t;
       return std::nullopt;
+    }
+    if (spec.symbols_after_sample) {
+      ++t;
+      if (auto refusal = CheckSymbolStep(data, spec, limits, k, anomaly, t)) return refusal;
     }
   }
 }

@@ -50,6 +50,8 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
                   "Override env.evidence_bits: the bits of each sample a QUANTIZED_EVIDENCE message carries, 1 to 4");
   cmd->add_option("--symbol-bits", o.symbol_bits,
                   "Override env.symbol_bits: the bits of the symbol a LEARNED_SYMBOLS agent chooses, 1 to 8");
+  cmd->add_flag("--symbols-after-sample", o.symbols_after_sample,
+                "Set env.symbols_after_sample: LEARNED_SYMBOLS agents choose their symbol after the round's sample");
   cmd->add_option("--envs", o.envs, "Episodes stepped together (speed only; results do not depend on it)")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
@@ -139,10 +141,14 @@ int RunEvalCommand(const EvalCommandOptions& o) {
       config.mutable_env()->set_messages(scheme);
       // The config's bits of another scheme mean nothing here.
       if (scheme != QUANTIZED_EVIDENCE) config.mutable_env()->clear_evidence_bits();
-      if (scheme != LEARNED_SYMBOLS) config.mutable_env()->clear_symbol_bits();
+      if (scheme != LEARNED_SYMBOLS) {
+        config.mutable_env()->clear_symbol_bits();
+        config.mutable_env()->clear_symbols_after_sample();
+      }
     }
     if (o.evidence_bits) config.mutable_env()->set_evidence_bits(*o.evidence_bits);
     if (o.symbol_bits) config.mutable_env()->set_symbol_bits(*o.symbol_bits);
+    if (o.symbols_after_sample) config.mutable_env()->set_symbols_after_sample(true);
     spec = MakeEnvSpec(config.env(), o.config_path);
     seed = o.seed.value_or(config.seed());
     if (policies.empty()) throw PolicySpecError("--sweep '" + o.sweep + "' lists no policy");

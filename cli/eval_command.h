@@ -21,9 +21,10 @@ struct EvalCommandOptions {
   std::optional<double> sampling_cost;
   std::optional<double> channel_loss;  // overrides env.channel.loss
   int envs = 256;
-  std::string messages;              // --messages: the scheme's name, empty for the config's
-  std::optional<int> evidence_bits;  // --evidence-bits
-  std::optional<int> symbol_bits;    // --symbol-bits
+  std::string messages;               // --messages: the scheme's name, empty for the config's
+  std::optional<int> evidence_bits;   // --evidence-bits
+  std::optional<int> symbol_bits;     // --symbol-bits
+  bool symbols_after_sample = false;  // --symbols-after-sample
   std::string json_path;
   std::string episode_risks_path;  // --episode-risks: each episode's Bayes risk per policy (CSV)
   bool greedy = false;

@@ -157,6 +157,7 @@ json SuiteSummary(const ExperimentSuite& suite, const ExperimentOptions& o, cons
                                 {"messages", MessageScheme_Name(spec.messages)},
                                 {"message_bits", spec.message_bits()},
                                 {"variants", scenario.variant_size()}});
+    if (spec.symbols_after_sample) all["scenarios"].back()["symbols_after_sample"] = true;
   }
   all["cells"] = run.results;
   all["complete"] = run.done == static_cast<int>(cells);

@@ -256,7 +256,10 @@ ExperimentConfig CellConfig(const CellKey& cell) {
     env.set_messages(cell.variant->messages());
     // The scenario's bits of another scheme mean nothing here.
     if (env.messages() != QUANTIZED_EVIDENCE) env.clear_evidence_bits();
-    if (env.messages() != LEARNED_SYMBOLS) env.clear_symbol_bits();
+    if (env.messages() != LEARNED_SYMBOLS) {
+      env.clear_symbol_bits();
+      env.clear_symbols_after_sample();
+    }
   }
   if (cell.variant->has_evidence_bits()) env.set_evidence_bits(cell.variant->evidence_bits());
   if (cell.variant->has_symbol_bits()) env.set_symbol_bits(cell.variant->symbol_bits());

@@ -77,6 +77,10 @@ nlohmann::json RecordEpisode(VecEnv& env, TeamPolicy& policy, std::ofstream& csv
     std::vector<int> acted(k, -1);
     for (int a = 0; a < k; ++a) acted[a] = env.active(a) ? spec.BaseAction(actions[a]) : -1;  // symbol: `message`
     env.Step(actions, declarations);
+    if (env.symbol_phase()) {  // symbols_after_sample: the round's symbols, chosen after its samples
+      policy.Act(env, actions, declarations);
+      env.Step(actions, declarations);
+    }
     std::vector<int> sampled(k, -1);
     std::vector<double> observation(k, 0.0);
     std::vector<int32_t> message(k, kNoMessage);

@@ -145,6 +145,10 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
   }
   spec.peer_sample_counts = env.peer_sample_counts();
   spec.own_last_sample = env.own_last_sample();
+  if (env.symbols_after_sample() && spec.messages != LEARNED_SYMBOLS) {
+    Fail(source, "symbols_after_sample", "true", "is when a chosen symbol is sent: needs messages: LEARNED_SYMBOLS");
+  }
+  spec.symbols_after_sample = env.symbols_after_sample();
   spec.peer_evidence = env.peer_evidence() && spec.messages == LAST_ACTION;
   if (env.peer_evidence_echo() && !spec.peer_evidence) {
     Fail(source, "peer_evidence_echo", "true",

@@ -118,6 +118,9 @@ struct EnvSpec {
   // ln P(bin | anomalous) / P(bin | normal), in nats.
   int evidence_bits = 0;
   int symbol_bits = 0;  // LEARNED_SYMBOLS only (else 0): B, EnvConfig.symbol_bits
+  // LEARNED_SYMBOLS only: symbols are chosen in a second phase of the round, after the sample
+  // (EnvConfig.symbols_after_sample; VecEnv::symbol_phase).
+  bool symbols_after_sample = false;
   std::vector<double> evidence_edges;
   std::vector<double> evidence_bin_llr;
   // LAST_ACTION only; see has_peer_evidence. Off here, on in a config (EnvConfig.peer_evidence).

@@ -42,6 +42,7 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
   active_count_.assign(e, 0);
   reward_.assign(e, 0.0);
   active_.assign(s, 0);
+  chooses_symbol_.assign(s, 0);
   samples_.assign(s, 0);
   last_sampled_.assign(s, -1);
   declaration_.assign(s, kRuleDeclaration);
@@ -99,6 +100,8 @@ void VecEnv::Reset() {
   next_episode_ = 0;
   live_count_ = 0;
   finished_count_ = 0;
+  symbol_phase_ = false;
+  std::fill(chooses_symbol_.begin(), chooses_symbol_.end(), 0);
   std::fill(live_.begin(), live_.end(), 0);
   for (int e = 0; e < num_envs_; ++e) StartEpisode(e);
 }
@@ -256,9 +259,18 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
     throw std::invalid_argument("VecEnv::Step: expected " + std::to_string(slots) + " declarations, got " +
                                 std::to_string(declarations.size()));
   }
+  if (symbol_phase_) {
+    StepSymbols(actions);
+    return;
+  }
   Validate(actions, declarations);
+  StepActions(actions, declarations);
+}
+
+void VecEnv::StepActions(std::span<const int32_t> actions, std::span<const int32_t> declarations) {
   finished_count_ = 0;
   const bool learned = spec_.declaration == LEARNED;
+  const bool after_sample = spec_.symbols_after_sample;
   const bool learned_symbols = spec_.messages == LEARNED_SYMBOLS;
   for (int e = 0; e < num_envs_; ++e) {
     done_[e] = 0;
@@ -270,11 +282,12 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       const int s = e * k_ + k;
       if (!active_[s]) continue;  // it resends its last message
       const int32_t a = spec_.BaseAction(actions[s]);
-      if (learned_symbols) message_[s] = spec_.ActionSymbol(actions[s]);
+      if (learned_symbols) message_[s] = spec_.ActionSymbol(actions[s]);  // a sampler's: replaced in its phase
       if (a < m_) {
         if (samples_[s] < spec_.horizon) {
           Sample(s, a, DrawObservation(spec_, a == anomaly_[e], noise_rng_[s]));
           if (!mirror_.empty()) own_pending_[s] = a;
+          if (after_sample) chooses_symbol_[s] = 1;
           ++sampled;
         } else {
           Stop(s, RuleDeclaration(s));
@@ -286,6 +299,16 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       Stop(s, d);
     }
     reward_[e] = -spec_.sampling_cost * sampled;
+    if (after_sample) {
+      // The messages wait for the symbol phase; an ended episode has nobody left to hear them.
+      if (active_count_[e] == 0) {
+        FinishEpisode(e);
+        StartEpisode(e);
+      } else {
+        symbol_phase_ = true;
+      }
+      continue;
+    }
     if (spec_.messages != NONE) Transmit(e);
     if (evidence_increments_) ReadPeerSamples(e);
     if (spec_.has_quantized_evidence()) ReadPeerBins(e);
@@ -296,6 +319,34 @@ void VecEnv::Step(std::span<const int32_t> actions, std::span<const int32_t> dec
       FinishEpisode(e);
       StartEpisode(e);
     }
+  }
+}
+
+void VecEnv::StepSymbols(std::span<const int32_t> actions) {
+  for (int s = 0; s < num_envs_ * k_; ++s) {
+    if (chooses_symbol_[s]) ValidateSymbolAction(s, actions[s]);
+  }
+  finished_count_ = 0;
+  for (int e = 0; e < num_envs_; ++e) {
+    done_[e] = 0;
+    reward_[e] = 0.0;
+    bool round_open = false;
+    for (int k = 0; k < k_; ++k) {
+      const int s = e * k_ + k;
+      if (!chooses_symbol_[s]) continue;
+      message_[s] = spec_.ActionSymbol(actions[s]);
+      chooses_symbol_[s] = 0;
+      round_open = true;
+    }
+    if (round_open) Transmit(e);
+  }
+  symbol_phase_ = false;
+}
+
+void VecEnv::ValidateSymbolAction(int s, int32_t action) const {
+  if (action < 0 || action >= spec_.num_actions() || spec_.BaseAction(action) != 0) {
+    throw std::invalid_argument("VecEnv::Step: action " + std::to_string(action) + " of agent " +
+                                std::to_string(s % k_) + " in the symbol phase is not a symbol with base action 0");
   }
 }
 

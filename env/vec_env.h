@@ -28,6 +28,11 @@
 //   Everything an agent reads of its peers (observation, counts, peer evidence, the classical
 //   rules) is what it received. With loss 0 and delay 0, k receives j's round n-1 message at
 //   step n, every round.
+// - symbols_after_sample (LEARNED_SYMBOLS): a round is two Steps. The first plays the actions
+//   (a sampling action's symbol is ignored, a stop's is sent); an env whose episode then ended
+//   is summarised and restarted as above. If an agent sampled, the second Step (symbol_phase())
+//   takes the symbols of the agents that sampled, chosen from their observations after the
+//   sample, and sends the round's messages; it pays no reward and ends no episode.
 // - The posterior is kept as log-likelihoods plus weights exp(L - ref) with a per-agent
 //   reference that is re-based when needed, so it stays finite and normalised for any number of
 //   steps while a sample touches one entry.
@@ -90,8 +95,14 @@ class VecEnv {
   double reward(int e) const { return reward_[e]; }
   bool done(int e) const { return done_[e] != 0; }
 
-  // Per agent slot s = e * K + k.
-  bool active(int s) const { return active_[s] != 0; }
+  // symbols_after_sample only: whether the env is in the second phase of a round, waiting for
+  // the symbols of the agents that sampled in the first (the round's messages are sent then).
+  // In it those agents are the active ones, their legal actions are every symbol with base
+  // action 0, and Step takes those actions' symbols. Without the option always false.
+  bool symbol_phase() const { return symbol_phase_; }
+
+  // Per agent slot s = e * K + k. Active: acts in this Step (see symbol_phase).
+  bool active(int s) const { return (symbol_phase_ ? chooses_symbol_[s] : active_[s]) != 0; }
   int samples(int s) const { return samples_[s]; }
   bool can_sample_more(int s) const { return samples_[s] < spec_.horizon; }
   // Unnormalised posterior weights w_i = exp(L_i - ref); posterior = w_i / weight_sum.
@@ -133,6 +144,10 @@ class VecEnv {
   void BeginAgentEpisode(int agent, int64_t episode);
   AgentAction ResolveAgentAction(int32_t action, int32_t declaration) const;
   void PlayAgentAction(const AgentAction& action, double observation);
+  // symbols_after_sample: after a sample, the agent's env is in its symbol phase; this takes the
+  // action the policy chose there (validated as Step does), leaves the phase and returns the
+  // symbol to send this round.
+  int32_t ChooseAgentSymbol(int32_t joint_action);
   void ReceiveFromPeers(std::span<const int32_t> symbols);
   int agent() const { return agent_; }
 
@@ -189,6 +204,10 @@ class VecEnv {
   void Validate(std::span<const int32_t> actions, std::span<const int32_t> declarations) const;
   // Validate for one active slot s; `declaration` null when none was given.
   void ValidateSlot(int s, int32_t action, const int32_t* declaration) const;
+  void ValidateSymbolAction(int s, int32_t action) const;
+  // symbols_after_sample: the two phases of a round.
+  void StepActions(std::span<const int32_t> actions, std::span<const int32_t> declarations);
+  void StepSymbols(std::span<const int32_t> actions);
   void StartEpisode(int e);
   void Sample(int s, int process, double observation);
   void Stop(int s, int32_t declaration);
@@ -213,6 +232,9 @@ class VecEnv {
   std::vector<double> reward_;
   // Per agent slot.
   std::vector<uint8_t> active_;
+  // symbols_after_sample: the phase, and per slot whether it sampled in this round's first phase.
+  bool symbol_phase_ = false;
+  std::vector<uint8_t> chooses_symbol_;
   std::vector<int> samples_, last_sampled_;
   // Per link (receiver slot s, peer j), index s * K + j: what arrived this round, the loss
   // stream (lossy channels only), and the messages on their way, channel_delay per link

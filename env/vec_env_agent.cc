@@ -24,7 +24,7 @@ void VecEnv::BeginAgentEpisode(int agent, int64_t episode) {
 }
 
 VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t joint_action, int32_t declaration) const {
-  if (agent_ < 0 || !active_[agent_]) throw std::logic_error("VecEnv: no active agent to act");
+  if (agent_ < 0 || !active_[agent_] || symbol_phase_) throw std::logic_error("VecEnv: no active agent to act");
   ValidateSlot(agent_, joint_action, &declaration);
   const int32_t action = spec_.BaseAction(joint_action);
   const bool learned_symbols = spec_.messages == LEARNED_SYMBOLS;
@@ -32,7 +32,8 @@ VecEnv::AgentAction VecEnv::ResolveAgentAction(int32_t joint_action, int32_t dec
   if (action < m_ && samples_[agent_] < spec_.horizon) {
     resolved.sample = true;
     resolved.process_or_declaration = action;
-    resolved.symbol = learned_symbols                        ? spec_.ActionSymbol(joint_action)
+    resolved.symbol = spec_.symbols_after_sample             ? kNoMessage  // chosen after the sample
+                      : learned_symbols                      ? spec_.ActionSymbol(joint_action)
                       : spec_.messages == QUANTIZED_EVIDENCE ? kNoMessage
                                                              : spec_.SampleSymbol(action, 0);
     return resolved;
@@ -59,6 +60,19 @@ void VecEnv::PlayAgentAction(const AgentAction& action, double observation) {
     Stop(agent_, action.process_or_declaration);
   }
   if (spec_.messages == LEARNED_SYMBOLS) message_[agent_] = action.symbol;
+  if (spec_.symbols_after_sample && action.sample) {
+    chooses_symbol_[agent_] = 1;
+    symbol_phase_ = true;
+  }
+}
+
+int32_t VecEnv::ChooseAgentSymbol(int32_t joint_action) {
+  if (agent_ < 0 || !symbol_phase_) throw std::logic_error("VecEnv: no symbol to choose");
+  ValidateSymbolAction(agent_, joint_action);
+  message_[agent_] = spec_.ActionSymbol(joint_action);
+  chooses_symbol_[agent_] = 0;
+  symbol_phase_ = false;
+  return message_[agent_];
 }
 
 void VecEnv::ReceiveFromPeers(std::span<const int32_t> symbols) {

@@ -88,6 +88,11 @@ void VecEnv::WriteLegalActions(std::span<uint8_t> out) const {
 
 void VecEnv::WriteLegalActions(int s, uint8_t* out) const {
   const int k = s % k_, a = spec_.base_actions();
+  if (symbol_phase_) {  // every symbol, with base action 0, for the agents that sampled
+    std::fill(out, out + spec_.num_actions(), uint8_t{0});
+    for (int symbol = 0; chooses_symbol_[s] && symbol < spec_.learned_symbols(); ++symbol) out[symbol * a] = 1;
+    return;
+  }
   const bool more = samples_[s] < spec_.horizon;
   for (int i = 0; i < m_; ++i) out[i] = more && spec_.can_sample(k, i) ? 1 : 0;
   for (int i = m_; i < a; ++i) out[i] = 1;

@@ -22,7 +22,8 @@
 //                stopping one 2^Q M + d for declaration d (d = M for "not mine"). It folds in
 //                each report by its bin's exact ratio and a declaration as fusion does:
 //                QUANTIZED_EVIDENCE's Q bits sent one round later, the rule a learned code at
-//                that budget has to beat, and a teacher for it.
+//                that budget has to beat, and a teacher for it. Under symbols_after_sample it
+//                reports each sample in its own round, in the symbol phase.
 //   aif:P        fusion:P plus what the peers' sampling actions reveal of their beliefs
 //                (policies/aif_policy.h; "aif:P:LAMBDA:KAPPA" sets its two other constants);
 //                under QUANTIZED_EVIDENCE the bins exactly as fusion, and the actions as well.
@@ -73,6 +74,15 @@ inline EnvSpec SpecObservedBy(const EnvSpec& spec, const TeamPolicy& policy) {
     observed.peer_evidence = false;
   }
   return observed;
+}
+
+// The second phase of a round under symbols_after_sample (VecEnv::symbol_phase): a rule that
+// chooses no symbols sends symbol 0 (action 0) for each agent that sampled, and reads nothing,
+// as the round's messages are not sent yet. Returns whether it did, so Act returns at once.
+inline bool SendSymbolZero(const VecEnv& env, std::span<int32_t> actions) {
+  if (!env.symbol_phase()) return false;
+  ForEachActiveSlot(env, [&](int s, int, int) { actions[s] = 0; });
+  return true;
 }
 
 // Per-agent random streams that restart with every episode, derived from (seed, episode index,

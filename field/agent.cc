@@ -228,7 +228,12 @@ class Agent {
     const std::optional<double> value = AwaitObservation(n, r);
     if (!value) return;
     env_.PlayAgentAction(action, *value);
-    if (action.symbol == kNoMessage) SendToPeers(round, env_.message_symbol(o_.agent));
+    if (env_.symbol_phase()) {  // symbols_after_sample: the symbol is chosen after the sample
+      policy_.Act(env_, actions_, declarations_);
+      SendToPeers(round, env_.ChooseAgentSymbol(actions_[o_.agent]));
+    } else if (action.symbol == kNoMessage) {
+      SendToPeers(round, env_.message_symbol(o_.agent));
+    }
   }
 
   // Waits for the field's answer to this round's sample; other field messages are handled (a

@@ -55,6 +55,7 @@ class AifPolicy : public TeamPolicy {
   void set_recorder(EventCounts* counts) { counts_ = counts; }
 
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    if (SendSymbolZero(env, actions)) return;
     const int k_agents = env.num_agents(), m = env.num_processes();
     const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
     if (evidence_.size() != slots * m) {

@@ -36,6 +36,7 @@ class ThresholdPolicy : public TeamPolicy {
   ThresholdPolicy(std::string name, double p) : name_(std::move(name)), p_(p) {}
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    if (SendSymbolZero(env, actions)) return;
     ForEachActiveSlot(env, [&](int s, int, int k) {
       const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
       DecideThreshold(env, s, b, p_, actions, declarations);
@@ -52,6 +53,7 @@ class RandomPolicy : public TeamPolicy {
   RandomPolicy(std::string name, double p, uint64_t seed) : name_(std::move(name)), p_(p), streams_(seed, 0x5A3D) {}
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    if (SendSymbolZero(env, actions)) return;
     streams_.Sync(env);
     ForEachActiveSlot(env, [&](int s, int, int k) {
       const BeliefSummary b = SummarizeBelief(env.spec(), k, env.weights(s), env.weight_sum(s));
@@ -91,6 +93,11 @@ class FusionPolicy : public TeamPolicy {
   }
   std::string name() const override { return name_; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    if (coded_ && env.symbol_phase()) {  // fusion-code reports the sample of this round
+      ForEachActiveSlot(env, [&](int s, int, int) { actions[s] = ReportAction(env, s); });
+      return;
+    }
+    if (SendSymbolZero(env, actions)) return;
     const int k_agents = env.num_agents(), m = env.num_processes();
     const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
     if (folded_.size() != slots * k_agents) {
@@ -133,6 +140,12 @@ class FusionPolicy : public TeamPolicy {
   // fusion-code: the symbol sent with the action decided: a sampling agent reports its last
   // sample (bin b of process i: b M + i, or "nothing yet", the last symbol); a stopping one its
   // declaration d (2^Q M + d, d = M for "not mine").
+  // fusion-code in the symbol phase: the report of the sample just taken, with base action 0.
+  int32_t ReportAction(const VecEnv& env, int s) const {
+    const int m = env.num_processes();
+    return (code_bins_.EvidenceBin(env.last_observation(s)) * m + env.last_sampled(s)) * env.spec().base_actions();
+  }
+
   int32_t CodedAction(const VecEnv& env, int s, std::span<const int32_t> actions,
                       std::span<const int32_t> declarations) const {
     const EnvSpec& spec = env.spec();
@@ -221,6 +234,7 @@ class PooledPolicy : public TeamPolicy {
   std::string name() const override { return name_; }
   bool decentralized() const override { return false; }
   void Act(const VecEnv& env, std::span<int32_t> actions, std::span<int32_t> declarations) override {
+    if (SendSymbolZero(env, actions)) return;
     const int k_agents = env.num_agents(), m = env.num_processes();
     ForEachLiveEnv(env, [&](int e) {
       // Observations are independent given the anomaly, so the pooled log posterior is the sum

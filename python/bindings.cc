@@ -673,6 +673,10 @@ PYBIND11_MODULE(_marla, m) {
       .def_property_readonly("global_state_size",
                              [](const VecEnvHandle& v) { return v.env().spec().global_state_size(); })
       .def_property_readonly("any_live", [](const VecEnvHandle& v) { return v.env().any_live(); })
+      .def_property_readonly(
+          "symbol_phase", [](const VecEnvHandle& v) { return v.env().symbol_phase(); },
+          "env.symbols_after_sample: whether the next step takes the symbols of the agents that sampled "
+          "(every symbol with base action 0 is legal then)")
       .def_property_readonly("observations", &VecEnvHandle::observations)
       .def_property_readonly("states", &VecEnvHandle::states)
       .def_property_readonly("legal", &VecEnvHandle::legal)

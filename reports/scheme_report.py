@@ -110,7 +110,7 @@ def bits_section(res, mean_ci, save, plt, out):
         for s in scenarios:
             rows = classical.get(s["name"], {}).get(tag, {})
             rule = best_rule(rows)
-            family = s["messages"]
+            family = s["messages"] + (", after the sample" if s.get("symbols_after_sample") else "")
             # Where no rule reads the scheme (NONE, and learned symbols too few to hold
             # fusion-code's code) its best rule plays as threshold, far behind fusion: the
             # scheme is no step along the gap between rules that read their peers, and neither

@@ -106,6 +106,40 @@ TEST(TrajectoryCheckSchemesTest, EverySchemesBatchPassesAndABadMessageSlotIsRefu
   }
 }
 
+// Under symbols_after_sample each sample is followed by its symbol step: an honest batch passes;
+// a symbol step with a base action other than 0 is refused, and so is the batch read as a
+// scenario whose symbols go with the actions.
+TEST(TrajectoryCheckSchemesTest, UnderSymbolsAfterSampleEverySampleIsFollowedByItsSymbolStep) {
+  const std::string body = "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 2 own_last_sample: true";
+  const EnvSpec spec = SpecFromText(body + " symbols_after_sample: true");
+  const auto actor = RandomActor(spec, 7);
+  RolloutCollector collector(WithObservationModel(spec), 8, 3);
+  const TrajectoryData data = ToWire(collector.Collect(actor, 500), 1);
+  BatchContext context;
+  context.current_version = 7;
+  context.behaviour = actor.get();
+  const auto honest = CheckTrajectoryData(data, spec, context);
+  EXPECT_FALSE(honest.has_value()) << honest->reason << ": " << honest->detail;
+  const int a_size = spec.num_actions(), base_actions = spec.base_actions();
+  int symbol_steps = 0, first = -1;
+  for (int t = 0; t < data.action_size(); ++t) {
+    const bool symbol_phase = data.legal()[static_cast<size_t>(t) * a_size + 1] == 0 &&
+                              data.legal()[static_cast<size_t>(t) * a_size + base_actions] == 1;
+    symbol_steps += symbol_phase;
+    if (symbol_phase && first < 0) first = t;
+  }
+  ASSERT_GE(first, 1);
+  EXPECT_GT(symbol_steps, data.action_size() / 4);
+  TrajectoryData forged = data;  // a symbol with base action 1, marked legal
+  forged.set_action(first, forged.action(first) + 1);
+  (*forged.mutable_legal())[static_cast<size_t>(first) * a_size + forged.action(first)] = 1;
+  const auto refusal = CheckTrajectoryData(forged, spec, context);
+  ASSERT_TRUE(refusal.has_value());
+  EXPECT_EQ(refusal->reason, "invalid_batch");
+  EXPECT_NE(refusal->detail.find("base action 0"), std::string::npos) << refusal->detail;
+  EXPECT_TRUE(CheckTrajectoryData(data, SpecFromText(body), context).has_value());
+}
+
 TEST_F(WireTest, RoundTripKeepsEveryField) {
   ASSERT_FALSE(CheckTrajectoryData(data_, spec_, context_).has_value());
   std::string bytes = data_.SerializeAsString();
@@ -324,6 +358,10 @@ TEST(WireScenarios, HonestBatchesAreAccepted) {
       // Lossy, late channels: "nothing received" rounds, counts and evidence of what arrived.
       {"num_processes: 4 num_agents: 3 peer_sample_counts: true channel { loss: 0.3 delay: 2 }", 0.0},
       {"num_processes: 5 peer_evidence: true declaration: LEARNED channel { loss: 0.5 }", 0.2},
+      // Symbols chosen after the sample: a symbol step after every sample, shaped as any other.
+      {"num_processes: 4 messages: LEARNED_SYMBOLS symbol_bits: 3 own_last_sample: true symbols_after_sample: true "
+       "channel { loss: 0.3 delay: 1 }",
+       0.3},
   };
   for (const Scenario& scenario : scenarios) {
     const EnvSpec spec = SpecFromText(scenario.env);

@@ -123,6 +123,59 @@ TEST(LearnedSymbolsTest, OwnLastSampleIsTheProcessSampledLastAndItsRatio) {
   }
 }
 
+// symbols_after_sample: a round is two Steps. The first plays the actions (a sample's symbol is
+// ignored); in the second, only the agents that sampled act, their legal actions are the symbols
+// with base action 0, and their observation holds the sample just taken. The symbols reach the
+// peers in the same round; the samples are those of the one-phase env, by the same streams.
+TEST(LearnedSymbolsTest, SymbolsAfterSampleAreChosenInASecondPhaseAndSentThatRound) {
+  const std::string body = "num_processes: 4 messages: LEARNED_SYMBOLS symbol_bits: 2 own_last_sample: true";
+  const EnvSpec spec = SpecFromText(body + " symbols_after_sample: true");
+  const EnvSpec one_phase = SpecFromText(body);
+  const int a = spec.base_actions(), o = spec.observation_size();
+  VecEnv env(spec, 1, 5), reference(one_phase, 1, 5);
+  EXPECT_FALSE(env.symbol_phase());
+  std::vector<uint8_t> legal(spec.num_actions());
+  std::vector<float> obs(o);
+  env.Step(std::vector<int32_t>{3 * a + 2, 0 * a + 1});
+  reference.Step(std::vector<int32_t>{3 * a + 2, 0 * a + 1});
+  ASSERT_TRUE(env.symbol_phase());
+  EXPECT_EQ(env.received_symbol(1, 0), kNoMessage);  // nothing is sent before the symbols
+  EXPECT_EQ(env.last_observation(0), reference.last_observation(0));
+  EXPECT_EQ(env.reward(0), -2 * spec.sampling_cost);
+  EXPECT_TRUE(env.active(0) && env.active(1));
+  env.WriteLegalActions(0, legal.data());
+  for (int action = 0; action < spec.num_actions(); ++action) EXPECT_EQ(legal[action], action % a == 0) << action;
+  env.WriteObservation(0, obs.data());
+  EXPECT_EQ(obs[o - 8 + 2], 1.0f);  // its own last sample is this round's, of process 2
+  EXPECT_THROW(env.Step(std::vector<int32_t>{1 * a + 2, 0}), std::invalid_argument);  // base action 2
+  env.Step(std::vector<int32_t>{1 * a, 2 * a});
+  EXPECT_FALSE(env.symbol_phase());
+  EXPECT_EQ(env.reward(0), 0.0);
+  EXPECT_EQ(env.received_symbol(1, 0), 1);
+  EXPECT_EQ(env.received_symbol(0, 1), 2);
+  // Agent 0 stops with symbol 3, sent this round; only agent 1 chooses a symbol.
+  env.Step(std::vector<int32_t>{3 * a + spec.stop_action(), 0 * a + 1});
+  ASSERT_TRUE(env.symbol_phase());
+  EXPECT_FALSE(env.active(0));
+  EXPECT_TRUE(env.active(1));
+  env.Step(std::vector<int32_t>{0, 1 * a});
+  EXPECT_EQ(env.received_symbol(1, 0), 3);
+  EXPECT_EQ(env.received_symbol(0, 1), 1);
+  // When the last agent stops the episode ends in the first phase: no symbol phase follows.
+  env.Step(std::vector<int32_t>{0, spec.stop_action()});
+  EXPECT_FALSE(env.symbol_phase());
+  ASSERT_EQ(env.finished_count(), 1);
+  EXPECT_EQ(env.finished(0).total_samples, 3);
+  EXPECT_EQ(env.episode_index(0), 1);
+
+  try {
+    SpecFromText("messages: LAST_ACTION symbols_after_sample: true");
+    ADD_FAILURE() << "symbols_after_sample without LEARNED_SYMBOLS was accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("symbols_after_sample"), std::string::npos) << e.what();
+  }
+}
+
 TEST(LearnedSymbolsTest, ConfigRefusesWhatTheSchemeCannotMean) {
   const auto refused = [](const std::string& env_body) {
     try {

@@ -56,26 +56,33 @@ struct Team {
   bool quantized = false;  // messages: QUANTIZED_EVIDENCE, 2 bits: a sample's message waits for its value
   bool symbols = false;    // messages: LEARNED_SYMBOLS, 2 bits (3 if recurrent): the actor chooses what it sends
   bool recurrent = false;  // the checkpoint's actor is RECURRENT_EQUIVARIANT: each agent carries its state
+  // With symbols: 5 bits, chosen after the sample (env.symbols_after_sample): the agent asks its
+  // policy again once the field has answered.
+  bool after_sample = false;
 };
 
 class DeployedEqualsSimulated : public ::testing::TestWithParam<Team> {};
 
 TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   const Team team = GetParam();
-  const auto dir = TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) +
-                               (team.echo ? "-echo" : "") + (team.quantized ? "-quantized" : "") +
-                               (team.symbols ? "-symbols" : "") + (team.recurrent ? "-recurrent" : ""),
-                           true);
+  const auto dir =
+      TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) + (team.echo ? "-echo" : "") +
+                  (team.quantized ? "-quantized" : "") + (team.symbols ? "-symbols" : "") +
+                  (team.recurrent ? "-recurrent" : "") + (team.after_sample ? "-after" : ""),
+              true);
   std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : "");
   if (team.quantized || team.symbols) {
     const size_t at = config_text.find("messages: LAST_ACTION");
-    config_text.replace(at, std::strlen("messages: LAST_ACTION"),
-                        team.quantized ? "messages: QUANTIZED_EVIDENCE evidence_bits: 2"
-                        : team.recurrent
-                            // 8 symbols over 6 processes, 6 naming one; each symbol's count and the
-                            // agent's own last sample observed
-                            ? "messages: LEARNED_SYMBOLS symbol_bits: 3 peer_sample_counts: true own_last_sample: true"
-                            : "messages: LEARNED_SYMBOLS symbol_bits: 2");
+    config_text.replace(
+        at, std::strlen("messages: LAST_ACTION"),
+        team.quantized ? "messages: QUANTIZED_EVIDENCE evidence_bits: 2"
+        : team.after_sample
+            ? "messages: LEARNED_SYMBOLS symbol_bits: 5 own_last_sample: true symbols_after_sample: true"
+        : team.recurrent
+            // 8 symbols over 6 processes, 6 naming one; each symbol's count and the
+            // agent's own last sample observed
+            ? "messages: LEARNED_SYMBOLS symbol_bits: 3 peer_sample_counts: true own_last_sample: true"
+            : "messages: LEARNED_SYMBOLS symbol_bits: 2");
   }
   const std::string config = (dir / "config.textproto").string();
   std::ofstream(config) << config_text;
@@ -112,18 +119,22 @@ INSTANTIATE_TEST_SUITE_P(
                       Team{2, "fusion:0.9", false, true}, Team{3, "checkpoint", false, true},
                       Team{2, "aif:0.9", false, true}, Team{2, "checkpoint", false, false, true},
                       Team{3, "checkpoint", false, false, true}, Team{2, "checkpoint", false, false, false, true},
-                      Team{3, "checkpoint", true, false, false, true}, Team{2, "checkpoint", false, false, true, true}),
+                      Team{3, "checkpoint", true, false, false, true}, Team{2, "checkpoint", false, false, true, true},
+                      Team{2, "checkpoint", false, false, true, false, true},
+                      Team{2, "fusion-code:0.9", false, false, true, false, true}),
     [](const ::testing::TestParamInfo<Team>& team) {
       std::string name = std::to_string(team.param.agents);
       const std::string& policy = team.param.policy;
-      name.append(policy == "checkpoint"             ? "AgentsCheckpoint"
-                  : policy.rfind("aif-echo", 0) == 0 ? "AgentsAifEcho"
-                  : policy.rfind("aif", 0) == 0      ? "AgentsAif"
-                                                     : "AgentsFusion");
+      name.append(policy == "checkpoint"                ? "AgentsCheckpoint"
+                  : policy.rfind("aif-echo", 0) == 0    ? "AgentsAifEcho"
+                  : policy.rfind("aif", 0) == 0         ? "AgentsAif"
+                  : policy.rfind("fusion-code", 0) == 0 ? "AgentsFusionCode"
+                                                        : "AgentsFusion");
       if (team.param.echo) name.append("OnEchoAwareEvidence");
       if (team.param.quantized) name.append("OnQuantizedEvidence");
       if (team.param.symbols) name.append("OnLearnedSymbols");
       if (team.param.recurrent) name.append("Recurrent");
+      if (team.param.after_sample) name.append("AfterTheSample");
       return name;
     });
 

@@ -271,5 +271,25 @@ TEST(PolicyTest, FusionCodeSendsItsLastSampleAndBeatsThreshold) {
   }
 }
 
+// Under symbols_after_sample fusion-code reports each sample in the round it was taken, so it
+// plays exactly as fusion under QUANTIZED_EVIDENCE with its code's bits, episode by episode, and
+// beats the same code sent a round late.
+TEST(PolicyTest, FusionCodeAfterTheSamplePlaysAsQuantizedEvidence) {
+  const std::string body = "num_processes: 10 declaration: LEARNED ";
+  const EnvSpec late = SpecFromText(body + "messages: LEARNED_SYMBOLS symbol_bits: 5");
+  const EnvSpec after = SpecFromText(body + "messages: LEARNED_SYMBOLS symbol_bits: 5 symbols_after_sample: true");
+  const EnvSpec quantized = SpecFromText(body + "messages: QUANTIZED_EVIDENCE evidence_bits: 1");
+  EvalOptions options;
+  options.episodes = 20000;
+  options.seed = 77;
+  const EvalSummary now = Evaluate(after, *MakeClassicalPolicy("fusion-code:0.95", after, 1), options);
+  const EvalSummary bins = Evaluate(quantized, *MakeClassicalPolicy("fusion:0.95", quantized, 1), options);
+  const EvalSummary lagged = Evaluate(late, *MakeClassicalPolicy("fusion-code:0.95", late, 1), options);
+  ASSERT_EQ(now.episode_bayes_risk.size(), 20000u);
+  EXPECT_EQ(now.episode_bayes_risk, bins.episode_bayes_risk);
+  const MeanCi d = PairedDifference(now, lagged);
+  EXPECT_LT(d.mean + d.ci95, 0.0) << "in its round minus a round late " << d.mean << " ± " << d.ci95;
+}
+
 }  // namespace
 }  // namespace marla

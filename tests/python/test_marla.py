@@ -173,6 +173,30 @@ def test_vec_env_steps_the_evaluators_episodes(spec):
     assert all(other[n].tobytes() == records[n].tobytes() for n in range(600))
 
 
+def test_symbols_after_sample_step_in_two_phases_from_python():
+    # env.symbols_after_sample: after a step that sampled, symbol_phase is set and the active
+    # agents' legal actions are the 16 symbols with base action 0; stepped from Python,
+    # fusion-code plays the evaluator's episodes.
+    cfg = marla.load_config("env { num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 4 "
+                            "symbols_after_sample: true }")
+    env = marla.VecEnv(cfg, 4, seed=2, max_episodes=300)
+    pol = marla.policy("fusion-code:0.95", cfg, seed=2)
+    env.reset()
+    risks, phases = {}, []
+    while env.any_live:
+        phases.append(env.symbol_phase)
+        if env.symbol_phase:
+            legal = env.legal.reshape(env.num_slots, 16, 10)[env.active]
+            assert legal[:, :, 0].all() and not legal[:, :, 1:].any()
+        res = env.step(*pol.act(env))
+        for rec in res.finished:
+            risks[int(rec["episode"])] = float(rec["bayes_risk"])
+    assert sorted(risks) == list(range(300))
+    assert phases[:4] == [False, True, False, True]
+    summary = marla.evaluate(cfg, "fusion-code:0.95", episodes=300, seed=2)
+    assert math.isclose(sum(risks[n] for n in range(300)) / 300, summary["bayes_risk"], rel_tol=1e-12)
+
+
 def test_threads_stepping_envs_of_their_own_play_the_same_episodes():
     # step() and act() run without the GIL: two threads, each with its own env and policy, must
     # play exactly the episodes one thread plays alone.
