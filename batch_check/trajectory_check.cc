@@ -262,7 +262,7 @@ std::optional<BatchRefusal> CheckSymbolStep(const TrajectoryData& data, const En
     }
   }
   const float r = data.reward(static_cast<int>(t));
-  const double shape = ShapingTerm(data, spec, limits.shaping, t, /*is_last=*/false);
+  const double shape = ShapingTerm(data, spec, limits.shaping, t, /*last=*/false);
   if (std::abs(r - shape) > 1e-5 + 1e-6 * (std::abs(r) + std::abs(shape))) {
     return Refuse("reward_out_of_range", "reward: " + std::to_string(r) + At(t) + " is not what a symbol can pay");
   }
