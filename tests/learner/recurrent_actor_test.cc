@@ -161,46 +161,52 @@ TEST(RecurrentActorTest, TheLibTorchChunksStartFromTheStateTheWholeEpisodeReache
 }
 
 TEST(RecurrentActorTest, RolloutsTheLearnerAndTheBatchCheckCarryTheSameState) {
-  const EnvSpec spec = WithObservationModel(SpecFromText("num_processes: 6"));
-  PpoConfig config = RecurrentConfig({32, 32});
-  config.set_batch_steps(2000);
-  config.set_minibatch(256);
-  config.set_epochs(2);
-  PpoLearner learner(spec, ValidatedPpoConfig(config), 7);
-  auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
-  RolloutCollector collector(spec, 16, 9);
-  const TrajectoryBatch batch = collector.Collect(actor, 2000);
-  const int64_t n = batch.steps();
-  const int a = spec.num_actions();
-  // The learner's LibTorch actor gives the log-probabilities the rollout played.
-  const std::vector<float> torch_logits = learner.ActorLogits(batch.observation, static_cast<int>(n), batch.last);
-  for (int64_t i = 0; i < n; ++i) {
-    ASSERT_NEAR(LegalLogProb(&torch_logits[i * a], &batch.legal[i * a], a, batch.action[i]), batch.log_prob[i], 1e-4)
-        << "step " << i;
+  // In the second scenario symbols are chosen after the sample: each is a step the state runs through.
+  for (const char* scenario : {"num_processes: 6",
+                               "num_processes: 6 messages: LEARNED_SYMBOLS symbol_bits: 3 "
+                               "own_last_sample: true symbols_after_sample: true"}) {
+    SCOPED_TRACE(scenario);
+    const EnvSpec spec = WithObservationModel(SpecFromText(scenario));
+    PpoConfig config = RecurrentConfig({32, 32});
+    config.set_batch_steps(2000);
+    config.set_minibatch(256);
+    config.set_epochs(2);
+    PpoLearner learner(spec, ValidatedPpoConfig(config), 7);
+    auto actor = std::make_shared<const ActorNetwork>(ActorNetwork::FromProto(learner.ExportActor()));
+    RolloutCollector collector(spec, 16, 9);
+    const TrajectoryBatch batch = collector.Collect(actor, 2000);
+    const int64_t n = batch.steps();
+    const int a = spec.num_actions();
+    // The learner's LibTorch actor gives the log-probabilities the rollout played.
+    const std::vector<float> torch_logits = learner.ActorLogits(batch.observation, static_cast<int>(n), batch.last);
+    for (int64_t i = 0; i < n; ++i) {
+      ASSERT_NEAR(LegalLogProb(&torch_logits[i * a], &batch.legal[i * a], a, batch.action[i]), batch.log_prob[i], 1e-4)
+          << "step " << i;
+    }
+    // The batch check accepts them, every step or a fraction of the trajectories ...
+    const TrajectoryData data = ToWire(batch, 0);
+    EXPECT_FALSE(CheckBehaviourLogProbs(data, *actor, 1.0, 0).has_value());
+    EXPECT_FALSE(CheckBehaviourLogProbs(data, *actor, 0.2, 3).has_value());
+    // ... and read as if every step started an episode they would not be the behaviour's.
+    std::vector<float> stateless;
+    const std::vector<uint8_t> every_step_last(static_cast<size_t>(n), 1);
+    BehaviourLogProbs(*actor, batch.observation.data(), batch.legal.data(), batch.action.data(), n, stateless,
+                      every_step_last.data());
+    double largest = 0;
+    for (int64_t i = 0; i < n; ++i) largest = std::max<double>(largest, std::abs(stateless[i] - batch.log_prob[i]));
+    EXPECT_GT(largest, 1e-2);
+    // A forged observation early in a trajectory is caught, even when only its last step is off
+    // by more than the tolerance: the audit replays the whole trajectory.
+    TrajectoryData forged = data;
+    forged.set_observation(0, forged.observation(0) + 0.5f);
+    EXPECT_TRUE(CheckBehaviourLogProbs(forged, *actor, 1.0, 0).has_value());
+    // An update trains on whole chunks and gives weights the Eigen actor loads.
+    const UpdateStats stats = learner.Update(batch, static_cast<uint64_t>(n));
+    EXPECT_TRUE(std::isfinite(stats.policy_loss) && std::isfinite(stats.kl));
+    EXPECT_EQ(stats.skipped_minibatches, 0);
+    const ActorNetwork trained = ActorNetwork::FromProto(learner.ExportActor());
+    EXPECT_TRUE(trained.recurrent());
   }
-  // The batch check accepts them, every step or a fraction of the trajectories ...
-  const TrajectoryData data = ToWire(batch, 0);
-  EXPECT_FALSE(CheckBehaviourLogProbs(data, *actor, 1.0, 0).has_value());
-  EXPECT_FALSE(CheckBehaviourLogProbs(data, *actor, 0.2, 3).has_value());
-  // ... and read as if every step started an episode they would not be the behaviour's.
-  std::vector<float> stateless;
-  const std::vector<uint8_t> every_step_last(static_cast<size_t>(n), 1);
-  BehaviourLogProbs(*actor, batch.observation.data(), batch.legal.data(), batch.action.data(), n, stateless,
-                    every_step_last.data());
-  double largest = 0;
-  for (int64_t i = 0; i < n; ++i) largest = std::max<double>(largest, std::abs(stateless[i] - batch.log_prob[i]));
-  EXPECT_GT(largest, 1e-2);
-  // A forged observation early in a trajectory is caught, even when only its last step is off
-  // by more than the tolerance: the audit replays the whole trajectory.
-  TrajectoryData forged = data;
-  forged.set_observation(0, forged.observation(0) + 0.5f);
-  EXPECT_TRUE(CheckBehaviourLogProbs(forged, *actor, 1.0, 0).has_value());
-  // An update trains on whole chunks and gives weights the Eigen actor loads.
-  const UpdateStats stats = learner.Update(batch, static_cast<uint64_t>(n));
-  EXPECT_TRUE(std::isfinite(stats.policy_loss) && std::isfinite(stats.kl));
-  EXPECT_EQ(stats.skipped_minibatches, 0);
-  const ActorNetwork trained = ActorNetwork::FromProto(learner.ExportActor());
-  EXPECT_TRUE(trained.recurrent());
 }
 
 TEST(RecurrentActorTest, TheConfigRefusesWhatTheRecurrentActorCannotDo) {
