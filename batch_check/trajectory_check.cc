@@ -248,8 +248,10 @@ std::optional<BatchRefusal> CheckSymbolStep(const TrajectoryData& data, const En
   if (t >= data.action_size()) return Invalid("last: the final agent trajectory does not end");
   if (data.agent(static_cast<int>(t)) != k || data.anomaly(static_cast<int>(t)) != anomaly ||
       data.last()[static_cast<size_t>(t)] != 0) {
-    return Invalid("agent: the symbol step" + At(t) + " is not agent " + std::to_string(k) +
-                   "'s, of its episode, after its sample");
+    return Invalid("agent: the symbol step" + At(t) + " (agent " + std::to_string(data.agent(static_cast<int>(t))) +
+                   ", anomaly " + std::to_string(data.anomaly(static_cast<int>(t))) + ", last " +
+                   std::to_string(static_cast<int>(data.last()[static_cast<size_t>(t)])) + ") does not follow agent " +
+                   std::to_string(k) + "'s sample in its episode (anomaly " + std::to_string(anomaly) + ", last 0)");
   }
   const int32_t a = data.action(static_cast<int>(t));
   if (spec.BaseAction(a) != 0) {
