@@ -299,7 +299,13 @@ void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
       const float* last = o + observation_size_ - 2 * m;
       for (int i = 0; i < m; ++i) rows(i, f - 2) = last[i], rows(i, f - 1) = last[m + i];
     }
-    context.row(b).head(f) = rows.colwise().sum() / static_cast<float>(m);
+    // The mean over the processes, summed in one order: Eigen's colwise().sum() sums a block in
+    // an order that depends on its alignment, i.e. on the row's place in the batch.
+    for (int c = 0; c < f; ++c) {
+      float sum = 0.0f;
+      for (int i = 0; i < m; ++i) sum += rows(i, c);
+      context(b, c) = sum / static_cast<float>(m);
+    }
     context.row(b).tail(g) = global_.row(b);
   }
 }
@@ -321,6 +327,17 @@ void ActorNetwork::MemoryStep(int batch, const RowMatrix& context, float* memory
   memory_out_.resize(rows, h);
   GruStep(gates_input_.data(), gates_hidden_.data(), rows, h, memory, memory_out_.data());
   x += memory_out_;  // the later layers read x + h'
+}
+
+void ActorNetwork::HeadRows(const Layer& head, const RowMatrix& context, int batch) const {
+  const int outputs = static_cast<int>(head.weight.rows()), pooled_width = static_cast<int>(context.cols()),
+            g = static_cast<int>(global_.cols());
+  head_partial_.resize(batch, outputs);
+  AffineRows(context.data(), batch, pooled_width, head.weight_t.data(), outputs, head.bias.data(), batch, false,
+             head_partial_.data());
+  context_out_.resize(batch, outputs);
+  AffineRows(global_.data(), batch, g, head.weight_t.data() + static_cast<size_t>(pooled_width) * outputs, outputs,
+             head_partial_.data(), 1, false, context_out_.data());
 }
 
 void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits, float* memory) const {
@@ -366,17 +383,12 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits,
     }
   }
   // The stop and message heads read [mean_k h_k, max_k h_k, g] of the last hidden layer: `context` then.
-  const Eigen::Index pooled_width = context.cols();
-  const int g = static_cast<int>(global_.cols());
   if (!learned) {
-    context_out_.noalias() = context * stop_head_.weight.leftCols(pooled_width).transpose();
-    context_out_.noalias() += global_ * stop_head_.weight.rightCols(g).transpose();
-    for (int b = 0; b < batch; ++b)
-      logits[static_cast<size_t>(b) * num_actions_ + m] = context_out_(b, 0) + stop_head_.bias(0);
+    HeadRows(stop_head_, context, batch);
+    for (int b = 0; b < batch; ++b) logits[static_cast<size_t>(b) * num_actions_ + m] = context_out_(b, 0);
   }
   if (symbols_ == 1) return;
-  context_out_.noalias() = context * message_head_.weight.leftCols(pooled_width).transpose();
-  context_out_.noalias() += global_ * message_head_.weight.rightCols(g).transpose();
+  HeadRows(message_head_, context, batch);
   // Action symbol * A + a: logit(a) + logit(symbol), filled from the last symbol down so the
   // base logits in the first A entries are read before symbol 0 overwrites them. Symbol r M + i
   // (r < R) has the per-process head's output after the base ones at process i.
@@ -385,7 +397,7 @@ void ActorNetwork::EquivariantLogits(const float* obs, int batch, float* logits,
     float* row = logits + static_cast<size_t>(b) * num_actions_;
     for (int symbol = symbols_ - 1; symbol >= 0; --symbol) {
       const float z = symbol < addressed ? head(static_cast<Eigen::Index>(b) * m + symbol % m, head_base + symbol / m)
-                                         : context_out_(b, symbol - addressed) + message_head_.bias(symbol - addressed);
+                                         : context_out_(b, symbol - addressed);
       for (int a = 0; a < base_actions_; ++a) row[symbol * base_actions_ + a] = row[a] + z;
     }
   }

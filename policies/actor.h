@@ -103,7 +103,8 @@ class ActorNetwork {
   // logits into `logits` (resized as needed; reuse it to avoid allocation). `memory`: batch rows
   // of memory_size() floats, each row's state before this step, replaced by its state after it;
   // required (non-null) when recurrent(), ignored otherwise (throws std::invalid_argument if
-  // missing).
+  // missing). A row's logits and state are the same bit for bit whatever else is in the batch,
+  // so an agent acting alone (marla-agent) computes what the simulator's batch computes.
   void Logits(const float* obs, int batch, RowMatrix& logits, float* memory = nullptr) const;
 
  private:
@@ -120,6 +121,9 @@ class ActorNetwork {
   // The GRU step on scratch_b_ (layer 0's output x, rows batch * M) with `context` its mean and
   // max: writes h' into `memory` and x + h' into scratch_b_.
   void MemoryStep(int batch, const RowMatrix& context, float* memory) const;
+  // context_out_ = bias + [context, global_] W^T of a head over the pooled features, by
+  // AffineRows, so each row's logits do not depend on how many rows are computed at once.
+  void HeadRows(const Layer& head, const RowMatrix& context, int batch) const;
   // The first layer's per-process inputs into scratch_a_, its context into pooled_ and the
   // global features into global_.
   void EquivariantFeatures(const float* obs, int batch) const;
@@ -143,7 +147,7 @@ class ActorNetwork {
   int memory_width_ = 0;
   Layer memory_input_, memory_hidden_;
   mutable RowMatrix gates_input_, gates_hidden_, memory_out_;
-  mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_;
+  mutable RowMatrix scratch_a_, scratch_b_, global_, pooled_, context_out_, head_partial_;
   mutable std::vector<float> log_posterior_;  // ln max(p_i, 1e-12) of one sample
 };
 

@@ -20,7 +20,8 @@ marla_test(evaluation_test
   SOURCES evaluation/evaluate_test.cc
   LIBS marla_comparison TIMEOUT 120 LABEL unit)
 marla_test(policies_test
-  SOURCES policies/policy_test.cc policies/actor_average_test.cc policies/aif_policy_test.cc policies/dense_kernels_test.cc
+  SOURCES policies/policy_test.cc policies/actor_test.cc policies/actor_average_test.cc policies/aif_policy_test.cc
+          policies/dense_kernels_test.cc
   LIBS marla_comparison TIMEOUT 120 LABEL unit)
 marla_test(batch_check_test
   SOURCES batch_check/trajectory_check_test.cc

@@ -59,17 +59,34 @@ TEST_F(DenseKernelsTest, EveryVersionComputesTheLayerInDoublePrecisionsTerms) {
 TEST_F(DenseKernelsTest, ARowIsTheSameWhateverElseIsInTheBatch) {
   // An agent acting alone (marla-agent) must compute what the simulator's batch computes.
   std::mt19937 rng(5);
-  for (const int outputs : {2, 32, 11}) {
-    const int inputs = 32;
-    const int64_t rows = 37;
-    const auto in = Random(rows * inputs, rng), weight_t = Random(static_cast<size_t>(inputs) * outputs, rng, 0.3f);
-    const auto bias = Random(outputs, rng);
-    std::vector<float> batch(rows * outputs), alone(outputs);
-    AffineRows(in.data(), rows, inputs, weight_t.data(), outputs, bias.data(), rows, true, batch.data());
-    for (int64_t r = 0; r < rows; ++r) {
-      AffineRows(in.data() + r * inputs, 1, inputs, weight_t.data(), outputs, bias.data(), 1, true, alone.data());
-      for (int o = 0; o < outputs; ++o) {
-        ASSERT_EQ(alone[o], batch[r * outputs + o]) << "outputs " << outputs << " row " << r << " output " << o;
+  for (const int outputs : {1, 2, 3, 8, 11, 24, 32}) {
+    for (const int inputs : {7, 24, 32}) {
+      const int64_t rows = 37;
+      const auto in = Random(rows * inputs, rng), weight_t = Random(static_cast<size_t>(inputs) * outputs, rng, 0.3f);
+      const auto bias = Random(outputs, rng);
+      std::vector<float> batch(rows * outputs), alone(outputs);
+      AffineRows(in.data(), rows, inputs, weight_t.data(), outputs, bias.data(), rows, true, batch.data());
+      for (int64_t r = 0; r < rows; ++r) {
+        AffineRows(in.data() + r * inputs, 1, inputs, weight_t.data(), outputs, bias.data(), 1, true, alone.data());
+        for (int o = 0; o < outputs; ++o) {
+          ASSERT_EQ(alone[o], batch[r * outputs + o])
+              << "outputs " << outputs << " inputs " << inputs << " row " << r << " output " << o;
+        }
+      }
+      // A per-sample term added to each group of 6 rows (the equivariant actor's processes): a
+      // sample's rows alone, with its own term, as in the batch.
+      const int64_t group = 6, samples = 6;
+      const auto add = Random(samples * outputs, rng);
+      std::vector<float> grouped(group * samples * outputs), one(group * outputs);
+      AffineRows(in.data(), group * samples, inputs, weight_t.data(), outputs, add.data(), group, false,
+                 grouped.data());
+      for (int64_t b = 0; b < samples; ++b) {
+        AffineRows(in.data() + b * group * inputs, group, inputs, weight_t.data(), outputs, add.data() + b * outputs,
+                   group, false, one.data());
+        for (int64_t o = 0; o < group * outputs; ++o) {
+          ASSERT_EQ(one[o], grouped[b * group * outputs + o])
+              << "grouped: outputs " << outputs << " inputs " << inputs << " sample " << b << " value " << o;
+        }
       }
     }
   }
