@@ -25,7 +25,8 @@ CLI::App* AddRenderCommand(CLI::App& app, RenderCommandOptions& o) {
       ->required()
       ->check(CLI::ExistingFile);
   cmd->add_option("--policy", o.policy,
-                  "threshold:P | fusion:P | fusion-code:P | aif:P | aif-echo:P | pooled:P | random:P | checkpoint:PATH")
+                  "threshold:P | fusion:P | fusion-code:P | fusion-code-compact:P | aif:P | aif-echo:P | pooled:P | "
+                  "random:P | checkpoint:PATH")
       ->capture_default_str();
   cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
   cmd->add_option("--episode", o.episode, "Which episode of that seed")

@@ -22,10 +22,22 @@
 namespace marla {
 namespace {
 
+// Whether a code rule's code (fusion-code, fusion-code-compact) fits the scenario (the rule
+// says why not by throwing).
+bool CodeFits(const std::string& kind, const EnvSpec& spec) {
+  try {
+    MakePolicy(kind + ":0.9", spec, 0);
+    return true;
+  } catch (const PolicySpecError&) {
+    return false;
+  }
+}
+
 // The trained team against the classical baselines, on held-out episodes (seed + 1000):
 // final.ckpt acting greedily (the deployed team) and sampling (as it trained), best.ckpt when
 // validation chose it; the table's paired column is against the best decentralized classical
-// rule, and a verdict line per trained policy against the best fusion, aif and aif-echo.
+// rule, and a verdict line per trained policy against the best fusion, aif and aif-echo (under
+// LEARNED_SYMBOLS, the code rules).
 void PrintComparison(const ExperimentConfig& config, const std::string& final_checkpoint, int64_t episodes) {
   const EnvSpec spec = MakeEnvSpec(config.env());
   struct Entry {
@@ -40,7 +52,13 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   }
   const size_t trained = policies.size();
   std::string classical = "threshold:0.7,0.8,0.9,0.95,0.99";
-  if (spec.messages != NONE) {
+  if (spec.messages == LEARNED_SYMBOLS) {
+    // fusion and aif send symbol 0 and read nothing here: the rules that talk are the code
+    // rules, where the scenario holds their code.
+    for (const std::string kind : {"fusion-code", "fusion-code-compact"}) {
+      if (CodeFits(kind, spec)) classical += "," + kind + ":0.7,0.8,0.9,0.95,0.99";
+    }
+  } else if (spec.messages != NONE) {
     classical += ",fusion:0.7,0.8,0.9,0.95,0.99,aif:0.9,0.95,0.97,0.99,aif-echo:0.9,0.93,0.95,0.97,0.99";
   }
   for (const auto& p : ExpandSweep(classical + ",pooled:0.8,0.9,0.95,0.99")) policies.push_back({p, false});
@@ -60,7 +78,7 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   // aif-echo, the best decentralized rule here), or else the best decentralized rule (threshold
   // without messages).
   std::vector<int> bars;
-  for (const char* kind : {"fusion", "aif", "aif-echo"}) {
+  for (const char* kind : {"fusion", "aif", "aif-echo", "fusion-code", "fusion-code-compact"}) {
     if (const int bar = BestOfKind(rows, kind, trained); bar >= 0) bars.push_back(bar);
   }
   if (bars.empty()) bars.push_back(reference);

@@ -87,10 +87,10 @@ std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& s
     }
   }
   if (auto policy = MakeClassicalPolicy(text, spec, seed)) return policy;
-  throw PolicySpecError(
-      "unknown policy '" + text +
-      "': expected threshold:P, random:P, fusion:P, fusion-code:P, aif:P, aif-echo:P or pooled:P with P in (0, 1), "
-      "or checkpoint:PATH");
+  throw PolicySpecError("unknown policy '" + text +
+                        "': expected threshold:P, random:P, fusion:P, fusion-code:P, fusion-code-compact:P, aif:P, "
+                        "aif-echo:P or pooled:P with P in (0, 1), "
+                        "or checkpoint:PATH");
 }
 
 std::vector<std::string> ExpandSweep(const std::string& sweep) {

@@ -57,6 +57,7 @@ std::string EnvSpec::Describe() const {
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
       << (peer_sample_counts ? "+counts" : "") << (own_last_sample ? "+own-sample" : "")
+      << (symbols_after_sample ? "+after-sample" : "")
       << (has_peer_evidence() ? (peer_evidence_echo ? "+echo-evidence" : "+evidence") : "")
       << (messages == QUANTIZED_EVIDENCE ? ":" + std::to_string(evidence_bits) + "bits" : "")
       << (messages == LEARNED_SYMBOLS ? ":" + std::to_string(symbol_bits) + "bits" : "");
@@ -124,9 +125,12 @@ double NormalQuantile(double q) {
 }  // namespace
 
 void SetEvidenceBins(EnvSpec& spec, int bits) {
-  const int bins = 1 << bits;
-  const double mu = spec.anomaly_mean, sigma = spec.noise_std;
+  SetEvidenceLevels(spec, 1 << bits);
   spec.evidence_bits = bits;
+}
+
+void SetEvidenceLevels(EnvSpec& spec, int bins) {
+  const double mu = spec.anomaly_mean, sigma = spec.noise_std;
   spec.evidence_edges.clear();
   spec.evidence_bin_llr.clear();
   for (int b = 1; b < bins; ++b) {

@@ -224,6 +224,9 @@ BeliefSummary SummarizeBelief(const EnvSpec& spec, int agent, const double* w, d
 // QUANTIZED_EVIDENCE with Q bits: the bin edges and each bin's log-likelihood ratio for samples
 // N(mu, sigma^2) against N(0, sigma^2), into spec.evidence_edges and spec.evidence_bin_llr.
 void SetEvidenceBins(EnvSpec& spec, int bits);
+// The same with `levels` bins of equal mass under N(mu / 2, sigma^2), any number from 2 up
+// (fusion-code's code, policies/classical_policies.cc); leaves spec.evidence_bits as it was.
+void SetEvidenceLevels(EnvSpec& spec, int levels);
 
 // Access sets of a preset layout for M processes and K agents (see Layout in config.proto).
 std::vector<std::vector<int>> LayoutAccessSets(Layout layout, int num_processes, int num_agents);

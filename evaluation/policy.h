@@ -24,6 +24,13 @@
 //                QUANTIZED_EVIDENCE's Q bits sent one round later, the rule a learned code at
 //                that budget has to beat, and a teacher for it. Under symbols_after_sample it
 //                reports each sample in its own round, in the symbol phase.
+//   fusion-code-compact:P  fusion-code under symbols_after_sample with two stop symbols instead
+//                of M + 1: L M + 2 symbols, L = (symbols - 2) / M levels of each sample (up to
+//                16; bins of equal mass under N(mu / 2, sigma^2)): b M + i for a sample of
+//                process i in level b; L M "I declare the process I reported last", L M + 1
+//                "I declare another" (heard as no declaration). At 5 bits and M = 10, 3 levels
+//                where fusion-code has 2. A peer folds the first as fusion folds a declaration
+//                when it heard that report, and nothing else.
 //   aif:P        fusion:P plus what the peers' sampling actions reveal of their beliefs
 //                (policies/aif_policy.h; "aif:P:LAMBDA:KAPPA" sets its two other constants);
 //                under QUANTIZED_EVIDENCE the bins exactly as fusion, and the actions as well.

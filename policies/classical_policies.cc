@@ -71,10 +71,19 @@ class RandomPolicy : public TeamPolicy {
 
 class FusionPolicy : public TeamPolicy {
  public:
-  // `coded`: fusion-code:P, fusion over a code in learned symbols (evaluation/policy.h).
-  FusionPolicy(std::string name, double p, const EnvSpec& spec, bool coded = false)
-      : name_(std::move(name)), p_(p), log_confusion_(DeclarationLogConfusion(spec, p)), coded_(coded) {
+  // `coded`: fusion-code:P, fusion over a code in learned symbols; with `compact`,
+  // fusion-code-compact:P (evaluation/policy.h).
+  FusionPolicy(std::string name, double p, const EnvSpec& spec, bool coded = false, bool compact = false)
+      : name_(std::move(name)),
+        p_(p),
+        log_confusion_(DeclarationLogConfusion(spec, p)),
+        coded_(coded),
+        compact_(compact) {
     if (!coded_) return;
+    if (compact_) {
+      SetCompactCode(spec);
+      return;
+    }
     // Q bits of each sample take 2^Q M report symbols, then M declarations (+1 "not mine") and
     // "nothing yet": the most Q, up to QUANTIZED_EVIDENCE's, whose code the alphabet holds.
     const int m = spec.num_processes, not_mine = spec.declaration == NOT_MINE ? 1 : 0;
@@ -102,6 +111,7 @@ class FusionPolicy : public TeamPolicy {
     const size_t slots = static_cast<size_t>(env.num_envs()) * k_agents;
     if (folded_.size() != slots * k_agents) {
       folded_.assign(slots * k_agents, 0);
+      last_report_.assign(slots * k_agents, -1);
       offset_.assign(slots * m, 0.0);
       has_offset_.assign(slots, 0);
       episode_.assign(env.num_envs(), -1);
@@ -114,6 +124,7 @@ class FusionPolicy : public TeamPolicy {
         const int s = e * k_agents + k;
         has_offset_[s] = 0;
         std::fill_n(&folded_[static_cast<size_t>(s) * k_agents], k_agents, 0);
+        std::fill_n(&last_report_[static_cast<size_t>(s) * k_agents], k_agents, -1);
         std::fill_n(&offset_[static_cast<size_t>(s) * m], m, 0.0);
       }
     });
@@ -146,6 +157,26 @@ class FusionPolicy : public TeamPolicy {
     return (code_bins_.EvidenceBin(env.last_observation(s)) * m + env.last_sampled(s)) * env.spec().base_actions();
   }
 
+  // fusion-code-compact: after the sample every report is of its own round (no "nothing yet"),
+  // and a stopping agent nearly always declares the process it sampled last, so two stop
+  // symbols ("the process I reported last", "another": heard as no declaration) leave the rest
+  // of the alphabet to L levels of each sample, L = (symbols - 2) / M, up to 2^4.
+  void SetCompactCode(const EnvSpec& spec) {
+    const int m = spec.num_processes;
+    const int levels =
+        spec.messages == LEARNED_SYMBOLS ? std::min(1 << kMaxEvidenceBits, (spec.learned_symbols() - 2) / m) : 0;
+    if (!spec.symbols_after_sample || levels < 2) {
+      throw PolicySpecError("policy '" + name_ +
+                            "': the compact code needs messages: LEARNED_SYMBOLS with symbols_after_sample and at "
+                            "least 2M + 2 = " +
+                            std::to_string(2 * m + 2) + " symbols, not " + spec.Describe());
+    }
+    code_bins_ = spec;
+    SetEvidenceLevels(code_bins_, levels);
+    code_reports_end_ = levels * m;
+    code_declarations_end_ = code_reports_end_ + 2;
+  }
+
   int32_t CodedAction(const VecEnv& env, int s, std::span<const int32_t> actions,
                       std::span<const int32_t> declarations) const {
     const EnvSpec& spec = env.spec();
@@ -159,7 +190,11 @@ class FusionPolicy : public TeamPolicy {
     } else {
       // DecideThreshold names the declaration: M + d under LEARNED, else in `declarations`.
       const int32_t d = spec.declaration == LEARNED ? a - m : declarations[s];
-      symbol = code_reports_end_ + (d == kNotMine ? m : d);
+      if (compact_) {
+        symbol = code_reports_end_ + (d == env.last_sampled(s) ? 0 : 1);
+      } else {
+        symbol = code_reports_end_ + (d == kNotMine ? m : d);
+      }
     }
     return symbol * spec.base_actions() + a;
   }
@@ -198,14 +233,26 @@ class FusionPolicy : public TeamPolicy {
   // fusion-code: a report b M + i adds bin b's ratio to process i (each round's once); a
   // declaration 2^Q M + d is folded in once, as fusion's.
   void FoldCoded(int s, int j, int32_t symbol, int m, int k_agents) {
-    if (symbol < 0) return;
+    int& last_report = last_report_[static_cast<size_t>(s) * k_agents + j];
+    if (symbol < 0) {
+      last_report = -1;  // a round lost: what j reported last is no longer known
+      return;
+    }
     if (symbol < code_reports_end_) {
       offset_[static_cast<size_t>(s) * m + symbol % m] += code_bins_.evidence_bin_llr[symbol / m];
       has_offset_[s] = 1;
+      last_report = symbol % m;
       return;
     }
     if (symbol >= code_declarations_end_) return;  // "nothing yet"
-    const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + (symbol - code_reports_end_)) * m];
+    int d = symbol - code_reports_end_;
+    if (compact_) {
+      // Folded once: "the process I reported last" as that declaration, when it is known.
+      folded_[static_cast<size_t>(s) * k_agents + j] = 1;
+      if (d != 0 || last_report < 0) return;
+      d = last_report;
+    }
+    const double* lc = &log_confusion_[(static_cast<size_t>(j) * (m + 1) + d) * m];
     double* off = &offset_[static_cast<size_t>(s) * m];
     for (int h = 0; h < m; ++h) off[h] += lc[h];
     folded_[static_cast<size_t>(s) * k_agents + j] = 1;
@@ -218,7 +265,9 @@ class FusionPolicy : public TeamPolicy {
   std::vector<uint8_t> folded_, has_offset_;
   std::vector<double> offset_, scratch_;
   std::vector<int64_t> episode_;
+  std::vector<int> last_report_;  // fusion-code: per slot and peer, the process of its last report heard, or -1
   bool coded_ = false;
+  bool compact_ = false;           // fusion-code-compact (SetCompactCode)
   EnvSpec code_bins_;              // fusion-code: the scenario with QUANTIZED_EVIDENCE's bins of Q bits
   int code_reports_end_ = 0;       // fusion-code: symbols below it are reports (2^Q M)
   int code_declarations_end_ = 0;  // fusion-code: symbols from code_reports_end_ up to it are declarations
@@ -279,7 +328,8 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
   const auto colon = text.find(':');
   const std::string kind = text.substr(0, colon);
   if (kind == "aif" || kind == "aif-echo") return MakeAifPolicy(text, spec);
-  if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "fusion-code" && kind != "pooled")
+  if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "fusion-code" &&
+      kind != "fusion-code-compact" && kind != "pooled")
     return nullptr;
   if (colon == std::string::npos || colon + 1 >= text.size()) {
     throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind + ":0.99");
@@ -292,7 +342,9 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
   }
   if (kind == "threshold") return std::make_unique<ThresholdPolicy>(text, p);
   if (kind == "random") return std::make_unique<RandomPolicy>(text, p, seed);
-  if (kind == "fusion" || kind == "fusion-code") return std::make_unique<FusionPolicy>(text, p, spec, kind != "fusion");
+  if (kind == "fusion" || kind == "fusion-code" || kind == "fusion-code-compact") {
+    return std::make_unique<FusionPolicy>(text, p, spec, kind != "fusion", kind == "fusion-code-compact");
+  }
   return std::make_unique<PooledPolicy>(text, p, spec);
 }
 

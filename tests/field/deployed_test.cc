@@ -121,15 +121,18 @@ INSTANTIATE_TEST_SUITE_P(
                       Team{3, "checkpoint", false, false, true}, Team{2, "checkpoint", false, false, false, true},
                       Team{3, "checkpoint", true, false, false, true}, Team{2, "checkpoint", false, false, true, true},
                       Team{2, "checkpoint", false, false, true, false, true},
-                      Team{2, "fusion-code:0.9", false, false, true, false, true}),
+                      Team{2, "fusion-code:0.9", false, false, true, false, true},
+                      Team{2, "checkpoint", false, false, true, true, true},
+                      Team{2, "fusion-code-compact:0.9", false, false, true, false, true}),
     [](const ::testing::TestParamInfo<Team>& team) {
       std::string name = std::to_string(team.param.agents);
       const std::string& policy = team.param.policy;
-      name.append(policy == "checkpoint"                ? "AgentsCheckpoint"
-                  : policy.rfind("aif-echo", 0) == 0    ? "AgentsAifEcho"
-                  : policy.rfind("aif", 0) == 0         ? "AgentsAif"
-                  : policy.rfind("fusion-code", 0) == 0 ? "AgentsFusionCode"
-                                                        : "AgentsFusion");
+      name.append(policy == "checkpoint"                        ? "AgentsCheckpoint"
+                  : policy.rfind("aif-echo", 0) == 0            ? "AgentsAifEcho"
+                  : policy.rfind("aif", 0) == 0                 ? "AgentsAif"
+                  : policy.rfind("fusion-code-compact", 0) == 0 ? "AgentsFusionCodeCompact"
+                  : policy.rfind("fusion-code", 0) == 0         ? "AgentsFusionCode"
+                                                                : "AgentsFusion");
       if (team.param.echo) name.append("OnEchoAwareEvidence");
       if (team.param.quantized) name.append("OnQuantizedEvidence");
       if (team.param.symbols) name.append("OnLearnedSymbols");

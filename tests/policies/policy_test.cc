@@ -291,5 +291,54 @@ TEST(PolicyTest, FusionCodeAfterTheSamplePlaysAsQuantizedEvidence) {
   EXPECT_LT(d.mean + d.ci95, 0.0) << "in its round minus a round late " << d.mean << " ± " << d.ci95;
 }
 
+// fusion-code-compact at 5 bits and M = 10: three levels of each sample (30 reports) and two stop
+// symbols. It beats fusion-code's two levels on the same episodes, and a peer that heard
+// "I declare the process I reported last" stops on what it folds in as fusion's declaration.
+TEST(PolicyTest, FusionCodeCompactSendsThreeLevelsAtFiveBitsAndBeatsTheTwoLevelCode) {
+  const std::string body = "num_processes: 10 declaration: LEARNED messages: LEARNED_SYMBOLS ";
+  const EnvSpec after = SpecFromText(body + "symbol_bits: 5 symbols_after_sample: true");
+  EvalOptions options;
+  options.episodes = 20000;
+  options.seed = 77;
+  const EvalSummary compact = Evaluate(after, *MakeClassicalPolicy("fusion-code-compact:0.95", after, 1), options);
+  const EvalSummary two_levels = Evaluate(after, *MakeClassicalPolicy("fusion-code:0.95", after, 1), options);
+  const MeanCi d = PairedDifference(compact, two_levels);
+  EXPECT_LT(d.mean + d.ci95, 0.0) << "compact minus fusion-code " << d.mean << " ± " << d.ci95;
+
+  // The symbols it sends: reports below 30 in the symbol phase, 30 or 31 with a stop.
+  VecEnv env(after, 1, 5, 1);
+  auto policy = MakeClassicalPolicy("fusion-code-compact:0.95", after, 1);
+  std::vector<int32_t> actions(2), declarations(2);
+  bool saw_stop = false;
+  while (env.any_live()) {
+    policy->Act(env, actions, declarations);
+    for (int k = 0; k < 2; ++k) {
+      if (!env.active(k)) continue;
+      const int32_t symbol = after.ActionSymbol(actions[k]), base = after.BaseAction(actions[k]);
+      if (env.symbol_phase()) {
+        EXPECT_LT(symbol, 30);
+        EXPECT_EQ(symbol % 10, env.last_sampled(k));
+      } else if (base >= 10) {
+        EXPECT_EQ(symbol, base - 10 == env.last_sampled(k) ? 30 : 31);
+        saw_stop = true;
+      }
+    }
+    env.Step(actions, declarations);
+  }
+  EXPECT_TRUE(saw_stop);
+
+  // Without symbols_after_sample, or with too few symbols, the code is refused, saying why.
+  for (const std::string& other : {body + "symbol_bits: 5", body + "symbol_bits: 4 symbols_after_sample: true"}) {
+    const EnvSpec spec = SpecFromText(other);
+    try {
+      MakeClassicalPolicy("fusion-code-compact:0.95", spec, 1);
+      ADD_FAILURE() << "accepted " << spec.Describe();
+    } catch (const PolicySpecError& e) {
+      EXPECT_NE(std::string(e.what()).find("symbols_after_sample and at least 2M + 2 = 22 symbols"), std::string::npos)
+          << e.what();
+    }
+  }
+}
+
 }  // namespace
 }  // namespace marla
