@@ -244,7 +244,7 @@ struct TrajectorySums {
 // base action 0 (the only legal one), paying no reward of its own (only the shaping, if any).
 std::optional<BatchRefusal> CheckSymbolStep(const TrajectoryData& data, const EnvSpec& spec, const RewardLimits& limits,
                                             int k, int32_t anomaly, int64_t t) {
-  const int actions = spec.num_actions(), base_actions = spec.base_actions();
+  const int actions = spec.num_actions();
   if (t >= data.action_size()) return Invalid("last: the final agent trajectory does not end");
   if (data.agent(static_cast<int>(t)) != k || data.anomaly(static_cast<int>(t)) != anomaly ||
       data.last()[static_cast<size_t>(t)] != 0) {
@@ -254,12 +254,12 @@ std::optional<BatchRefusal> CheckSymbolStep(const TrajectoryData& data, const En
                    std::to_string(k) + "'s sample in its episode (anomaly " + std::to_string(anomaly) + ", last 0)");
   }
   const int32_t a = data.action(static_cast<int>(t));
-  if (spec.BaseAction(a) != 0) {
+  if (!spec.IsSymbolPhaseAction(a)) {
     return Invalid("action: " + std::to_string(a) + At(t) + " is not a symbol with base action 0");
   }
   const std::string& legal = data.legal();
   for (int i = 0; i < actions; ++i) {
-    if (legal[static_cast<size_t>(t * actions + i)] != (i % base_actions == 0 ? 1 : 0)) {
+    if (legal[static_cast<size_t>(t * actions + i)] != (spec.IsSymbolPhaseAction(i) ? 1 : 0)) {
       return Invalid("legal: mask" + At(t) + " is not the symbol phase's (every symbol, base action 0)");
     }
   }

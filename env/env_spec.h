@@ -147,6 +147,11 @@ struct EnvSpec {
   int learned_symbols() const { return messages == LEARNED_SYMBOLS ? 1 << symbol_bits : 1; }
   int32_t BaseAction(int32_t action) const { return action % base_actions(); }
   int32_t ActionSymbol(int32_t action) const { return action / base_actions(); }
+  // The legal actions of symbols_after_sample's symbol phase (VecEnv::symbol_phase): every
+  // symbol, with base action 0.
+  bool IsSymbolPhaseAction(int32_t action) const {
+    return action >= 0 && action < num_actions() && BaseAction(action) == 0;
+  }
   bool can_sample(int agent, int process) const {
     return access_mask[static_cast<size_t>(agent) * num_processes + process] != 0;
   }

@@ -344,7 +344,7 @@ void VecEnv::StepSymbols(std::span<const int32_t> actions) {
 }
 
 void VecEnv::ValidateSymbolAction(int s, int32_t action) const {
-  if (action < 0 || action >= spec_.num_actions() || spec_.BaseAction(action) != 0) {
+  if (!spec_.IsSymbolPhaseAction(action)) {
     throw std::invalid_argument("VecEnv::Step: action " + std::to_string(action) + " of agent " +
                                 std::to_string(s % k_) + " in the symbol phase is not a symbol with base action 0");
   }

@@ -88,9 +88,8 @@ void VecEnv::WriteLegalActions(std::span<uint8_t> out) const {
 
 void VecEnv::WriteLegalActions(int s, uint8_t* out) const {
   const int k = s % k_, a = spec_.base_actions();
-  if (symbol_phase_) {  // every symbol, with base action 0, for the agents that sampled
-    std::fill(out, out + spec_.num_actions(), uint8_t{0});
-    for (int symbol = 0; chooses_symbol_[s] && symbol < spec_.learned_symbols(); ++symbol) out[symbol * a] = 1;
+  if (symbol_phase_) {  // for the agents that sampled
+    for (int i = 0; i < spec_.num_actions(); ++i) out[i] = chooses_symbol_[s] && spec_.IsSymbolPhaseAction(i) ? 1 : 0;
     return;
   }
   const bool more = samples_[s] < spec_.horizon;
