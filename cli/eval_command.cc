@@ -28,7 +28,7 @@ CLI::App* AddEvalCommand(CLI::App& app, EvalCommandOptions& o) {
       ->check(CLI::ExistingFile);
   cmd->add_option("--policy", o.policy,
                   "threshold:P | random:P | fusion:P | fusion-code:P | fusion-code-compact:P | aif:P | aif-echo:P | "
-                  "pooled:P, P in (0,1) | "
+                  "pooled:P | pooled-code:P, P in (0,1) | "
                   "checkpoint:PATH (a "
                   "checkpoint "
                   "file, or a run directory: its final checkpoint)")

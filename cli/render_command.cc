@@ -26,7 +26,7 @@ CLI::App* AddRenderCommand(CLI::App& app, RenderCommandOptions& o) {
       ->check(CLI::ExistingFile);
   cmd->add_option("--policy", o.policy,
                   "threshold:P | fusion:P | fusion-code:P | fusion-code-compact:P | aif:P | aif-echo:P | pooled:P | "
-                  "random:P | checkpoint:PATH")
+                  "pooled-code:P | random:P | checkpoint:PATH")
       ->capture_default_str();
   cmd->add_option("--seed", o.seed, "Root seed of the episodes (default: the config's seed)");
   cmd->add_option("--episode", o.episode, "Which episode of that seed")

@@ -22,7 +22,7 @@
 namespace marla {
 namespace {
 
-// Whether a code rule's code (fusion-code, fusion-code-compact) fits the scenario (the rule
+// Whether a code rule's code (fusion-code, fusion-code-compact, pooled-code) fits the scenario (the rule
 // says why not by throwing).
 bool CodeFits(const std::string& kind, const EnvSpec& spec) {
   try {
@@ -55,7 +55,7 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   if (spec.messages == LEARNED_SYMBOLS) {
     // fusion and aif send symbol 0 and read nothing here: the rules that talk are the code
     // rules, where the scenario holds their code.
-    for (const std::string kind : {"fusion-code", "fusion-code-compact"}) {
+    for (const std::string kind : {"fusion-code", "fusion-code-compact", "pooled-code"}) {
       if (CodeFits(kind, spec)) classical += "," + kind + ":0.7,0.8,0.9,0.95,0.99";
     }
   } else if (spec.messages != NONE) {
@@ -78,7 +78,7 @@ void PrintComparison(const ExperimentConfig& config, const std::string& final_ch
   // aif-echo, the best decentralized rule here), or else the best decentralized rule (threshold
   // without messages).
   std::vector<int> bars;
-  for (const char* kind : {"fusion", "aif", "aif-echo", "fusion-code", "fusion-code-compact"}) {
+  for (const char* kind : {"fusion", "aif", "aif-echo", "fusion-code", "fusion-code-compact", "pooled-code"}) {
     if (const int bar = BestOfKind(rows, kind, trained); bar >= 0) bars.push_back(bar);
   }
   if (bars.empty()) bars.push_back(reference);

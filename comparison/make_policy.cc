@@ -89,7 +89,7 @@ std::unique_ptr<TeamPolicy> MakePolicy(const std::string& text, const EnvSpec& s
   if (auto policy = MakeClassicalPolicy(text, spec, seed)) return policy;
   throw PolicySpecError("unknown policy '" + text +
                         "': expected threshold:P, random:P, fusion:P, fusion-code:P, fusion-code-compact:P, aif:P, "
-                        "aif-echo:P or pooled:P with P in (0, 1), "
+                        "aif-echo:P, pooled:P or pooled-code:P with P in (0, 1), "
                         "or checkpoint:PATH");
 }
 

@@ -37,6 +37,11 @@
 //   pooled:P     all agents pool their raw observations in one shared posterior; each samples
 //                its accessible process with the largest shared posterior; all stop together
 //                when the shared maximum reaches P (the full-information reference).
+//   pooled-code:P  pooled:P under LEARNED_SYMBOLS with symbols_after_sample, decentralized:
+//                each agent sends only the level of its sample (min(2^B, 64) levels) and acts
+//                on a common view built from every level sent, which tells it which process
+//                each peer sampled (policies/pooled_code_policy.h; meant for a channel without
+//                loss or delay).
 // "Declarable" hypotheses: the M processes, or under NOT_MINE the agent's own processes and
 // "not mine" (whose probability is the posterior mass outside its access set).
 #ifndef MARLA_EVALUATION_POLICY_H_

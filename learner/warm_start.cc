@@ -56,7 +56,7 @@ std::optional<ImitationStats> WarmStart(PpoLearner& learner, const EnvSpec& spec
   if (!teacher) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +
                       "\": not a classical policy (auto, none, threshold:P, random:P, fusion:P, fusion-code:P, "
-                      "fusion-code-compact:P or aif:P)");
+                      "fusion-code-compact:P, pooled-code:P or aif:P)");
   }
   if (!teacher->decentralized()) {
     throw ConfigError("config: ppo.warm_start = \"" + ppo.warm_start() +

@@ -9,6 +9,7 @@
 #include "env/rng.h"
 #include "evaluation/policy.h"
 #include "policies/aif_policy.h"
+#include "policies/pooled_code_policy.h"
 #include "policies/threshold_decision.h"
 
 namespace marla {
@@ -329,7 +330,7 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
   const std::string kind = text.substr(0, colon);
   if (kind == "aif" || kind == "aif-echo") return MakeAifPolicy(text, spec);
   if (kind != "threshold" && kind != "random" && kind != "fusion" && kind != "fusion-code" &&
-      kind != "fusion-code-compact" && kind != "pooled")
+      kind != "fusion-code-compact" && kind != "pooled" && kind != "pooled-code")
     return nullptr;
   if (colon == std::string::npos || colon + 1 >= text.size()) {
     throw PolicySpecError("policy '" + text + "': expected " + kind + ":P with P in (0, 1), e.g. " + kind + ":0.99");
@@ -345,6 +346,7 @@ std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& text, const E
   if (kind == "fusion" || kind == "fusion-code" || kind == "fusion-code-compact") {
     return std::make_unique<FusionPolicy>(text, p, spec, kind != "fusion", kind == "fusion-code-compact");
   }
+  if (kind == "pooled-code") return MakePooledCodePolicy(text, p, spec);
   return std::make_unique<PooledPolicy>(text, p, spec);
 }
 

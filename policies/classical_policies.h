@@ -12,9 +12,9 @@
 
 namespace marla {
 
-// Parses "threshold:P", "random:P", "fusion:P", "fusion-code:P", "fusion-code-compact:P", "aif:P", "pooled:P" with P in
-// (0, 1). `seed` feeds the random policy's per-episode streams. Throws PolicySpecError naming the offending part.
-// Returns nullptr for a kind it does not know (so callers can try others).
+// Parses "threshold:P", "random:P", "fusion:P", "fusion-code:P", "fusion-code-compact:P", "aif:P", "pooled:P",
+// "pooled-code:P" with P in (0, 1). `seed` feeds the random policy's per-episode streams. Throws PolicySpecError naming
+// the offending part. Returns nullptr for a kind it does not know (so callers can try others).
 std::unique_ptr<TeamPolicy> MakeClassicalPolicy(const std::string& spec_string, const EnvSpec& spec, uint64_t seed);
 
 }  // namespace marla

@@ -123,13 +123,15 @@ INSTANTIATE_TEST_SUITE_P(
                       Team{2, "checkpoint", false, false, true, false, true},
                       Team{2, "fusion-code:0.9", false, false, true, false, true},
                       Team{2, "checkpoint", false, false, true, true, true},
-                      Team{2, "fusion-code-compact:0.9", false, false, true, false, true}),
+                      Team{2, "fusion-code-compact:0.9", false, false, true, false, true},
+                      Team{3, "pooled-code:0.9", false, false, true, false, true}),
     [](const ::testing::TestParamInfo<Team>& team) {
       std::string name = std::to_string(team.param.agents);
       const std::string& policy = team.param.policy;
       name.append(policy == "checkpoint"                        ? "AgentsCheckpoint"
                   : policy.rfind("aif-echo", 0) == 0            ? "AgentsAifEcho"
                   : policy.rfind("aif", 0) == 0                 ? "AgentsAif"
+                  : policy.rfind("pooled-code", 0) == 0         ? "AgentsPooledCode"
                   : policy.rfind("fusion-code-compact", 0) == 0 ? "AgentsFusionCodeCompact"
                   : policy.rfind("fusion-code", 0) == 0         ? "AgentsFusionCode"
                                                                 : "AgentsFusion");

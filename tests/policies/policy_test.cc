@@ -340,5 +340,61 @@ TEST(PolicyTest, FusionCodeCompactSendsThreeLevelsAtFiveBitsAndBeatsTheTwoLevelC
   }
 }
 
+// pooled-code at 5 bits and M = 10: each symbol is one of 32 levels of a sample, read against the
+// process its sender samples by the common view. On a reliable channel it plays pooled:P on
+// quantized samples: near the pooled bound, ahead of fusion-code-compact by a paired CI; every
+// symbol is the level of the value its sender just saw, and the agents stop at the same round.
+TEST(PolicyTest, PooledCodeSendsOnlyLevelsAndPlaysNearThePooledBound) {
+  const std::string body = "num_processes: 10 declaration: LEARNED messages: LEARNED_SYMBOLS ";
+  const EnvSpec after = SpecFromText(body + "symbol_bits: 5 symbols_after_sample: true");
+  EvalOptions options;
+  options.episodes = 20000;
+  options.seed = 77;
+  const EvalSummary code = Evaluate(after, *MakeClassicalPolicy("pooled-code:0.95", after, 1), options);
+  const EvalSummary compact = Evaluate(after, *MakeClassicalPolicy("fusion-code-compact:0.95", after, 1), options);
+  const EvalSummary pooled = Evaluate(after, *MakeClassicalPolicy("pooled:0.95", after, 1), options);
+  EXPECT_TRUE(MakeClassicalPolicy("pooled-code:0.95", after, 1)->decentralized());
+  const MeanCi ahead = PairedDifference(code, compact);
+  EXPECT_LT(ahead.mean + ahead.ci95, 0.0) << "pooled-code minus compact " << ahead.mean << " ± " << ahead.ci95;
+  // What 32 levels lose against raw samples: a few thousandths (0.005 measured), not 0.02.
+  const MeanCi lost = PairedDifference(code, pooled);
+  EXPECT_LT(lost.mean, 0.02) << "pooled-code minus pooled " << lost.mean << " ± " << lost.ci95;
+
+  EnvSpec levels = after;
+  SetEvidenceLevels(levels, 32);
+  VecEnv env(after, 1, 5, 1);
+  auto policy = MakeClassicalPolicy("pooled-code:0.95", after, 1);
+  std::vector<int32_t> actions(2), declarations(2);
+  int symbols_sent = 0;
+  while (env.any_live()) {
+    policy->Act(env, actions, declarations);
+    if (env.symbol_phase()) {
+      for (int k = 0; k < 2; ++k) {
+        if (!env.active(k)) continue;
+        EXPECT_EQ(after.BaseAction(actions[k]), 0);
+        EXPECT_EQ(after.ActionSymbol(actions[k]), levels.EvidenceBin(env.last_observation(k)));
+        ++symbols_sent;
+      }
+    } else {
+      ASSERT_TRUE(env.active(0) && env.active(1)) << "one agent stopped before the other";
+      EXPECT_EQ(actions[0] >= 10, actions[1] >= 10) << "the agents did not stop at the same round";
+      EXPECT_EQ(actions[0], actions[1]) << "the common view sent the agents to different processes";
+    }
+    env.Step(actions, declarations);
+  }
+  EXPECT_GT(symbols_sent, 0);
+
+  // Without symbols_after_sample, or on another scheme, it is refused, saying why.
+  for (const std::string& other : {body + "symbol_bits: 5", std::string("num_processes: 10")}) {
+    const EnvSpec spec = SpecFromText(other);
+    try {
+      MakeClassicalPolicy("pooled-code:0.95", spec, 1);
+      ADD_FAILURE() << "accepted " << spec.Describe();
+    } catch (const PolicySpecError& e) {
+      EXPECT_NE(std::string(e.what()).find("LEARNED_SYMBOLS with symbols_after_sample"), std::string::npos) << e.what();
+    }
+  }
+}
+
 }  // namespace
 }  // namespace marla
