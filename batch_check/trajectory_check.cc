@@ -65,6 +65,11 @@ std::optional<std::string> CheckObservation(const float* o, const EnvSpec& spec)
         peer += symbols;
       }
     }
+    if (!spec.has_pooled_code_view()) return std::nullopt;
+    for (int i = 0; i < m; ++i) {
+      if (!(peer[i] >= -5.0f && peer[i] <= 5.0f))
+        return "pooled-code view " + std::to_string(i) + " is " + std::to_string(peer[i]);
+    }
     return std::nullopt;
   }
   for (int j = 0; j < spec.num_agents - 1; ++j) {

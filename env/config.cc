@@ -149,6 +149,12 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
     Fail(source, "symbols_after_sample", "true", "is when a chosen symbol is sent: needs messages: LEARNED_SYMBOLS");
   }
   spec.symbols_after_sample = env.symbols_after_sample();
+  if (env.pooled_code_view() && !spec.symbols_after_sample) {
+    Fail(source, "pooled_code_view", "true",
+         "is the common view of a code sent after the sample: needs messages: LEARNED_SYMBOLS and "
+         "symbols_after_sample: true");
+  }
+  spec.pooled_code_view = env.pooled_code_view();
   spec.peer_evidence = env.peer_evidence() && spec.messages == LAST_ACTION;
   if (env.peer_evidence_echo() && !spec.peer_evidence) {
     Fail(source, "peer_evidence_echo", "true",

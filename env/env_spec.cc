@@ -57,7 +57,7 @@ std::string EnvSpec::Describe() const {
   for (size_t i = 0; i < terminal_cost.size(); ++i) out << (i ? "," : "") << terminal_cost[i];
   out << "] horizon=" << horizon << " messages=" << MessageScheme_Name(messages)
       << (peer_sample_counts ? "+counts" : "") << (own_last_sample ? "+own-sample" : "")
-      << (symbols_after_sample ? "+after-sample" : "")
+      << (symbols_after_sample ? "+after-sample" : "") << (has_pooled_code_view() ? "+pooled-view" : "")
       << (has_peer_evidence() ? (peer_evidence_echo ? "+echo-evidence" : "+evidence") : "")
       << (messages == QUANTIZED_EVIDENCE ? ":" + std::to_string(evidence_bits) + "bits" : "")
       << (messages == LEARNED_SYMBOLS ? ":" + std::to_string(symbol_bits) + "bits" : "");

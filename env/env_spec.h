@@ -21,6 +21,7 @@
 #ifndef MARLA_ENV_ENV_SPEC_H_
 #define MARLA_ENV_ENV_SPEC_H_
 
+#include <algorithm>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -98,6 +99,9 @@ inline void MirrorOwnSample(const PeerEvidenceModel& model, int process, int& pr
   if (judged >= 0) mirror[judged] += increment;
 }
 
+// The most levels pooled-code reads a symbol as (2^6: past it a level adds nothing measurable).
+inline constexpr int kPooledCodeMaxLevels = 64;
+
 struct EnvSpec {
   int num_processes = 10;  // M
   int num_agents = 2;      // K
@@ -121,6 +125,8 @@ struct EnvSpec {
   // LEARNED_SYMBOLS only: symbols are chosen in a second phase of the round, after the sample
   // (EnvConfig.symbols_after_sample; VecEnv::symbol_phase).
   bool symbols_after_sample = false;
+  // EnvConfig.pooled_code_view (see has_pooled_code_view).
+  bool pooled_code_view = false;
   std::vector<double> evidence_edges;
   std::vector<double> evidence_bin_llr;
   // LAST_ACTION only; see has_peer_evidence. Off here, on in a config (EnvConfig.peer_evidence).
@@ -173,8 +179,16 @@ struct EnvSpec {
   bool has_peer_evidence() const { return peer_evidence && messages == LAST_ACTION && num_agents > 1; }
   // The peer evidence read exactly from the bins of the samples received (QUANTIZED_EVIDENCE).
   bool has_quantized_evidence() const { return messages == QUANTIZED_EVIDENCE && num_agents > 1; }
-  // Does the observation end with M peer-evidence values (either kind)?
-  bool observes_peer_evidence() const { return has_peer_evidence() || has_quantized_evidence(); }
+  // The common view of pooled-code:P in the peer-evidence slot (EnvConfig.pooled_code_view).
+  bool has_pooled_code_view() const {
+    return pooled_code_view && messages == LEARNED_SYMBOLS && symbols_after_sample && num_agents > 1;
+  }
+  // The levels of a sample a pooled-code symbol is read as: min(2^B, kPooledCodeMaxLevels).
+  int pooled_code_levels() const { return std::min(kPooledCodeMaxLevels, learned_symbols()); }
+  // Does the observation end with M peer-evidence values (any kind)?
+  bool observes_peer_evidence() const {
+    return has_peer_evidence() || has_quantized_evidence() || has_pooled_code_view();
+  }
 
   // The message alphabet (see the top of this file).
   int message_levels() const { return messages == QUANTIZED_EVIDENCE ? 1 << evidence_bits : 1; }

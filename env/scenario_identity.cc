@@ -70,6 +70,7 @@ std::string ScenarioIdentity(const EnvSpec& spec) {
   if (spec.messages == LEARNED_SYMBOLS) identity += "symbol_bits=" + std::to_string(spec.symbol_bits) + "\n";
   if (spec.own_last_sample) identity += "own_last_sample=true\n";
   if (spec.symbols_after_sample) identity += "symbols_after_sample=true\n";
+  if (spec.has_pooled_code_view()) identity += "pooled_code_view=true\n";
   return identity;
 }
 

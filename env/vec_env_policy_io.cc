@@ -2,6 +2,7 @@
 // critic reads, and each agent's legal actions. The callers write them once a step for every
 // slot, apart from the simulation itself.
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <span>
 
@@ -36,6 +37,17 @@ void VecEnv::WriteObservation(int s, float* out) const {
       const int* counts = &received_count_[(static_cast<size_t>(s) * k_ + j) * symbols];
       for (int t = 0; t < symbols; ++t) msg[t] = count_feature_[counts[t]];
       msg += symbols;
+    }
+    if (view_.empty()) return;
+    // pooled_code_view, in the peer-evidence slot: what turns the agent's own log posterior (as
+    // this observation holds it) into its view, the agent's own pick one nat above the rest.
+    const double* view = &view_[static_cast<size_t>(s) * m_];
+    const double top = *std::max_element(view, view + m_);
+    const int pick = view_pick_[static_cast<size_t>(s) * k_ + k];
+    for (int i = 0; i < m_; ++i) {
+      const double log_posterior = std::log(std::max(out[i], 1e-12f));
+      const double belief = view[i] - top - (i == pick ? 0.0 : 1.0);
+      msg[i] = static_cast<float>(std::clamp((belief - log_posterior) / 10.0, -5.0, 5.0));
     }
     return;
   }

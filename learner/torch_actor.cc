@@ -177,7 +177,8 @@ ActorInputs TorchActorImpl::EquivariantInputs(const torch::Tensor& obs) const {
     global.push_back(stopped);
   }
   if (peer_evidence_) {
-    const int64_t base = m + static_cast<int64_t>(peers_) * peer_width_;
+    // Just before the own-sample pair (under LEARNED_SYMBOLS: env.pooled_code_view's view).
+    const int64_t base = observation_size_ - (own_sample_ ? 3 : 1) * m;
     const auto ev = obs.slice(1, base, base + m);
     const auto z = p.clamp_min(1e-12).log() + 10.0 * ev;
     const auto centred = z - z.amax(1, true);

@@ -103,7 +103,7 @@ ActorNetwork ActorNetwork::FromProto(const ActorWeights& w) {
     net.peer_width_ = net.symbols_ > 1 ? net.symbol_sets_ * net.symbols_ : net.peer_counts_ ? 2 * m + 1 : m + 1;
     const int peer_slots = net.observation_size_ - m - (net.peer_evidence_ ? m : 0) - (net.own_sample_ ? 2 * m : 0);
     if (m < 2 || peer_slots < 0 || peer_slots % net.peer_width_ != 0 ||
-        ((net.peer_counts_ || net.peer_evidence_) && peer_slots == 0) || (net.symbols_ > 1 && net.peer_evidence_)) {
+        ((net.peer_counts_ || net.peer_evidence_) && peer_slots == 0)) {
       throw WeightsError("actor weights: num_processes " + std::to_string(m) + " does not fit observation_size " +
                          std::to_string(net.observation_size_));
     }
@@ -265,7 +265,8 @@ void ActorNetwork::EquivariantFeatures(const float* obs, int batch) const {
       }
     }
     if (peer_evidence_) {
-      const float* ev = o + m + peers_ * pw;
+      // Just before the own-sample pair (under LEARNED_SYMBOLS: env.pooled_code_view's view).
+      const float* ev = o + observation_size_ - (own_sample_ ? 3 : 1) * m;
       // 1 - q* as rest / (1 + rest), rest the mass of all but the (first) top entry: no
       // cancellation when q* is near 1.
       float z_top = -INFINITY;

@@ -8,7 +8,8 @@
 //   per process i (kProcessFeatures): p_i, (ln max(p_i, 1e-12) − ln max(p*, 1e-12)) / 10, and
 //     per peer msg_j[i] (1 − s_j) (j samples i) and msg_j[i] s_j (j declared i), and with
 //     peer_sample_counts j's count feature for i as the observation holds it;
-//     and with peer_evidence the evidence e_i (the observation's nats / 10) and the combined
+//     and with peer_evidence (under LEARNED_SYMBOLS: env.pooled_code_view's view, the slot read
+//     alike) the evidence e_i (the observation's nats / 10) and the combined
 //     log belief (z_i − max_k z_k) / 10, z_i = ln max(p_i, 1e-12) + 10 e_i; last, with
 //     own_last_sample, the observation's pair for i (sampled last, the sample's ratio);
 //   global (kGlobalFeatures): p*, ln max(1 − p*, 1e-7) / 10, per peer s_j, and with

@@ -12,7 +12,7 @@ namespace {
 class PooledCodePolicy : public TeamPolicy {
  public:
   PooledCodePolicy(std::string name, double p, const EnvSpec& spec) : name_(std::move(name)), p_(p), code_(spec) {
-    levels_ = std::min(kPooledCodeMaxLevels, spec.learned_symbols());
+    levels_ = spec.pooled_code_levels();
     SetEvidenceLevels(code_, levels_);
     for (double q : spec.prior) log_prior_.push_back(std::log(q));
   }
@@ -84,9 +84,14 @@ class PooledCodePolicy : public TeamPolicy {
     BeliefSummary b = SummarizeBelief(env.spec(), k, weights_.data(), sum);
     b.top_probability = stop ? 1.0 : 0.0;
     DecideThreshold(env, s, b, p_, actions, declarations);
+    const int32_t base_action = actions[s];
+    // The symbol with the action: the level of its last sample, as it sent in the symbol phase
+    // (a sample's is ignored, a stop's is resent): one symbol for one observation, whichever
+    // phase, which is what a team that copies the rule can learn.
+    if (env.last_sampled(s) >= 0) actions[s] += Level(env, s) * env.spec().base_actions();
     for (int j = 0; j < k_agents_; ++j) {
       if (j == k) {
-        pick(s, j) = actions[s] < m_ ? actions[s] : -1;
+        pick(s, j) = base_action < m_ ? base_action : -1;
       } else if (!stop) {
         pick(s, j) = SummarizeBelief(env.spec(), j, weights_.data(), sum).best_accessible;
       }

@@ -1,8 +1,8 @@
 // pooled-code:P, the pooled rule run over what a LEARNED_SYMBOLS channel carries.
 //
 // Under symbols_after_sample every agent that sampled sends, in the symbol phase, only the level
-// of the value it saw (L = min(2^B, 64) bins of equal mass under N(mu / 2, sigma^2),
-// EnvSpec::evidence_bin_llr); the symbol does not name the process. Each agent keeps a common
+// of the value it saw (L = EnvSpec::pooled_code_levels(), min(2^B, 64), bins of equal mass
+// under N(mu / 2, sigma^2)); the symbol does not name the process. Each agent keeps a common
 // view: the prior plus every level sent so far, its own included, each added to the process its
 // sender sampled at that round. Every agent acts on the common view alone, as pooled:P acts on
 // the pooled posterior: it samples its accessible process with the largest common weight, and
@@ -17,7 +17,8 @@
 // that missed it no longer knows what its peer samples, and reads later levels against the
 // wrong process. The rule runs on such a channel (a round with nothing adds nothing) but is
 // meant for one without loss or delay: it is the reference for what B bits a round can buy when
-// the channel is reliable.
+// the channel is reliable. env.pooled_code_view puts the same view in an actor's observation
+// (VecEnv keeps it the same way), so a team can copy the rule.
 #ifndef MARLA_POLICIES_POOLED_CODE_POLICY_H_
 #define MARLA_POLICIES_POOLED_CODE_POLICY_H_
 
@@ -28,9 +29,6 @@
 #include "evaluation/policy.h"
 
 namespace marla {
-
-// The most levels pooled-code gives a sample (2^6: past it a level adds nothing measurable).
-inline constexpr int kPooledCodeMaxLevels = 64;
 
 // pooled-code:P with P already parsed. Throws PolicySpecError, naming the scenario, unless it
 // has LEARNED_SYMBOLS with symbols_after_sample.

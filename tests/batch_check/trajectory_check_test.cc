@@ -75,7 +75,9 @@ TEST(TrajectoryCheckSchemesTest, EverySchemesBatchPassesAndABadMessageSlotIsRefu
                           "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 2",
                           "num_processes: 5 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 3",
                           "num_processes: 5 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 3 "
-                          "peer_sample_counts: true own_last_sample: true"}) {
+                          "peer_sample_counts: true own_last_sample: true",
+                          "num_processes: 5 messages: LEARNED_SYMBOLS symbol_bits: 3 symbols_after_sample: true "
+                          "pooled_code_view: true"}) {
     SCOPED_TRACE(env);
     const EnvSpec spec = SpecFromText(env);
     const auto actor = RandomActor(spec, 7);
@@ -96,6 +98,13 @@ TEST(TrajectoryCheckSchemesTest, EverySchemesBatchPassesAndABadMessageSlotIsRefu
       TrajectoryData counted = data;
       (*counted.mutable_observation())[5 + spec.learned_symbols()] = 5.5f;
       const auto refusal = CheckTrajectoryData(counted, spec, context);
+      ASSERT_TRUE(refusal.has_value());
+      EXPECT_EQ(refusal->reason, "observation_out_of_range");
+    }
+    if (spec.has_pooled_code_view()) {  // a view past the clip no env writes
+      TrajectoryData viewed = data;
+      (*viewed.mutable_observation())[spec.observation_size() - 2] = 5.5f;
+      const auto refusal = CheckTrajectoryData(viewed, spec, context);
       ASSERT_TRUE(refusal.has_value());
       EXPECT_EQ(refusal->reason, "observation_out_of_range");
     }

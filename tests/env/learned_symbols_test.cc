@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -173,6 +174,46 @@ TEST(LearnedSymbolsTest, SymbolsAfterSampleAreChosenInASecondPhaseAndSentThatRou
     ADD_FAILURE() << "symbols_after_sample without LEARNED_SYMBOLS was accepted";
   } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("symbols_after_sample"), std::string::npos) << e.what();
+  }
+}
+
+// env.pooled_code_view: each agent adds every symbol of the round, its own too, at the process
+// its sender samples by the view (lowest id first among ties), whatever the sender really
+// sampled, so the two views stay one. The observation's slot plus the agent's own log posterior is the view against
+// its top, every process but the agent's own pick one nat lower.
+TEST(LearnedSymbolsTest, PooledCodeViewAddsEachLevelAtTheProcessItsSenderSamplesByTheView) {
+  const std::string body = "num_processes: 4 messages: LEARNED_SYMBOLS symbol_bits: 2 symbols_after_sample: true";
+  const EnvSpec spec = SpecFromText(body + " pooled_code_view: true");
+  ASSERT_TRUE(spec.observes_peer_evidence());
+  EnvSpec levels = spec;
+  SetEvidenceLevels(levels, 4);
+  const std::vector<double>& llr = levels.evidence_bin_llr;
+  const int a = spec.base_actions(), o = spec.observation_size();
+  VecEnv env(spec, 1, 5);
+  std::vector<float> obs(o);
+  // The belief the slot makes of the agent's posterior, against the view it should be.
+  const auto expect_view = [&](int s, std::vector<double> view, const char* when) {
+    env.WriteObservation(s, obs.data());
+    const double top = *std::max_element(view.begin(), view.end());
+    const int pick = static_cast<int>(std::max_element(view.begin(), view.end()) - view.begin());
+    for (int i = 0; i < 4; ++i) {
+      const double belief = 10.0 * obs[o - 4 + i] + std::log(std::max(obs[i], 1e-12f));
+      EXPECT_NEAR(belief, view[i] - top - (i == pick ? 0.0 : 1.0), 1e-5) << when << ", slot " << s << ", process " << i;
+    }
+  };
+  expect_view(0, {0, 0, 0, 0}, "before any sample");  // a uniform prior: process 0 first
+  env.Step(std::vector<int32_t>{0, 2});               // agent 0 samples 0, agent 1 samples 2
+  env.Step(std::vector<int32_t>{3 * a, 1 * a});       // levels 3 and 1
+  // Slot 0: its own level 3 and agent 1's level 1 both at process 0 (where the view sent agent 1).
+  expect_view(0, {llr[3] + llr[1], 0, 0, 0}, "after a round");
+  // Slot 1 the same: its own level 1 at process 0 too, although it sampled process 2.
+  expect_view(1, {llr[3] + llr[1], 0, 0, 0}, "after a round");
+  EXPECT_NE(SpecFromText(body + " pooled_code_view: true").Describe().find("+pooled-view"), std::string::npos);
+  try {
+    SpecFromText("num_processes: 4 messages: LEARNED_SYMBOLS symbol_bits: 2 pooled_code_view: true");
+    ADD_FAILURE() << "pooled_code_view without symbols_after_sample was accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("pooled_code_view"), std::string::npos) << e.what();
   }
 }
 

@@ -59,17 +59,20 @@ struct Team {
   // With symbols: 5 bits, chosen after the sample (env.symbols_after_sample): the agent asks its
   // policy again once the field has answered.
   bool after_sample = false;
+  // With after_sample: env.pooled_code_view, the observation pooled-code's view (read from the
+  // symbols as they arrive).
+  bool pooled_view = false;
 };
 
 class DeployedEqualsSimulated : public ::testing::TestWithParam<Team> {};
 
 TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
   const Team team = GetParam();
-  const auto dir =
-      TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) + (team.echo ? "-echo" : "") +
-                  (team.quantized ? "-quantized" : "") + (team.symbols ? "-symbols" : "") +
-                  (team.recurrent ? "-recurrent" : "") + (team.after_sample ? "-after" : ""),
-              true);
+  const auto dir = TempDir("deployed-" + std::to_string(team.agents) + team.policy.substr(0, 5) +
+                               (team.echo ? "-echo" : "") + (team.quantized ? "-quantized" : "") +
+                               (team.symbols ? "-symbols" : "") + (team.recurrent ? "-recurrent" : "") +
+                               (team.after_sample ? "-after" : "") + (team.pooled_view ? "-view" : ""),
+                           true);
   std::string config_text = ConfigText(team.agents, team.echo ? "peer_evidence_echo: true" : "");
   if (team.quantized || team.symbols) {
     const size_t at = config_text.find("messages: LAST_ACTION");
@@ -77,7 +80,8 @@ TEST_P(DeployedEqualsSimulated, SameSamplesDeclarationsAndRiskEveryEpisode) {
         at, std::strlen("messages: LAST_ACTION"),
         team.quantized ? "messages: QUANTIZED_EVIDENCE evidence_bits: 2"
         : team.after_sample
-            ? "messages: LEARNED_SYMBOLS symbol_bits: 5 own_last_sample: true symbols_after_sample: true"
+            ? std::string("messages: LEARNED_SYMBOLS symbol_bits: 5 own_last_sample: true symbols_after_sample: true") +
+                  (team.pooled_view ? " pooled_code_view: true" : "")
         : team.recurrent
             // 8 symbols over 6 processes, 6 naming one; each symbol's count and the
             // agent's own last sample observed
@@ -124,7 +128,8 @@ INSTANTIATE_TEST_SUITE_P(
                       Team{2, "fusion-code:0.9", false, false, true, false, true},
                       Team{2, "checkpoint", false, false, true, true, true},
                       Team{2, "fusion-code-compact:0.9", false, false, true, false, true},
-                      Team{3, "pooled-code:0.9", false, false, true, false, true}),
+                      Team{3, "pooled-code:0.9", false, false, true, false, true},
+                      Team{3, "checkpoint", false, false, true, false, true, true}),
     [](const ::testing::TestParamInfo<Team>& team) {
       std::string name = std::to_string(team.param.agents);
       const std::string& policy = team.param.policy;
@@ -140,6 +145,7 @@ INSTANTIATE_TEST_SUITE_P(
       if (team.param.symbols) name.append("OnLearnedSymbols");
       if (team.param.recurrent) name.append("Recurrent");
       if (team.param.after_sample) name.append("AfterTheSample");
+      if (team.param.pooled_view) name.append("WithThePooledView");
       return name;
     });
 

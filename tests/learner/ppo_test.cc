@@ -190,7 +190,11 @@ TEST(ActorTest, EigenAndLibTorchGiveTheSameLogits) {
           "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4",
           "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4 peer_sample_counts: true",
           "num_processes: 4 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 4 own_last_sample: true",
-          "num_processes: 5 num_agents: 3 peer_evidence: true own_last_sample: true"}) {
+          "num_processes: 5 num_agents: 3 peer_evidence: true own_last_sample: true",
+          "num_processes: 5 num_agents: 3 messages: LEARNED_SYMBOLS symbol_bits: 3 symbols_after_sample: true "
+          "pooled_code_view: true",
+          "num_processes: 6 declaration: LEARNED messages: LEARNED_SYMBOLS symbol_bits: 4 peer_sample_counts: true "
+          "own_last_sample: true symbols_after_sample: true pooled_code_view: true"}) {
       SCOPED_TRACE(std::string(env) + " " + ActorKind_Name(kind));
       const EnvSpec spec = SpecFromText(env);
       PpoConfig config;

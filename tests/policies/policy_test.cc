@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -377,12 +378,42 @@ TEST(PolicyTest, PooledCodeSendsOnlyLevelsAndPlaysNearThePooledBound) {
       }
     } else {
       ASSERT_TRUE(env.active(0) && env.active(1)) << "one agent stopped before the other";
-      EXPECT_EQ(actions[0] >= 10, actions[1] >= 10) << "the agents did not stop at the same round";
-      EXPECT_EQ(actions[0], actions[1]) << "the common view sent the agents to different processes";
+      const int32_t base0 = after.BaseAction(actions[0]), base1 = after.BaseAction(actions[1]);
+      EXPECT_EQ(base0 >= 10, base1 >= 10) << "the agents did not stop at the same round";
+      EXPECT_EQ(base0, base1) << "the common view sent the agents to different processes";
+      for (int k = 0; k < 2 && env.last_sampled(k) >= 0; ++k) {  // the level of its last sample
+        EXPECT_EQ(after.ActionSymbol(actions[k]), levels.EvidenceBin(env.last_observation(k)));
+      }
     }
     env.Step(actions, declarations);
   }
   EXPECT_GT(symbols_sent, 0);
+
+  // env.pooled_code_view is the view the rule keeps: the process where the slot plus the
+  // agent's log posterior is largest is the one the rule samples, every round of 50 episodes.
+  const EnvSpec viewed = SpecFromText(body + "symbol_bits: 5 symbols_after_sample: true pooled_code_view: true");
+  VecEnv view_env(viewed, 4, 9, 50);
+  auto viewer = MakeClassicalPolicy("pooled-code:0.95", viewed, 1);
+  std::vector<int32_t> view_actions(8), view_declarations(8);
+  std::vector<float> obs(viewed.observation_size());
+  int compared = 0;
+  while (view_env.any_live()) {
+    viewer->Act(view_env, view_actions, view_declarations);
+    for (int s = 0; s < 8 && !view_env.symbol_phase(); ++s) {
+      if (!view_env.active(s) || viewed.BaseAction(view_actions[s]) >= 10) continue;
+      view_env.WriteObservation(s, obs.data());
+      const float* slot = obs.data() + obs.size() - 10;
+      int best = 0;
+      for (int i = 1; i < 10; ++i) {
+        const auto belief = [&](int p) { return 10.0 * slot[p] + std::log(std::max(obs[p], 1e-12f)); };
+        if (belief(i) > belief(best)) best = i;
+      }
+      ASSERT_EQ(best, viewed.BaseAction(view_actions[s])) << "slot " << s << ", round " << compared;
+      ++compared;
+    }
+    view_env.Step(view_actions, view_declarations);
+  }
+  EXPECT_GT(compared, 1000);
 
   // Without symbols_after_sample, or on another scheme, it is refused, saying why.
   for (const std::string& other : {body + "symbol_bits: 5", std::string("num_processes: 10")}) {
