@@ -177,6 +177,11 @@ EnvSpec MakeEnvSpec(const EnvConfig& env, const std::string& source) {
     spec.channel_loss = channel.loss();
     spec.channel_delay = channel.delay();
   }
+  if (spec.pooled_code_view && spec.imperfect_channel()) {
+    Fail(source, "pooled_code_view", "true",
+         "is a view every agent keeps alike, which the first lost or late message parts: needs a channel "
+         "without loss or delay");
+  }
   spec.declaration = env.declaration();
   if (spec.declaration == DECLARATION_UNSPECIFIED) {
     Fail(source, "declaration", "DECLARATION_UNSPECIFIED", "choose ARGMAX_POSTERIOR, NOT_MINE or LEARNED");

@@ -118,6 +118,12 @@ std::unique_ptr<TeamPolicy> MakePooledCodePolicy(const std::string& name, double
                           "is sent after its sample), not " +
                           spec.Describe());
   }
+  if (spec.imperfect_channel()) {
+    throw PolicySpecError("policy '" + name +
+                          "': the pooled code needs a channel without loss or delay (the agents' common view "
+                          "parts at the first lost or late message), not " +
+                          spec.Describe());
+  }
   return std::make_unique<PooledCodePolicy>(name, p, spec);
 }
 

@@ -15,10 +15,12 @@
 //
 // The code rests on that common knowledge. A lost or late message parts the views: the agent
 // that missed it no longer knows what its peer samples, and reads later levels against the
-// wrong process. The rule runs on such a channel (a round with nothing adds nothing) but is
-// meant for one without loss or delay: it is the reference for what B bits a round can buy when
-// the channel is reliable. env.pooled_code_view puts the same view in an actor's observation
-// (VecEnv keeps it the same way), so a team can copy the rule.
+// wrong process, with the confidence of a view that is no longer anybody's, so its declarations
+// go wrong far more often than without messages at all. So it is refused on a scenario whose
+// channel loses or delays messages: it is the reference for what B bits a round buy on a
+// reliable channel. A round with nothing from a peer (a deployed
+// team's lost message) adds nothing. env.pooled_code_view puts the same view in an actor's
+// observation (VecEnv keeps it the same way), so a team can copy the rule.
 #ifndef MARLA_POLICIES_POOLED_CODE_POLICY_H_
 #define MARLA_POLICIES_POOLED_CODE_POLICY_H_
 
@@ -31,7 +33,7 @@
 namespace marla {
 
 // pooled-code:P with P already parsed. Throws PolicySpecError, naming the scenario, unless it
-// has LEARNED_SYMBOLS with symbols_after_sample.
+// has LEARNED_SYMBOLS with symbols_after_sample and a channel without loss or delay.
 std::unique_ptr<TeamPolicy> MakePooledCodePolicy(const std::string& name, double p, const EnvSpec& spec);
 
 }  // namespace marla

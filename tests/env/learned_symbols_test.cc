@@ -215,6 +215,12 @@ TEST(LearnedSymbolsTest, PooledCodeViewAddsEachLevelAtTheProcessItsSenderSamples
   } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("pooled_code_view"), std::string::npos) << e.what();
   }
+  try {
+    SpecFromText(body + " pooled_code_view: true channel { delay: 1 }");
+    ADD_FAILURE() << "pooled_code_view on a late channel was accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("without loss or delay"), std::string::npos) << e.what();
+  }
 }
 
 TEST(LearnedSymbolsTest, ConfigRefusesWhatTheSchemeCannotMean) {

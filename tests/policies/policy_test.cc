@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "comparison/make_policy.h"
@@ -415,14 +416,18 @@ TEST(PolicyTest, PooledCodeSendsOnlyLevelsAndPlaysNearThePooledBound) {
   }
   EXPECT_GT(compared, 1000);
 
-  // Without symbols_after_sample, or on another scheme, it is refused, saying why.
-  for (const std::string& other : {body + "symbol_bits: 5", std::string("num_processes: 10")}) {
+  // Without symbols_after_sample, on another scheme, or on a lossy channel, it is refused, saying why.
+  const std::pair<std::string, std::string> refused[] = {
+      {body + "symbol_bits: 5", "LEARNED_SYMBOLS with symbols_after_sample"},
+      {"num_processes: 10", "LEARNED_SYMBOLS with symbols_after_sample"},
+      {body + "symbol_bits: 5 symbols_after_sample: true channel { loss: 0.05 }", "without loss or delay"}};
+  for (const auto& [other, why] : refused) {
     const EnvSpec spec = SpecFromText(other);
     try {
       MakeClassicalPolicy("pooled-code:0.95", spec, 1);
       ADD_FAILURE() << "accepted " << spec.Describe();
     } catch (const PolicySpecError& e) {
-      EXPECT_NE(std::string(e.what()).find("LEARNED_SYMBOLS with symbols_after_sample"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(why), std::string::npos) << e.what();
     }
   }
 }
