@@ -447,7 +447,7 @@ void VecEnv::ReadPeerBins(int e) {
 void VecEnv::StartPooledView(int s) {
   for (int i = 0; i < m_; ++i) view_[static_cast<size_t>(s) * m_ + i] = std::log(spec_.prior[i]);
   view_own_pending_[s] = 0;
-  WritePooledView(s);
+  PickByPooledView(s);
 }
 
 // Each active agent of env e adds this round's symbols to its view, each at the process its
@@ -471,12 +471,12 @@ void VecEnv::ReadPooledView(int e) {
       if (process < 0 || symbol < 0 || symbol >= levels) continue;
       view[process] += view_llr_[symbol];
     }
-    WritePooledView(s);
+    PickByPooledView(s);
   }
 }
 
-// What every agent samples by slot s's view (WriteObservation shows the slot its view).
-void VecEnv::WritePooledView(int s) {
+// What every agent samples by slot s's view, into view_pick_ (WriteObservation shows the view).
+void VecEnv::PickByPooledView(int s) {
   const double* view = &view_[static_cast<size_t>(s) * m_];
   const double top = *std::max_element(view, view + m_);
   double* weights = &evidence_[static_cast<size_t>(s) * m_];  // scratch: the slot is the view's

@@ -268,7 +268,7 @@ class VecEnv {
   std::vector<uint8_t> view_own_pending_;
   void StartPooledView(int s);
   void ReadPooledView(int e);
-  void WritePooledView(int s);
+  void PickByPooledView(int s);
   void ReadPeerBins(int e);
   std::vector<int32_t> declaration_, message_;
   std::vector<double> last_obs_, confidence_, ref_, weight_sum_;
