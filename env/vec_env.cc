@@ -64,13 +64,9 @@ VecEnv::VecEnv(const EnvSpec& spec, int num_envs, uint64_t seed, int64_t max_epi
           spec.messages == LEARNED_SYMBOLS ? std::min(n, 50) / 10.0 : std::log1p(n) / std::log1p(spec.horizon)));
     }
   }
-  if (spec.observes_peer_evidence()) evidence_.assign(s * m_, 0.0);
+  if (spec.has_peer_evidence() || spec.has_quantized_evidence()) evidence_.assign(s * m_, 0.0);
   if (spec.has_pooled_code_view()) {
-    EnvSpec levels = spec;
-    SetEvidenceLevels(levels, spec.pooled_code_levels());
-    view_llr_ = levels.evidence_bin_llr;
-    view_.assign(s * m_, 0.0);
-    view_pick_.assign(s * k_, -1);
+    pooled_view_ = PooledCodeViews(spec, static_cast<int>(s));
     view_own_pending_.assign(s, 0);
   }
   if (spec.has_peer_evidence()) {
@@ -160,7 +156,7 @@ void VecEnv::StartEpisode(int e) {
       std::fill_n(received_count_.begin() + links * width, k_ * width, 0);
     }
     if (!evidence_.empty()) std::fill_n(evidence_.begin() + static_cast<size_t>(s) * m_, m_, 0.0);
-    if (!view_.empty()) StartPooledView(s);
+    if (!pooled_view_.empty()) StartPooledView(s);
     if (evidence_increments_) {
       std::fill_n(peer_previous_.begin() + static_cast<size_t>(s) * k_, k_, -1);
       std::fill_n(peer_run_.begin() + static_cast<size_t>(s) * k_, k_, 0);
@@ -345,12 +341,12 @@ void VecEnv::StepSymbols(std::span<const int32_t> actions) {
       if (!chooses_symbol_[s]) continue;
       message_[s] = spec_.ActionSymbol(actions[s]);
       chooses_symbol_[s] = 0;
-      if (!view_.empty()) view_own_pending_[s] = 1;
+      if (!pooled_view_.empty()) view_own_pending_[s] = 1;
       round_open = true;
     }
     if (!round_open) continue;
     Transmit(e);
-    if (!view_.empty()) ReadPooledView(e);
+    if (!pooled_view_.empty()) ReadPooledView(e);
   }
   symbol_phase_ = false;
 }
@@ -445,45 +441,27 @@ void VecEnv::ReadPeerBins(int e) {
 
 // The view before any symbol: the prior.
 void VecEnv::StartPooledView(int s) {
-  for (int i = 0; i < m_; ++i) view_[static_cast<size_t>(s) * m_ + i] = std::log(spec_.prior[i]);
+  pooled_view_.Start(s);
   view_own_pending_[s] = 0;
-  PickByPooledView(s);
 }
 
 // Each active agent of env e adds this round's symbols to its view, each at the process its
 // sender samples by the view: its own (if it sampled) too, even where it sampled another, so
-// that its view stays the one its peers keep of it. Agents in the same order in every slot, so
-// views that agree stay equal to the last bit.
+// that its view stays the one its peers keep of it.
 void VecEnv::ReadPooledView(int e) {
-  const int levels = static_cast<int>(view_llr_.size());
   for (int k = 0; k < k_; ++k) {
     const int s = e * k_ + k;
     if (!active_[s]) continue;
-    double* view = &view_[static_cast<size_t>(s) * m_];
     for (int j = 0; j < k_; ++j) {
-      int process = view_pick_[static_cast<size_t>(s) * k_ + j];
       int32_t symbol = received_[static_cast<size_t>(s) * k_ + j];
       if (j == k) {
         if (!view_own_pending_[s]) continue;
         view_own_pending_[s] = 0;
         symbol = message_[s];
       }
-      if (process < 0 || symbol < 0 || symbol >= levels) continue;
-      view[process] += view_llr_[symbol];
+      pooled_view_.Add(s, j, symbol);
     }
-    PickByPooledView(s);
-  }
-}
-
-// What every agent samples by slot s's view, into view_pick_ (WriteObservation shows the view).
-void VecEnv::PickByPooledView(int s) {
-  const double* view = &view_[static_cast<size_t>(s) * m_];
-  const double top = *std::max_element(view, view + m_);
-  double* weights = &evidence_[static_cast<size_t>(s) * m_];  // scratch: the slot is the view's
-  double sum = 0.0;
-  for (int i = 0; i < m_; ++i) sum += weights[i] = std::exp(view[i] - top);
-  for (int j = 0; j < k_; ++j) {
-    view_pick_[static_cast<size_t>(s) * k_ + j] = SummarizeBelief(spec_, j, weights, sum).best_accessible;
+    pooled_view_.Pick(s);
   }
 }
 

@@ -45,6 +45,7 @@
 #include <vector>
 
 #include "env/env_spec.h"
+#include "env/pooled_code_view.h"
 #include "env/rng.h"
 
 namespace marla {
@@ -260,15 +261,12 @@ class VecEnv {
   std::vector<int> own_previous_, own_run_, own_pending_;
   void MirrorOwnSample(int s);
   void ReadPeerSamples(int e);
-  // has_pooled_code_view only, per slot: its common view's M log weights ([s * M + i]), the
-  // process each agent j samples by it this round ([s * K + j], -1: none), whether its own
-  // symbol of this round is still to be added, and each level's log-likelihood ratio.
-  std::vector<double> view_, view_llr_;
-  std::vector<int> view_pick_;
+  // has_pooled_code_view only, per slot: its common view, and whether its own symbol of this
+  // round is still to be added.
+  PooledCodeViews pooled_view_;
   std::vector<uint8_t> view_own_pending_;
   void StartPooledView(int s);
   void ReadPooledView(int e);
-  void PickByPooledView(int s);
   void ReadPeerBins(int e);
   std::vector<int32_t> declaration_, message_;
   std::vector<double> last_obs_, confidence_, ref_, weight_sum_;

@@ -71,7 +71,7 @@ int32_t VecEnv::ChooseAgentSymbol(int32_t joint_action) {
   ValidateSymbolAction(agent_, joint_action);
   message_[agent_] = spec_.ActionSymbol(joint_action);
   chooses_symbol_[agent_] = 0;
-  if (!view_.empty()) view_own_pending_[agent_] = 1;
+  if (!pooled_view_.empty()) view_own_pending_[agent_] = 1;
   symbol_phase_ = false;
   return message_[agent_];
 }
@@ -94,7 +94,7 @@ void VecEnv::ReceiveFromPeers(std::span<const int32_t> symbols) {
   }
   if (evidence_increments_) ReadPeerSamples(0);
   if (spec_.has_quantized_evidence()) ReadPeerBins(0);
-  if (!view_.empty()) ReadPooledView(0);
+  if (!pooled_view_.empty()) ReadPooledView(0);
   if (!mirror_.empty()) MirrorOwnSample(agent_);
 }
 

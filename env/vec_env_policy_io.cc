@@ -38,12 +38,12 @@ void VecEnv::WriteObservation(int s, float* out) const {
       for (int t = 0; t < symbols; ++t) msg[t] = count_feature_[counts[t]];
       msg += symbols;
     }
-    if (view_.empty()) return;
+    if (pooled_view_.empty()) return;
     // pooled_code_view, in the peer-evidence slot: what turns the agent's own log posterior (as
     // this observation holds it) into its view, the agent's own pick one nat above the rest.
-    const double* view = &view_[static_cast<size_t>(s) * m_];
+    const double* view = pooled_view_.view(s);
     const double top = *std::max_element(view, view + m_);
-    const int pick = view_pick_[static_cast<size_t>(s) * k_ + k];
+    const int pick = pooled_view_.pick(s, k);
     for (int i = 0; i < m_; ++i) {
       const double log_posterior = std::log(std::max(out[i], 1e-12f));
       const double belief = view[i] - top - (i == pick ? 0.0 : 1.0);

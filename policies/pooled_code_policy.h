@@ -18,9 +18,9 @@
 // wrong process, with the confidence of a view that is no longer anybody's, so its declarations
 // go wrong far more often than without messages at all. So it is refused on a scenario whose
 // channel loses or delays messages: it is the reference for what B bits a round buy on a
-// reliable channel. A round with nothing from a peer (a deployed
-// team's lost message) adds nothing. env.pooled_code_view puts the same view in an actor's
-// observation (VecEnv keeps it the same way), so a team can copy the rule.
+// reliable channel. A round with nothing from a peer (a deployed team's lost message) adds
+// nothing. The view is env/pooled_code_view.h's, which env.pooled_code_view also puts in an
+// actor's observation, so a team can copy the rule.
 #ifndef MARLA_POLICIES_POOLED_CODE_POLICY_H_
 #define MARLA_POLICIES_POOLED_CODE_POLICY_H_
 

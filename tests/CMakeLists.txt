@@ -14,7 +14,7 @@ marla_test(process_test
   SOURCES process/checkpoint_file_test.cc process/quoted_test.cc
   LIBS marla_process marla_env TIMEOUT 60 LABEL unit)
 marla_test(env_test
-  SOURCES env/config_test.cc env/learned_symbols_test.cc env/quantized_evidence_test.cc env/scenario_identity_test.cc env/vec_env_test.cc
+  SOURCES env/config_test.cc env/learned_symbols_test.cc env/pooled_code_view_test.cc env/quantized_evidence_test.cc env/scenario_identity_test.cc env/vec_env_test.cc
   LIBS marla_comparison TIMEOUT 120 LABEL unit)
 marla_test(evaluation_test
   SOURCES evaluation/evaluate_test.cc
