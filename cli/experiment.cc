@@ -147,6 +147,7 @@ json SuiteSummary(const ExperimentSuite& suite, const ExperimentOptions& o, cons
   all["eval_episodes"] = suite.eval_episodes();
   all["eval_seed"] = suite.eval_seed();
   all["eval_greedy"] = suite.eval_greedy();
+  all["eval_best_checkpoint"] = suite.eval_best_checkpoint();
   all["classical"] = classical;
   // In the suite's order (the grid is keyed by name), each with its scheme: a report of a
   // scenario that trains nothing, and the comparison of schemes, read them from here.
@@ -237,6 +238,10 @@ ExperimentSuite LoadExperimentSuite(const std::string& path) {
       const EnvSpec spec = MakeEnvSpec(config.env(), path + ": " + vwhere);
       ValidatedPpoConfig(config.ppo(), path + ": " + vwhere);
       ValidatedRuntimeConfig(config.runtime(), path + ": " + vwhere);
+      if (suite.eval_best_checkpoint() && config.runtime().validation_episodes() == 0) {
+        Fail(path, where + ".config.runtime.validation_episodes", "0",
+             "eval_best_checkpoint evaluates best.ckpt, which validation episodes must choose: set them");
+      }
       if (v.has_warm_start_kind()) {
         try {
           MakePolicy(v.warm_start_kind() + ":0.9", spec, 1);

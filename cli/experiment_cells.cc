@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <fstream>
 #include <memory>
+#include <stdexcept>
 
 #include "cli/local_cluster.h"
 #include "cli/trainer.h"
@@ -199,12 +200,20 @@ json PairedWithBestRule(const CellKey& cell, const EvalSummary& team, const Expe
   return {{"policy", best}, {"bayes_risk", rule.bayes_risk.mean}, {"minus", minus.mean}, {"minus_ci95", minus.ci95}};
 }
 
-// The cell's result.json: its final checkpoint evaluated on the suite's episodes.
+// The cell's result.json: its final checkpoint (or, with suite.eval_best_checkpoint, its
+// best.ckpt) evaluated on the suite's episodes.
 json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const EnvSpec& spec,
                   const ExperimentSuite& suite, const fs::path& out) {
   const fs::path run_dir = cell.dir / "run";
   const Checkpoint final_checkpoint = ReadLatestCheckpoint(run_dir.string());
-  auto policy = MakePolicy("checkpoint:" + run_dir.string(), spec, suite.eval_seed(), suite.eval_greedy());
+  const fs::path played = suite.eval_best_checkpoint() ? run_dir / "best.ckpt" : run_dir;
+  if (suite.eval_best_checkpoint() && !fs::exists(played)) {
+    // Validation runs at the periodic checkpoints only, never at the final one.
+    throw std::runtime_error(cell.Label() + ": eval_best_checkpoint, but " + played.string() +
+                             " is missing: the run made fewer updates than runtime.checkpoint_every (" +
+                             std::to_string(config.runtime().checkpoint_every()) + ")");
+  }
+  auto policy = MakePolicy("checkpoint:" + played.string(), spec, suite.eval_seed(), suite.eval_greedy());
   json result;
   result["scenario"] = cell.scenario->name();
   result["variant"] = cell.variant->name();
@@ -215,6 +224,11 @@ json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const Env
   result["agent_steps"] = final_checkpoint.agent_steps();
   result["updates"] = final_checkpoint.updates();
   result["train_wall_seconds"] = final_checkpoint.wall_seconds();
+  if (suite.eval_best_checkpoint()) {
+    const Checkpoint best = ReadCheckpoint(played.string());
+    result["best_checkpoint_updates"] = best.updates();
+    result["best_checkpoint_validation_bayes_risk"] = best.best_bayes_risk();
+  }
   const std::string run_dir_in_suite = fs::relative(run_dir, out).string();
   result["run_dir"] = run_dir_in_suite;
   const EvalSummary team = Evaluate(spec, *policy, SuiteEpisodes(suite));
@@ -222,7 +236,7 @@ json EvaluateCell(const CellKey& cell, const ExperimentConfig& config, const Env
   result["paired_with_best_rule"] = PairedWithBestRule(cell, team, suite, out);
   result["eval"]["scenario"] = spec.Describe();
   // Named relative to the suite's directory, so results stay true when it is moved or copied.
-  result["eval"]["policy"] = "checkpoint:" + run_dir_in_suite;
+  result["eval"]["policy"] = "checkpoint:" + fs::relative(played, out).string();
   return result;
 }
 

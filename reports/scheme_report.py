@@ -25,8 +25,12 @@ def paired_verdict(minus, ci):
 
 
 def play_text(res):
-    """How the suite's teams chose their actions in its evaluation (results.json "eval_greedy")."""
-    return "the most likely action at each step (greedy)" if res.get("eval_greedy") else "its actions sampled"
+    """How the suite's teams chose their actions in its evaluation (results.json "eval_greedy"), and
+    from which checkpoint ("eval_best_checkpoint")."""
+    text = "the most likely action at each step (greedy)" if res.get("eval_greedy") else "its actions sampled"
+    if res.get("eval_best_checkpoint"):
+        text += ", from the checkpoint that did best on its run's validation episodes (best.ckpt)"
+    return text
 
 
 def paired_lines(variants, costs, by, label, play):

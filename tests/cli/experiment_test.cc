@@ -78,6 +78,14 @@ TEST(ExperimentSuiteTest, BadSuitesAreRefusedNamingTheFieldAndValue) {
       SuiteError("name: \"ok\" sampling_cost: 0.01 classical_p: 1.5 " + std::string(kScenario)).find("classical_p"),
       std::string::npos);
   EXPECT_NE(SuiteError("name: \"ok\" nonsense: 1").find("line 1"), std::string::npos);
+  // best.ckpt is chosen on validation episodes: a suite that evaluates it must have them.
+  EXPECT_NE(SuiteError(std::string("name: \"ok\" sampling_cost: 0.01 eval_best_checkpoint: true ") + kScenario)
+                .find("scenario[0].config.runtime.validation_episodes = 0"),
+            std::string::npos);
+  EXPECT_EQ(SuiteError("name: \"ok\" sampling_cost: 0.01 eval_best_checkpoint: true scenario { name: \"s\" "
+                       "config { env { num_processes: 3 } runtime { validation_episodes: 100 } } variant { name: "
+                       "\"v\" } }"),
+            "");
   // A variant's bits are the cell's, checked as the env's.
   EXPECT_NE(SuiteError("name: \"ok\" sampling_cost: 0.01 scenario { name: \"s\" config { env { num_processes: 3 } } "
                        "variant { name: \"v\" messages: QUANTIZED_EVIDENCE evidence_bits: 9 } }")
@@ -353,6 +361,83 @@ TEST(ExperimentSmokeTest, RunsEveryCellStopsOnSigtermAndResumesWithoutRedoingCel
       EXPECT_TRUE(fs::exists(f) && fs::file_size(f) > 1000) << f;
     }
   }
+  fs::remove_all(dir);
+}
+
+// With eval_best_checkpoint a cell is judged by its best.ckpt, the checkpoint that did best on
+// its run's validation episodes: the result names that file and its update, and its risk is
+// `marla eval`'s of best.ckpt on the suite's episodes.
+TEST(ExperimentBestCheckpointTest, ACellIsEvaluatedFromTheCheckpointItsValidationChose) {
+  const fs::path dir = TempDir("experiment-best", /*create=*/true), out = dir / "out";
+  const fs::path suite = dir / "suite.textproto";
+  std::ofstream(suite) << R"(name: "best"
+scenario {
+  name: "m5"
+  config {
+    env { num_processes: 5 terminal_cost: [0, 1, 2] messages: LAST_ACTION declaration: LEARNED agent { } agent { } }
+    ppo { batch_steps: 4000 warm_start_steps: 40000 warm_start_epochs: 5 critic_warmup_updates: 2 }
+    runtime { checkpoint_every: 2 validation_episodes: 500 }
+  }
+  variant { name: "v" warm_start_kind: "fusion" }
+}
+sampling_cost: 0.01
+seeds: 1
+agent_steps: 40000
+workers: 0
+eval_episodes: 1000
+eval_greedy: true
+eval_best_checkpoint: true
+classical: ["fusion"]
+classical_p: [0.9]
+)";
+  ChildProcess run = ChildProcess::Spawn(
+      {std::string(MARLA_BIN_DIR) + "/marla", "experiment", "--suite", suite.string(), "--out", out.string()},
+      (dir / "run.log").string());
+  ASSERT_TRUE(run.WaitFor(seconds(240))) << Read(dir / "run.log");
+  ASSERT_TRUE(ExitedCleanly(*run.status())) << Read(dir / "run.log");
+  const std::vector<fs::path> results = Results(out);
+  ASSERT_EQ(results.size(), 1u) << Read(dir / "run.log");
+  std::ifstream in(results[0]);
+  const nlohmann::json cell = nlohmann::json::parse(in);
+  const std::string run_dir = cell.value("run_dir", "");
+  EXPECT_EQ(cell["eval"].value("policy", ""), "checkpoint:" + run_dir + "/best.ckpt") << cell.dump();
+
+  // best.ckpt is the last checkpoint validation.csv marks best, at its risk there.
+  std::ifstream csv(out / run_dir / "validation.csv");
+  std::string line;
+  std::getline(csv, line);
+  ASSERT_EQ(line, "update,agent_steps,wall_seconds,bayes_risk,bayes_risk_ci95,error_rate,avg_samples,best");
+  int rows = 0;
+  uint64_t best_update = 0;
+  double best_risk = -1;
+  while (std::getline(csv, line)) {
+    std::vector<std::string> f;
+    std::stringstream fields(line);
+    for (std::string v; std::getline(fields, v, ',');) f.push_back(v);
+    ASSERT_EQ(f.size(), 8u) << line;
+    ++rows;
+    if (f[7] == "1") {
+      best_update = std::stoull(f[0]);
+      best_risk = std::stod(f[3]);
+    }
+  }
+  EXPECT_GE(rows, 4) << "a validation every 2 of about 10 updates";
+  EXPECT_EQ(cell.value("best_checkpoint_updates", 0u), best_update) << cell.dump();
+  EXPECT_NEAR(cell.value("best_checkpoint_validation_bayes_risk", -1.0), best_risk, 1e-5) << cell.dump();
+  EXPECT_LE(best_update, cell.value("updates", 0u)) << cell.dump();
+
+  const fs::path eval_json = dir / "eval.json";
+  ChildProcess eval = ChildProcess::Spawn({std::string(MARLA_BIN_DIR) + "/marla", "eval", "--config",
+                                           ((out / run_dir).parent_path() / "config.textproto").string(), "--policy",
+                                           "checkpoint:" + (out / run_dir / "best.ckpt").string(), "--episodes", "1000",
+                                           "--seed", "777", "--greedy", "--json", eval_json.string()},
+                                          (dir / "eval.log").string());
+  ASSERT_TRUE(eval.WaitFor(seconds(60))) << Read(dir / "eval.log");
+  ASSERT_TRUE(ExitedCleanly(*eval.status())) << Read(dir / "eval.log");
+  std::ifstream eval_in(eval_json);
+  EXPECT_EQ(nlohmann::json::parse(eval_in).value("bayes_risk", -2.0), cell["eval"].value("bayes_risk", -1.0));
+  std::ifstream summary_in(out / "results.json");
+  EXPECT_TRUE(nlohmann::json::parse(summary_in).value("eval_best_checkpoint", false));
   fs::remove_all(dir);
 }
 
