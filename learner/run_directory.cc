@@ -121,9 +121,9 @@ void RunDirectory::SavePeriodic(const Checkpoint& checkpoint, int keep) {
   for (size_t i = 0; i + keep < files.size(); ++i) fs::remove(files[i], ec);
 }
 
-void RunDirectory::SaveBest(const Checkpoint& checkpoint) {
-  WriteCheckpoint((fs::path(dir_) / "best.ckpt").string(), checkpoint);
-}
+std::string RunDirectory::best_path() const { return (fs::path(dir_) / "best.ckpt").string(); }
+
+void RunDirectory::SaveBest(const Checkpoint& checkpoint) { WriteCheckpoint(best_path(), checkpoint); }
 
 std::string RunDirectory::SaveFinal(const Checkpoint& checkpoint) {
   const std::string path = (fs::path(dir_) / "final.ckpt").string();

@@ -67,6 +67,7 @@ class RunDirectory {
   // checkpoints/ckpt-<updates>.ckpt, pruning all but the newest `keep`.
   void SavePeriodic(const Checkpoint& checkpoint, int keep);
   void SaveBest(const Checkpoint& checkpoint);
+  std::string best_path() const;                        // DIR/best.ckpt
   std::string SaveFinal(const Checkpoint& checkpoint);  // returns its path
   const std::string& path() const { return dir_; }
   // Rows of metrics.csv or validation.csv lost to failed writes.

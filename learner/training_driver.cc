@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <string>
 #include <utility>
 
 #include "env/config.h"
@@ -173,8 +174,12 @@ void TrainingDriver::SaveCheckpoints(std::optional<uint64_t> next_episode) {
     Log(LogLevel::kError, e.what());
   }
   if (const auto& v = best_checkpoint_.last_validation(); v && best_checkpoint_.validating()) {
-    Log(LogLevel::kInfo, fmt::format("validation at update {}: Bayes risk {:.4f} ± {:.4f}{}", updates_,
-                                     v->bayes_risk.mean, v->bayes_risk.ci95, best ? " (best so far)" : ""));
+    std::string paired;
+    if (const auto& d = best_checkpoint_.last_paired()) {
+      paired = fmt::format(", minus best.ckpt {:+.4f} ± {:.4f} paired", d->mean, d->ci95);
+    }
+    Log(LogLevel::kInfo, fmt::format("validation at update {}: Bayes risk {:.4f} ± {:.4f}{}{}", updates_,
+                                     v->bayes_risk.mean, v->bayes_risk.ci95, paired, best ? " (best so far)" : ""));
   }
 }
 

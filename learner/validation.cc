@@ -31,7 +31,31 @@ EvalSummary Validator::Run(const ActorWeights& weights) const {
 
 BestCheckpoint::BestCheckpoint(const EnvSpec& spec, const RuntimeConfig& runtime, uint64_t config_seed,
                                double best_so_far)
-    : validator_(spec, runtime, config_seed), best_risk_(best_so_far) {}
+    : validator_(spec, runtime, config_seed), paired_(runtime.validation_paired()), best_risk_(best_so_far) {}
+
+bool BestCheckpoint::Beats(const RunDirectory& run_dir, uint64_t current_updates) {
+  last_paired_.reset();
+  if (!validator_.enabled() || !paired_ || best_risk_ == std::numeric_limits<double>::infinity()) {
+    return last_->bayes_risk.mean < best_risk_;
+  }
+  if (!best_validation_) {
+    // Resumed: best.ckpt's episodes are played again (the same ones: CRN), if best.ckpt is the
+    // checkpoint that set the bar. A best.ckpt written after the checkpoint the run resumed
+    // from (its updates were trained again) is not, and neither is one that cannot be read:
+    // then this checkpoint is compared on the mean, as without validation_paired.
+    try {
+      const Checkpoint best = ReadCheckpoint(run_dir.best_path());
+      if (best.updates() >= current_updates || best.best_bayes_risk() != best_risk_) {
+        return last_->bayes_risk.mean < best_risk_;
+      }
+      best_validation_ = validator_.Run(best.actor());
+    } catch (const std::exception&) {
+      return last_->bayes_risk.mean < best_risk_;
+    }
+  }
+  last_paired_ = PairedDifference(*last_, *best_validation_);
+  return last_paired_->mean + last_paired_->ci95 < 0.0;
+}
 
 bool BestCheckpoint::SaveCheckpoints(const ActorWeights& actor, double batch_risk_avg, Checkpoint checkpoint, int keep,
                                      RunDirectory& run_dir, const std::function<void()>& while_validating) {
@@ -46,13 +70,14 @@ bool BestCheckpoint::SaveCheckpoints(const ActorWeights& actor, double batch_ris
     }
     risk = last_->bayes_risk.mean;
   }
-  bool best = risk < best_risk_;
+  bool best = validator_.enabled() ? Beats(run_dir, checkpoint.updates()) : risk < best_risk_;
   std::exception_ptr failure;
   if (best) {
     checkpoint.set_best_bayes_risk(risk);
     try {
       run_dir.SaveBest(checkpoint);
       best_risk_ = risk;
+      if (paired_ && validator_.enabled()) best_validation_ = last_;
     } catch (const CheckpointError&) {
       failure = std::current_exception();
       best = false;

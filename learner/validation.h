@@ -45,8 +45,9 @@ class Validator {
 
 // BestCheckpoint: decides, at each periodic checkpoint, whether it becomes best.ckpt: by the
 // validator when validation is on (writing the row to validation.csv), else by the moving
-// average of the training batches' Bayes risk. Shared by the in-process trainer and
-// marla-learner so both keep the same best.ckpt.
+// average of the training batches' Bayes risk. With runtime.validation_paired the checkpoint
+// must beat best.ckpt on the validation episodes by a paired 95% interval. Shared by the
+// in-process trainer and marla-learner so both keep the same best.ckpt.
 class BestCheckpoint {
  public:
   // `best_so_far`: the checkpoint's best_bayes_risk on resume, else +infinity.
@@ -65,12 +66,24 @@ class BestCheckpoint {
                        RunDirectory& run_dir, const std::function<void()>& while_validating = {});
   double best_risk() const { return best_risk_; }
   const std::optional<EvalSummary>& last_validation() const { return last_; }
+  // With runtime.validation_paired: the last validated checkpoint's cost minus best.ckpt's as
+  // it stood before, episode by episode (none for the first validation).
+  const std::optional<MeanCi>& last_paired() const { return last_paired_; }
   bool validating() const { return validator_.enabled(); }
 
  private:
+  // Whether the validation just run (last_), of the checkpoint after `current_updates`
+  // updates, replaces best.ckpt.
+  bool Beats(const RunDirectory& run_dir, uint64_t current_updates);
+
   Validator validator_;
+  bool paired_;
   double best_risk_;
   std::optional<EvalSummary> last_;
+  std::optional<MeanCi> last_paired_;
+  // best.ckpt's validation episodes, for the paired comparison: kept from its own validation,
+  // or played again from best.ckpt after a resume.
+  std::optional<EvalSummary> best_validation_;
 };
 
 // The bar a resumed run's next checkpoint must beat to become best.ckpt: the checkpoint's

@@ -261,5 +261,91 @@ TEST(TrainerTest, BestCheckpointIsTheOneThatDidBestOnTheValidationEpisodes) {
   fs::remove_all(dir);
 }
 
+// With runtime.validation_paired, a checkpoint becomes best.ckpt only when it beats best.ckpt
+// on the validation episodes by a paired 95% interval: replaying the kept checkpoints gives
+// every row's flag, and the rule keeps a checkpoint whose mean alone was lower.
+TEST(TrainerTest, PairedSelectionMovesBestOnlyOnAPairedWin) {
+  const fs::path dir = TempDir("paired");
+  ExperimentConfig config = TinyConfig();
+  config.mutable_runtime()->set_validation_episodes(400);
+  config.mutable_runtime()->set_validation_greedy(false);
+  config.mutable_runtime()->set_validation_paired(true);
+  config.mutable_runtime()->set_keep_checkpoints(100);
+  config.mutable_ppo()->set_lr(0.01);
+  TrainOptions options;
+  options.run_dir = dir.string();
+  options.total_steps = 20000;
+  const TrainReport report = TrainInProcess(config, options);
+
+  const auto rows = ValidationRows(dir);
+  ASSERT_EQ(rows.size(), report.updates);
+  const EnvSpec spec = MakeEnvSpec(config.env());
+  const Validator validator(spec, ValidatedRuntimeConfig(config.runtime()), config.seed());
+  std::optional<EvalSummary> best;
+  uint64_t best_update = 0;
+  int kept_on_a_lower_mean = 0, moves = 0;
+  for (const auto& [update, row] : rows) {
+    char name[64];
+    std::snprintf(name, sizeof name, "ckpt-%08llu.ckpt", static_cast<unsigned long long>(update));
+    const EvalSummary replayed = validator.Run(ReadCheckpoint((dir / "checkpoints" / name).string()).actor());
+    bool beats = true;
+    if (best) {
+      const MeanCi d = PairedDifference(replayed, *best);
+      beats = d.mean + d.ci95 < 0.0;
+      if (!beats && replayed.bayes_risk.mean < best->bayes_risk.mean) ++kept_on_a_lower_mean;
+    }
+    EXPECT_EQ(row.second, beats) << "best flag of update " << update;
+    if (beats) {
+      best = replayed;
+      best_update = update;
+      ++moves;
+    }
+  }
+  const Checkpoint best_file = ReadCheckpoint((dir / "best.ckpt").string());
+  EXPECT_EQ(best_file.updates(), best_update);
+  EXPECT_DOUBLE_EQ(best_file.best_bayes_risk(), best->bayes_risk.mean);
+  EXPECT_GE(moves, 2);                 // training improved on the first checkpoint measurably
+  EXPECT_GE(kept_on_a_lower_mean, 1);  // and the plain rule would have moved where this did not
+  fs::remove_all(dir);
+}
+
+// A paired run resumed from its checkpoint plays best.ckpt's validation episodes again and
+// makes the choices the run would have made straight through.
+TEST(TrainerTest, PairedSelectionResumesAsItWouldHaveGoneOn) {
+  const fs::path straight = TempDir("paired-straight"), split = TempDir("paired-split");
+  ExperimentConfig config = TinyConfig();
+  config.mutable_runtime()->set_validation_episodes(400);
+  config.mutable_runtime()->set_validation_greedy(false);
+  config.mutable_runtime()->set_validation_paired(true);
+  config.mutable_ppo()->set_lr(0.01);
+  config.mutable_ppo()->set_lr_decay_from(1.0);  // a constant rate: the split's budgets differ
+  TrainOptions options;
+  options.run_dir = straight.string();
+  options.total_steps = 20000;
+  TrainInProcess(config, options);
+  options.run_dir = split.string();
+  options.total_steps = 8000;
+  const uint64_t split_after = TrainInProcess(config, options).updates;
+  options.resume = true;
+  options.total_steps = 20000;
+  TrainInProcess(config, options);
+
+  const auto whole = ValidationRows(straight), resumed = ValidationRows(split);
+  EXPECT_EQ(resumed, whole);
+  // After the split, some checkpoint had a lower mean than best.ckpt and was not taken: the
+  // comparison the resumed run made was the paired one, on best.ckpt's replayed episodes.
+  double bar = std::numeric_limits<double>::infinity();
+  int kept_after_split = 0;
+  for (const auto& [update, row] : whole) {
+    if (update > split_after && !row.second && row.first < bar) ++kept_after_split;
+    if (row.second) bar = row.first;
+  }
+  EXPECT_GE(kept_after_split, 1);
+  EXPECT_EQ(ReadCheckpoint((split / "best.ckpt").string()).updates(),
+            ReadCheckpoint((straight / "best.ckpt").string()).updates());
+  fs::remove_all(straight);
+  fs::remove_all(split);
+}
+
 }  // namespace
 }  // namespace marla
