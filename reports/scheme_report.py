@@ -29,7 +29,7 @@ def play_text(res):
     from which checkpoint ("eval_best_checkpoint")."""
     text = "the most likely action at each step (greedy)" if res.get("eval_greedy") else "its actions sampled"
     if res.get("eval_best_checkpoint"):
-        text += ", from the checkpoint that did best on its run's validation episodes (best.ckpt)"
+        text += ", from best.ckpt, the checkpoint its run's validation episodes chose"
     return text
 
 
